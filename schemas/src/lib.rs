@@ -1,0 +1,1 @@
+//! The vibroplant wire contract.

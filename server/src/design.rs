@@ -1,0 +1,1 @@
+//! Design calculator, eq. (12)–(20).

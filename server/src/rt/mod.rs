@@ -1,0 +1,1 @@
+//! Real-time building blocks: clock, timing strategies, opt-in OS knobs.

@@ -1,0 +1,307 @@
+//! Fixed-step integration of the model: the exact zero-order-hold discretization
+//! (default) and classic RK4 (the paper's MathCAD method), both with the built-in
+//! sinusoidal source `p(t) = P sin ωt` of eqs. (4), (5).
+//!
+//! # Why the sine is integrated exactly
+//! A controller's force is piecewise constant between samples, so `x[k+1] = Φ x[k]
+//! + Γ p[k]` with `Φ = e^{A dt}` is exact for it. Sampling the built-in sine and
+//! holding it would add an O(dt) phase lag. Instead the sine is the output of the
+//! oscillator `ȯ = W o`, `o = (P sin ωt, P cos ωt)`, and the 6 + 2 (+1 for the
+//! held external force) augmented system is discretized as one matrix exponential.
+//! The oscillator state is a pure function of the tick: it is re-anchored from
+//! `sin(ω k dt)` every [`ANCHOR_TICKS`] ticks, so rounding drift stays bounded and
+//! identical inputs by tick give bit-identical states.
+
+use crate::model::{Model, PlantState};
+use crate::params::{PlantParams, RangeError};
+use nalgebra::{Complex, Matrix2, Matrix6, Matrix6x2, SMatrix, Vector2, Vector6};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// The oscillator of the built-in source is recomputed from the tick this often.
+pub const ANCHOR_TICKS: u64 = 1024;
+
+/// Which fixed-step method advances the plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Integrator {
+    /// Zero-order-hold discretization from the matrix exponential.
+    #[default]
+    Exact,
+    /// Classic fourth-order Runge–Kutta.
+    Rk4,
+}
+
+impl FromStr for Integrator {
+    type Err = RangeError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "exact" => Ok(Self::Exact),
+            "rk4" => Ok(Self::Rk4),
+            _ => Err(RangeError::new(
+                "integration.integrator",
+                s,
+                "one of exact, rk4",
+            )),
+        }
+    }
+}
+
+impl fmt::Display for Integrator {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::Exact => "exact",
+            Self::Rk4 => "rk4",
+        })
+    }
+}
+
+/// The built-in excitation `p(t) = P sin ωt`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sine {
+    /// P, N.
+    pub amplitude_n: f64,
+    /// ω, rad/s.
+    pub omega_rad_s: f64,
+}
+
+impl Sine {
+    /// `P sin(ω t)` at `t = tick · dt`.
+    pub fn force_at(&self, tick: u64, dt_s: f64) -> f64 {
+        self.amplitude_n * (self.omega_rad_s * (tick as f64 * dt_s)).sin()
+    }
+
+    fn oscillator_at(&self, tick: u64, dt_s: f64) -> Vector2<f64> {
+        let (s, c) = (self.omega_rad_s * (tick as f64 * dt_s)).sin_cos();
+        Vector2::new(self.amplitude_n * s, self.amplitude_n * c)
+    }
+}
+
+/// Advances a [`PlantState`] by one fixed step. Holds only the discretized
+/// system and a cache of the source phase; `step` never allocates.
+#[derive(Debug, Clone)]
+pub struct Stepper {
+    dt_s: f64,
+    sine: Option<Sine>,
+    kernel: Kernel,
+}
+
+#[derive(Debug, Clone)]
+enum Kernel {
+    Exact(Exact),
+    Rk4(Rk4),
+}
+
+#[derive(Debug, Clone)]
+struct Exact {
+    phi: Matrix6<f64>,
+    gamma: Vector6<f64>,
+    /// Response of the plant to the oscillator state over one step.
+    phi_osc: Matrix6x2<f64>,
+    /// One-step rotation of the oscillator.
+    rot: Matrix2<f64>,
+    osc: Vector2<f64>,
+    /// The tick `osc` belongs to; `u64::MAX` when unknown.
+    osc_tick: u64,
+}
+
+#[derive(Debug, Clone)]
+struct Rk4 {
+    a: Matrix6<f64>,
+    b: Vector6<f64>,
+}
+
+impl Stepper {
+    /// Discretizes `params` with step `dt_s`. `sine` is the built-in source, if any.
+    /// RK4 refuses a `dt_s` outside its stability region for the stiffest mode.
+    pub fn new(
+        params: &PlantParams,
+        dt_s: f64,
+        integrator: Integrator,
+        sine: Option<Sine>,
+    ) -> Result<Self, RangeError> {
+        params.validate()?;
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(RangeError::new("integration.dt_s", dt_s, "finite and > 0 (s)"));
+        }
+        if let Some(s) = sine {
+            if !s.amplitude_n.is_finite() {
+                let e = RangeError::new("excitation.amplitude_n", s.amplitude_n, "finite (N)");
+                return Err(e);
+            }
+            if !s.omega_rad_s.is_finite() || s.omega_rad_s < 0.0 {
+                let e = RangeError::new(
+                    "excitation.omega_rad_s",
+                    s.omega_rad_s,
+                    "finite and >= 0 (rad/s)",
+                );
+                return Err(e);
+            }
+        }
+        let model = Model::new(params);
+        let kernel = match integrator {
+            Integrator::Exact => Kernel::Exact(Exact::new(&model, dt_s, sine)),
+            Integrator::Rk4 => {
+                let a = model.a();
+                let dt_max = rk4_max_dt(&a);
+                if dt_s > dt_max {
+                    return Err(RangeError::new(
+                        "integration.dt_s",
+                        dt_s,
+                        format!(
+                            "<= {dt_max:.6e} s for rk4: larger steps leave RK4's stability \
+                             region for the stiffest mode (|lambda| = {:.1} rad/s)",
+                            stiffest(&a)
+                        ),
+                    ));
+                }
+                Kernel::Rk4(Rk4 {
+                    a,
+                    b: model.b_input(),
+                })
+            }
+        };
+        Ok(Self {
+            dt_s,
+            sine,
+            kernel,
+        })
+    }
+
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+
+    pub fn sine(&self) -> Option<Sine> {
+        self.sine
+    }
+
+    /// Advances `state` from tick k to k + 1 with the external force `force_n`
+    /// held over the step (zero-order hold), plus the built-in source if any.
+    /// Returns the total force applied at `t_k`, N.
+    #[inline]
+    pub fn step(&mut self, state: &mut PlantState, force_n: f64) -> f64 {
+        let tick = state.tick;
+        let applied = match &mut self.kernel {
+            Kernel::Exact(e) => e.step(state, force_n, self.sine, self.dt_s),
+            Kernel::Rk4(r) => r.step(state, force_n, self.sine, self.dt_s),
+        };
+        state.tick = tick + 1;
+        applied
+    }
+}
+
+impl Exact {
+    fn new(model: &Model, dt_s: f64, sine: Option<Sine>) -> Self {
+        // Augmented state (z, o, p): ż = A z + B (o₁ + p), ȯ = W o, ṗ = 0.
+        let omega = sine.map_or(0.0, |s| s.omega_rad_s);
+        let mut f = SMatrix::<f64, 9, 9>::zeros();
+        let b = model.b_input();
+        f.fixed_view_mut::<6, 6>(0, 0).copy_from(&model.a());
+        f.fixed_view_mut::<6, 1>(0, 6).copy_from(&b);
+        f.fixed_view_mut::<6, 1>(0, 8).copy_from(&b);
+        f[(6, 7)] = omega;
+        f[(7, 6)] = -omega;
+        let e = (f * dt_s).exp();
+        Self {
+            phi: e.fixed_view::<6, 6>(0, 0).into_owned(),
+            phi_osc: e.fixed_view::<6, 2>(0, 6).into_owned(),
+            gamma: e.fixed_view::<6, 1>(0, 8).into_owned(),
+            rot: e.fixed_view::<2, 2>(6, 6).into_owned(),
+            osc: Vector2::zeros(),
+            osc_tick: u64::MAX,
+        }
+    }
+
+    #[inline]
+    fn step(&mut self, state: &mut PlantState, force_n: f64, sine: Option<Sine>, dt_s: f64) -> f64 {
+        let mut z = self.phi * state.z + self.gamma * force_n;
+        let Some(sine) = sine else {
+            state.z = z;
+            return force_n;
+        };
+        let tick = state.tick;
+        if tick != self.osc_tick || tick % ANCHOR_TICKS == 0 {
+            self.osc = sine.oscillator_at(tick, dt_s);
+        }
+        z += self.phi_osc * self.osc;
+        let internal = self.osc[0];
+        self.osc = self.rot * self.osc;
+        self.osc_tick = tick + 1;
+        state.z = z;
+        internal + force_n
+    }
+}
+
+impl Rk4 {
+    #[inline]
+    fn f(&self, z: &Vector6<f64>, p: f64) -> Vector6<f64> {
+        self.a * z + self.b * p
+    }
+
+    #[inline]
+    fn step(&self, state: &mut PlantState, force_n: f64, sine: Option<Sine>, dt_s: f64) -> f64 {
+        let k = state.tick;
+        // The built-in sine is evaluated exactly at the stage times t, t + dt/2, t + dt.
+        let p = |half_steps: u64| {
+            force_n
+                + sine.map_or(0.0, |s| {
+                    s.amplitude_n * (s.omega_rad_s * ((2 * k + half_steps) as f64 * 0.5 * dt_s)).sin()
+                })
+        };
+        let (p0, p_half, p1) = (p(0), p(1), p(2));
+        let z = state.z;
+        let k1 = self.f(&z, p0);
+        let k2 = self.f(&(z + k1 * (0.5 * dt_s)), p_half);
+        let k3 = self.f(&(z + k2 * (0.5 * dt_s)), p_half);
+        let k4 = self.f(&(z + k3 * dt_s), p1);
+        state.z = z + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt_s / 6.0);
+        p0
+    }
+}
+
+/// RK4's stability polynomial `R(h) = 1 + h + h²/2 + h³/6 + h⁴/24`.
+fn rk4_growth(h: Complex<f64>) -> f64 {
+    let one = Complex::new(1.0, 0.0);
+    (one + h * (one + h * (one / 2.0 + h * (one / 6.0 + h / 24.0)))).norm()
+}
+
+/// The eigenvalue of largest modulus of `a`, rad/s.
+fn stiffest(a: &Matrix6<f64>) -> f64 {
+    a.complex_eigenvalues()
+        .iter()
+        .map(|l| l.norm())
+        .fold(0.0, f64::max)
+}
+
+/// The largest `dt` for which every eigenvalue λ of `a` keeps `|R(λ dt)| ≤ 1`
+/// on the whole segment `(0, dt]`.
+pub fn rk4_max_dt(a: &Matrix6<f64>) -> f64 {
+    const TOL: f64 = 1e-12;
+    let mut dt_max = f64::INFINITY;
+    for lambda in a.complex_eigenvalues().iter() {
+        let r = lambda.norm();
+        if r < 1e-9 {
+            continue; // rigid-body mode: R(0) = 1
+        }
+        let dir = lambda / r;
+        let unstable = |s: f64| rk4_growth(dir * s) > 1.0 + TOL;
+        // Scan |h| up to 4 (the region's extent is < 2.8 along any ray), then bisect.
+        let n = 4000;
+        let Some(j) = (1..=n).find(|&j| unstable(4.0 * j as f64 / n as f64)) else {
+            continue;
+        };
+        let (mut lo, mut hi) = (4.0 * (j - 1) as f64 / n as f64, 4.0 * j as f64 / n as f64);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if unstable(mid) {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        dt_max = dt_max.min(lo / r);
+    }
+    dt_max
+}

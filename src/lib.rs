@@ -1,0 +1,2 @@
+//! vibroplant facade.
+pub use vibroplant_server::*;
