@@ -268,7 +268,7 @@ mod tests {
             })
         );
         assert_eq!(
-            request.set_value("1\02"),
+            request.set_value("1\0x"),
             Err(TextError::InteriorNul { at: 1 })
         );
         assert_eq!(request.key(), Ok("plant.m_a"));

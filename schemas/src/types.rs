@@ -53,8 +53,14 @@ pub mod flags {
     /// (`tick` restarts at 0).
     pub const RESET: u32 = 1 << 7;
     /// Union of every bit defined above.
-    pub const KNOWN: u32 =
-        INPUT_STALE | INPUT_REJECTED | INPUT_SATURATED | OVERRUN | FAULTED | PAUSED | INPUT_LOST | RESET;
+    pub const KNOWN: u32 = INPUT_STALE
+        | INPUT_REJECTED
+        | INPUT_SATURATED
+        | OVERRUN
+        | FAULTED
+        | PAUSED
+        | INPUT_LOST
+        | RESET;
 }
 
 /// Values of [`ServerStatus::run_state`]. 0 is never sent.

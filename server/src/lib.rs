@@ -11,3 +11,6 @@ pub mod params;
 pub mod stepper;
 pub mod analysis;
 pub mod config;
+#[cfg(test)]
+mod verification;
+mod expm;

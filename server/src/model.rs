@@ -78,6 +78,9 @@ pub struct PlantState {
     pub tick: u64,
     /// `z = (x1, x2, x3, v1, v2, v3)`: displacements in m, velocities in m/s.
     pub z: Vector6<f64>,
+    /// The rounding residual of `z`: the exact integrator carries the state as
+    /// `z + z_lo` so its rounding errors do not accumulate (see `stepper`).
+    pub z_lo: Vector6<f64>,
 }
 
 impl Default for PlantState {
@@ -86,11 +89,21 @@ impl Default for PlantState {
         Self {
             tick: 0,
             z: Vector6::zeros(),
+            z_lo: Vector6::zeros(),
         }
     }
 }
 
 impl PlantState {
+    /// The state `z` at `tick` (with no rounding residual).
+    pub fn new(tick: u64, z: Vector6<f64>) -> Self {
+        Self {
+            tick,
+            z,
+            z_lo: Vector6::zeros(),
+        }
+    }
+
     /// Displacements (tray, frame, armature), m.
     pub fn x(&self) -> Vector3<f64> {
         self.z.fixed_rows::<3>(0).into_owned()

@@ -32,6 +32,7 @@ use std::path::{Path, PathBuf};
 
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 /// Legend labels of the three masses, in the order of `[x_1, x_2, x_3]`.
 pub const MASS_LABELS: [&str; 3] = ["1 tray (m_a)", "2 frame (m_n)", "3 armature (m_p)"];
@@ -140,25 +141,29 @@ pub fn afc_svg(
 
         let visible = |f: &f64| f.is_finite() && *f >= f_range.start && *f <= f_range.end;
         let vertical = |f: f64| [(f, y_range.start), (f, y_range.end)];
-        let naturals: Vec<f64> = natural_frequencies_hz
-            .iter()
-            .copied()
-            .filter(visible)
+        // (k, f_k), numbered as given, so a marker off the axis keeps the others' numbers.
+        let naturals: Vec<(usize, f64)> = (1..)
+            .zip(natural_frequencies_hz.iter().copied())
+            .filter(|(_, f)| visible(f))
             .collect();
         if !naturals.is_empty() {
             chart
                 .draw_series(
                     naturals
                         .iter()
-                        .map(|&f| DashedPathElement::new(vertical(f), 6, 4, MARKER_COLOR)),
+                        .map(|&(_, f)| DashedPathElement::new(vertical(f), 6, 4, MARKER_COLOR)),
                 )?
                 .label("natural frequencies f_k")
                 .legend(|(x, y)| DashedPathElement::new([(x, y), (x + 20, y)], 4, 3, MARKER_COLOR));
-            chart.draw_series(naturals.iter().enumerate().map(|(k, &f)| {
+            // Labels along the bottom edge, staggered so close frequencies stay legible.
+            let bottom = Pos::new(HPos::Left, VPos::Bottom);
+            let decades = (y_range.end / y_range.start).log10();
+            chart.draw_series(naturals.iter().enumerate().map(|(i, &(k, f))| {
+                let y = y_range.start * 10f64.powf(0.05 * decades * (i % 3) as f64);
                 Text::new(
-                    format!(" f_{} = {f:.1} Hz", k + 1),
-                    (f, y_range.end),
-                    (FONT, 13).into_font().color(&MARKER_COLOR),
+                    format!(" f_{k} = {f:.1} Hz"),
+                    (f, y),
+                    (FONT, 13).into_font().color(&MARKER_COLOR).pos(bottom),
                 )
             }))?;
         }
@@ -341,15 +346,17 @@ fn padded_range(range: Option<Range<f64>>, fallback: Range<f64>, pad: f64) -> Ra
     }
 }
 
-/// Whole decades `10^a..10^b` enclosing the finite positive values, at least
-/// one decade wide; `1e-6..1e-2` (m) if there are none.
+/// Whole decades `10^a..10^b` enclosing the finite positive values with at
+/// least half a decade of headroom above the maximum (room for the legend);
+/// `1e-6..1e-2` (m) if there are none.
 fn decade_range(values: impl Iterator<Item = f64>) -> Range<f64> {
-    let Some(r) = finite_range(values.filter(|&v| v > 0.0)) else {
-        return 1e-6..1e-2;
+    let (lo, hi) = match finite_range(values.filter(|&v| v > 0.0)) {
+        Some(r) => (r.start.log10().floor(), (r.end.log10() + 0.5).ceil()),
+        None => (-6.0, -2.0),
     };
-    let lo = r.start.log10().floor();
-    let hi = r.end.log10().ceil().max(lo + 1.0);
-    10f64.powf(lo)..10f64.powf(hi)
+    // Nudged outwards so plotters' rounding of ln(10^k)/ln(10) still puts
+    // tick labels on both end decades.
+    10f64.powf(lo) * (1.0 - 1e-9)..10f64.powf(hi.max(lo + 1.0)) * (1.0 + 1e-9)
 }
 
 #[cfg(test)]
@@ -411,12 +418,13 @@ mod tests {
         let dir = TempDir::new("afc");
         let path = dir.0.join("afc.svg");
         let (f, a) = afc_data();
-        afc_svg(&path, &f, &a, &[20.0, 49.0, 1e6, f64::NAN], Some(50.0)).unwrap();
+        afc_svg(&path, &f, &a, &[-5.0, 20.0, 49.0, f64::NAN], Some(50.0)).unwrap();
         let svg = assert_svg_with_legend(&path);
         assert!(svg.contains("Fig. 6"));
         assert!(svg.contains("forced f = 50.0 Hz"));
         assert!(svg.contains("natural frequencies f_k"));
-        assert!(svg.contains("f_2 = 49.0 Hz"));
+        assert!(svg.contains("f_3 = 49.0 Hz"), "f_k numbered as given");
+        assert!(!svg.contains("f_1 ="), "off-axis marker drawn");
         assert!(svg.contains("amplitude |X_i|, m"));
     }
 
@@ -481,6 +489,17 @@ mod tests {
         time_history_svg(&path, "x_1 < x_2 & more", &t, &x).unwrap();
         let svg = assert_svg_with_legend(&path);
         assert!(svg.contains("x_1 &lt; x_2 &amp; more"));
+    }
+
+    #[test]
+    fn decade_range_encloses_positive_data_with_headroom() {
+        let r = decade_range([0.0, -1.0, f64::NAN, 1.5e-4, 5.6e-3].into_iter());
+        assert!(r.start <= 1e-4 && r.start > 0.99e-4, "{r:?}");
+        assert!(r.end >= 1e-1 && r.end < 1.01e-1, "{r:?}");
+        let single = decade_range([1e-3].into_iter());
+        assert!(single.start <= 1e-3 && single.end >= 1e-2, "{single:?}");
+        let none = decade_range([0.0, f64::INFINITY].into_iter());
+        assert!(none.start > 0.0 && none.start < none.end, "{none:?}");
     }
 
     #[test]

@@ -12,6 +12,7 @@
 //! `sin(ω k dt)` every [`ANCHOR_TICKS`] ticks, so rounding drift stays bounded and
 //! identical inputs by tick give bit-identical states.
 
+use crate::expm::expm_dd;
 use crate::model::{Model, PlantState};
 use crate::params::{PlantParams, RangeError};
 use nalgebra::{Complex, Matrix2, Matrix6, Matrix6x2, SMatrix, Vector2, Vector6};
@@ -95,7 +96,10 @@ enum Kernel {
 
 #[derive(Debug, Clone)]
 struct Exact {
-    phi: Matrix6<f64>,
+    /// `Φ − I = phi_minus_i + phi_minus_i_lo` to double-double precision
+    /// (see [`crate::expm`]).
+    phi_minus_i: Matrix6<f64>,
+    phi_minus_i_lo: Matrix6<f64>,
     gamma: Vector6<f64>,
     /// Response of the plant to the oscillator state over one step.
     phi_osc: Matrix6x2<f64>,
@@ -203,9 +207,18 @@ impl Exact {
         f.fixed_view_mut::<6, 1>(0, 8).copy_from(&b);
         f[(6, 7)] = omega;
         f[(7, 6)] = -omega;
-        let e = (f * dt_s).exp();
+        let (e, lo) = expm_dd(&f, dt_s);
+        // Φ − I in double-double: (hi − I) by TwoSum, its error folded into lo.
+        let hi = e.fixed_view::<6, 6>(0, 0);
+        let d = hi - Matrix6::identity();
+        let bp = d - hi;
+        let d_err = (hi - (d - bp)) + (-Matrix6::identity() - bp);
+        let d_lo = lo.fixed_view::<6, 6>(0, 0) + d_err;
+        let phi_minus_i = d + d_lo;
+        let phi_minus_i_lo = d_lo - (phi_minus_i - d);
         Self {
-            phi: e.fixed_view::<6, 6>(0, 0).into_owned(),
+            phi_minus_i,
+            phi_minus_i_lo,
             phi_osc: e.fixed_view::<6, 2>(0, 6).into_owned(),
             gamma: e.fixed_view::<6, 1>(0, 8).into_owned(),
             rot: e.fixed_view::<2, 2>(6, 6).into_owned(),
@@ -216,20 +229,31 @@ impl Exact {
 
     #[inline]
     fn step(&mut self, state: &mut PlantState, force_n: f64, sine: Option<Sine>, dt_s: f64) -> f64 {
-        let mut z = self.phi * state.z + self.gamma * force_n;
-        let Some(sine) = sine else {
-            state.z = z;
-            return force_n;
-        };
         let tick = state.tick;
-        if tick != self.osc_tick || tick % ANCHOR_TICKS == 0 {
-            self.osc = sine.oscillator_at(tick, dt_s);
-        }
-        z += self.phi_osc * self.osc;
-        let internal = self.osc[0];
-        self.osc = self.rot * self.osc;
-        self.osc_tick = tick + 1;
-        state.z = z;
+        let (osc, internal) = match sine {
+            Some(sine) => {
+                if tick != self.osc_tick || tick.is_multiple_of(ANCHOR_TICKS) {
+                    self.osc = sine.oscillator_at(tick, dt_s);
+                }
+                let osc = self.osc;
+                self.osc = self.rot * osc;
+                self.osc_tick = tick + 1;
+                (osc, osc[0])
+            }
+            None => (Vector2::zeros(), 0.0),
+        };
+        // z' = z + Δ with Δ = (Φ − I)(z + z_lo) + z_lo + Γ p + Φ_osc o. Δ is small
+        // (~ω dt of z), so its rounding is tiny relative to z, and the rounding of
+        // z + Δ is carried exactly (TwoSum) in z_lo: errors do not accumulate.
+        let delta = self.phi_minus_i * state.z
+            + self.gamma * force_n
+            + self.phi_osc * osc
+            + (self.phi_minus_i_lo * state.z + self.phi_minus_i * state.z_lo + state.z_lo);
+        let z = state.z;
+        let hi = z + delta;
+        let bp = hi - z;
+        state.z_lo = (z - (hi - bp)) + (delta - bp);
+        state.z = hi;
         internal + force_n
     }
 }

@@ -238,7 +238,10 @@ impl CpuDmaLatency {
             ),
             Err(_) => format!("holding 0 µs on {}", Self::PATH),
         };
-        (Some(CpuDmaLatency { _file: file }), KnobReport::applied(KNOB, detail))
+        (
+            Some(CpuDmaLatency { _file: file }),
+            KnobReport::applied(KNOB, detail),
+        )
     }
 }
 
