@@ -68,6 +68,179 @@ impl Default for Integration {
     }
 }
 
+/// How the server paces its ticks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// One tick per period of wall time.
+    #[default]
+    Realtime,
+    /// Tick k runs only once the controller's command for tick k has arrived.
+    Lockstep,
+    /// As fast as possible, with the last received force.
+    Fast,
+}
+
+/// How a tick waits for its deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TimingKind {
+    /// `clock_nanosleep` to `hybrid_margin_us` before the deadline, then spin.
+    #[default]
+    Hybrid,
+    Sleep,
+    Spin,
+}
+
+/// What a tick that starts ≥ one period late does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OverrunPolicy {
+    /// Run the missed steps back to back (bounded by `max_catch_up_ticks`) so sim
+    /// time tracks wall time.
+    #[default]
+    CatchUp,
+    /// Drop the missed deadlines: sim time slips behind wall time.
+    Skip,
+}
+
+/// The force applied while the external input is lost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InputLossPolicy {
+    /// Zero force at once.
+    #[default]
+    Zero,
+    /// Hold the last valid force.
+    Hold,
+    /// Ramp the last valid force linearly to zero over `ramp_ms`.
+    Ramp,
+}
+
+/// `[server]`: the real-time plant server (`vibroplant serve`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServerConfig {
+    pub mode: Mode,
+    /// Tick rate, Hz. Must equal `1 / integration.dt_s` so sim time tracks wall time.
+    pub rate_hz: f64,
+    pub timing: TimingKind,
+    /// Spin phase of `hybrid` timing, µs.
+    pub hybrid_margin_us: f64,
+    pub overrun_policy: OverrunPolicy,
+    /// Upper bound of back-to-back catch-up steps after one late wake-up.
+    pub max_catch_up_ticks: u64,
+    /// Ticks at start excluded from the timing statistics (caches, page faults).
+    pub grace_ticks: u64,
+    /// External force older than this is lost, ms.
+    pub input_timeout_ms: f64,
+    pub on_input_loss: InputLossPolicy,
+    /// Ramp-down time of `on_input_loss = "ramp"`, ms.
+    pub ramp_ms: f64,
+    /// |force| above this is saturated, N.
+    pub max_force_n: f64,
+    /// Lockstep: how long a tick waits for its command before failing, ms.
+    pub lockstep_timeout_ms: f64,
+    /// `ServerStatus` and status-line period, ms.
+    pub status_period_ms: f64,
+    /// Pin the loop thread to this CPU (-1: no pinning).
+    pub cpu: i64,
+    /// SCHED_FIFO priority of the loop thread, 1–99 (0: leave SCHED_OTHER).
+    pub fifo_priority: i64,
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
+    pub mlockall: bool,
+    /// Hold `/dev/cpu_dma_latency` at 0 while running.
+    pub cpu_dma_latency: bool,
+    /// Loop thread timer slack, ns (`prctl(PR_SET_TIMERSLACK)`; 0 keeps the kernel's 50 µs).
+    pub timer_slack_ns: u64,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Realtime,
+            rate_hz: 10_000.0,
+            timing: TimingKind::Hybrid,
+            hybrid_margin_us: 50.0,
+            overrun_policy: OverrunPolicy::CatchUp,
+            max_catch_up_ticks: 100,
+            grace_ticks: 1000,
+            input_timeout_ms: 10.0,
+            on_input_loss: InputLossPolicy::Zero,
+            ramp_ms: 50.0,
+            max_force_n: 5000.0,
+            lockstep_timeout_ms: 5000.0,
+            status_period_ms: 1000.0,
+            cpu: -1,
+            fifo_priority: 0,
+            mlockall: false,
+            cpu_dma_latency: false,
+            timer_slack_ns: 1,
+        }
+    }
+}
+
+/// The server keys, for one-line "unknown key" errors.
+const SERVER_KEYS: [&str; 18] = [
+    "mode",
+    "rate_hz",
+    "timing",
+    "hybrid_margin_us",
+    "overrun_policy",
+    "max_catch_up_ticks",
+    "grace_ticks",
+    "input_timeout_ms",
+    "on_input_loss",
+    "ramp_ms",
+    "max_force_n",
+    "lockstep_timeout_ms",
+    "status_period_ms",
+    "cpu",
+    "fifo_priority",
+    "mlockall",
+    "cpu_dma_latency",
+    "timer_slack_ns",
+];
+
+impl ServerConfig {
+    /// The tick rate must match the integration step (checked by `serve` only, so
+    /// offline runs can use any `dt_s`).
+    pub fn check_rate(&self, dt_s: f64) -> Result<(), RangeError> {
+        if (self.rate_hz * dt_s - 1.0).abs() > 1e-9 {
+            return Err(RangeError::new(
+                "server.rate_hz",
+                self.rate_hz,
+                format!(
+                    "1 / integration.dt_s = {} Hz (set both, e.g. --set server.rate_hz=5000 --set integration.dt_s=2e-4)",
+                    1.0 / dt_s
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    pub fn validate(&self) -> Result<(), RangeError> {
+        positive("server.rate_hz", self.rate_hz, "Hz")?;
+        non_negative("server.hybrid_margin_us", self.hybrid_margin_us, "us")?;
+        positive("server.input_timeout_ms", self.input_timeout_ms, "ms")?;
+        non_negative("server.ramp_ms", self.ramp_ms, "ms")?;
+        positive("server.max_force_n", self.max_force_n, "N")?;
+        positive("server.lockstep_timeout_ms", self.lockstep_timeout_ms, "ms")?;
+        positive("server.status_period_ms", self.status_period_ms, "ms")?;
+        if self.cpu < -1 {
+            return Err(RangeError::new("server.cpu", self.cpu, "-1 (no pinning) or a CPU index >= 0"));
+        }
+        if !(0..=99).contains(&self.fifo_priority) {
+            return Err(RangeError::new(
+                "server.fifo_priority",
+                self.fifo_priority,
+                "0 (SCHED_OTHER) or a SCHED_FIFO priority 1..=99",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The whole configuration. Every section and key is optional; missing ones
 /// take the paper's values.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -76,13 +249,15 @@ pub struct Config {
     pub plant: PlantParams,
     pub excitation: Excitation,
     pub integration: Integration,
+    pub server: ServerConfig,
 }
 
 /// Keys of each section, for one-line "unknown key" errors.
-const SECTIONS: [(&str, &[&str]); 3] = [
+const SECTIONS: [(&str, &[&str]); 4] = [
     ("plant", &PLANT_KEYS),
     ("excitation", &["amplitude_n", "omega_rad_s", "source"]),
     ("integration", &["dt_s", "integrator"]),
+    ("server", &SERVER_KEYS),
 ];
 
 /// A configuration that cannot be used. Always one line.
@@ -225,6 +400,7 @@ impl Config {
                 "plant" => config.plant = value.clone().try_into().map_err(err)?,
                 "excitation" => config.excitation = value.clone().try_into().map_err(err)?,
                 "integration" => config.integration = value.clone().try_into().map_err(err)?,
+                "server" => config.server = value.clone().try_into().map_err(err)?,
                 _ => unreachable!("check_keys refused `{section}`"),
             }
         }
@@ -238,6 +414,7 @@ impl Config {
         non_negative("excitation.amplitude_n", e.amplitude_n, "N")?;
         non_negative("excitation.omega_rad_s", e.omega_rad_s, "rad/s")?;
         positive("integration.dt_s", self.integration.dt_s, "s")?;
+        self.server.validate()?;
         Ok(())
     }
 }
