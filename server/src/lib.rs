@@ -14,3 +14,5 @@ pub mod config;
 #[cfg(test)]
 mod verification;
 mod expm;
+pub mod serve;
+pub mod simulate;

@@ -1,1 +1,406 @@
-fn main() {}
+//! `vibroplant`: the plant server and its offline tools.
+
+use clap::{Args, Parser, Subcommand};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+use vibroplant_server::analysis::{self, FREE_ARMATURE_WARNING};
+use vibroplant_server::config::{Config, Source};
+use vibroplant_server::serve::{self, ServeOptions};
+use vibroplant_server::simulate::{self, CSV_HEADER, NoForce, Replay};
+use vibroplant_server::stepper::Integrator;
+use vibroplant_server::{design, plot};
+
+#[derive(Parser, Debug)]
+#[command(name = "vibroplant", version, about = "Real-time plant server for the three-mass vibratory conveyer")]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run the real-time plant server (the default).
+    Serve(ServeArgs),
+    /// The paper's design calculator, eq. (12)–(20).
+    Design {
+        #[arg(long)]
+        json: bool,
+    },
+    /// Steady-state amplitudes and phases, eq. (9)–(11), and the AFC (Fig. 6).
+    Response(ResponseArgs),
+    /// Natural frequencies and mode shapes of K v = ω² M v.
+    Modes {
+        #[command(flatten)]
+        plant: PlantArgs,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Offline fixed-step simulation from rest (Figs. 8, 9).
+    Simulate(SimulateArgs),
+    /// The wire contract's byte layout.
+    Schema {
+        #[arg(long, default_value = vibroplant_schemas::DEFAULT_PREFIX)]
+        prefix: String,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Args, Debug, Clone)]
+struct PlantArgs {
+    /// TOML configuration file.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override one key, e.g. --set plant.c2=1500.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+}
+
+impl PlantArgs {
+    fn load(&self) -> Result<Config, String> {
+        Config::load(self.config.as_deref(), &self.sets).map_err(|e| e.to_string())
+    }
+}
+
+#[derive(Args, Debug)]
+struct ServeArgs {
+    #[command(flatten)]
+    plant: PlantArgs,
+    /// Service-name prefix: <prefix>/force, <prefix>/state, ...
+    #[arg(long, default_value = vibroplant_schemas::DEFAULT_PREFIX)]
+    prefix: String,
+    /// Stop cleanly after this many seconds.
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    #[arg(long, value_name = "FILE")]
+    stats_json: Option<PathBuf>,
+    #[arg(long, value_name = "DIR")]
+    hgrm_dir: Option<PathBuf>,
+    #[arg(long, value_name = "FILE.csv")]
+    record: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct ResponseArgs {
+    #[command(flatten)]
+    plant: PlantArgs,
+    /// A forcing frequency, rad/s (repeatable; one point each, in order).
+    #[arg(long = "omega", value_name = "RAD_S")]
+    omegas: Vec<f64>,
+    #[arg(long, requires_all = ["to_hz", "points"])]
+    from_hz: Option<f64>,
+    #[arg(long)]
+    to_hz: Option<f64>,
+    #[arg(long)]
+    points: Option<usize>,
+    #[arg(long, conflicts_with = "csv")]
+    json: bool,
+    #[arg(long, value_name = "FILE")]
+    csv: Option<PathBuf>,
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct SimulateArgs {
+    #[command(flatten)]
+    plant: PlantArgs,
+    /// Excitation of the paper's Table: nominal (480 N, 314 rad/s), a, b, c, d.
+    #[arg(long, value_parser = ["nominal", "a", "b", "c", "d"])]
+    case: Option<String>,
+    /// Simulated time, s.
+    #[arg(long, default_value_t = 1.6)]
+    duration: f64,
+    #[arg(long)]
+    integrator: Option<Integrator>,
+    #[arg(long, value_name = "FILE")]
+    csv: Option<PathBuf>,
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+    /// Replay the `force_n` column of a recording (or simulate CSV) by tick.
+    /// A `FILE.meta.toml` beside it supplies the configuration it was made with.
+    #[arg(long, value_name = "FILE.csv")]
+    force_from: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        None => return serve::run(ServeOptions {
+            prefix: vibroplant_schemas::DEFAULT_PREFIX.to_owned(),
+            ..Default::default()
+        }),
+        Some(Command::Serve(a)) => {
+            return serve::run(ServeOptions {
+                config: a.plant.config,
+                sets: a.plant.sets,
+                prefix: a.prefix,
+                duration_s: a.duration,
+                stats_json: a.stats_json,
+                hgrm_dir: a.hgrm_dir,
+                record: a.record,
+            });
+        }
+        Some(Command::Design { json }) => cmd_design(json),
+        Some(Command::Response(a)) => cmd_response(a),
+        Some(Command::Modes { plant, json }) => cmd_modes(plant, json),
+        Some(Command::Simulate(a)) => cmd_simulate(a),
+        Some(Command::Schema { prefix, json }) => {
+            if json {
+                println!("{}", vibroplant_schemas::layout_json(&prefix));
+            } else {
+                print!("{}", vibroplant_schemas::layout_markdown());
+            }
+            Ok(())
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("vibroplant: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+type CmdResult = Result<(), String>;
+
+fn json_out(value: &impl serde::Serialize) -> CmdResult {
+    let text = serde_json::to_string_pretty(value).map_err(|e| e.to_string())?;
+    println!("{text}");
+    Ok(())
+}
+
+fn cmd_design(json: bool) -> CmdResult {
+    let report = design::design(&design::DesignInputs::default());
+    if json {
+        json_out(&report)
+    } else {
+        print!("{}", design::render_text(&report));
+        Ok(())
+    }
+}
+
+fn warn_free_armature(config: &Config) {
+    if config.plant.armature_is_free() {
+        eprintln!("warning: {FREE_ARMATURE_WARNING}");
+    }
+}
+
+fn cmd_response(a: ResponseArgs) -> CmdResult {
+    let config = a.plant.load()?;
+    let amp = config.excitation.amplitude_n;
+    let mut points = Vec::new();
+    for &w in &a.omegas {
+        points.push(analysis::steady_state(&config.plant, amp, w).map_err(|e| e.to_string())?);
+    }
+    if let (Some(from), Some(to), Some(n)) = (a.from_hz, a.to_hz, a.points) {
+        if !(from.is_finite() && to.is_finite() && from >= 0.0 && to > from) || n < 2 {
+            return Err(format!(
+                "--from-hz {from} --to-hz {to} --points {n} is invalid: need 0 <= from-hz < to-hz and points >= 2"
+            ));
+        }
+        points.extend(analysis::afc(&config.plant, amp, from, to, n));
+    }
+    if points.is_empty() {
+        points.push(
+            analysis::steady_state(&config.plant, amp, config.excitation.omega_rad_s)
+                .map_err(|e| e.to_string())?,
+        );
+    }
+    let natural = analysis::natural_frequencies_hz(&config.plant);
+    if let Some(path) = &a.plot {
+        let f: Vec<f64> = points.iter().map(|p| p.frequency_hz).collect();
+        let x: Vec<[f64; 3]> = points.iter().map(|p| p.amplitude_m).collect();
+        let forced = config.excitation.omega_rad_s / (2.0 * std::f64::consts::PI);
+        plot::afc_svg(path, &f, &x, &natural, Some(forced)).map_err(|e| e.to_string())?;
+    }
+    if let Some(path) = &a.csv {
+        let mut out = String::from("omega_rad_s,frequency_hz,A1_m,A2_m,A3_m,phi1_rad,phi2_rad,phi3_rad\n");
+        for p in &points {
+            let [a1, a2, a3] = p.amplitude_m;
+            let [f1, f2, f3] = p.phase_rad;
+            out += &format!("{},{},{a1},{a2},{a3},{f1},{f2},{f3}\n", p.omega_rad_s, p.frequency_hz);
+        }
+        std::fs::write(path, out).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    warn_free_armature(&config);
+    if a.json {
+        #[derive(serde::Serialize)]
+        struct Out<'a> {
+            natural_frequencies_hz: &'a [f64],
+            points: &'a [analysis::SteadyState],
+        }
+        return json_out(&Out {
+            natural_frequencies_hz: &natural,
+            points: &points,
+        });
+    }
+    if a.csv.is_none() {
+        println!("natural frequencies: {}", fmt_hz(&natural));
+        println!("{:>12} {:>10} {:>12} {:>12} {:>12} {:>8} {:>8} {:>8}", "omega rad/s", "f Hz", "A1 mm", "A2 mm", "A3 mm", "phi1", "phi2", "phi3");
+        for p in &points {
+            println!(
+                "{:>12.3} {:>10.3} {:>12.6} {:>12.6} {:>12.6} {:>8.4} {:>8.4} {:>8.4}",
+                p.omega_rad_s,
+                p.frequency_hz,
+                p.amplitude_m[0] * 1e3,
+                p.amplitude_m[1] * 1e3,
+                p.amplitude_m[2] * 1e3,
+                p.phase_rad[0],
+                p.phase_rad[1],
+                p.phase_rad[2]
+            );
+        }
+    }
+    Ok(())
+}
+
+fn fmt_hz(f: &[f64]) -> String {
+    f.iter().map(|f| format!("{f:.4} Hz")).collect::<Vec<_>>().join(", ")
+}
+
+fn cmd_modes(plant: PlantArgs, json: bool) -> CmdResult {
+    let config = plant.load()?;
+    let modes = analysis::modes(&config.plant);
+    warn_free_armature(&config);
+    if json {
+        #[derive(serde::Serialize)]
+        struct Out<'a> {
+            natural_frequencies_hz: Vec<f64>,
+            modes: &'a [analysis::Mode],
+        }
+        return json_out(&Out {
+            natural_frequencies_hz: modes.iter().map(|m| m.frequency_hz).collect(),
+            modes: &modes,
+        });
+    }
+    for (i, m) in modes.iter().enumerate() {
+        println!(
+            "mode {}: {:>10.4} Hz ({:>9.3} rad/s)  shape [tray {:+.6}, frame {:+.6}, armature {:+.6}]{}",
+            i + 1,
+            m.frequency_hz,
+            m.frequency_hz * 2.0 * std::f64::consts::PI,
+            m.shape[0],
+            m.shape[1],
+            m.shape[2],
+            if m.rigid_body { "  rigid-body mode" } else { "" }
+        );
+    }
+    Ok(())
+}
+
+fn cmd_simulate(a: SimulateArgs) -> CmdResult {
+    let mut config = match (&a.force_from, &a.plant.config) {
+        (Some(rec), None) => {
+            // A recording carries its configuration beside it.
+            let meta = PathBuf::from(format!("{}.meta.toml", rec.display()));
+            let path = meta.exists().then_some(meta);
+            Config::load(path.as_deref(), &a.plant.sets).map_err(|e| e.to_string())?
+        }
+        _ => a.plant.load()?,
+    };
+    if let Some(case) = &a.case {
+        let (p, w) = simulate::case(case).expect("clap restricts --case");
+        config.excitation.amplitude_n = p;
+        config.excitation.omega_rad_s = w;
+    }
+    if let Some(i) = a.integrator {
+        config.integration.integrator = i;
+    }
+    let dt = config.integration.dt_s;
+    let mut replay = match &a.force_from {
+        Some(path) => Some(Replay::read(path)?),
+        None => None,
+    };
+    if !(a.duration.is_finite() && a.duration >= 0.0) {
+        return Err(format!("--duration {} is invalid: must be finite and >= 0 (s)", a.duration));
+    }
+    let ticks = match &replay {
+        Some(r) => r.steps(),
+        None => (a.duration / dt).round() as u64,
+    };
+    let mut forces: Box<dyn simulate::ForceSource> = match replay.take() {
+        // The internal source is regenerated exactly; only external force is replayed.
+        Some(r) if config.excitation.source == Source::External => Box::new(r),
+        Some(_) if config.excitation.source == Source::Sum => {
+            return Err("excitation.source = sum: a recording holds the total force only, so replay cannot separate the internal part; record with source internal or external".into());
+        }
+        _ => Box::new(NoForce),
+    };
+    let mut writer = match &a.csv {
+        Some(path) => {
+            let f = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
+            writeln!(w, "{CSV_HEADER}").map_err(|e| e.to_string())?;
+            Some(w)
+        }
+        None => None,
+    };
+    let history = if a.plot.is_some() { 20_000 } else { 0 };
+    let started = Instant::now();
+    let run = simulate::run(
+        &config,
+        ticks,
+        forces.as_mut(),
+        writer.as_mut().map(|w| w as &mut dyn Write),
+        history,
+    )
+    .map_err(|e| e.to_string())?;
+    if let Some(mut w) = writer {
+        w.flush().map_err(|e| e.to_string())?;
+    }
+    let wall_s = started.elapsed().as_secs_f64();
+    if let Some(path) = &a.plot {
+        let t: Vec<f64> = run.history.iter().map(|h| h.0).collect();
+        let x: Vec<[f64; 3]> = run.history.iter().map(|h| h.1).collect();
+        let title = format!(
+            "P = {} N, omega = {} rad/s, {} integrator",
+            config.excitation.amplitude_n, config.excitation.omega_rad_s, config.integration.integrator
+        );
+        plot::time_history_svg(path, &title, &t, &x).map_err(|e| e.to_string())?;
+    }
+    if config.plant.armature_is_free() && config.excitation.source != Source::External {
+        eprintln!(
+            "warning: {FREE_ARMATURE_WARNING} (here {:.4} m/s)",
+            simulate::armature_drift_m_s(&config)
+        );
+    }
+    if a.json {
+        #[derive(serde::Serialize)]
+        struct Out {
+            steps: u64,
+            dt_s: f64,
+            integrator: String,
+            wall_s: f64,
+            steps_per_s: f64,
+            peak_abs_x_m: [f64; 3],
+            peak_abs_x_last_0_1_s_m: [f64; 3],
+        }
+        return json_out(&Out {
+            steps: run.steps,
+            dt_s: dt,
+            integrator: config.integration.integrator.to_string(),
+            wall_s,
+            steps_per_s: run.steps as f64 / wall_s,
+            peak_abs_x_m: run.peak_m.0,
+            peak_abs_x_last_0_1_s_m: run.peak_last_0_1_s_m.0,
+        });
+    }
+    if a.csv.is_none() || a.plot.is_some() {
+        let p = run.peak_last_0_1_s_m.0;
+        eprintln!(
+            "{} steps in {wall_s:.3} s ({:.1} M steps/s); peak |x| over the last 0.1 s: tray {:.4} mm, frame {:.4} mm, armature {:.4} mm",
+            run.steps,
+            run.steps as f64 / wall_s / 1e6,
+            p[0] * 1e3,
+            p[1] * 1e3,
+            p[2] * 1e3
+        );
+    }
+    Ok(())
+}
