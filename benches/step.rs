@@ -1,1 +1,34 @@
-fn main() {}
+//! ns per plant step: `exact` (held external force, and with the built-in sine)
+//! and `rk4`. Run: `cargo bench --bench step`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use std::hint::black_box;
+use vibroplant::config::Config;
+use vibroplant::model::PlantState;
+use vibroplant::stepper::{Integrator, Stepper};
+
+fn bench_step(c: &mut Criterion) {
+    let config = Config::default();
+    let p = &config.plant;
+    let dt = config.integration.dt_s;
+    let sine = config.excitation.sine();
+    let cases = [
+        ("exact/external_force", Integrator::Exact, None),
+        ("exact/internal_sine", Integrator::Exact, sine),
+        ("rk4/external_force", Integrator::Rk4, None),
+        ("rk4/internal_sine", Integrator::Rk4, sine),
+    ];
+    for (name, integrator, sine) in cases {
+        let mut stepper = Stepper::new(p, dt, integrator, sine).unwrap();
+        let mut state = PlantState::default();
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                let f = stepper.step(&mut state, black_box(1.0));
+                black_box(f)
+            })
+        });
+    }
+}
+
+criterion_group!(benches, bench_step);
+criterion_main!(benches);

@@ -1,1 +1,80 @@
-//! Client library for vibroplant controllers.
+//! Client library for controllers coupled to a vibroplant plant server over
+//! zero-copy iceoryx2 publish–subscribe.
+//!
+//! ```
+//! use std::time::Duration;
+//! use vibroplant_client::{ClientError, PlantClient};
+//!
+//! // No server serves this prefix, so the error says how to start one.
+//! let err = PlantClient::builder().prefix("doc/nobody-here").create().unwrap_err();
+//! assert!(matches!(err, ClientError::ServerNotRunning { .. }));
+//! assert!(err.to_string().contains("vibroplant serve --prefix doc/nobody-here"));
+//! # let _ = Duration::ZERO;
+//! ```
+//!
+//! A controller, with a server running (`vibroplant serve --set excitation.source=external`):
+//!
+//! ```no_run
+//! use std::time::Duration;
+//! use vibroplant_client::{PlantClient, RoundTrip, WaitMode};
+//!
+//! # fn main() -> Result<(), vibroplant_client::ClientError> {
+//! let mut client = PlantClient::builder().wait(WaitMode::Spin).create()?;
+//! let mut latency = RoundTrip::new();
+//! for _ in 0..10_000 {
+//!     let state = client.wait_state(Duration::from_millis(100))?;
+//!     latency.record(&state);
+//!     client.send_force(-2000.0 * state.v_m_s[0])?; // velocity feedback on the tray
+//! }
+//! println!("command → state p99 {} ns", latency.summary().p99_ns);
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! A plant-in-the-loop test in a downstream project (needs the `vibroplant`
+//! binary: on `PATH`, in `VIBROPLANT_BIN`, or given to `binary`):
+//!
+//! ```no_run
+//! use std::time::Duration;
+//! use vibroplant_client::testing::TestServer;
+//!
+//! let server = TestServer::builder().set("excitation.source", "external").spawn().unwrap();
+//! let mut client = server.client().unwrap(); // lockstep by default
+//! for tick in 1..=1000 {
+//!     client.send_force_for_tick(tick, 100.0).unwrap();
+//!     let state = client.wait_state(Duration::from_secs(5)).unwrap();
+//!     assert!(state.x_m[0].is_finite());
+//! }
+//! // Dropping `server` stops it and removes its iceoryx2 resources.
+//! ```
+//!
+//! # Failure modes
+//!
+//! Every call returns a [`ClientError`] that says what to do; its docs list
+//! which call fails how. No call panics.
+//!
+//! # Limitations
+//!
+//! - A [`PlantClient`] is bound to the thread that created it (iceoryx2 `ipc`
+//!   ports are `!Send`).
+//! - Sending and receiving are allocation-free while connected; reconnecting
+//!   after a server restart, liveness checks of a silent server and
+//!   [`ClientError::Ipc`] allocate.
+//! - A server restarted before the client noticed it was gone must reopen
+//!   the services the client still holds (iceoryx2 keeps a service while any
+//!   live node uses it).
+
+mod client;
+mod clock;
+mod error;
+mod round_trip;
+#[cfg(feature = "testing")]
+pub mod testing;
+
+pub use client::{
+    DEFAULT_NODE_NAME, DEFAULT_SERVER_TIMEOUT, PlantClient, PlantClientBuilder, WaitMode,
+};
+pub use clock::monotonic_ns;
+pub use error::{ClientError, GoneReason};
+pub use round_trip::{LatencySummary, RoundTrip};
+pub use vibroplant_schemas::{ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, flags};

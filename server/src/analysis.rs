@@ -21,7 +21,9 @@ pub struct SteadyState {
 
 /// The forcing frequency coincides with a natural frequency of an undamped plant.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-#[error("omega = {omega_rad_s} rad/s is a resonance of the undamped plant: the steady-state amplitude is unbounded")]
+#[error(
+    "omega = {omega_rad_s} rad/s is a resonance of the undamped plant: the steady-state amplitude is unbounded"
+)]
 pub struct Resonance {
     pub omega_rad_s: f64,
 }
@@ -36,7 +38,10 @@ pub fn complex_amplitudes(
     let model = Model::new(params);
     let w = omega_rad_s;
     let dynamic: Matrix3<Complex<f64>> = Matrix3::from_fn(|i, j| {
-        Complex::new(model.k[(i, j)] - w * w * model.m[(i, j)], w * model.d[(i, j)])
+        Complex::new(
+            model.k[(i, j)] - w * w * model.m[(i, j)],
+            w * model.d[(i, j)],
+        )
     });
     let rhs = model.b.map(|b| Complex::new(b * amplitude_n, 0.0));
     dynamic
@@ -62,7 +67,11 @@ pub fn steady_state(
         omega_rad_s,
         frequency_hz: omega_rad_s / (2.0 * PI),
         amplitude_m: [x[0].norm(), x[1].norm(), x[2].norm()],
-        phase_rad: [principal(x[0].arg()), principal(x[1].arg()), principal(x[2].arg())],
+        phase_rad: [
+            principal(x[0].arg()),
+            principal(x[1].arg()),
+            principal(x[2].arg()),
+        ],
     })
 }
 
@@ -117,7 +126,11 @@ pub fn modes(params: &PlantParams) -> Vec<Mode> {
             let peak = v[v.iamax()];
             let rigid_body = lambda.abs() <= 1e-12 * scale;
             Mode {
-                frequency_hz: if rigid_body { 0.0 } else { lambda.max(0.0).sqrt() / (2.0 * PI) },
+                frequency_hz: if rigid_body {
+                    0.0
+                } else {
+                    lambda.max(0.0).sqrt() / (2.0 * PI)
+                },
                 shape: [v[0] / peak, v[1] / peak, v[2] / peak],
                 rigid_body,
             }

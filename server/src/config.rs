@@ -228,7 +228,11 @@ impl ServerConfig {
         positive("server.lockstep_timeout_ms", self.lockstep_timeout_ms, "ms")?;
         positive("server.status_period_ms", self.status_period_ms, "ms")?;
         if self.cpu < -1 {
-            return Err(RangeError::new("server.cpu", self.cpu, "-1 (no pinning) or a CPU index >= 0"));
+            return Err(RangeError::new(
+                "server.cpu",
+                self.cpu,
+                "-1 (no pinning) or a CPU index >= 0",
+            ));
         }
         if !(0..=99).contains(&self.fifo_priority) {
             return Err(RangeError::new(

@@ -69,12 +69,19 @@ fn mat_mul<const N: usize>(a: &DdMatrix<N>, b: &DdMatrix<N>) -> DdMatrix<N> {
 
 /// `e^{a·t}` as `(hi, lo)` with `e^{a t} ≈ hi + lo` to about 1e-30 relative.
 /// The product `a·t` is formed exactly.
-pub fn expm_dd<const N: usize>(a: &SMatrix<f64, N, N>, t: f64) -> (SMatrix<f64, N, N>, SMatrix<f64, N, N>) {
+pub fn expm_dd<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    t: f64,
+) -> (SMatrix<f64, N, N>, SMatrix<f64, N, N>) {
     // Scale so ‖a t / 2^s‖₁ ≤ 1/8: 30 Taylor terms then reach 1e-57.
     let norm = (0..N)
         .map(|j| (0..N).map(|i| (a[(i, j)] * t).abs()).sum::<f64>())
         .fold(0.0, f64::max);
-    let s = if norm > 0.125 { (norm / 0.125).log2().ceil() as i32 } else { 0 };
+    let s = if norm > 0.125 {
+        (norm / 0.125).log2().ceil() as i32
+    } else {
+        0
+    };
     let scale = 2f64.powi(-s); // exact
     let mut x = [[Dd::default(); N]; N];
     for (i, row) in x.iter_mut().enumerate() {

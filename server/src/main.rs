@@ -13,7 +13,11 @@ use vibroplant_server::stepper::Integrator;
 use vibroplant_server::{design, plot};
 
 #[derive(Parser, Debug)]
-#[command(name = "vibroplant", version, about = "Real-time plant server for the three-mass vibratory conveyer")]
+#[command(
+    name = "vibroplant",
+    version,
+    about = "Real-time plant server for the three-mass vibratory conveyer"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
@@ -130,10 +134,12 @@ struct SimulateArgs {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        None => return serve::run(ServeOptions {
-            prefix: vibroplant_schemas::DEFAULT_PREFIX.to_owned(),
-            ..Default::default()
-        }),
+        None => {
+            return serve::run(ServeOptions {
+                prefix: vibroplant_schemas::DEFAULT_PREFIX.to_owned(),
+                ..Default::default()
+            });
+        }
         Some(Command::Serve(a)) => {
             return serve::run(ServeOptions {
                 config: a.plant.config,
@@ -220,11 +226,15 @@ fn cmd_response(a: ResponseArgs) -> CmdResult {
         plot::afc_svg(path, &f, &x, &natural, Some(forced)).map_err(|e| e.to_string())?;
     }
     if let Some(path) = &a.csv {
-        let mut out = String::from("omega_rad_s,frequency_hz,A1_m,A2_m,A3_m,phi1_rad,phi2_rad,phi3_rad\n");
+        let mut out =
+            String::from("omega_rad_s,frequency_hz,A1_m,A2_m,A3_m,phi1_rad,phi2_rad,phi3_rad\n");
         for p in &points {
             let [a1, a2, a3] = p.amplitude_m;
             let [f1, f2, f3] = p.phase_rad;
-            out += &format!("{},{},{a1},{a2},{a3},{f1},{f2},{f3}\n", p.omega_rad_s, p.frequency_hz);
+            out += &format!(
+                "{},{},{a1},{a2},{a3},{f1},{f2},{f3}\n",
+                p.omega_rad_s, p.frequency_hz
+            );
         }
         std::fs::write(path, out).map_err(|e| format!("{}: {e}", path.display()))?;
     }
@@ -242,7 +252,10 @@ fn cmd_response(a: ResponseArgs) -> CmdResult {
     }
     if a.csv.is_none() {
         println!("natural frequencies: {}", fmt_hz(&natural));
-        println!("{:>12} {:>10} {:>12} {:>12} {:>12} {:>8} {:>8} {:>8}", "omega rad/s", "f Hz", "A1 mm", "A2 mm", "A3 mm", "phi1", "phi2", "phi3");
+        println!(
+            "{:>12} {:>10} {:>12} {:>12} {:>12} {:>8} {:>8} {:>8}",
+            "omega rad/s", "f Hz", "A1 mm", "A2 mm", "A3 mm", "phi1", "phi2", "phi3"
+        );
         for p in &points {
             println!(
                 "{:>12.3} {:>10.3} {:>12.6} {:>12.6} {:>12.6} {:>8.4} {:>8.4} {:>8.4}",
@@ -261,7 +274,10 @@ fn cmd_response(a: ResponseArgs) -> CmdResult {
 }
 
 fn fmt_hz(f: &[f64]) -> String {
-    f.iter().map(|f| format!("{f:.4} Hz")).collect::<Vec<_>>().join(", ")
+    f.iter()
+        .map(|f| format!("{f:.4} Hz"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 fn cmd_modes(plant: PlantArgs, json: bool) -> CmdResult {
@@ -288,7 +304,11 @@ fn cmd_modes(plant: PlantArgs, json: bool) -> CmdResult {
             m.shape[0],
             m.shape[1],
             m.shape[2],
-            if m.rigid_body { "  rigid-body mode" } else { "" }
+            if m.rigid_body {
+                "  rigid-body mode"
+            } else {
+                ""
+            }
         );
     }
     Ok(())
@@ -318,7 +338,10 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
         None => None,
     };
     if !(a.duration.is_finite() && a.duration >= 0.0) {
-        return Err(format!("--duration {} is invalid: must be finite and >= 0 (s)", a.duration));
+        return Err(format!(
+            "--duration {} is invalid: must be finite and >= 0 (s)",
+            a.duration
+        ));
     }
     let ticks = match &replay {
         Some(r) => r.steps(),
@@ -360,7 +383,9 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
         let x: Vec<[f64; 3]> = run.history.iter().map(|h| h.1).collect();
         let title = format!(
             "P = {} N, omega = {} rad/s, {} integrator",
-            config.excitation.amplitude_n, config.excitation.omega_rad_s, config.integration.integrator
+            config.excitation.amplitude_n,
+            config.excitation.omega_rad_s,
+            config.integration.integrator
         );
         plot::time_history_svg(path, &title, &t, &x).map_err(|e| e.to_string())?;
     }

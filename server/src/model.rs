@@ -23,9 +23,15 @@ pub struct Model {
 /// `s1` (x1–x2), `s2` (x2–x3), `s3` (x2–ground): the derivative of eq. (3).
 fn coupling(s1: f64, s2: f64, s3: f64) -> Matrix3<f64> {
     Matrix3::new(
-        s1, -s1, 0.0, //
-        -s1, s1 + s2 + s3, -s2, //
-        0.0, -s2, s2,
+        s1,
+        -s1,
+        0.0, //
+        -s1,
+        s1 + s2 + s3,
+        -s2, //
+        0.0,
+        -s2,
+        s2,
     )
 }
 
@@ -47,7 +53,8 @@ impl Model {
     pub fn a(&self) -> Matrix6<f64> {
         let mi = self.m_inv();
         let mut a = Matrix6::zeros();
-        a.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
+        a.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&Matrix3::identity());
         a.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-mi * self.k));
         a.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-mi * self.d));
         a

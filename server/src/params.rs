@@ -91,7 +91,11 @@ pub fn positive(field: &str, value: f64, unit: &str) -> Result<(), RangeError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(RangeError::new(field, value, format!("finite and > 0 ({unit})")))
+        Err(RangeError::new(
+            field,
+            value,
+            format!("finite and > 0 ({unit})"),
+        ))
     }
 }
 
@@ -100,7 +104,11 @@ pub fn non_negative(field: &str, value: f64, unit: &str) -> Result<(), RangeErro
     if value.is_finite() && value >= 0.0 {
         Ok(())
     } else {
-        Err(RangeError::new(field, value, format!("finite and >= 0 ({unit})")))
+        Err(RangeError::new(
+            field,
+            value,
+            format!("finite and >= 0 ({unit})"),
+        ))
     }
 }
 

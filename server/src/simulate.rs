@@ -23,7 +23,12 @@ pub fn case(name: &str) -> Option<(f64, f64)> {
 pub const CSV_HEADER: &str = "tick,t_s,x1_m,x2_m,x3_m,v1_m_s,v2_m_s,v3_m_s,force_n";
 
 /// One row per tick: the state at tick k and the force applied from t_k.
-pub fn write_row(out: &mut (impl Write + ?Sized), state: &PlantState, dt_s: f64, force_n: f64) -> io::Result<()> {
+pub fn write_row(
+    out: &mut (impl Write + ?Sized),
+    state: &PlantState,
+    dt_s: f64,
+    force_n: f64,
+) -> io::Result<()> {
     let z = &state.z;
     writeln!(
         out,
@@ -151,7 +156,10 @@ impl Replay {
             cols.iter().position(|c| *c == "tick"),
             cols.iter().position(|c| *c == "force_n"),
         ) else {
-            return Err(format!("{}: header needs `tick` and `force_n` columns", path.display()));
+            return Err(format!(
+                "{}: header needs `tick` and `force_n` columns",
+                path.display()
+            ));
         };
         let mut forces = Vec::new();
         for (n, line) in lines.enumerate() {
@@ -163,7 +171,10 @@ impl Replay {
                 .and_then(|s| s.parse().ok())
                 .ok_or_else(|| bad("bad tick"))?;
             if tick != forces.len() as u64 {
-                return Err(bad(&format!("tick {tick} out of sequence (expected {})", forces.len())));
+                return Err(bad(&format!(
+                    "tick {tick} out of sequence (expected {})",
+                    forces.len()
+                )));
             }
             let force: f64 = fields
                 .get(force_col)

@@ -127,7 +127,11 @@ impl Stepper {
     ) -> Result<Self, RangeError> {
         params.validate()?;
         if !(dt_s.is_finite() && dt_s > 0.0) {
-            return Err(RangeError::new("integration.dt_s", dt_s, "finite and > 0 (s)"));
+            return Err(RangeError::new(
+                "integration.dt_s",
+                dt_s,
+                "finite and > 0 (s)",
+            ));
         }
         if let Some(s) = sine {
             if !s.amplitude_n.is_finite() {
@@ -166,11 +170,7 @@ impl Stepper {
                 })
             }
         };
-        Ok(Self {
-            dt_s,
-            sine,
-            kernel,
-        })
+        Ok(Self { dt_s, sine, kernel })
     }
 
     pub fn dt_s(&self) -> f64 {
@@ -271,7 +271,8 @@ impl Rk4 {
         let p = |half_steps: u64| {
             force_n
                 + sine.map_or(0.0, |s| {
-                    s.amplitude_n * (s.omega_rad_s * ((2 * k + half_steps) as f64 * 0.5 * dt_s)).sin()
+                    s.amplitude_n
+                        * (s.omega_rad_s * ((2 * k + half_steps) as f64 * 0.5 * dt_s)).sin()
                 })
         };
         let (p0, p_half, p1) = (p(0), p(1), p(2));

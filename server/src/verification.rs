@@ -62,11 +62,21 @@ fn steady_state_matches_a_direct_real_solve_of_eq_9_on_random_damped_plants() {
         let x = steady_state_real_solve(&p, amp, w);
         for i in 0..3 {
             let a = x[i].norm();
-            assert!((ss.amplitude_m[i] - a).abs() <= 1e-9 * a, "A{i}: {} vs {a}", ss.amplitude_m[i]);
+            assert!(
+                (ss.amplitude_m[i] - a).abs() <= 1e-9 * a,
+                "A{i}: {} vs {a}",
+                ss.amplitude_m[i]
+            );
             // Compare phases through the complex amplitude, robust to the ±π cut.
             let ours = Complex::from_polar(ss.amplitude_m[i], ss.phase_rad[i]);
-            assert!((ours - x[i]).norm() <= 1e-9 * a, "phase {i}: {ours} vs {}", x[i]);
-            assert!(ss.phase_rad[i] > -std::f64::consts::PI && ss.phase_rad[i] <= std::f64::consts::PI);
+            assert!(
+                (ours - x[i]).norm() <= 1e-9 * a,
+                "phase {i}: {ours} vs {}",
+                x[i]
+            );
+            assert!(
+                ss.phase_rad[i] > -std::f64::consts::PI && ss.phase_rad[i] <= std::f64::consts::PI
+            );
         }
     }
 }
@@ -103,7 +113,10 @@ fn undamped_steady_state_matches_eq_11_on_random_plants() {
         for i in 0..3 {
             // Undamped: X is real; x(t) = X sin ωt.
             assert!(x[i].im.abs() <= 1e-12 * x[i].norm());
-            assert!((x[i].re - printed[i]).abs() <= 1e-9 * printed[i].abs(), "X{i}");
+            assert!(
+                (x[i].re - printed[i]).abs() <= 1e-9 * printed[i].abs(),
+                "X{i}"
+            );
         }
     }
 }
@@ -239,7 +252,10 @@ fn rk4_converges_at_fourth_order() {
     let e3 = (run(1e-4, Integrator::Rk4) - exact).norm();
     for (coarse, fine) in [(e1, e2), (e2, e3)] {
         let ratio = coarse / fine;
-        assert!((14.5..17.5).contains(&ratio), "error ratio {ratio} ({coarse:e} / {fine:e})");
+        assert!(
+            (14.5..17.5).contains(&ratio),
+            "error ratio {ratio} ({coarse:e} / {fine:e})"
+        );
     }
 }
 

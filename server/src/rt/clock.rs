@@ -13,13 +13,18 @@ const NS_PER_S: u64 = 1_000_000_000;
 
 /// How far ahead of the deadline [`Timing::Hybrid`] stops sleeping and starts to spin, in ns.
 ///
-/// It has to cover the kernel's wake-up latency for `clock_nanosleep`, otherwise the sleep
-/// itself overshoots the deadline and the spin phase never runs. Measured on the 2-core
-/// development VM (bare timer, 10 kHz, 50 000 ticks, timer slack 1 ns): the sleep wake-up
-/// lateness has p99 ≈ 20–30 µs and a long tail beyond, so 50 µs puts almost every wake-up
-/// inside the spin phase while leaving the core idle for half of each 100 µs period.
-/// With the default 50 µs timer slack (see [`crate::rt::set_timer_slack_ns`]) the sleep
-/// alone overshoots by ~50 µs, so keep the slack at 1 ns when using this margin.
+/// The margin has to cover the sleep's own lateness (kernel wake-up latency plus the
+/// thread's timer slack), or the sleep overshoots the deadline and the spin never runs.
+/// Measured on the 2-core development VM (bare timer at 10 kHz, 50 000 ticks, see the
+/// ignored test `measure_bare_timer_at_10_khz`): with timer slack 1 ns a plain sleep wakes
+/// p50 ≈ 5–7 µs and p99 ≈ 12–30 µs late when the machine is quiet, so 50 µs catches nearly
+/// every wake-up and still leaves the core idle half of each 100 µs period. With the OS
+/// default slack of 50 µs the sleep alone is ≈ 55 µs late (p50), so hybrid(50 µs) lands
+/// ≈ 5 µs late and hybrid(20 µs) ≈ 35 µs late: keep the slack at 1 ns (the
+/// [`crate::rt::Knobs`] default; `SCHED_FIFO` threads have no slack).
+///
+/// The margin must stay below the period: at or above it the loop never sleeps and is a
+/// 100 % spin, which RT throttling stalls for ~50 ms a second under `SCHED_FIFO`.
 pub const DEFAULT_HYBRID_MARGIN_NS: u64 = 50_000;
 
 /// Now, in ns on `CLOCK_MONOTONIC`.
@@ -80,7 +85,8 @@ pub fn sleep_until_ns(deadline_ns: u64) {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Timing {
-    /// Sleep until `deadline − margin_ns`, then spin on the clock until the deadline.
+    /// Sleep until `deadline − margin_ns`, then spin on the clock until the deadline. A
+    /// margin of a whole period or more never sleeps (see [`DEFAULT_HYBRID_MARGIN_NS`]).
     Hybrid {
         /// Lead time of the spin phase, in ns.
         margin_ns: u64,

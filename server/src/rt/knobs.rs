@@ -252,6 +252,10 @@ impl CpuDmaLatency {
 /// runtime is `-1` (or at least the period), RT threads on a CPU get at most `runtime` µs of
 /// every `period` µs whenever normal threads want that CPU, so a spinning loop loses the
 /// rest in one block (50 ms per second with the defaults 950 000 / 1 000 000).
+///
+/// Kernels with the fair deadline server (6.12 and later) can still reserve time for normal
+/// threads with throttling off (`/sys/kernel/debug/sched/fair_server/cpu*/runtime`); this
+/// check does not read debugfs.
 pub fn rt_throttling_warning() -> Option<String> {
     const RUNTIME: &str = "/proc/sys/kernel/sched_rt_runtime_us";
     const PERIOD: &str = "/proc/sys/kernel/sched_rt_period_us";

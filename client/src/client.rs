@@ -1,0 +1,683 @@
+//! [`PlantClient`]: one controller's connection to a plant server.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use iceoryx2::service::service_name::ServiceNameError;
+use vibroplant_schemas::{
+    DEFAULT_PREFIX, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, ServiceNames,
+};
+
+use crate::clock::monotonic_ns;
+use crate::error::{ClientError, GoneReason};
+
+/// How [`PlantClient::wait_state`] waits for the next state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WaitMode {
+    /// Sleep on the server's `<prefix>/state_event` notification (an iceoryx2
+    /// listener): no CPU while waiting, a few µs of wake-up latency.
+    #[default]
+    Event,
+    /// Poll the state subscriber in a busy loop: the lowest latency, one
+    /// CPU core at 100 % while waiting.
+    Spin,
+}
+
+/// Default of [`PlantClientBuilder::server_timeout`].
+pub const DEFAULT_SERVER_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// Name of the client's iceoryx2 node unless [`PlantClientBuilder::node_name`] is set.
+pub const DEFAULT_NODE_NAME: &str = "vibroplant-client";
+
+/// Longest pause between two liveness checks of a silent server.
+const MAX_CHECK_INTERVAL: Duration = Duration::from_millis(100);
+/// Shortest pause between two liveness checks of a silent server.
+const MIN_CHECK_INTERVAL: Duration = Duration::from_millis(5);
+/// Pause between two attempts to reopen the services of a gone server.
+const RECONNECT_INTERVAL: Duration = Duration::from_millis(10);
+/// Pause between two attempts to open an optional service (status, events).
+const OPTIONAL_RETRY_INTERVAL: Duration = Duration::from_millis(100);
+/// Publishers of `<prefix>/state` tracked by one liveness check.
+const MAX_TRACKED_PUBLISHERS: usize = 8;
+
+/// Builds a [`PlantClient`]:
+/// `PlantClient::builder().prefix("lab/rig2").wait(WaitMode::Spin).create()?`.
+#[derive(Debug, Clone)]
+pub struct PlantClientBuilder {
+    prefix: String,
+    wait: WaitMode,
+    server_timeout: Duration,
+    node_name: String,
+    state_buffer: Option<usize>,
+}
+
+impl Default for PlantClientBuilder {
+    fn default() -> Self {
+        Self {
+            prefix: DEFAULT_PREFIX.to_owned(),
+            wait: WaitMode::default(),
+            server_timeout: DEFAULT_SERVER_TIMEOUT,
+            node_name: DEFAULT_NODE_NAME.to_owned(),
+            state_buffer: None,
+        }
+    }
+}
+
+impl PlantClientBuilder {
+    /// The server's service prefix (`vibroplant serve --prefix`); default
+    /// [`DEFAULT_PREFIX`].
+    pub fn prefix(mut self, prefix: impl Into<String>) -> Self {
+        self.prefix = prefix.into();
+        self
+    }
+
+    /// How [`PlantClient::wait_state`] waits; default [`WaitMode::Event`].
+    pub fn wait(mut self, mode: WaitMode) -> Self {
+        self.wait = mode;
+        self
+    }
+
+    /// How long the server may stay silent (no state) before calls report
+    /// [`ClientError::ServerGone`]; default 1 s. A dead server node is
+    /// reported sooner, within a tenth of this (at least 5 ms, at most 100 ms).
+    pub fn server_timeout(mut self, timeout: Duration) -> Self {
+        self.server_timeout = timeout;
+        self
+    }
+
+    /// The name of the client's iceoryx2 node, as `iox2 node list` shows it;
+    /// default [`DEFAULT_NODE_NAME`].
+    pub fn node_name(mut self, name: impl Into<String>) -> Self {
+        self.node_name = name.into();
+        self
+    }
+
+    /// How many states the client queues between two receive calls before
+    /// the oldest are overwritten; default: the most the server's state
+    /// service allows. Only [`PlantClient::next_state`] sees queued states
+    /// one by one; the other calls return the newest.
+    pub fn state_buffer(mut self, samples: usize) -> Self {
+        self.state_buffer = Some(samples.max(1));
+        self
+    }
+
+    /// Connects to the server.
+    ///
+    /// Fails with [`ClientError::ServerNotRunning`] when the server's
+    /// `force` or `state` service does not exist, and with
+    /// [`ClientError::IncompatibleService`] when iceoryx2 refuses to connect
+    /// the types (another schema).
+    pub fn create(self) -> Result<PlantClient, ClientError> {
+        let prefix: Arc<str> = self.prefix.as_str().into();
+        let names = ServiceNames::new(&self.prefix);
+        let invalid = |_| ClientError::InvalidPrefix {
+            prefix: prefix.clone(),
+        };
+        let service_names = Names {
+            force: Named::new(&names.force).map_err(invalid)?,
+            state: Named::new(&names.state).map_err(invalid)?,
+            status: Named::new(&names.status).map_err(invalid)?,
+            state_event: Named::new(&names.state_event).map_err(invalid)?,
+            force_event: Named::new(&names.force_event).map_err(invalid)?,
+        };
+        let node_name = NodeName::new(&self.node_name)
+            .map_err(|e| ClientError::ipc("naming the client node", e))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            // A library must not take over the application's SIGINT/SIGTERM.
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| ClientError::ipc("creating the client node", e))?;
+        let check_interval = (self.server_timeout / 10).clamp(MIN_CHECK_INTERVAL, MAX_CHECK_INTERVAL);
+        let now = Instant::now();
+        let mut client = PlantClient {
+            ports: None,
+            node,
+            prefix,
+            names,
+            service_names,
+            wait: self.wait,
+            server_timeout: self.server_timeout,
+            check_interval,
+            state_buffer: self.state_buffer,
+            seq: 0,
+            last_state_at: now,
+            last_check_at: now,
+            last_connect_at: now,
+            gone: None,
+            status: None,
+        };
+        client.connect()?;
+        Ok(client)
+    }
+}
+
+/// A service name in both forms: for iceoryx2 and for error messages.
+#[derive(Debug, Clone)]
+struct Named {
+    service: ServiceName,
+    text: Arc<str>,
+}
+
+impl Named {
+    fn new(name: &str) -> Result<Self, ServiceNameError> {
+        Ok(Self {
+            service: ServiceName::new(name)?,
+            text: name.into(),
+        })
+    }
+}
+
+#[derive(Debug)]
+struct Names {
+    force: Named,
+    state: Named,
+    status: Named,
+    state_event: Named,
+    force_event: Named,
+}
+
+type PubSub<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
+
+/// The open services and ports of one connection. Dropped as a whole when
+/// the server is gone, reopened when it is back.
+#[derive(Debug)]
+struct Ports {
+    state: Subscriber<ipc::Service, PlantState, ()>,
+    force: Publisher<ipc::Service, ForceCommand, ()>,
+    status: Option<Subscriber<ipc::Service, ServerStatus, ()>>,
+    state_event: Option<Listener<ipc::Service>>,
+    force_event: Option<Notifier<ipc::Service>>,
+    state_service: PubSub<PlantState>,
+    _force_service: PubSub<ForceCommand>,
+    status_service: Option<PubSub<ServerStatus>>,
+    _event_services: Vec<event::PortFactory<ipc::Service>>,
+    /// A publisher was seen on `<prefix>/state` since the connection opened.
+    seen_server: bool,
+    /// Last attempt to open a missing optional port.
+    optional_retry_at: Instant,
+}
+
+/// What a liveness check found on `<prefix>/state`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Liveness {
+    Alive,
+    NoPublisher,
+    Dead,
+}
+
+/// One controller's connection to a vibroplant server: sends
+/// [`ForceCommand`]s, receives [`PlantState`]s and [`ServerStatus`].
+///
+/// Built with [`PlantClient::builder`]. While connected, sending and
+/// receiving never allocate. When the server goes away, calls report
+/// [`ClientError::ServerGone`] once and the client drops its ports; later
+/// calls reopen them as soon as a server serves the prefix again, so the
+/// same client survives a server restart.
+///
+/// A `PlantClient` holds iceoryx2 `ipc` ports, which are bound to the
+/// thread that created them (`!Send`): create it on the thread that uses it.
+#[derive(Debug)]
+pub struct PlantClient {
+    // Ports first: they are dropped before the node.
+    ports: Option<Ports>,
+    node: Node<ipc::Service>,
+    prefix: Arc<str>,
+    names: ServiceNames,
+    service_names: Names,
+    wait: WaitMode,
+    server_timeout: Duration,
+    check_interval: Duration,
+    state_buffer: Option<usize>,
+    seq: u64,
+    /// When the last state arrived (or the connection opened).
+    last_state_at: Instant,
+    /// When the server's liveness was last checked.
+    last_check_at: Instant,
+    /// When the services were last (re)opened or tried.
+    last_connect_at: Instant,
+    /// Why the server is considered gone; `None` while it answers.
+    gone: Option<GoneReason>,
+    /// The newest status received on this connection.
+    status: Option<ServerStatus>,
+}
+
+impl PlantClient {
+    /// A builder with the defaults: prefix [`DEFAULT_PREFIX`],
+    /// [`WaitMode::Event`], server timeout 1 s.
+    pub fn builder() -> PlantClientBuilder {
+        PlantClientBuilder::default()
+    }
+
+    /// The prefix this client serves.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// The service names under [`PlantClient::prefix`].
+    pub fn service_names(&self) -> &ServiceNames {
+        &self.names
+    }
+
+    /// Whether the client currently holds ports to a server.
+    pub fn is_connected(&self) -> bool {
+        self.ports.is_some()
+    }
+
+    /// `seq` of the last command sent; 0 before the first.
+    pub fn last_seq(&self) -> u64 {
+        self.seq
+    }
+
+    /// The client's iceoryx2 node.
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// Sends `force_n` (N), applied by the server as soon as it arrives
+    /// (realtime and fast modes). Returns the command's `seq` (from 1).
+    pub fn send_force(&mut self, force_n: f64) -> Result<u64, ClientError> {
+        self.send(force_n, ForceCommand::NOT_LOCKSTEP)
+    }
+
+    /// Sends `force_n` (N) for tick `tick` (lockstep: the server runs that
+    /// tick once this command has arrived). Returns the command's `seq`.
+    pub fn send_force_for_tick(&mut self, tick: u64, force_n: f64) -> Result<u64, ClientError> {
+        self.send(force_n, tick)
+    }
+
+    fn send(&mut self, force_n: f64, target_tick: u64) -> Result<u64, ClientError> {
+        self.ensure_connected()?;
+        let seq = self.seq + 1;
+        let command = ForceCommand::new(seq, monotonic_ns(), force_n).for_tick(target_tick);
+        let ports = self.ports.as_mut().expect("connected");
+        let sample = ports
+            .force
+            .loan_uninit()
+            .map_err(|e| ClientError::ipc("loaning a force sample", e))?;
+        sample
+            .write_payload(command)
+            .send()
+            .map_err(|e| ClientError::ipc("sending a force sample", e))?;
+        self.seq = seq;
+        ports.retry_optional(&self.node, &self.service_names, false);
+        if let Some(notifier) = &ports.force_event {
+            // A wake-up for a lockstep server; a failure only costs latency.
+            let _ = notifier.notify();
+        }
+        Ok(seq)
+    }
+
+    /// The newest state that arrived since the last state this client
+    /// returned, or `None` if none did. Never blocks.
+    pub fn latest_state(&mut self) -> Result<Option<PlantState>, ClientError> {
+        let mut newest = None;
+        while let Some(state) = self.poll_state()? {
+            newest = Some(state);
+        }
+        Ok(newest)
+    }
+
+    /// Waits up to `timeout` for a state newer than the last one returned
+    /// and returns the newest available (older queued states are skipped).
+    ///
+    /// Fails with [`ClientError::Timeout`] when none arrives, and with
+    /// [`ClientError::ServerGone`] as soon as the server is found gone
+    /// during the call. A call that starts while the server is gone waits
+    /// for it to come back, up to `timeout`.
+    pub fn wait_state(&mut self, timeout: Duration) -> Result<PlantState, ClientError> {
+        let state = self.wait_for_state(timeout)?;
+        Ok(match self.latest_state()? {
+            Some(newer) => newer,
+            None => state,
+        })
+    }
+
+    /// Like [`PlantClient::wait_state`], but returns queued states one by
+    /// one, oldest first, so a recorder sees every tick (as long as it keeps
+    /// up with the queue of [`PlantClientBuilder::state_buffer`] samples).
+    pub fn next_state(&mut self, timeout: Duration) -> Result<PlantState, ClientError> {
+        self.wait_for_state(timeout)
+    }
+
+    /// The newest [`ServerStatus`] received on this connection (the server
+    /// publishes one per status period), `None` before the first.
+    pub fn status(&mut self) -> Result<Option<ServerStatus>, ClientError> {
+        self.ensure_connected()?;
+        let ports = self.ports.as_mut().expect("connected");
+        ports.retry_optional(&self.node, &self.service_names, false);
+        if let Some(subscriber) = &ports.status {
+            loop {
+                match subscriber.receive() {
+                    Ok(Some(sample)) => {
+                        let status = *sample;
+                        if status.schema_version != SCHEMA_VERSION {
+                            return Err(ClientError::SchemaMismatch {
+                                server: status.schema_version,
+                                client: SCHEMA_VERSION,
+                            });
+                        }
+                        self.status = Some(status);
+                    }
+                    Ok(None) => break,
+                    Err(e) => return Err(ClientError::ipc("receiving a status sample", e)),
+                }
+            }
+        }
+        Ok(self.status)
+    }
+
+    fn wait_for_state(&mut self, timeout: Duration) -> Result<PlantState, ClientError> {
+        let start = Instant::now();
+        let deadline = start + timeout;
+        let was_gone = self.gone.is_some();
+        loop {
+            let error = match self.poll_state() {
+                Ok(Some(state)) => return Ok(state),
+                Ok(None) => None,
+                Err(e @ (ClientError::ServerGone { .. } | ClientError::ServerNotRunning { .. })) => {
+                    if !was_gone {
+                        return Err(e);
+                    }
+                    Some(e)
+                }
+                Err(e) => return Err(e),
+            };
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(error.unwrap_or(ClientError::Timeout(timeout)));
+            }
+            let remaining = deadline - now;
+            match &self.ports {
+                None => std::thread::sleep(remaining.min(RECONNECT_INTERVAL)),
+                Some(ports) => match (self.wait, &ports.state_event) {
+                    (WaitMode::Event, Some(listener)) => {
+                        let slice = remaining.min(self.check_interval);
+                        listener
+                            .timed_wait(|_| {}, slice)
+                            .map_err(|e| ClientError::ipc("waiting on the state event", e))?;
+                    }
+                    _ => core::hint::spin_loop(),
+                },
+            }
+        }
+    }
+
+    /// One state in arrival order, `None` if none is queued; checks the
+    /// server's liveness while it is silent.
+    fn poll_state(&mut self) -> Result<Option<PlantState>, ClientError> {
+        self.ensure_connected()?;
+        let ports = self.ports.as_mut().expect("connected");
+        match ports.state.receive() {
+            Ok(Some(sample)) => {
+                let state = *sample;
+                drop(sample);
+                self.last_state_at = Instant::now();
+                self.gone = None;
+                ports.seen_server = true;
+                if state.schema_version != SCHEMA_VERSION {
+                    return Err(ClientError::SchemaMismatch {
+                        server: state.schema_version,
+                        client: SCHEMA_VERSION,
+                    });
+                }
+                Ok(Some(state))
+            }
+            Ok(None) => {
+                self.check_silence()?;
+                Ok(None)
+            }
+            Err(e) => Err(ClientError::ipc("receiving a state sample", e)),
+        }
+    }
+
+    /// While no state arrives: every `check_interval`, is the server's node
+    /// still alive? Drops the ports when it is dead or gone.
+    fn check_silence(&mut self) -> Result<(), ClientError> {
+        let now = Instant::now();
+        let silent_for = now - self.last_state_at;
+        if silent_for < self.check_interval || now - self.last_check_at < self.check_interval {
+            return Ok(());
+        }
+        self.last_check_at = now;
+        let ports = self.ports.as_mut().expect("connected");
+        ports.retry_optional(&self.node, &self.service_names, true);
+        let reason = match liveness(&ports.state_service) {
+            Liveness::Alive => {
+                ports.seen_server = true;
+                if silent_for < self.server_timeout {
+                    return Ok(());
+                }
+                GoneReason::Silent
+            }
+            Liveness::Dead => GoneReason::NodeDead,
+            Liveness::NoPublisher if ports.seen_server || silent_for >= self.server_timeout => {
+                GoneReason::Stopped
+            }
+            Liveness::NoPublisher => return Ok(()),
+        };
+        if reason != GoneReason::Silent {
+            self.disconnect(reason == GoneReason::NodeDead);
+        }
+        self.gone = Some(reason);
+        Err(ClientError::ServerGone {
+            prefix: self.prefix.clone(),
+            reason,
+        })
+    }
+
+    /// Drops every port; first removes the stale resources of a dead server
+    /// so that the services vanish with our ports and a restarted server
+    /// finds a clean prefix.
+    fn disconnect(&mut self, clean_dead_nodes: bool) {
+        if let Some(ports) = self.ports.take() {
+            if clean_dead_nodes {
+                ports.state_service.try_cleanup_dead_nodes();
+            }
+            drop(ports);
+        }
+        self.status = None;
+        self.last_connect_at = Instant::now();
+    }
+
+    fn ensure_connected(&mut self) -> Result<(), ClientError> {
+        if self.ports.is_some() {
+            return Ok(());
+        }
+        let now = Instant::now();
+        if now - self.last_connect_at >= RECONNECT_INTERVAL {
+            match self.connect() {
+                Ok(()) => return Ok(()),
+                Err(ClientError::ServerNotRunning { .. }) if self.gone.is_some() => {}
+                Err(e) => return Err(e),
+            }
+        }
+        Err(match self.gone {
+            Some(reason) => ClientError::ServerGone {
+                prefix: self.prefix.clone(),
+                reason,
+            },
+            None => ClientError::ServerNotRunning {
+                prefix: self.prefix.clone(),
+                service: self.service_names.state.text.clone(),
+            },
+        })
+    }
+
+    /// Opens every service and port; on success the client is connected.
+    fn connect(&mut self) -> Result<(), ClientError> {
+        let now = Instant::now();
+        self.last_connect_at = now;
+        let ports = Ports::open(
+            &self.node,
+            &self.service_names,
+            &self.prefix,
+            self.state_buffer,
+        )?;
+        // A dead server's services still exist: clean them and report it as
+        // not running instead of waiting for states that never come.
+        if liveness(&ports.state_service) == Liveness::Dead {
+            ports.state_service.try_cleanup_dead_nodes();
+            return Err(ClientError::ServerNotRunning {
+                prefix: self.prefix.clone(),
+                service: self.service_names.state.text.clone(),
+            });
+        }
+        self.ports = Some(ports);
+        self.last_state_at = now;
+        self.last_check_at = now;
+        self.gone = None;
+        Ok(())
+    }
+}
+
+impl Ports {
+    fn open(
+        node: &Node<ipc::Service>,
+        names: &Names,
+        prefix: &Arc<str>,
+        state_buffer: Option<usize>,
+    ) -> Result<Self, ClientError> {
+        let state_service = open_pub_sub::<PlantState>(node, &names.state, prefix)?;
+        let force_service = open_pub_sub::<ForceCommand>(node, &names.force, prefix)?;
+        let max_buffer = state_service.static_config().subscriber_max_buffer_size();
+        let state = state_service
+            .subscriber_builder()
+            .buffer_size(state_buffer.unwrap_or(max_buffer).min(max_buffer))
+            .create()
+            .map_err(|e| ClientError::ipc("creating the state subscriber", e))?;
+        let force = force_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| ClientError::ipc("creating the force publisher", e))?;
+        let mut ports = Self {
+            state,
+            force,
+            status: None,
+            state_event: None,
+            force_event: None,
+            state_service,
+            _force_service: force_service,
+            status_service: None,
+            _event_services: Vec::new(),
+            seen_server: false,
+            optional_retry_at: Instant::now(),
+        };
+        ports.retry_optional(node, names, true);
+        Ok(ports)
+    }
+
+    /// Opens the optional ports that are still missing (status, events);
+    /// unless `now`, at most every [`OPTIONAL_RETRY_INTERVAL`].
+    fn retry_optional(&mut self, node: &Node<ipc::Service>, names: &Names, now: bool) {
+        if self.status.is_some() && self.state_event.is_some() && self.force_event.is_some() {
+            return;
+        }
+        let t = Instant::now();
+        if !now && t - self.optional_retry_at < OPTIONAL_RETRY_INTERVAL {
+            return;
+        }
+        self.optional_retry_at = t;
+        if self.status.is_none()
+            && let Ok(service) = node
+                .service_builder(&names.status.service)
+                .publish_subscribe::<ServerStatus>()
+                .open()
+            && let Ok(subscriber) = service.subscriber_builder().create()
+        {
+            self.status = Some(subscriber);
+            self.status_service = Some(service);
+        }
+        if self.state_event.is_none()
+            && let Ok(service) = open_event(node, &names.state_event)
+            && let Ok(listener) = service.listener_builder().create()
+        {
+            self.state_event = Some(listener);
+            self._event_services.push(service);
+        }
+        if self.force_event.is_none()
+            && let Ok(service) = open_event(node, &names.force_event)
+            && let Ok(notifier) = service.notifier_builder().create()
+        {
+            self.force_event = Some(notifier);
+            self._event_services.push(service);
+        }
+    }
+}
+
+fn open_event(
+    node: &Node<ipc::Service>,
+    name: &Named,
+) -> Result<event::PortFactory<ipc::Service>, EventOpenError> {
+    node.service_builder(&name.service).event().open()
+}
+
+fn open_pub_sub<T: core::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    name: &Named,
+    prefix: &Arc<str>,
+) -> Result<PubSub<T>, ClientError> {
+    use PublishSubscribeOpenError as E;
+    node.service_builder(&name.service)
+        .publish_subscribe::<T>()
+        .open()
+        .map_err(|e| match e {
+            E::DoesNotExist | E::IsMarkedForDestruction => ClientError::ServerNotRunning {
+                prefix: prefix.clone(),
+                service: name.text.clone(),
+            },
+            E::IncompatibleTypes => ClientError::IncompatibleService {
+                service: name.text.clone(),
+                detail: "IncompatibleTypes",
+            },
+            E::IncompatibleMessagingPattern => ClientError::IncompatibleService {
+                service: name.text.clone(),
+                detail: "IncompatibleMessagingPattern",
+            },
+            e => ClientError::ipc("opening a service", e),
+        })
+}
+
+/// Whether a live process publishes on `<prefix>/state`.
+fn liveness(state_service: &PubSub<PlantState>) -> Liveness {
+    let mut ids = [None; MAX_TRACKED_PUBLISHERS];
+    let mut count = 0;
+    state_service.dynamic_config().list_publishers(|details| {
+        if count < ids.len() {
+            ids[count] = Some(details.node_id);
+            count += 1;
+        }
+        CallbackProgression::Continue
+    });
+    if count == 0 {
+        return Liveness::NoPublisher;
+    }
+    let ids = &ids[..count];
+    let mut alive = false;
+    let listed = state_service.nodes(|node| {
+        let publishes = ids.contains(&Some(*node.node_id()));
+        match node {
+            NodeState::Alive(_) | NodeState::Inaccessible(_) | NodeState::Undefined(_)
+                if publishes =>
+            {
+                alive = true;
+                CallbackProgression::Stop
+            }
+            _ => CallbackProgression::Continue,
+        }
+    });
+    match (alive, listed) {
+        (true, _) => Liveness::Alive,
+        // The node list could not be read: do not declare anything dead.
+        (false, Err(_)) => Liveness::Alive,
+        (false, Ok(())) => Liveness::Dead,
+    }
+}

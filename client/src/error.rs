@@ -1,0 +1,126 @@
+//! [`ClientError`]: what went wrong, and what to do about it.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Why a [`PlantClient`](crate::PlantClient) considers its server gone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GoneReason {
+    /// The node of the process publishing `<prefix>/state` died (iceoryx2
+    /// dead-node detection: the process crashed or was killed).
+    NodeDead,
+    /// Nothing publishes `<prefix>/state` any more: the server stopped.
+    Stopped,
+    /// The server is still registered but sent no state for
+    /// `server_timeout`: it hangs, is stopped (SIGSTOP), or in lockstep waits
+    /// for a command for its next tick.
+    Silent,
+}
+
+impl core::fmt::Display for GoneReason {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            Self::NodeDead => "its process died (dead iceoryx2 node)",
+            Self::Stopped => "it stopped publishing (no publisher on the state service)",
+            Self::Silent => "it sent no state within the server timeout",
+        })
+    }
+}
+
+/// Everything a [`PlantClient`](crate::PlantClient) call can fail with.
+///
+/// Strings are shared (`Arc<str>`): returning `ServerGone`,
+/// `SchemaMismatch` or `Timeout` from the send and receive path does not
+/// allocate (only the rare `Ipc` formats its detail).
+///
+/// | call | can fail with |
+/// |---|---|
+/// | [`create`](crate::PlantClientBuilder::create) | `ServerNotRunning`, `IncompatibleService`, `InvalidPrefix`, `Ipc` |
+/// | [`send_force`](crate::PlantClient::send_force), [`send_force_for_tick`](crate::PlantClient::send_force_for_tick) | `ServerGone`, `Ipc` |
+/// | [`latest_state`](crate::PlantClient::latest_state), [`status`](crate::PlantClient::status) | `SchemaMismatch`, `ServerGone`, `Ipc` |
+/// | [`wait_state`](crate::PlantClient::wait_state), [`next_state`](crate::PlantClient::next_state) | all of the above, and `Timeout` |
+///
+/// No call panics.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum ClientError {
+    /// The server's services do not exist.
+    #[error(
+        "no vibroplant server on prefix `{prefix}`: service `{service}` does not exist; \
+         start one with `vibroplant serve --prefix {prefix}`"
+    )]
+    ServerNotRunning {
+        /// The prefix the client was built with.
+        prefix: Arc<str>,
+        /// The service that was looked for, e.g. `<prefix>/state`.
+        service: Arc<str>,
+    },
+    /// The prefix gives no valid iceoryx2 service names.
+    #[error(
+        "prefix `{prefix}` gives invalid iceoryx2 service names: use letters, digits, \
+         `-`, `_`, `.` and `/`, e.g. `lab/rig2`"
+    )]
+    InvalidPrefix {
+        /// The prefix the client was built with.
+        prefix: Arc<str>,
+    },
+    /// A received sample carries another `SCHEMA_VERSION` than this client.
+    #[error(
+        "schema version mismatch: the server sends SCHEMA_VERSION {server}, this client was \
+         built with {client}; rebuild the controller and the server from the same \
+         vibroplant-schemas"
+    )]
+    SchemaMismatch {
+        /// `schema_version` of the received sample.
+        server: u32,
+        /// [`SCHEMA_VERSION`](vibroplant_schemas::SCHEMA_VERSION) of this client.
+        client: u32,
+    },
+    /// iceoryx2 refused to connect: the service's payload type (name, size or
+    /// alignment) or messaging pattern differs from this client's.
+    #[error(
+        "service `{service}` is incompatible with this client ({detail}): the server was \
+         probably built with another SCHEMA_VERSION; rebuild both from the same \
+         vibroplant-schemas"
+    )]
+    IncompatibleService {
+        /// The service that could not be opened.
+        service: Arc<str>,
+        /// The iceoryx2 error.
+        detail: &'static str,
+    },
+    /// No new state arrived within the timeout given to the call.
+    #[error(
+        "no new state within {0:?} (in lockstep the server waits for send_force_for_tick \
+         of its next tick)"
+    )]
+    Timeout(Duration),
+    /// The server was reachable, and is not any more. The client reconnects
+    /// by itself once a server serves the prefix again.
+    #[error(
+        "vibroplant server on prefix `{prefix}` is gone: {reason}; restart it with \
+         `vibroplant serve --prefix {prefix}`, this client reconnects by itself"
+    )]
+    ServerGone {
+        /// The prefix the client was built with.
+        prefix: Arc<str>,
+        /// How the client noticed.
+        reason: GoneReason,
+    },
+    /// An iceoryx2 operation failed for another reason.
+    #[error("iceoryx2: {operation} failed: {detail}")]
+    Ipc {
+        /// What the client was doing, e.g. `creating a node`.
+        operation: &'static str,
+        /// The iceoryx2 error (its `Debug` name).
+        detail: Arc<str>,
+    },
+}
+
+impl ClientError {
+    pub(crate) fn ipc(operation: &'static str, error: impl core::fmt::Debug) -> Self {
+        Self::Ipc {
+            operation,
+            detail: format!("{error:?}").into(),
+        }
+    }
+}

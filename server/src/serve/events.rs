@@ -1,0 +1,249 @@
+//! Events of the loop and their log lines.
+//!
+//! The loop never logs: it hands a [`LoopEvent`] (plain `Copy` data) to the telemetry
+//! thread through a bounded channel, which prints it. Each kind of event prints at most
+//! one line per status period; the rest of that period's events of the kind are
+//! counted and summed up in one line when the period ends.
+
+use vibroplant_schemas::SCHEMA_VERSION;
+
+use super::input::{InputEvent, LossReason, Rejection};
+use super::transport::PublishFault;
+use crate::config::InputLossPolicy;
+
+/// Something the loop wants logged.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum LoopEvent {
+    Input(InputEvent),
+    /// A tick started `lateness_ns` late, ≥ one period; `missed` slots were dropped.
+    Overrun {
+        tick: u64,
+        lateness_ns: u64,
+        missed: u64,
+    },
+    /// The step of `tick` would have left a non-finite state.
+    Fault { tick: u64 },
+    /// A state sample could not be published.
+    Publish { tick: u64, fault: PublishFault },
+}
+
+/// The kinds that are rate-limited separately.
+const KINDS: [&str; 10] = [
+    "commands rejected (wrong schema_version)",
+    "commands rejected (non-finite force_n)",
+    "commands rejected (target_tick already run)",
+    "commands rejected (no target_tick in lockstep mode)",
+    "commands saturated",
+    "input losses",
+    "input recoveries",
+    "overruns",
+    "faults",
+    "publish failures",
+];
+
+impl LoopEvent {
+    fn kind(&self) -> usize {
+        match self {
+            Self::Input(InputEvent::Rejected { rejection, .. }) => match rejection {
+                Rejection::SchemaVersion { .. } => 0,
+                Rejection::NonFinite { .. } => 1,
+                Rejection::PastTick { .. } => 2,
+                Rejection::NotLockstep => 3,
+            },
+            Self::Input(InputEvent::Saturated { .. }) => 4,
+            Self::Input(InputEvent::Lost { .. }) => 5,
+            Self::Input(InputEvent::Recovered { .. }) => 6,
+            Self::Overrun { .. } => 7,
+            Self::Fault { .. } => 8,
+            Self::Publish { .. } => 9,
+        }
+    }
+}
+
+/// What the log lines need to know about the server.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LogContext {
+    pub max_force_n: f64,
+    pub input_timeout_ms: f64,
+    pub on_input_loss: InputLossPolicy,
+    pub ramp_ms: f64,
+    pub dt_s: f64,
+}
+
+/// The text of one event.
+pub(crate) fn describe(event: &LoopEvent, cx: &LogContext) -> String {
+    let policy = || match cx.on_input_loss {
+        InputLossPolicy::Zero => "applying zero force (on_input_loss = zero)".to_owned(),
+        InputLossPolicy::Hold => "holding the last force (on_input_loss = hold)".to_owned(),
+        InputLossPolicy::Ramp => format!(
+            "ramping the last force to zero over {} ms (on_input_loss = ramp)",
+            cx.ramp_ms
+        ),
+    };
+    match *event {
+        LoopEvent::Input(InputEvent::Rejected { tick, rejection }) => match rejection {
+            Rejection::SchemaVersion { got } => format!(
+                "input: command rejected at tick {tick}: schema_version {got}, this server speaks {SCHEMA_VERSION}"
+            ),
+            Rejection::NonFinite { force_n } => format!(
+                "input: command rejected at tick {tick}: force_n = {force_n} is not finite; holding the last valid force"
+            ),
+            Rejection::PastTick { target_tick } => format!(
+                "input: command rejected at tick {tick}: target_tick {target_tick} has already run"
+            ),
+            Rejection::NotLockstep => format!(
+                "input: command rejected at tick {tick}: no target_tick, but the server runs in lockstep (send one per tick with target_tick = k)"
+            ),
+        },
+        LoopEvent::Input(InputEvent::Saturated { tick, force_n }) => format!(
+            "input: force_n = {force_n} N saturated to ±{} N (server.max_force_n) at tick {tick}",
+            cx.max_force_n
+        ),
+        LoopEvent::Input(InputEvent::Lost { tick, reason }) => {
+            let why = match reason {
+                LossReason::Timeout { silent_ns } => format!(
+                    "no valid command for {:.1} ms (server.input_timeout_ms = {})",
+                    silent_ns as f64 / 1e6,
+                    cx.input_timeout_ms
+                ),
+                LossReason::PublisherDead => "the controller's process died".to_owned(),
+                LossReason::PublisherGone => "the controller disconnected".to_owned(),
+            };
+            format!("input: lost at tick {tick}: {why}; {}", policy())
+        }
+        LoopEvent::Input(InputEvent::Recovered { tick, lost_ticks }) => format!(
+            "input: recovered at tick {tick} after {:.3} s without a controller",
+            lost_ticks as f64 * cx.dt_s
+        ),
+        LoopEvent::Overrun {
+            tick,
+            lateness_ns,
+            missed,
+        } => {
+            let dropped = if missed > 0 {
+                format!(", {missed} ticks dropped by the overrun policy")
+            } else {
+                String::new()
+            };
+            format!(
+                "overrun: tick {tick} started {:.1} µs late{dropped}",
+                lateness_ns as f64 / 1e3
+            )
+        }
+        LoopEvent::Fault { tick } => format!(
+            "FAULT at tick {tick}: the step would leave a non-finite plant state; the plant is frozen (flag FAULTED) until a reset or stop"
+        ),
+        LoopEvent::Publish { tick, fault } => {
+            format!("transport: state of tick {tick} not published ({fault:?} failed)")
+        }
+    }
+}
+
+/// Prints events, at most one line per kind and period.
+#[derive(Debug)]
+pub(crate) struct EventLog {
+    context: LogContext,
+    /// Events of each kind suppressed in the current period; `None` when none was
+    /// printed in it yet.
+    suppressed: [Option<u64>; KINDS.len()],
+}
+
+impl EventLog {
+    pub(crate) fn new(context: LogContext) -> Self {
+        Self {
+            context,
+            suppressed: [None; KINDS.len()],
+        }
+    }
+
+    /// The line to print for `event`, or `None` when its kind already printed one this
+    /// period.
+    pub(crate) fn line(&mut self, event: &LoopEvent) -> Option<String> {
+        let slot = &mut self.suppressed[event.kind()];
+        match slot {
+            Some(n) => {
+                *n += 1;
+                None
+            }
+            None => {
+                *slot = Some(0);
+                Some(describe(event, &self.context))
+            }
+        }
+    }
+
+    /// Ends a period: one line per kind with suppressed events.
+    pub(crate) fn end_period(&mut self, period_s: f64) -> Vec<String> {
+        let mut lines = Vec::new();
+        for (kind, slot) in KINDS.iter().zip(self.suppressed.iter_mut()) {
+            if let Some(n) = slot.take()
+                && n > 0
+            {
+                lines.push(format!("{n} more {kind} in the last {period_s:.1} s"));
+                // Still noisy: keep this kind quiet in the next period too.
+                *slot = Some(0);
+            }
+        }
+        lines
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cx() -> LogContext {
+        LogContext {
+            max_force_n: 5000.0,
+            input_timeout_ms: 10.0,
+            on_input_loss: InputLossPolicy::Zero,
+            ramp_ms: 50.0,
+            dt_s: 1e-4,
+        }
+    }
+
+    fn nan(tick: u64) -> LoopEvent {
+        LoopEvent::Input(InputEvent::Rejected {
+            tick,
+            rejection: Rejection::NonFinite { force_n: f64::NAN },
+        })
+    }
+
+    #[test]
+    fn one_line_per_kind_and_period_then_a_count() {
+        let mut log = EventLog::new(cx());
+        let first = log.line(&nan(1)).unwrap();
+        assert!(first.contains("force_n = NaN is not finite"), "{first}");
+        assert!(log.line(&nan(2)).is_none());
+        assert!(log.line(&nan(3)).is_none());
+        let other = LoopEvent::Input(InputEvent::Saturated {
+            tick: 4,
+            force_n: 1e9,
+        });
+        assert!(log.line(&other).is_some());
+        assert_eq!(
+            log.end_period(1.0),
+            ["2 more commands rejected (non-finite force_n) in the last 1.0 s"]
+        );
+        // The kind stayed noisy: the next period only counts it.
+        assert!(log.line(&nan(5)).is_none());
+        assert_eq!(log.end_period(1.0).len(), 1);
+        // A quiet period re-arms it.
+        assert!(log.end_period(1.0).is_empty());
+        assert!(log.line(&nan(6)).is_some());
+    }
+
+    #[test]
+    fn loss_lines_name_the_reason_and_the_policy() {
+        let lost = LoopEvent::Input(InputEvent::Lost {
+            tick: 9,
+            reason: LossReason::Timeout {
+                silent_ns: 10_100_000,
+            },
+        });
+        assert_eq!(
+            describe(&lost, &cx()),
+            "input: lost at tick 9: no valid command for 10.1 ms (server.input_timeout_ms = 10); applying zero force (on_input_loss = zero)"
+        );
+    }
+}

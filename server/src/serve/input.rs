@@ -1,0 +1,598 @@
+//! The external force input: validation, zero-order hold, the watchdog and the loss
+//! policy.
+//!
+//! Pure logic, no iceoryx2 and no clock: the tick loop offers every received
+//! [`ForceCommand`] with the tick's time and then asks for the force of the tick.
+//! Nothing here allocates.
+//!
+//! | situation | force applied | flags |
+//! |-----------|---------------|-------|
+//! | a valid command arrived this tick | its `force_n` (clamped to `max_force_n`) | `INPUT_SATURATED` if clamped |
+//! | none arrived, the last one is younger than `input_timeout_ms` | the last valid one (zero-order hold) | `INPUT_STALE` |
+//! | no command ever | 0 | `INPUT_STALE` |
+//! | the last one is older than `input_timeout_ms`, or its publisher's node died | `on_input_loss`: 0, hold, or a ramp to 0 | `INPUT_STALE`, `INPUT_LOST` |
+//! | a command was rejected this tick (wrong `schema_version`, non-finite `force_n`, lockstep `target_tick` missing or past) | unchanged (last valid held) | `INPUT_REJECTED` |
+
+use vibroplant_schemas::{ForceCommand, SCHEMA_VERSION, flags};
+
+use crate::config::{InputLossPolicy, ServerConfig};
+
+/// The publisher a command came from (iceoryx2 `UniquePublisherId::value()`).
+pub(crate) type Origin = u128;
+
+/// The limits and policies of the input, from `[server]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct InputLimits {
+    /// Whether the plant uses the external force at all (`excitation.source` is
+    /// `external` or `sum`). Without it commands only pace lockstep ticks.
+    pub uses_force: bool,
+    /// |force| above this is clamped, N.
+    pub max_force_n: f64,
+    /// A command older than this (since it was received) is lost, ns.
+    pub timeout_ns: u64,
+    pub on_loss: InputLossPolicy,
+    /// Length of the `ramp` policy, ticks.
+    pub ramp_ticks: u64,
+}
+
+impl InputLimits {
+    pub(crate) fn new(server: &ServerConfig, dt_s: f64, uses_force: bool) -> Self {
+        Self {
+            uses_force,
+            max_force_n: server.max_force_n,
+            timeout_ns: (server.input_timeout_ms * 1e6).round() as u64,
+            on_loss: server.on_input_loss,
+            ramp_ticks: (server.ramp_ms * 1e-3 / dt_s).round() as u64,
+        }
+    }
+}
+
+/// Why a command was not applied.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Rejection {
+    /// `schema_version` is not [`SCHEMA_VERSION`].
+    SchemaVersion { got: u32 },
+    /// `force_n` is NaN or ±inf.
+    NonFinite { force_n: f64 },
+    /// Lockstep: the command is for a tick that has already run.
+    PastTick { target_tick: u64 },
+    /// Lockstep: the command has no `target_tick` (`ForceCommand::NOT_LOCKSTEP`).
+    NotLockstep,
+}
+
+/// Why the watchdog declared the input lost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum LossReason {
+    /// No valid command for longer than `input_timeout_ms`.
+    Timeout { silent_ns: u64 },
+    /// The iceoryx2 node of the last command's publisher is dead.
+    PublisherDead,
+    /// The last command's publisher disconnected.
+    PublisherGone,
+}
+
+/// An input event worth a log line (printed off the RT thread, rate-limited).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum InputEvent {
+    Rejected { tick: u64, rejection: Rejection },
+    Saturated { tick: u64, force_n: f64 },
+    Lost { tick: u64, reason: LossReason },
+    Recovered { tick: u64, lost_ticks: u64 },
+}
+
+/// The last valid command.
+#[derive(Debug, Clone, Copy)]
+struct Held {
+    force_n: f64,
+    saturated: bool,
+    seq: u64,
+    sent_at_ns: u64,
+    received_at_ns: u64,
+    origin: Origin,
+}
+
+/// The input is lost since `since_tick` (the ramp starts there).
+#[derive(Debug, Clone, Copy)]
+struct Loss {
+    since_tick: u64,
+}
+
+/// The external force of one tick and what the published sample says about it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Applied {
+    /// External force over this tick, N (0 when the plant does not use it).
+    pub force_n: f64,
+    /// `INPUT_*` bits of [`flags`].
+    pub flags: u32,
+    /// `seq` of the command the force came from; 0 if none.
+    pub seq: u64,
+    /// `sent_at_ns` of that command; 0 if none.
+    pub sent_at_ns: u64,
+    /// Tick time − `sent_at_ns` of that command, when there is one.
+    pub age_ns: Option<u64>,
+}
+
+/// Counters since start (the loop publishes them).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) struct InputCounts {
+    pub rejected: u64,
+    pub saturated: u64,
+    pub loss_events: u64,
+}
+
+/// Where lockstep reads commands from, one at a time, oldest first.
+pub(crate) trait CommandSource {
+    fn next_command(&mut self) -> Option<(ForceCommand, Origin)>;
+}
+
+/// The input state of the loop.
+#[derive(Debug)]
+pub(crate) struct Input {
+    limits: InputLimits,
+    held: Option<Held>,
+    loss: Option<Loss>,
+    /// A valid command was taken this tick.
+    fresh: bool,
+    /// `INPUT_REJECTED` when a command was rejected this tick.
+    tick_flags: u32,
+    /// Lockstep: a command received early, for a later tick.
+    pending: Option<(ForceCommand, Origin)>,
+    counts: InputCounts,
+}
+
+impl Input {
+    pub(crate) fn new(limits: InputLimits) -> Self {
+        Self {
+            limits,
+            held: None,
+            loss: None,
+            fresh: false,
+            tick_flags: 0,
+            pending: None,
+            counts: InputCounts::default(),
+        }
+    }
+
+    pub(crate) fn counts(&self) -> InputCounts {
+        self.counts
+    }
+
+    /// Whether any valid command has ever arrived.
+    pub(crate) fn has_had_input(&self) -> bool {
+        self.held.is_some()
+    }
+
+    /// Validates one received command; a valid one becomes the held command (the newest
+    /// offered wins) and ends a loss.
+    pub(crate) fn offer(
+        &mut self,
+        command: &ForceCommand,
+        origin: Origin,
+        now_ns: u64,
+        tick: u64,
+        on_event: &mut impl FnMut(InputEvent),
+    ) {
+        if command.schema_version != SCHEMA_VERSION {
+            let rejection = Rejection::SchemaVersion {
+                got: command.schema_version,
+            };
+            self.reject(tick, rejection, on_event);
+            return;
+        }
+        if !self.limits.uses_force {
+            self.take(command, 0.0, false, origin, now_ns, tick, on_event);
+            return;
+        }
+        if !command.force_n.is_finite() {
+            let rejection = Rejection::NonFinite {
+                force_n: command.force_n,
+            };
+            self.reject(tick, rejection, on_event);
+            return;
+        }
+        let limit = self.limits.max_force_n;
+        let force_n = command.force_n.clamp(-limit, limit);
+        let saturated = force_n != command.force_n;
+        if saturated {
+            self.counts.saturated += 1;
+            on_event(InputEvent::Saturated {
+                tick,
+                force_n: command.force_n,
+            });
+        }
+        self.take(command, force_n, saturated, origin, now_ns, tick, on_event);
+    }
+
+    /// Lockstep: reads commands until the one for `tick` (returns `true`, it is then
+    /// the held command) or until the source is empty or the next command is for a later
+    /// tick (kept for then; returns `false`). Commands for earlier ticks, without a
+    /// target tick or of another schema version are rejected and skipped. A command for
+    /// `tick` with a non-finite force still runs the tick, with the last valid force.
+    pub(crate) fn take_for_tick(
+        &mut self,
+        source: &mut impl CommandSource,
+        now_ns: u64,
+        tick: u64,
+        on_event: &mut impl FnMut(InputEvent),
+    ) -> bool {
+        loop {
+            let Some((command, origin)) = self.pending.take().or_else(|| source.next_command())
+            else {
+                return false;
+            };
+            if command.schema_version != SCHEMA_VERSION {
+                let got = command.schema_version;
+                self.reject(tick, Rejection::SchemaVersion { got }, on_event);
+                continue;
+            }
+            if !command.is_lockstep() {
+                self.reject(tick, Rejection::NotLockstep, on_event);
+                continue;
+            }
+            if command.target_tick < tick {
+                let target_tick = command.target_tick;
+                self.reject(tick, Rejection::PastTick { target_tick }, on_event);
+                continue;
+            }
+            if command.target_tick > tick {
+                self.pending = Some((command, origin));
+                return false;
+            }
+            // Received "now" for the watchdog: in lockstep every tick has its own command.
+            self.offer(&command, origin, now_ns, tick, on_event);
+            return true;
+        }
+    }
+
+    /// Forgets a command kept for a later tick (after a reset of the tick count).
+    pub(crate) fn clear_pending(&mut self) {
+        self.pending = None;
+    }
+
+    /// Publisher `origin` died or disconnected (`reason` is `PublisherDead` or
+    /// `PublisherGone`): if the held command is from it, the input is lost now.
+    pub(crate) fn publisher_left(
+        &mut self,
+        origin: Origin,
+        reason: LossReason,
+        tick: u64,
+        on_event: &mut impl FnMut(InputEvent),
+    ) {
+        if self.held.is_some_and(|h| h.origin == origin) && self.loss.is_none() {
+            self.lose(tick, reason, on_event);
+        }
+    }
+
+    /// The external force over `tick`, after the watchdog; ends the tick's bookkeeping.
+    pub(crate) fn apply(
+        &mut self,
+        now_ns: u64,
+        tick: u64,
+        on_event: &mut impl FnMut(InputEvent),
+    ) -> Applied {
+        let mut flags = std::mem::take(&mut self.tick_flags);
+        let fresh = std::mem::take(&mut self.fresh);
+        if !self.limits.uses_force {
+            return Applied {
+                force_n: 0.0,
+                flags,
+                seq: 0,
+                sent_at_ns: 0,
+                age_ns: None,
+            };
+        }
+        let Some(held) = self.held else {
+            return Applied {
+                force_n: 0.0,
+                flags: flags | flags::INPUT_STALE,
+                seq: 0,
+                sent_at_ns: 0,
+                age_ns: None,
+            };
+        };
+        let silent_ns = now_ns.saturating_sub(held.received_at_ns);
+        if self.loss.is_none() && silent_ns > self.limits.timeout_ns {
+            self.lose(tick, LossReason::Timeout { silent_ns }, on_event);
+        }
+        if !fresh {
+            flags |= flags::INPUT_STALE;
+        }
+        let age_ns = (held.sent_at_ns != 0 && held.sent_at_ns <= now_ns)
+            .then(|| now_ns - held.sent_at_ns);
+        let Some(loss) = self.loss else {
+            if held.saturated {
+                flags |= flags::INPUT_SATURATED;
+            }
+            return Applied {
+                force_n: held.force_n,
+                flags,
+                seq: held.seq,
+                sent_at_ns: held.sent_at_ns,
+                age_ns,
+            };
+        };
+        flags |= flags::INPUT_LOST;
+        let force_n = match self.limits.on_loss {
+            InputLossPolicy::Zero => 0.0,
+            InputLossPolicy::Hold => held.force_n,
+            InputLossPolicy::Ramp => {
+                let into = tick.saturating_sub(loss.since_tick);
+                if into >= self.limits.ramp_ticks {
+                    0.0
+                } else {
+                    held.force_n * (1.0 - into as f64 / self.limits.ramp_ticks as f64)
+                }
+            }
+        };
+        if force_n == 0.0 {
+            return Applied {
+                force_n,
+                flags,
+                seq: 0,
+                sent_at_ns: 0,
+                age_ns: None,
+            };
+        }
+        if held.saturated {
+            flags |= flags::INPUT_SATURATED;
+        }
+        Applied {
+            force_n,
+            flags,
+            seq: held.seq,
+            sent_at_ns: held.sent_at_ns,
+            age_ns,
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn take(
+        &mut self,
+        command: &ForceCommand,
+        force_n: f64,
+        saturated: bool,
+        origin: Origin,
+        now_ns: u64,
+        tick: u64,
+        on_event: &mut impl FnMut(InputEvent),
+    ) {
+        self.held = Some(Held {
+            force_n,
+            saturated,
+            seq: command.seq,
+            sent_at_ns: command.sent_at_ns,
+            received_at_ns: now_ns,
+            origin,
+        });
+        self.fresh = true;
+        if let Some(loss) = self.loss.take() {
+            let lost_ticks = tick.saturating_sub(loss.since_tick);
+            on_event(InputEvent::Recovered { tick, lost_ticks });
+        }
+    }
+
+    fn reject(&mut self, tick: u64, rejection: Rejection, on_event: &mut impl FnMut(InputEvent)) {
+        self.counts.rejected += 1;
+        self.tick_flags |= flags::INPUT_REJECTED;
+        on_event(InputEvent::Rejected { tick, rejection });
+    }
+
+    fn lose(&mut self, tick: u64, reason: LossReason, on_event: &mut impl FnMut(InputEvent)) {
+        self.counts.loss_events += 1;
+        self.loss = Some(Loss { since_tick: tick });
+        on_event(InputEvent::Lost { tick, reason });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    fn limits(on_loss: InputLossPolicy) -> InputLimits {
+        InputLimits {
+            uses_force: true,
+            max_force_n: 100.0,
+            timeout_ns: 10 * MS,
+            on_loss,
+            ramp_ticks: 4,
+        }
+    }
+
+    fn command(seq: u64, force_n: f64) -> ForceCommand {
+        ForceCommand::new(seq, 1, force_n)
+    }
+
+    /// Runs `f` with an event sink and returns the events it produced.
+    fn events(f: impl FnOnce(&mut dyn FnMut(InputEvent))) -> Vec<InputEvent> {
+        let mut out = Vec::new();
+        f(&mut |e| out.push(e));
+        out
+    }
+
+    #[test]
+    fn newest_valid_command_wins_and_is_held() {
+        let mut input = Input::new(limits(InputLossPolicy::Zero));
+        let mut sink = |_| {};
+        input.offer(&command(1, 1.0), 7, 0, 0, &mut sink);
+        input.offer(&command(2, 2.0), 7, 0, 0, &mut sink);
+        let a = input.apply(MS, 0, &mut sink);
+        assert_eq!((a.force_n, a.seq, a.flags), (2.0, 2, 0));
+        assert_eq!(a.age_ns, Some(MS - 1));
+        let a = input.apply(2 * MS, 1, &mut sink);
+        assert_eq!((a.force_n, a.seq, a.flags), (2.0, 2, flags::INPUT_STALE));
+    }
+
+    #[test]
+    fn no_command_yet_is_stale_zero_and_not_a_loss() {
+        let mut input = Input::new(limits(InputLossPolicy::Hold));
+        let a = input.apply(100 * MS, 0, &mut |_| panic!("no event expected"));
+        assert_eq!((a.force_n, a.flags, a.seq), (0.0, flags::INPUT_STALE, 0));
+        assert_eq!(input.counts().loss_events, 0);
+    }
+
+    #[test]
+    fn non_finite_and_wrong_version_are_rejected_and_the_last_valid_held() {
+        let mut input = Input::new(limits(InputLossPolicy::Zero));
+        let mut sink = |_| {};
+        input.offer(&command(1, 5.0), 7, 0, 0, &mut sink);
+        input.apply(0, 0, &mut sink);
+        let mut wrong = command(3, 9.0);
+        wrong.schema_version = SCHEMA_VERSION + 1;
+        let got = events(|sink| {
+            let mut sink = |e| sink(e);
+            input.offer(&command(2, f64::NAN), 7, 0, 1, &mut sink);
+            input.offer(&command(2, f64::INFINITY), 7, 0, 1, &mut sink);
+            input.offer(&command(2, f64::NEG_INFINITY), 7, 0, 1, &mut sink);
+            input.offer(&wrong, 7, 0, 1, &mut sink);
+        });
+        assert_eq!(got.len(), 4);
+        assert!(matches!(
+            got[3],
+            InputEvent::Rejected {
+                rejection: Rejection::SchemaVersion { got: 2 },
+                ..
+            }
+        ));
+        let a = input.apply(0, 1, &mut sink);
+        assert_eq!(a.force_n, 5.0);
+        assert_eq!(a.flags, flags::INPUT_REJECTED | flags::INPUT_STALE);
+        assert_eq!(input.counts().rejected, 4);
+        // The flag describes one tick only.
+        assert_eq!(input.apply(0, 2, &mut sink).flags, flags::INPUT_STALE);
+    }
+
+    #[test]
+    fn huge_force_is_saturated_and_flagged_while_held() {
+        let mut input = Input::new(limits(InputLossPolicy::Zero));
+        let mut sink = |_| {};
+        input.offer(&command(1, -1e300), 7, 0, 0, &mut sink);
+        let a = input.apply(0, 0, &mut sink);
+        assert_eq!((a.force_n, a.flags), (-100.0, flags::INPUT_SATURATED));
+        let a = input.apply(0, 1, &mut sink);
+        assert_eq!(a.flags, flags::INPUT_SATURATED | flags::INPUT_STALE);
+        assert_eq!(input.counts().saturated, 1);
+    }
+
+    #[test]
+    fn silence_past_the_timeout_is_one_loss_event_and_a_new_command_recovers() {
+        let mut input = Input::new(limits(InputLossPolicy::Zero));
+        let mut sink = |_| {};
+        input.offer(&command(1, 5.0), 7, 0, 0, &mut sink);
+        assert_eq!(input.apply(10 * MS, 100, &mut sink).force_n, 5.0);
+        let got = events(|sink| {
+            let a = input.apply(10 * MS + 1, 101, &mut |e| sink(e));
+            assert_eq!(a.force_n, 0.0);
+            assert_eq!(a.flags, flags::INPUT_STALE | flags::INPUT_LOST);
+            assert_eq!(a.seq, 0);
+            input.apply(20 * MS, 102, &mut |e| sink(e));
+        });
+        assert_eq!(
+            got,
+            [InputEvent::Lost {
+                tick: 101,
+                reason: LossReason::Timeout {
+                    silent_ns: 10 * MS + 1
+                }
+            }]
+        );
+        let got = events(|sink| {
+            input.offer(&command(2, 3.0), 7, 30 * MS, 110, &mut |e| sink(e));
+        });
+        assert_eq!(
+            got,
+            [InputEvent::Recovered {
+                tick: 110,
+                lost_ticks: 9
+            }]
+        );
+        let a = input.apply(30 * MS, 110, &mut sink);
+        assert_eq!((a.force_n, a.flags), (3.0, 0));
+        assert_eq!(input.counts().loss_events, 1);
+    }
+
+    #[test]
+    fn a_dead_publisher_is_a_loss_only_if_it_sent_the_held_command() {
+        let mut input = Input::new(limits(InputLossPolicy::Hold));
+        let mut sink = |_| {};
+        input.offer(&command(1, 5.0), 7, 0, 0, &mut sink);
+        input.publisher_left(8, LossReason::PublisherDead, 0, &mut sink);
+        assert_eq!(input.apply(0, 0, &mut sink).flags, 0);
+        input.publisher_left(7, LossReason::PublisherDead, 1, &mut sink);
+        let a = input.apply(0, 1, &mut sink);
+        assert_eq!(a.force_n, 5.0, "hold keeps the last force");
+        assert_eq!(a.flags, flags::INPUT_STALE | flags::INPUT_LOST);
+        assert_eq!(a.seq, 1);
+        assert_eq!(input.counts().loss_events, 1);
+    }
+
+    #[test]
+    fn ramp_goes_linearly_to_zero() {
+        let mut input = Input::new(limits(InputLossPolicy::Ramp));
+        let mut sink = |_| {};
+        input.offer(&command(1, 8.0), 7, 0, 0, &mut sink);
+        let forces: Vec<f64> = (0..7)
+            .map(|k| input.apply(11 * MS, 10 + k, &mut sink).force_n)
+            .collect();
+        assert_eq!(forces, [8.0, 6.0, 4.0, 2.0, 0.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn without_external_force_commands_only_count_as_ticks() {
+        let mut input = Input::new(InputLimits {
+            uses_force: false,
+            ..limits(InputLossPolicy::Zero)
+        });
+        let mut sink = |_| panic!("no event expected");
+        input.offer(&command(1, f64::NAN), 7, 0, 0, &mut sink);
+        let a = input.apply(100 * MS, 0, &mut sink);
+        assert_eq!((a.force_n, a.flags, a.seq), (0.0, 0, 0));
+    }
+
+    struct Queue(std::collections::VecDeque<ForceCommand>);
+
+    impl CommandSource for Queue {
+        fn next_command(&mut self) -> Option<(ForceCommand, Origin)> {
+            self.0.pop_front().map(|c| (c, 7))
+        }
+    }
+
+    #[test]
+    fn lockstep_takes_the_command_for_the_tick_and_keeps_later_ones() {
+        let mut input = Input::new(limits(InputLossPolicy::Zero));
+        let mut queue = Queue(
+            [
+                command(1, 1.0).for_tick(0),
+                command(2, 2.0), // not lockstep: rejected
+                command(3, 3.0).for_tick(0), // second one for tick 0: past at tick 1
+                command(4, 4.0).for_tick(2),
+            ]
+            .into(),
+        );
+        let mut sink = |_| {};
+        assert!(input.take_for_tick(&mut queue, 0, 0, &mut sink));
+        assert_eq!(input.apply(0, 0, &mut sink).force_n, 1.0);
+        assert!(!input.take_for_tick(&mut queue, 0, 1, &mut sink));
+        assert_eq!(input.counts().rejected, 2);
+        assert!(queue.0.is_empty(), "the command for tick 2 waits in pending");
+        assert!(!input.take_for_tick(&mut queue, 0, 1, &mut sink));
+        queue.0.push_back(command(5, 5.0).for_tick(3));
+        assert!(input.take_for_tick(&mut queue, 0, 2, &mut sink));
+        assert_eq!(input.apply(0, 2, &mut sink).force_n, 4.0);
+        assert!(input.take_for_tick(&mut queue, 0, 3, &mut sink));
+    }
+
+    #[test]
+    fn lockstep_non_finite_force_runs_the_tick_with_the_held_force() {
+        let mut input = Input::new(limits(InputLossPolicy::Zero));
+        let mut queue = Queue([command(1, 1.0).for_tick(0), command(2, f64::NAN).for_tick(1)].into());
+        let mut sink = |_| {};
+        assert!(input.take_for_tick(&mut queue, 0, 0, &mut sink));
+        input.apply(0, 0, &mut sink);
+        assert!(input.take_for_tick(&mut queue, 0, 1, &mut sink));
+        let a = input.apply(0, 1, &mut sink);
+        assert_eq!(a.force_n, 1.0);
+        assert_eq!(a.flags, flags::INPUT_REJECTED | flags::INPUT_STALE);
+    }
+}

@@ -1,0 +1,556 @@
+//! Statistics: the counters the loop shares, the telemetry thread (histograms,
+//! `ServerStatus`, the status line, event log lines) and the exit report
+//! (summary, `--stats-json`, `--hgrm-dir`).
+//!
+//! The loop hands one [`TickSample`] per tick to the telemetry thread through a bounded
+//! channel and never waits on it: when the channel is full the sample is dropped and
+//! counted (`telemetry_drops`). Counters are atomics the loop stores every tick, so they
+//! stay exact even when samples are dropped.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::time::Duration;
+
+use crossbeam_channel::{Receiver, TryRecvError};
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use vibroplant_schemas::{SCHEMA_VERSION, ServerStatus, flags, run_state};
+
+use super::events::{EventLog, LoopEvent};
+use super::transport::StatusPorts;
+use crate::config::Mode;
+use crate::rt::now_ns;
+use crate::telemetry::{Summary, format_summary_line, new_histogram, write_hgrm};
+
+/// Capacity of the tick-sample channel: 6.5 s at 10 kHz.
+pub(crate) const TICK_CHANNEL: usize = 1 << 16;
+/// Capacity of the event channel.
+pub(crate) const EVENT_CHANNEL: usize = 1024;
+/// How often the telemetry and recorder threads drain their channels. They poll instead
+/// of blocking so that the loop's `try_send` never has a sleeping receiver to wake (a
+/// futex syscall per tick).
+pub(crate) const DRAIN_PERIOD: Duration = Duration::from_millis(2);
+
+/// Counters since start, written by the loop, read by everyone.
+#[derive(Debug, Default)]
+pub(crate) struct Counters {
+    /// Ticks stepped.
+    pub ticks: AtomicU64,
+    /// Ticks (after the grace period) that started ≥ one period late.
+    pub overruns: AtomicU64,
+    /// Slots dropped by the overrun policy.
+    pub missed_ticks: AtomicU64,
+    pub rejected_inputs: AtomicU64,
+    pub saturated_inputs: AtomicU64,
+    pub input_loss_events: AtomicU64,
+    /// Tick samples and events the telemetry thread never got.
+    pub telemetry_drops: AtomicU64,
+    /// Recording rows lost to back-pressure.
+    pub record_drops: AtomicU64,
+    /// State samples that could not be published.
+    pub publish_faults: AtomicU64,
+    /// The tick the plant is at.
+    pub sim_tick: AtomicU64,
+    /// One of `run_state`.
+    pub run_state: AtomicU32,
+}
+
+impl Counters {
+    pub(crate) fn new() -> Self {
+        let c = Self::default();
+        c.run_state.store(run_state::RUNNING, Ordering::Relaxed);
+        c
+    }
+
+    fn get(counter: &AtomicU64) -> u64 {
+        counter.load(Ordering::Relaxed)
+    }
+}
+
+/// What the loop measured in one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct TickSample {
+    pub tick: u64,
+    /// Displacements (tray, frame, armature), m.
+    pub x_m: [f64; 3],
+    pub flags: u32,
+    /// Outside the start-up grace period: the timings below go into the histograms.
+    pub measured: bool,
+    /// Wake − deadline (real-time mode only), ns.
+    pub lateness_ns: Option<u64>,
+    /// Tick start − previous tick start, ns.
+    pub period_ns: Option<u64>,
+    /// Work of the tick: input, step, publish, ns.
+    pub step_ns: u64,
+    /// Tick start − `sent_at_ns` of the applied command, ns.
+    pub input_age_ns: Option<u64>,
+}
+
+/// The four timing histograms, ns.
+#[derive(Debug, Clone)]
+struct Histograms {
+    lateness: Histogram<u64>,
+    period: Histogram<u64>,
+    step: Histogram<u64>,
+    input_age: Histogram<u64>,
+}
+
+impl Histograms {
+    fn new() -> Self {
+        Self {
+            lateness: new_histogram(),
+            period: new_histogram(),
+            step: new_histogram(),
+            input_age: new_histogram(),
+        }
+    }
+
+    fn record(&mut self, s: &TickSample) {
+        if let Some(ns) = s.lateness_ns {
+            self.lateness.saturating_record(ns);
+        }
+        if let Some(ns) = s.period_ns {
+            self.period.saturating_record(ns);
+        }
+        self.step.saturating_record(s.step_ns);
+        if let Some(ns) = s.input_age_ns {
+            self.input_age.saturating_record(ns);
+        }
+    }
+
+    fn reset(&mut self) {
+        self.lateness.reset();
+        self.period.reset();
+        self.step.reset();
+        self.input_age.reset();
+    }
+}
+
+/// Tray, frame and armature extremes over a window, for the amplitudes.
+#[derive(Debug, Clone, Copy)]
+struct Window {
+    min_m: [f64; 3],
+    max_m: [f64; 3],
+    ticks: u64,
+    stale: u64,
+    overruns: u64,
+}
+
+impl Window {
+    fn new() -> Self {
+        Self {
+            min_m: [f64::INFINITY; 3],
+            max_m: [f64::NEG_INFINITY; 3],
+            ticks: 0,
+            stale: 0,
+            overruns: 0,
+        }
+    }
+
+    fn record(&mut self, s: &TickSample) {
+        for i in 0..3 {
+            self.min_m[i] = self.min_m[i].min(s.x_m[i]);
+            self.max_m[i] = self.max_m[i].max(s.x_m[i]);
+        }
+        self.ticks += 1;
+        self.stale += u64::from(s.flags & flags::INPUT_STALE != 0);
+        self.overruns += u64::from(s.flags & flags::OVERRUN != 0);
+    }
+
+    /// Half the peak-to-peak displacement of each mass, m.
+    fn amplitude_m(&self) -> Option<[f64; 3]> {
+        (self.ticks > 0).then(|| std::array::from_fn(|i| (self.max_m[i] - self.min_m[i]) / 2.0))
+    }
+}
+
+/// What the telemetry thread needs to know about the run.
+#[derive(Debug, Clone)]
+pub(crate) struct TelemetrySetup {
+    pub mode: Mode,
+    pub dt_s: f64,
+    pub status_period: Duration,
+    pub grace_ticks: u64,
+    /// The plant uses the external force (source external or sum).
+    pub uses_force: bool,
+    pub stats_json: Option<PathBuf>,
+    pub hgrm_dir: Option<PathBuf>,
+}
+
+/// The pinned `--stats-json` document.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub(crate) struct StatsJson {
+    pub ticks: u64,
+    pub overruns: u64,
+    pub missed_ticks: u64,
+    pub rejected_inputs: u64,
+    pub saturated_inputs: u64,
+    pub input_loss_events: u64,
+    pub telemetry_drops: u64,
+    pub lateness_ns: Summary,
+    pub period_ns: Summary,
+    pub step_ns: Summary,
+    pub input_age_ns: Summary,
+}
+
+/// What the telemetry thread leaves behind.
+#[derive(Debug, Clone)]
+pub(crate) struct TelemetryReport {
+    pub stats: StatsJson,
+    /// Ticks that went into the histograms.
+    pub measured_ticks: u64,
+    /// Lines of the exit summary.
+    pub summary: Vec<String>,
+    /// Problems writing `--stats-json` / `--hgrm-dir`.
+    pub errors: Vec<String>,
+}
+
+/// The telemetry thread's state.
+struct Telemetry {
+    setup: TelemetrySetup,
+    counters: Arc<Counters>,
+    ports: StatusPorts,
+    log: EventLog,
+    total: Histograms,
+    window: Histograms,
+    amplitudes: Window,
+    measured_ticks: u64,
+    started_ns: u64,
+}
+
+/// Runs the telemetry thread until both channels are disconnected (the loop ended),
+/// then publishes the final status and writes the exit report.
+pub(crate) fn run_telemetry(
+    setup: TelemetrySetup,
+    counters: Arc<Counters>,
+    ports: StatusPorts,
+    log: EventLog,
+    ticks: Receiver<TickSample>,
+    events: Receiver<LoopEvent>,
+) -> TelemetryReport {
+    let mut t = Telemetry {
+        setup,
+        counters,
+        ports,
+        log,
+        total: Histograms::new(),
+        window: Histograms::new(),
+        amplitudes: Window::new(),
+        measured_ticks: 0,
+        started_ns: now_ns(),
+    };
+    let status_period_ns = t.setup.status_period.as_nanos() as u64;
+    let mut next_status_ns = now_ns() + status_period_ns;
+    t.publish_status(run_state_of(&t.counters));
+    loop {
+        std::thread::sleep(DRAIN_PERIOD);
+        let ticks_done = t.drain_ticks(&ticks);
+        let events_done = t.drain_events(&events);
+        if now_ns() >= next_status_ns {
+            next_status_ns += status_period_ns;
+            t.end_period();
+        }
+        if ticks_done && events_done {
+            break;
+        }
+    }
+    t.publish_status(run_state::STOPPING);
+    t.report()
+}
+
+fn run_state_of(counters: &Counters) -> u32 {
+    counters.run_state.load(Ordering::Relaxed)
+}
+
+impl Telemetry {
+    /// Records every queued sample; `true` once the loop has hung up.
+    fn drain_ticks(&mut self, ticks: &Receiver<TickSample>) -> bool {
+        loop {
+            match ticks.try_recv() {
+                Ok(s) => {
+                    self.amplitudes.record(&s);
+                    if s.measured {
+                        self.measured_ticks += 1;
+                        self.total.record(&s);
+                        self.window.record(&s);
+                    }
+                }
+                Err(TryRecvError::Empty) => return false,
+                Err(TryRecvError::Disconnected) => return true,
+            }
+        }
+    }
+
+    fn drain_events(&mut self, events: &Receiver<LoopEvent>) -> bool {
+        loop {
+            match events.try_recv() {
+                Ok(e) => {
+                    if let Some(line) = self.log.line(&e) {
+                        eprintln!("vibroplant serve: {line}");
+                    }
+                }
+                Err(TryRecvError::Empty) => return false,
+                Err(TryRecvError::Disconnected) => return true,
+            }
+        }
+    }
+
+    /// One status period: `ServerStatus`, the status line, suppressed-event counts.
+    fn end_period(&mut self) {
+        let state = run_state_of(&self.counters);
+        self.publish_status(state);
+        eprintln!("{}", self.status_line(state));
+        for line in self.log.end_period(self.setup.status_period.as_secs_f64()) {
+            eprintln!("vibroplant serve: {line}");
+        }
+        self.window.reset();
+        self.amplitudes = Window::new();
+    }
+
+    fn publish_status(&self, state: u32) {
+        let c = &self.counters;
+        let lateness = Summary::from(&self.window.lateness);
+        let step = Summary::from(&self.window.step);
+        let period = Summary::from(&self.window.period);
+        let age = Summary::from(&self.window.input_age);
+        let status = ServerStatus {
+            schema_version: SCHEMA_VERSION,
+            run_state: state,
+            ticks: Counters::get(&c.ticks),
+            overruns: Counters::get(&c.overruns),
+            missed_ticks: Counters::get(&c.missed_ticks),
+            rejected_inputs: Counters::get(&c.rejected_inputs),
+            saturated_inputs: Counters::get(&c.saturated_inputs),
+            input_loss_events: Counters::get(&c.input_loss_events),
+            telemetry_drops: Counters::get(&c.telemetry_drops),
+            connected_controllers: self.ports.connected_controllers(),
+            _pad0: 0,
+            lateness_p50_ns: lateness.p50,
+            lateness_p99_ns: lateness.p99,
+            lateness_p999_ns: lateness.p999,
+            lateness_max_ns: lateness.max,
+            step_p50_ns: step.p50,
+            step_p99_ns: step.p99,
+            step_max_ns: step.max,
+            period_p50_ns: period.p50,
+            period_p99_ns: period.p99,
+            input_age_p50_ns: age.p50,
+            input_age_p99_ns: age.p99,
+            published_at_ns: now_ns(),
+            sim_time_s: Counters::get(&c.sim_tick) as f64 * self.setup.dt_s,
+        };
+        self.ports.publish(status);
+    }
+
+    /// `t=12.000 s  tray 0.699 mm  frame 0.059 mm  armature 2.346 mm | lateness p99 3.2 µs
+    /// | overruns 0 | inputs: 1 controller, 100 % fresh, 0 rejected, 0 saturated, 0 lost`
+    fn status_line(&self, state: u32) -> String {
+        let c = &self.counters;
+        let t_s = Counters::get(&c.sim_tick) as f64 * self.setup.dt_s;
+        let amplitudes = match self.amplitudes.amplitude_m() {
+            Some([tray, frame, armature]) => format!(
+                "tray {:.3} mm  frame {:.3} mm  armature {:.3} mm",
+                tray * 1e3,
+                frame * 1e3,
+                armature * 1e3
+            ),
+            None => "no ticks".to_owned(),
+        };
+        let timing = match self.setup.mode {
+            Mode::Realtime if self.window.lateness.is_empty() => "lateness -".to_owned(),
+            Mode::Realtime => format!(
+                "lateness p99 {:.1} µs",
+                self.window.lateness.value_at_quantile(0.99) as f64 / 1e3
+            ),
+            Mode::Lockstep | Mode::Fast => format!(
+                "{:.0} ticks/s",
+                self.amplitudes.ticks as f64 / self.setup.status_period.as_secs_f64()
+            ),
+        };
+        let fresh = if self.setup.uses_force && self.amplitudes.ticks > 0 {
+            let fresh = self.amplitudes.ticks - self.amplitudes.stale;
+            format!(
+                ", {:.0} % fresh",
+                100.0 * fresh as f64 / self.amplitudes.ticks as f64
+            )
+        } else {
+            String::new()
+        };
+        let state = match state {
+            run_state::PAUSED => " | PAUSED",
+            run_state::FAULTED => " | FAULTED",
+            _ => "",
+        };
+        let controllers = self.ports.connected_controllers();
+        format!(
+            "t={t_s:.3} s  {amplitudes} | {timing} | overruns {} | inputs: {controllers} controller{}{fresh}, {} rejected, {} saturated, {} lost{state}",
+            Counters::get(&c.overruns),
+            if controllers == 1 { "" } else { "s" },
+            Counters::get(&c.rejected_inputs),
+            Counters::get(&c.saturated_inputs),
+            Counters::get(&c.input_loss_events),
+        )
+    }
+
+    fn report(&self) -> TelemetryReport {
+        let c = &self.counters;
+        let stats = StatsJson {
+            ticks: Counters::get(&c.ticks),
+            overruns: Counters::get(&c.overruns),
+            missed_ticks: Counters::get(&c.missed_ticks),
+            rejected_inputs: Counters::get(&c.rejected_inputs),
+            saturated_inputs: Counters::get(&c.saturated_inputs),
+            input_loss_events: Counters::get(&c.input_loss_events),
+            telemetry_drops: Counters::get(&c.telemetry_drops),
+            lateness_ns: Summary::from(&self.total.lateness),
+            period_ns: Summary::from(&self.total.period),
+            step_ns: Summary::from(&self.total.step),
+            input_age_ns: Summary::from(&self.total.input_age),
+        };
+        let wall_s = (now_ns() - self.started_ns) as f64 / 1e9;
+        let mut summary = vec![format!(
+            "{} ticks ({:.3} s simulated, {wall_s:.1} s wall); overruns {} ({:.1} per 100k measured ticks), missed ticks {}, rejected {}, saturated {}, input losses {}, telemetry drops {}",
+            stats.ticks,
+            Counters::get(&c.sim_tick) as f64 * self.setup.dt_s,
+            stats.overruns,
+            per_100k(stats.overruns, self.measured_ticks),
+            stats.missed_ticks,
+            stats.rejected_inputs,
+            stats.saturated_inputs,
+            stats.input_loss_events,
+            stats.telemetry_drops,
+        )];
+        summary.push(format!(
+            "timing statistics exclude the first {} ticks ({:.3} s, server.grace_ticks: start-up grace)",
+            self.setup.grace_ticks,
+            self.setup.grace_ticks as f64 * self.setup.dt_s
+        ));
+        let rows = [
+            ("lateness", &stats.lateness_ns),
+            ("period", &stats.period_ns),
+            ("step", &stats.step_ns),
+            ("input age", &stats.input_age_ns),
+        ];
+        for (name, s) in rows {
+            if s.count > 0 {
+                summary.push(format_summary_line(name, s));
+            }
+        }
+        let mut errors = Vec::new();
+        if let Some(path) = &self.setup.stats_json
+            && let Err(e) = write_stats_json(path, &stats)
+        {
+            errors.push(format!("--stats-json {}: {e}", path.display()));
+        }
+        if let Some(dir) = &self.setup.hgrm_dir
+            && let Err(e) = self.write_hgrms(dir)
+        {
+            errors.push(format!("--hgrm-dir {}: {e}", dir.display()));
+        }
+        TelemetryReport {
+            stats,
+            measured_ticks: self.measured_ticks,
+            summary,
+            errors,
+        }
+    }
+
+    /// `lateness.hgrm`, `period.hgrm`, `step.hgrm`, `input_age.hgrm`, values in µs.
+    fn write_hgrms(&self, dir: &Path) -> std::io::Result<()> {
+        std::fs::create_dir_all(dir)?;
+        for (name, h) in [
+            ("lateness", &self.total.lateness),
+            ("period", &self.total.period),
+            ("step", &self.total.step),
+            ("input_age", &self.total.input_age),
+        ] {
+            write_hgrm(dir.join(format!("{name}.hgrm")), h, 1_000.0)?;
+        }
+        Ok(())
+    }
+}
+
+fn per_100k(count: u64, of: u64) -> f64 {
+    if of == 0 {
+        0.0
+    } else {
+        count as f64 * 1e5 / of as f64
+    }
+}
+
+fn write_stats_json(path: &Path, stats: &StatsJson) -> std::io::Result<()> {
+    let mut text = serde_json::to_string_pretty(stats).map_err(std::io::Error::other)?;
+    text.push('\n');
+    std::fs::write(path, text)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stats_json_has_exactly_the_pinned_keys() {
+        let stats = StatsJson {
+            ticks: 1,
+            overruns: 2,
+            missed_ticks: 3,
+            rejected_inputs: 4,
+            saturated_inputs: 5,
+            input_loss_events: 6,
+            telemetry_drops: 7,
+            lateness_ns: Summary::default(),
+            period_ns: Summary::default(),
+            step_ns: Summary::default(),
+            input_age_ns: Summary::default(),
+        };
+        let json: serde_json::Value = serde_json::to_value(stats).unwrap();
+        let keys: Vec<&str> = json.as_object().unwrap().keys().map(|k| k.as_str()).collect();
+        let mut pinned = [
+            "ticks",
+            "overruns",
+            "missed_ticks",
+            "rejected_inputs",
+            "saturated_inputs",
+            "input_loss_events",
+            "telemetry_drops",
+            "lateness_ns",
+            "period_ns",
+            "step_ns",
+            "input_age_ns",
+        ];
+        let mut keys = keys.clone();
+        keys.sort_unstable();
+        pinned.sort_unstable();
+        assert_eq!(keys, pinned);
+        let summary_keys: Vec<&str> = json["lateness_ns"]
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(|k| k.as_str())
+            .collect();
+        assert_eq!(summary_keys.len(), 7);
+        for k in ["count", "min", "p50", "p90", "p99", "p999", "max"] {
+            assert!(summary_keys.contains(&k), "{k}");
+        }
+    }
+
+    #[test]
+    fn amplitude_is_half_the_peak_to_peak() {
+        let mut w = Window::new();
+        assert!(w.amplitude_m().is_none());
+        for x in [-1.0, 0.5, 3.0] {
+            w.record(&TickSample {
+                tick: 0,
+                x_m: [x, 2.0 * x, 0.0],
+                flags: flags::INPUT_STALE,
+                measured: true,
+                lateness_ns: None,
+                period_ns: None,
+                step_ns: 0,
+                input_age_ns: None,
+            });
+        }
+        assert_eq!(w.amplitude_m(), Some([2.0, 4.0, 0.0]));
+        assert_eq!(w.stale, 3);
+    }
+}

@@ -1,0 +1,365 @@
+//! The loop: one iteration per tick, on the real-time thread.
+//!
+//! Tick k: wait for its start (deadline, lockstep command, or at once), take the newest
+//! valid force command, step the plant from t_k to t_{k+1}, publish the sample of tick k
+//! (state at t_k, force over [t_k, t_{k+1})) zero-copy and notify `state_event`, then
+//! hand the tick's numbers to the telemetry and recorder threads. Nothing in the
+//! iteration allocates, blocks on I/O or logs: results leave through bounded channels
+//! with `try_send`, and whatever does not fit is counted.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use crossbeam_channel::{Receiver, Sender};
+use vibroplant_schemas::{PlantState, SCHEMA_VERSION, flags, run_state};
+
+use super::events::LoopEvent;
+use super::input::{Applied, Input, InputEvent, LossReason, Origin};
+use super::pacing::Pacer;
+use super::plant::{Plant, TickState};
+use super::record::RecordRow;
+use super::signals;
+use super::stats::{Counters, TickSample};
+use super::transport::{Departure, LoopPorts};
+use crate::config::{Mode, OverrunPolicy};
+use crate::rt::{Timing, now_ns};
+
+/// Lockstep: how long the loop spins on the subscriber before it sleeps on
+/// `force_event` (a controller that answers within this wakes no one).
+const LOCKSTEP_SPIN_NS: u64 = 50_000;
+/// Lockstep: the longest sleep on `force_event` between checks for a stop request (and
+/// for commands sent without a notification).
+const LOCKSTEP_SLEEP: Duration = Duration::from_millis(1);
+
+/// How the loop runs.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LoopSetup {
+    pub mode: Mode,
+    pub timing: Timing,
+    pub rate_hz: f64,
+    pub overrun_policy: OverrunPolicy,
+    pub max_catch_up_ticks: u64,
+    /// Leading ticks kept out of the timing statistics and the overrun count.
+    pub grace_ticks: u64,
+    /// Lockstep: the longest wait for a tick's command once a first one arrived, ns.
+    pub lockstep_timeout_ns: u64,
+    /// Stop after this many ticks (`--duration`); in real time dropped slots count.
+    pub max_slots: Option<u64>,
+}
+
+/// Where the loop's results go; every channel is bounded and written with `try_send`.
+#[derive(Debug)]
+pub(crate) struct Outlets {
+    pub counters: Arc<Counters>,
+    pub ticks: Sender<TickSample>,
+    pub events: Sender<LoopEvent>,
+    pub rows: Option<Sender<RecordRow>>,
+    /// Force publishers that died or left, from the supervisor.
+    pub departures: Receiver<(Origin, Departure)>,
+}
+
+/// Why the loop returned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum LoopEnd {
+    /// SIGINT/SIGTERM (or a stop request).
+    Stopped,
+    /// `--duration` reached.
+    DurationReached,
+    /// Lockstep: no command for `tick` within `server.lockstep_timeout_ms`.
+    LockstepTimeout { tick: u64, waited_ns: u64 },
+}
+
+/// Runs ticks until a stop request, the end of `--duration`, or a lockstep timeout.
+pub(crate) fn run_loop(
+    ports: &LoopPorts,
+    plant: &mut Plant,
+    input: &mut Input,
+    setup: &LoopSetup,
+    out: &Outlets,
+) -> LoopEnd {
+    let mut clock = Clock::new(setup);
+    let mut book = Book::default();
+    loop {
+        if signals::stop_requested() {
+            return LoopEnd::Stopped;
+        }
+        if setup.max_slots.is_some_and(|max| book.slots >= max) {
+            return LoopEnd::DurationReached;
+        }
+        let tick = plant.tick();
+        let start = match clock.next_start(ports, input, plant, out) {
+            Ok(start) => start,
+            Err(end) => return end,
+        };
+        if setup.mode != Mode::Lockstep {
+            take_inputs(ports, input, out, start.wake_ns, tick);
+        }
+        let applied = input.apply(start.wake_ns, tick, &mut |e| emit(out, LoopEvent::Input(e)));
+        let was_faulted = plant.is_faulted();
+        let state = if was_faulted {
+            plant.hold()
+        } else {
+            plant.step(applied.force_n)
+        };
+        let stepped = !plant.is_faulted();
+        if plant.is_faulted() && !was_faulted {
+            emit(out, LoopEvent::Fault { tick });
+            out.counters
+                .run_state
+                .store(run_state::FAULTED, Ordering::Relaxed);
+        }
+        let mut flags = applied.flags;
+        flags |= if start.overrun { flags::OVERRUN } else { 0 };
+        flags |= if plant.is_faulted() { flags::FAULTED } else { 0 };
+        let sample = wire_sample(&state, &applied, flags, plant.dt_s());
+        if let Err(fault) = ports.publish(sample) {
+            out.counters.publish_faults.fetch_add(1, Ordering::Relaxed);
+            emit(out, LoopEvent::Publish { tick, fault });
+        }
+        let end_ns = now_ns();
+        if stepped && let Some(rows) = &out.rows {
+            let row = RecordRow {
+                tick,
+                x_m: state.x_m,
+                v_m_s: state.v_m_s,
+                force_n: state.force_n,
+                flags,
+            };
+            if rows.try_send(row).is_err() {
+                out.counters.record_drops.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+        book.account(setup, out, input, &start, &state, &applied, flags, stepped, end_ns, plant.tick());
+    }
+}
+
+/// When and how late a tick started.
+#[derive(Debug, Clone, Copy)]
+struct Start {
+    wake_ns: u64,
+    /// Real time only.
+    lateness_ns: Option<u64>,
+    overrun: bool,
+    /// Slots dropped by the overrun policy before this tick.
+    missed: u64,
+}
+
+/// Decides when each tick starts.
+#[derive(Debug)]
+struct Clock {
+    mode: Mode,
+    pacer: Pacer,
+    lockstep_timeout_ns: u64,
+    /// Paces a faulted lockstep or fast server (it publishes its frozen state at the
+    /// tick rate, sleeping in between).
+    frozen: Pacer,
+}
+
+impl Clock {
+    fn new(setup: &LoopSetup) -> Self {
+        let pacer = |timing| {
+            Pacer::new(
+                timing,
+                setup.rate_hz,
+                setup.overrun_policy,
+                setup.max_catch_up_ticks,
+            )
+        };
+        Self {
+            mode: setup.mode,
+            pacer: pacer(setup.timing),
+            lockstep_timeout_ns: setup.lockstep_timeout_ns,
+            frozen: pacer(Timing::Sleep),
+        }
+    }
+
+    fn next_start(
+        &mut self,
+        ports: &LoopPorts,
+        input: &mut Input,
+        plant: &Plant,
+        out: &Outlets,
+    ) -> Result<Start, LoopEnd> {
+        let immediate = |wake_ns| Start {
+            wake_ns,
+            lateness_ns: None,
+            overrun: false,
+            missed: 0,
+        };
+        match self.mode {
+            Mode::Realtime => {
+                let wake = self.pacer.wait();
+                Ok(Start {
+                    wake_ns: wake.wake_ns,
+                    lateness_ns: Some(wake.lateness_ns),
+                    overrun: wake.overrun,
+                    missed: wake.missed,
+                })
+            }
+            _ if plant.is_faulted() => {
+                let wake = self.frozen.wait();
+                while ports.receive().is_some() {}
+                Ok(immediate(wake.wake_ns))
+            }
+            Mode::Fast => Ok(immediate(now_ns())),
+            Mode::Lockstep => {
+                // The first command may take as long as the controller needs to start.
+                let timeout_ns = input.has_had_input().then_some(self.lockstep_timeout_ns);
+                wait_for_command(ports, input, plant.tick(), timeout_ns, out).map(immediate)
+            }
+        }
+    }
+}
+
+/// Lockstep: waits until the command for `tick` has arrived; returns the time it was
+/// taken. Spins briefly, then sleeps on `force_event` in short slices.
+fn wait_for_command(
+    ports: &LoopPorts,
+    input: &mut Input,
+    tick: u64,
+    timeout_ns: Option<u64>,
+    out: &Outlets,
+) -> Result<u64, LoopEnd> {
+    let began_ns = now_ns();
+    let mut spin_until_ns = began_ns + LOCKSTEP_SPIN_NS;
+    loop {
+        let now = now_ns();
+        let mut source = ports;
+        if input.take_for_tick(&mut source, now, tick, &mut |e| emit(out, LoopEvent::Input(e))) {
+            return Ok(now);
+        }
+        if signals::stop_requested() {
+            return Err(LoopEnd::Stopped);
+        }
+        let waited_ns = now - began_ns;
+        if timeout_ns.is_some_and(|t| waited_ns > t) {
+            return Err(LoopEnd::LockstepTimeout { tick, waited_ns });
+        }
+        if now < spin_until_ns {
+            std::hint::spin_loop();
+            continue;
+        }
+        ports.wait_for_force(LOCKSTEP_SLEEP);
+        spin_until_ns = now_ns() + LOCKSTEP_SPIN_NS;
+    }
+}
+
+/// Real time and fast: departures from the supervisor, then every queued command (the
+/// newest valid one wins).
+#[inline]
+fn take_inputs(ports: &LoopPorts, input: &mut Input, out: &Outlets, now_ns: u64, tick: u64) {
+    let mut emit_input = |e: InputEvent| emit(out, LoopEvent::Input(e));
+    while let Ok((origin, departure)) = out.departures.try_recv() {
+        let reason = match departure {
+            Departure::Dead => LossReason::PublisherDead,
+            Departure::Gone => LossReason::PublisherGone,
+        };
+        input.publisher_left(origin, reason, tick, &mut emit_input);
+    }
+    while let Some((command, origin)) = ports.receive() {
+        input.offer(&command, origin, now_ns, tick, &mut emit_input);
+    }
+}
+
+#[inline]
+fn emit(out: &Outlets, event: LoopEvent) {
+    if out.events.try_send(event).is_err() {
+        out.counters.telemetry_drops.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// The `PlantState` sample of one tick.
+#[inline]
+fn wire_sample(state: &TickState, applied: &Applied, flags: u32, dt_s: f64) -> PlantState {
+    PlantState {
+        schema_version: SCHEMA_VERSION,
+        flags,
+        tick: state.tick,
+        sim_time_s: state.tick as f64 * dt_s,
+        x_m: state.x_m,
+        v_m_s: state.v_m_s,
+        a_m_s2: state.a_m_s2,
+        force_applied_n: state.force_n,
+        applied_seq: applied.seq,
+        applied_sent_at_ns: applied.sent_at_ns,
+        published_at_ns: now_ns(),
+    }
+}
+
+/// The loop's own bookkeeping between ticks.
+#[derive(Debug, Default)]
+struct Book {
+    /// Loop iterations so far (the grace period counts these).
+    iterations: u64,
+    /// Iterations plus dropped slots (`--duration` counts these).
+    slots: u64,
+    last_start_ns: Option<u64>,
+    ticks: u64,
+    overruns: u64,
+    missed_ticks: u64,
+}
+
+impl Book {
+    /// Counts the tick, updates the shared counters and hands the sample to telemetry.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn account(
+        &mut self,
+        setup: &LoopSetup,
+        out: &Outlets,
+        input: &Input,
+        start: &Start,
+        state: &TickState,
+        applied: &Applied,
+        flags: u32,
+        stepped: bool,
+        end_ns: u64,
+        sim_tick: u64,
+    ) {
+        let measured = self.iterations >= setup.grace_ticks;
+        self.iterations += 1;
+        self.slots += 1 + start.missed;
+        self.ticks += u64::from(stepped);
+        self.missed_ticks += start.missed;
+        self.overruns += u64::from(measured && start.overrun);
+        let period_ns = self
+            .last_start_ns
+            .replace(start.wake_ns)
+            .map(|last| start.wake_ns.saturating_sub(last));
+
+        let c = &out.counters;
+        let counts = input.counts();
+        c.ticks.store(self.ticks, Ordering::Relaxed);
+        c.overruns.store(self.overruns, Ordering::Relaxed);
+        c.missed_ticks.store(self.missed_ticks, Ordering::Relaxed);
+        c.rejected_inputs.store(counts.rejected, Ordering::Relaxed);
+        c.saturated_inputs.store(counts.saturated, Ordering::Relaxed);
+        c.input_loss_events.store(counts.loss_events, Ordering::Relaxed);
+        c.sim_tick.store(sim_tick, Ordering::Relaxed);
+
+        if start.overrun && measured {
+            emit(
+                out,
+                LoopEvent::Overrun {
+                    tick: state.tick,
+                    lateness_ns: start.lateness_ns.unwrap_or(0),
+                    missed: start.missed,
+                },
+            );
+        }
+        let sample = TickSample {
+            tick: state.tick,
+            x_m: state.x_m,
+            flags,
+            measured,
+            lateness_ns: start.lateness_ns,
+            period_ns,
+            step_ns: end_ns.saturating_sub(start.wake_ns),
+            input_age_ns: applied.age_ns,
+        };
+        if out.ticks.try_send(sample).is_err() {
+            c.telemetry_drops.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}

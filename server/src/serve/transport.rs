@@ -1,0 +1,421 @@
+//! iceoryx2: the server's nodes, services and ports, stale-resource cleanup,
+//! duplicate-server detection and dead-publisher detection.
+//!
+//! The server creates every service (`open_or_create`) with the settings below;
+//! controllers and monitors should `open()` them without requirements of their own, so a
+//! missing service means "no server". `ipc` ports are single-threaded, so each thread
+//! has its own node and ports:
+//!
+//! | node name | thread | ports |
+//! |-----------|--------|-------|
+//! | `vibroplant serve <prefix>` | loop | `state` publisher, `state_event` notifier, `force` subscriber, `force_event` listener |
+//! | `vibroplant serve <prefix> (telemetry)` | telemetry | `status` publisher |
+//! | `vibroplant serve <prefix> (supervisor)` | main | (watches the `force` service) |
+//!
+//! The loop's node name marks the live server of a prefix: a second server finds it
+//! with [`live_server`] and refuses to start.
+
+use std::time::Duration;
+
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;
+use vibroplant_schemas::{ForceCommand, PlantState, ServerStatus, ServiceNames};
+
+use super::input::{CommandSource, Origin};
+
+/// Controllers that may publish forces at once.
+pub const FORCE_MAX_PUBLISHERS: usize = 8;
+/// The server's `force` subscriber buffer, samples: how far ahead a lockstep controller
+/// may send (older samples are overwritten when it runs further ahead).
+pub const FORCE_BUFFER: usize = 64;
+/// Subscribers of `state` (controllers, monitors, recorders).
+pub const STATE_MAX_SUBSCRIBERS: usize = 16;
+/// The largest `state` subscriber buffer, samples (0.1 s at 10 kHz): a subscriber that
+/// reads less often loses the oldest samples.
+pub const STATE_MAX_BUFFER: usize = 1024;
+/// Subscribers of `status`.
+pub const STATUS_MAX_SUBSCRIBERS: usize = 16;
+/// Listeners of `state_event`, notifiers of `force_event`.
+pub const EVENT_MAX_PORTS: usize = 16;
+
+/// Longest prefix whose node name fits iceoryx2's 128 bytes.
+const NODE_NAME_HEAD: &str = "vibroplant serve ";
+
+/// An iceoryx2 setup failure. One line each.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TransportError {
+    #[error(
+        "another vibroplant server (pid {pid}) is serving prefix \"{prefix}\": stop it or choose another --prefix"
+    )]
+    AlreadyServing { prefix: String, pid: i32 },
+    #[error("--prefix {prefix:?}: {reason}")]
+    BadPrefix { prefix: String, reason: String },
+    #[error("iceoryx2: cannot create the node {name:?}: {detail}")]
+    Node { name: String, detail: String },
+    #[error(
+        "iceoryx2: cannot {what} for service \"{service}\": {detail}{hint}",
+        hint = service_hint(detail)
+    )]
+    Service {
+        what: &'static str,
+        service: String,
+        detail: String,
+    },
+}
+
+fn service_hint(detail: &str) -> &'static str {
+    if detail.contains("Incompatible") {
+        " (the service exists with other settings: was it created by a client or another \
+         version? stop every process of this prefix)"
+    } else {
+        ""
+    }
+}
+
+fn service_error(what: &'static str, service: &str, e: impl core::fmt::Debug) -> TransportError {
+    TransportError::Service {
+        what,
+        service: service.to_owned(),
+        detail: format!("{e:?}"),
+    }
+}
+
+/// The name of the loop's node: it marks the server of `prefix`.
+fn server_node_name(prefix: &str) -> String {
+    format!("{NODE_NAME_HEAD}{prefix}")
+}
+
+/// Checks that the prefix gives valid service and node names.
+pub fn check_prefix(prefix: &str) -> Result<(), TransportError> {
+    let bad = |reason: String| TransportError::BadPrefix {
+        prefix: prefix.to_owned(),
+        reason,
+    };
+    let longest = format!("{} (supervisor)", server_node_name(prefix));
+    if NodeName::new(&longest).is_err() {
+        let max = NodeName::max_len() - NODE_NAME_HEAD.len() - " (supervisor)".len();
+        return Err(bad(format!("at most {max} bytes")));
+    }
+    let names = ServiceNames::new(prefix);
+    ServiceName::new(&names.force_event)
+        .map_err(|e| bad(format!("not a valid iceoryx2 service name ({e:?})")))?;
+    Ok(())
+}
+
+/// What the start-up cleanup did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Cleanup {
+    /// Dead nodes whose stale resources were removed.
+    pub cleaned: u64,
+    /// Dead nodes that could not be cleaned (permissions, or another process at it).
+    pub failed: u64,
+}
+
+/// Removes the stale iceoryx2 resources of every dead node (processes that died
+/// without cleaning up: `kill -9`, crashes).
+pub fn cleanup_dead_nodes() -> Cleanup {
+    let mut dead = Vec::new();
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    });
+    let mut cleanup = Cleanup::default();
+    for view in dead {
+        match view.try_remove_stale_resources() {
+            Ok(()) => cleanup.cleaned += 1,
+            Err(_) => cleanup.failed += 1,
+        }
+    }
+    cleanup
+}
+
+/// The pid of a live server of `prefix`, if there is one.
+pub fn live_server(prefix: &str) -> Option<i32> {
+    let name = server_node_name(prefix);
+    let mut pid = None;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = &state
+            && let Some(details) = view.details()
+            && details.name().as_str() == name
+        {
+            pid = Some(details.process_id().value());
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    pid
+}
+
+fn create_node(name: &str) -> Result<Node<ipc::Service>, TransportError> {
+    let err = |detail: String| TransportError::Node {
+        name: name.to_owned(),
+        detail,
+    };
+    let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        // SIGINT/SIGTERM belong to the server (see `signals`).
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| err(format!("{e:?}")))
+}
+
+fn service_name(name: &str) -> Result<ServiceName, TransportError> {
+    ServiceName::new(name).map_err(|e| service_error("use the name", name, e))
+}
+
+fn open_force(
+    node: &Node<ipc::Service>,
+    names: &ServiceNames,
+) -> Result<PubSubService<ipc::Service, ForceCommand, ()>, TransportError> {
+    node.service_builder(&service_name(&names.force)?)
+        .publish_subscribe::<ForceCommand>()
+        .max_publishers(FORCE_MAX_PUBLISHERS)
+        .max_subscribers(4)
+        .subscriber_max_buffer_size(FORCE_BUFFER)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| service_error("open or create the service", &names.force, e))
+}
+
+/// The ports of the loop thread. Created on that thread (`ipc` ports are not `Send`).
+#[derive(Debug)]
+pub struct LoopPorts {
+    state: Publisher<ipc::Service, PlantState, ()>,
+    state_event: Notifier<ipc::Service>,
+    force: Subscriber<ipc::Service, ForceCommand, ()>,
+    force_event: Listener<ipc::Service>,
+    _node: Node<ipc::Service>,
+}
+
+/// Why one tick's sample could not be published (counted and logged, never fatal).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PublishFault {
+    Loan,
+    Send,
+    Notify,
+}
+
+impl LoopPorts {
+    /// Creates the loop's node (the server marker of `prefix`), the services and ports.
+    pub fn open(prefix: &str) -> Result<Self, TransportError> {
+        let names = ServiceNames::new(prefix);
+        let node = create_node(&server_node_name(prefix))?;
+        let force_service = open_force(&node, &names)?;
+        let force = force_service
+            .subscriber_builder()
+            .buffer_size(FORCE_BUFFER)
+            .create()
+            .map_err(|e| service_error("create the subscriber", &names.force, e))?;
+        let force_event = node
+            .service_builder(&service_name(&names.force_event)?)
+            .event()
+            .max_notifiers(EVENT_MAX_PORTS)
+            .max_listeners(2)
+            .open_or_create()
+            .map_err(|e| service_error("open or create the service", &names.force_event, e))?
+            .listener_builder()
+            .create()
+            .map_err(|e| service_error("create the listener", &names.force_event, e))?;
+        let state_service = node
+            .service_builder(&service_name(&names.state)?)
+            .publish_subscribe::<PlantState>()
+            .max_publishers(1)
+            .max_subscribers(STATE_MAX_SUBSCRIBERS)
+            .subscriber_max_buffer_size(STATE_MAX_BUFFER)
+            .history_size(1)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| service_error("open or create the service", &names.state, e))?;
+        let state = state_service
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| {
+                if format!("{e:?}").contains("ExceedsMaxSupportedPublishers") {
+                    TransportError::AlreadyServing {
+                        prefix: prefix.to_owned(),
+                        pid: live_server(prefix).unwrap_or(0),
+                    }
+                } else {
+                    service_error("create the publisher", &names.state, e)
+                }
+            })?;
+        let state_event = node
+            .service_builder(&service_name(&names.state_event)?)
+            .event()
+            .max_notifiers(2)
+            .max_listeners(EVENT_MAX_PORTS)
+            .open_or_create()
+            .map_err(|e| service_error("open or create the service", &names.state_event, e))?
+            .notifier_builder()
+            .create()
+            .map_err(|e| service_error("create the notifier", &names.state_event, e))?;
+        Ok(Self {
+            state,
+            state_event,
+            force,
+            force_event,
+            _node: node,
+        })
+    }
+
+    /// Loan, write, send one state sample (zero-copy) and wake the `state_event`
+    /// listeners.
+    #[inline]
+    pub fn publish(&self, sample: PlantState) -> Result<(), PublishFault> {
+        let uninit = self.state.loan_uninit().map_err(|_| PublishFault::Loan)?;
+        uninit
+            .write_payload(sample)
+            .send()
+            .map_err(|_| PublishFault::Send)?;
+        self.state_event
+            .notify()
+            .map(|_| ())
+            .map_err(|_| PublishFault::Notify)
+    }
+
+    /// The oldest unread force command and its publisher.
+    #[inline]
+    pub fn receive(&self) -> Option<(ForceCommand, Origin)> {
+        // A receive error (a connection to a new publisher could not be set up) only
+        // delays that publisher's samples; it is retried on the next call.
+        let sample = self.force.receive().ok()??;
+        Some((*sample.payload(), sample.origin().value()))
+    }
+
+    /// Blocks until a controller notifies `force_event` or `timeout` passes; consumes
+    /// the pending notifications.
+    pub fn wait_for_force(&self, timeout: Duration) {
+        let _ = self.force_event.timed_wait(|_| {}, timeout);
+    }
+}
+
+impl CommandSource for &LoopPorts {
+    #[inline]
+    fn next_command(&mut self) -> Option<(ForceCommand, Origin)> {
+        self.receive()
+    }
+}
+
+/// The telemetry thread's ports: `status` publisher and a view of the `force` service
+/// (connected controllers).
+#[derive(Debug)]
+pub struct StatusPorts {
+    status: Publisher<ipc::Service, ServerStatus, ()>,
+    force_service: PubSubService<ipc::Service, ForceCommand, ()>,
+    _node: Node<ipc::Service>,
+}
+
+impl StatusPorts {
+    pub fn open(prefix: &str) -> Result<Self, TransportError> {
+        let names = ServiceNames::new(prefix);
+        let node = create_node(&format!("{} (telemetry)", server_node_name(prefix)))?;
+        let force_service = open_force(&node, &names)?;
+        let status = node
+            .service_builder(&service_name(&names.status)?)
+            .publish_subscribe::<ServerStatus>()
+            .max_publishers(1)
+            .max_subscribers(STATUS_MAX_SUBSCRIBERS)
+            .subscriber_max_buffer_size(16)
+            .history_size(1)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| service_error("open or create the service", &names.status, e))?
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| service_error("create the publisher", &names.status, e))?;
+        Ok(Self {
+            status,
+            force_service,
+            _node: node,
+        })
+    }
+
+    pub fn publish(&self, status: ServerStatus) -> bool {
+        self.status.send_copy(status).is_ok()
+    }
+
+    /// Force publishers connected now.
+    pub fn connected_controllers(&self) -> u32 {
+        self.force_service.dynamic_config().number_of_publishers() as u32
+    }
+}
+
+/// Why a publisher's commands no longer count.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Departure {
+    /// Its node died (`kill -9`, crash); its resources were cleaned up.
+    Dead,
+    /// It disconnected (dropped its publisher or was cleaned up by another process).
+    Gone,
+}
+
+/// The supervisor's watch on the `force` service: finds publishers that died or left.
+#[derive(Debug)]
+pub struct PublisherWatch {
+    force_service: PubSubService<ipc::Service, ForceCommand, ()>,
+    known: Vec<Origin>,
+    _node: Node<ipc::Service>,
+}
+
+impl PublisherWatch {
+    pub fn open(prefix: &str) -> Result<Self, TransportError> {
+        let names = ServiceNames::new(prefix);
+        let node = create_node(&format!("{} (supervisor)", server_node_name(prefix)))?;
+        let force_service = open_force(&node, &names)?;
+        Ok(Self {
+            force_service,
+            known: Vec::new(),
+            _node: node,
+        })
+    }
+
+    /// Reports every force publisher that left or whose node died since the last scan,
+    /// and removes the stale resources of dead nodes.
+    pub fn scan(&mut self, mut report: impl FnMut(Origin, Departure)) {
+        let mut dead_nodes = Vec::new();
+        let _ = self.force_service.nodes(|state| {
+            if let NodeState::Dead(view) = state {
+                dead_nodes.push(view);
+            }
+            CallbackProgression::Continue
+        });
+        let dead_ids: Vec<u128> = dead_nodes.iter().map(|v| v.id().value()).collect();
+        let mut now = Vec::with_capacity(self.known.len() + 1);
+        let mut dead = Vec::new();
+        self.force_service
+            .dynamic_config()
+            .list_publishers(|details| {
+                let origin = details.publisher_id.value();
+                if dead_ids.contains(&details.node_id.value()) {
+                    dead.push(origin);
+                } else {
+                    now.push(origin);
+                }
+                CallbackProgression::Continue
+            });
+        for origin in &dead {
+            report(*origin, Departure::Dead);
+        }
+        for origin in &self.known {
+            if !now.contains(origin) && !dead.contains(origin) {
+                report(*origin, Departure::Gone);
+            }
+        }
+        self.known = now;
+        for view in dead_nodes {
+            let _ = view.try_remove_stale_resources();
+        }
+    }
+}

@@ -1,0 +1,407 @@
+//! `vibroplant design | response | modes | simulate`: the paper reproduced through
+//! the real binary, pinned output formats, determinism, and bad input.
+
+use serde_json::Value;
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+/// The `vibroplant` binary of this build profile (built on demand: it belongs to
+/// the `vibroplant-server` package, not to this one).
+fn bin() -> PathBuf {
+    static BUILT: std::sync::Once = std::sync::Once::new();
+    let exe = std::env::current_exe().unwrap();
+    let dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
+    let path = dir.join("vibroplant");
+    BUILT.call_once(|| {
+        let release = dir.file_name().is_some_and(|n| n == "release");
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.args([
+            "build",
+            "-q",
+            "-p",
+            "vibroplant-server",
+            "--bin",
+            "vibroplant",
+        ]);
+        if release {
+            cmd.arg("--release");
+        }
+        assert!(
+            cmd.status().unwrap().success(),
+            "building vibroplant failed"
+        );
+    });
+    path
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(bin()).args(args).output().unwrap()
+}
+
+fn json(args: &[&str]) -> Value {
+    let out = run(args);
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("vibroplant-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// A failing run: exit code ≠ 0 and exactly one line on stderr containing `needles`.
+fn refused(args: &[&str], needles: &[&str]) {
+    let out = run(args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{args:?} succeeded");
+    assert_eq!(
+        err.trim_end().lines().count(),
+        1,
+        "{args:?}: not one line: {err}"
+    );
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: `{n}` not in: {err}");
+    }
+}
+
+/// An object's keys, sorted (JSON objects are unordered).
+fn keys(v: &Value) -> Vec<String> {
+    let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+    k.sort();
+    k
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap()
+}
+
+#[test]
+fn response_json_has_the_pinned_shape_and_keeps_omega_order() {
+    let v = json(&[
+        "response", "--omega", "628", "--omega", "157", "--omega", "314", "--json",
+    ]);
+    assert_eq!(keys(&v), ["natural_frequencies_hz", "points"]);
+    let nat: Vec<f64> = v["natural_frequencies_hz"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(f)
+        .collect();
+    assert!(
+        nat.windows(2).all(|w| w[0] <= w[1]),
+        "not ascending: {nat:?}"
+    );
+    let points = v["points"].as_array().unwrap();
+    let omegas: Vec<f64> = points.iter().map(|p| f(&p["omega_rad_s"])).collect();
+    assert_eq!(omegas, [628.0, 157.0, 314.0]);
+    for p in points {
+        assert_eq!(
+            keys(p),
+            ["amplitude_m", "frequency_hz", "omega_rad_s", "phase_rad"]
+        );
+        assert_eq!(p["amplitude_m"].as_array().unwrap().len(), 3);
+    }
+}
+
+#[test]
+fn modes_json_has_the_pinned_shape_and_the_paper_plants_frequencies() {
+    let v = json(&["modes", "--json"]);
+    assert_eq!(keys(&v), ["modes", "natural_frequencies_hz"]);
+    for m in v["modes"].as_array().unwrap() {
+        assert_eq!(keys(m), ["frequency_hz", "shape"]);
+    }
+    let nat: Vec<f64> = v["natural_frequencies_hz"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(f)
+        .collect();
+    // c2 = 0: the free armature (0 Hz), the tray and frame together on the
+    // isolators, and the tray against the frame just above 50 Hz (z ≈ 0.97).
+    assert_eq!(nat[0], 0.0);
+    let (m_a, m_n, c1, c_i3) = (56.742f64, 36.055f64, 2.313e6f64, 77000.0f64);
+    // Two-mass closed form: ω² = roots of m_a m_n ω⁴ − (c1 (m_a + m_n) + c_i3 m_a) ω² + c1 c_i3 = 0.
+    let (a, b, c) = (m_a * m_n, -(c1 * (m_a + m_n) + c_i3 * m_a), c1 * c_i3);
+    let disc = (b * b - 4.0 * a * c).sqrt();
+    let hz = |w2: f64| w2.sqrt() / (2.0 * std::f64::consts::PI);
+    let (lo, hi) = (hz((-b - disc) / (2.0 * a)), hz((-b + disc) / (2.0 * a)));
+    assert!((nat[1] - lo).abs() < 1e-9 * lo, "{} vs {lo}", nat[1]);
+    assert!((nat[2] - hi).abs() < 1e-9 * hi, "{} vs {hi}", nat[2]);
+    let z = 314.0 / (2.0 * std::f64::consts::PI) / nat[2];
+    assert!((0.95..0.98).contains(&z), "z = {z}");
+    let modes = v["modes"].as_array().unwrap();
+    assert_eq!(modes[0]["shape"], serde_json::json!([0.0, 0.0, 1.0]));
+    let modes_stderr = String::from_utf8_lossy(&run(&["modes"]).stderr).to_string();
+    assert!(modes_stderr.contains("armature is free"), "{modes_stderr}");
+}
+
+#[test]
+fn design_reproduces_the_papers_printed_values() {
+    let v = json(&["design", "--json"]);
+    let rows = v["rows"].as_array().unwrap();
+    let ours = |q: &str| f(&rows.iter().find(|r| r["quantity"] == q).unwrap()["ours"]);
+    assert!((ours("m_p") - 3.858).abs() < 5e-4);
+    assert!((ours("c_1") - 2.313e6).abs() < 5e2);
+    assert!((ours("c_11") - 2.891e5).abs() < 50.0);
+    assert!((ours("Omega_is") - 62.8).abs() < 0.05);
+    assert!((ours("c_is") - 77000.0).abs() < 0.5);
+    assert!((ours("Omega_is_computed") - 61.85).abs() < 0.005);
+}
+
+#[test]
+fn simulate_csv_is_byte_identical_across_runs_and_starts_at_rest() {
+    let (a, b) = (tmp("det_a.csv"), tmp("det_b.csv"));
+    for p in [&a, &b] {
+        let out = run(&[
+            "simulate",
+            "--duration",
+            "0.3",
+            "--csv",
+            p.to_str().unwrap(),
+        ]);
+        assert!(out.status.success());
+    }
+    let (ta, tb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert_eq!(ta, tb);
+    let text = String::from_utf8(ta).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("tick,t_s,x1_m,x2_m,x3_m,v1_m_s,v2_m_s,v3_m_s,force_n")
+    );
+    assert_eq!(lines.next(), Some("0,0,0,0,0,0,0,0,0"));
+    assert_eq!(text.lines().count(), 1 + 3001);
+}
+
+#[test]
+fn replaying_a_simulate_csv_with_an_external_source_is_bit_identical() {
+    // Internal run → CSV; the same forces replayed as an external, held force are
+    // NOT the internal sine (that is integrated exactly), so replay an external
+    // staircase instead: simulate → replay → same bits.
+    let src = tmp("replay_src.csv");
+    let out = run(&[
+        "simulate",
+        "--set",
+        "excitation.source=\"external\"",
+        "--duration",
+        "0.05",
+        "--csv",
+        src.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Write a force column by hand: a staircase of held forces.
+    let text = std::fs::read_to_string(&src).unwrap();
+    let mut forced = String::from("tick,force_n\n");
+    for k in 0..text.lines().count() - 1 {
+        forced += &format!("{k},{}\n", ((k / 37) as f64 * 0.731).sin() * 300.0);
+    }
+    let forces = tmp("replay_forces.csv");
+    std::fs::write(&forces, forced).unwrap();
+    let (a, b) = (tmp("replay_a.csv"), tmp("replay_b.csv"));
+    for p in [&a, &b] {
+        let out = run(&[
+            "simulate",
+            "--set",
+            "excitation.source=external",
+            "--force-from",
+            forces.to_str().unwrap(),
+            "--csv",
+            p.to_str().unwrap(),
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let a_text = std::fs::read_to_string(&a).unwrap();
+    assert_eq!(a_text, std::fs::read_to_string(&b).unwrap());
+    // Replaying the replay's own output reproduces it bit for bit.
+    let c = tmp("replay_c.csv");
+    let out = run(&[
+        "simulate",
+        "--set",
+        "excitation.source=external",
+        "--force-from",
+        a.to_str().unwrap(),
+        "--csv",
+        c.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let c_text = std::fs::read_to_string(&c).unwrap();
+    let states = |t: &str| {
+        t.lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_owned())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(states(&a_text), states(&c_text));
+    assert!(a_text.lines().nth(100).unwrap().split(',').nth(2).unwrap() != "0");
+}
+
+#[test]
+fn cases_a_and_b_scale_every_amplitude_with_p_and_c_d_lower_the_tray_and_frame() {
+    let peaks = |case: &str| -> Vec<f64> {
+        let v = json(&["simulate", "--case", case, "--duration", "1.6", "--json"]);
+        v["peak_abs_x_last_0_1_s_m"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(f)
+            .collect()
+    };
+    let nominal = peaks("nominal");
+    for (case, ratio) in [("a", 0.5), ("b", 1.5)] {
+        let p = peaks(case);
+        for i in 0..3 {
+            let r = p[i] / nominal[i];
+            assert!((r - ratio).abs() < 1e-12, "case {case} mass {i}: ratio {r}");
+        }
+    }
+    // Case d (100 Hz) is far from every mode: lower tray and frame peaks even with
+    // the undamped transients. Case c (25 Hz) is not, from rest: the undamped
+    // 4.56 Hz mode it excites never decays (docs/paper-reproduction.md), so the
+    // paper's claim holds for c in the steady state only.
+    let d = peaks("d");
+    assert!(
+        d[0] < nominal[0] && d[1] < nominal[1],
+        "case d: {d:?} vs {nominal:?}"
+    );
+    let c = peaks("c");
+    assert!(c[0] > nominal[0], "case c: {c:?} vs {nominal:?}");
+    // The steady state (eq. 11): lower for both c and d.
+    let v = json(&[
+        "response", "--omega", "157", "--omega", "314", "--omega", "628", "--json",
+    ]);
+    let a = |i: usize, m: usize| f(&v["points"][i]["amplitude_m"][m]);
+    for m in 0..2 {
+        assert!(a(0, m) < a(1, m) && a(2, m) < a(1, m));
+    }
+}
+
+#[test]
+fn bad_input_is_refused_with_one_line_naming_the_field_and_range() {
+    refused(
+        &["modes", "--set", "plant.m_a=-1"],
+        &["plant.m_a", "-1", "> 0"],
+    );
+    refused(
+        &["response", "--set", "plant.m_n=nan"],
+        &["plant.m_n", "NaN", "> 0"],
+    );
+    refused(
+        &["simulate", "--set", "plant.mu1=-3"],
+        &["plant.mu1", ">= 0"],
+    );
+    refused(
+        &["modes", "--set", "plant.bogus=1"],
+        &["plant.bogus", "valid keys", "plant.m_a"],
+    );
+    refused(
+        &["modes", "--set", "nosuch.key=1"],
+        &["nosuch.key", "valid keys"],
+    );
+    refused(&["modes", "--set", "plant.m_a"], &["KEY=VALUE"]);
+    refused(
+        &[
+            "simulate",
+            "--integrator",
+            "rk4",
+            "--set",
+            "integration.dt_s=0.01",
+        ],
+        &["integration.dt_s", "0.01", "stability region"],
+    );
+    let unknown = tmp("unknown.toml");
+    std::fs::write(&unknown, "[plant]\nm_a = 50\nspring = 3\n").unwrap();
+    refused(
+        &["modes", "--config", unknown.to_str().unwrap()],
+        &["plant.spring", "valid keys"],
+    );
+    let malformed = tmp("malformed.toml");
+    std::fs::write(&malformed, "[plant]\nm_a = = 5\n").unwrap();
+    refused(
+        &["modes", "--config", malformed.to_str().unwrap()],
+        &["malformed TOML", "line 2"],
+    );
+    let negative = tmp("negative.toml");
+    std::fs::write(&negative, "[plant]\nm_p = -3.858\n").unwrap();
+    refused(
+        &["modes", "--config", negative.to_str().unwrap()],
+        &["plant.m_p", "-3.858", "finite and > 0 (kg)"],
+    );
+    let wrong_type = tmp("wrong_type.toml");
+    std::fs::write(&wrong_type, "[plant]\nm_p = \"heavy\"\n").unwrap();
+    refused(
+        &["modes", "--config", wrong_type.to_str().unwrap()],
+        &["plant"],
+    );
+}
+
+#[test]
+fn set_overrides_one_key_of_the_file() {
+    let file = tmp("override.toml");
+    std::fs::write(&file, "[plant]\nc2 = 10\nm_a = 70\n").unwrap();
+    let from_file = json(&["modes", "--config", file.to_str().unwrap(), "--json"]);
+    let overridden = json(&[
+        "modes",
+        "--config",
+        file.to_str().unwrap(),
+        "--set",
+        "plant.c2=1500",
+        "--json",
+    ]);
+    let direct = json(&[
+        "modes",
+        "--set",
+        "plant.m_a=70",
+        "--set",
+        "plant.c2=1500",
+        "--json",
+    ]);
+    assert_ne!(from_file, overridden);
+    assert_eq!(overridden, direct);
+}
+
+#[test]
+fn plots_are_written() {
+    let afc = tmp("afc.svg");
+    let th = tmp("th.svg");
+    assert!(
+        run(&[
+            "response",
+            "--from-hz",
+            "1",
+            "--to-hz",
+            "100",
+            "--points",
+            "500",
+            "--plot",
+            afc.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    assert!(
+        run(&[
+            "simulate",
+            "--duration",
+            "0.5",
+            "--plot",
+            th.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    for p in [afc, th] {
+        assert!(std::fs::read_to_string(&p).unwrap().starts_with("<svg"));
+    }
+}
