@@ -75,6 +75,8 @@ pub enum ServeError {
     Record(String),
     #[error("cannot install the SIGINT/SIGTERM handlers: {0}")]
     Signals(std::io::Error),
+    #[error("{0}")]
+    Output(String),
     #[error("the {0} thread failed: {1}")]
     Thread(&'static str, String),
     #[error(
@@ -218,15 +220,17 @@ fn serve(opts: &ServeOptions) -> Result<(), ServeError> {
     };
 
     // Supervise: watch the force publishers until the loop ends.
-    let watch = PublisherWatch::open(&opts.prefix);
+    let mut watch = PublisherWatch::open(&opts.prefix);
     let mut next_watch = Instant::now();
     while !loop_thread.is_finished() {
         std::thread::sleep(Duration::from_millis(2));
-        if let Ok(watch) = &watch
+        if let Ok(watch) = &mut watch
             && Instant::now() >= next_watch
         {
             next_watch += WATCH_PERIOD;
-            watch_publishers(watch, &departures_tx);
+            watch.scan(|origin, departure| {
+                let _ = departures_tx.try_send((origin, departure));
+            });
         }
     }
     let end = loop_thread
@@ -354,15 +358,6 @@ fn spawn_telemetry(
         .expect("spawn the telemetry thread")
 }
 
-fn watch_publishers(
-    watch: &std::cell::RefCell<PublisherWatch>,
-    departures: &crossbeam_channel::Sender<(input::Origin, transport::Departure)>,
-) {
-    watch.borrow_mut().scan(|origin, departure| {
-        let _ = departures.try_send((origin, departure));
-    });
-}
-
 fn banner(config: &Config, prefix: &str, knobs: &[KnobReport], timing: Timing) {
     let names = ServiceNames::new(prefix);
     let s = &config.server;
@@ -405,6 +400,6 @@ fn print_report(report: &TelemetryReport, failure: &mut Option<ServeError>) {
     }
     for e in &report.errors {
         eprintln!("vibroplant serve: {e}");
-        *failure = Some(ServeError::Record(e.clone()));
+        *failure = Some(ServeError::Output(e.clone()));
     }
 }

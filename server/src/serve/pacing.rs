@@ -59,10 +59,6 @@ impl Pacer {
         }
     }
 
-    pub(crate) fn period_ns(&self) -> u64 {
-        self.period_ns
-    }
-
     /// The deadline of slot `n`: exact on the grid even when the period is not a whole
     /// number of ns.
     fn deadline_ns(&self, slot: u64) -> u64 {

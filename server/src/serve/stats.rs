@@ -196,9 +196,6 @@ pub(crate) struct StatsJson {
 /// What the telemetry thread leaves behind.
 #[derive(Debug, Clone)]
 pub(crate) struct TelemetryReport {
-    pub stats: StatsJson,
-    /// Ticks that went into the histograms.
-    pub measured_ticks: u64,
     /// Lines of the exit summary.
     pub summary: Vec<String>,
     /// Problems writing `--stats-json` / `--hgrm-dir`.
@@ -448,8 +445,6 @@ impl Telemetry {
             errors.push(format!("--hgrm-dir {}: {e}", dir.display()));
         }
         TelemetryReport {
-            stats,
-            measured_ticks: self.measured_ticks,
             summary,
             errors,
         }

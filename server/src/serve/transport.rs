@@ -381,6 +381,11 @@ impl PublisherWatch {
         })
     }
 
+    /// Force publishers connected now.
+    pub fn connected_controllers(&self) -> u32 {
+        self.force_service.dynamic_config().number_of_publishers() as u32
+    }
+
     /// Reports every force publisher that left or whose node died since the last scan,
     /// and removes the stale resources of dead nodes.
     pub fn scan(&mut self, mut report: impl FnMut(Origin, Departure)) {
