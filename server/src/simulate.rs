@@ -107,7 +107,7 @@ pub fn run(
         if state.tick >= last_window_from {
             run.peak_last_0_1_s_m.update(state);
         }
-        if history_points > 0 && state.tick % every == 0 {
+        if history_points > 0 && state.tick.is_multiple_of(every) {
             run.history
                 .push((state.tick as f64 * dt, [state.z[0], state.z[1], state.z[2]]));
         }
@@ -125,7 +125,7 @@ pub fn run(
         run.steps += 1;
         record(&mut run, &state);
     }
-    if let Some(out) = rows.as_deref_mut() {
+    if let Some(out) = rows {
         // The last state has no step after it: its force is the one at t_N.
         let last = match config.excitation.sine() {
             Some(s) if config.excitation.source == Source::Internal => s.force_at(state.tick, dt),

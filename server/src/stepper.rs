@@ -3,8 +3,8 @@
 //! sinusoidal source `p(t) = P sin ωt` of eqs. (4), (5).
 //!
 //! # Why the sine is integrated exactly
-//! A controller's force is piecewise constant between samples, so `x[k+1] = Φ x[k]
-//! + Γ p[k]` with `Φ = e^{A dt}` is exact for it. Sampling the built-in sine and
+//! A controller's force is piecewise constant between samples, so
+//! `x[k+1] = Φ x[k] + Γ p[k]` with `Φ = e^{A dt}` is exact for it. Sampling the built-in sine and
 //! holding it would add an O(dt) phase lag. Instead the sine is the output of the
 //! oscillator `ȯ = W o`, `o = (P sin ωt, P cos ωt)`, and the 6 + 2 (+1 for the
 //! held external force) augmented system is discretized as one matrix exponential.
@@ -88,6 +88,9 @@ pub struct Stepper {
     kernel: Kernel,
 }
 
+// One stepper per plant, built once: boxing `Exact` would only add a pointer hop
+// to the 10 kHz path.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 enum Kernel {
     Exact(Exact),
