@@ -30,5 +30,22 @@ fn bench_step(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_step);
+/// Baseline in the same run: the plain `Φ z + Γ p` product (nalgebra, f64, no
+/// compensation) that the exact stepper refines.
+fn bench_plain_product(c: &mut Criterion) {
+    let config = Config::default();
+    let a = vibroplant::model::Model::new(&config.plant);
+    let dt = config.integration.dt_s;
+    let phi = (a.a() * dt).exp();
+    let gamma = phi * a.b_input() * dt; // any vector: the cost is what is measured
+    let mut z = nalgebra::Vector6::zeros();
+    c.bench_function("baseline/plain_phi_z_plus_gamma_p", |b| {
+        b.iter(|| {
+            z = phi * z + gamma * black_box(1.0);
+            black_box(z[0])
+        })
+    });
+}
+
+criterion_group!(benches, bench_step, bench_plain_product);
 criterion_main!(benches);
