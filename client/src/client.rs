@@ -136,7 +136,8 @@ impl PlantClientBuilder {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| ClientError::ipc("creating the client node", e))?;
-        let check_interval = (self.server_timeout / 10).clamp(MIN_CHECK_INTERVAL, MAX_CHECK_INTERVAL);
+        let check_interval =
+            (self.server_timeout / 10).clamp(MIN_CHECK_INTERVAL, MAX_CHECK_INTERVAL);
         let now = Instant::now();
         let mut client = PlantClient {
             ports: None,
@@ -197,9 +198,9 @@ struct Ports {
     state_event: Option<Listener<ipc::Service>>,
     force_event: Option<Notifier<ipc::Service>>,
     state_service: PubSub<PlantState>,
-    _force_service: PubSub<ForceCommand>,
+    force_service: PubSub<ForceCommand>,
     status_service: Option<PubSub<ServerStatus>>,
-    _event_services: Vec<event::PortFactory<ipc::Service>>,
+    event_services: Vec<event::PortFactory<ipc::Service>>,
     /// A publisher was seen on `<prefix>/state` since the connection opened.
     seen_server: bool,
     /// Last attempt to open a missing optional port.
@@ -217,8 +218,9 @@ enum Liveness {
 /// One controller's connection to a vibroplant server: sends
 /// [`ForceCommand`]s, receives [`PlantState`]s and [`ServerStatus`].
 ///
-/// Built with [`PlantClient::builder`]. While connected, sending and
-/// receiving never allocate. When the server goes away, calls report
+/// Built with [`PlantClient::builder`]. While connected, receiving never
+/// allocates and sending makes only iceoryx2's own allocation per loaned
+/// sample (see the crate's Limitations). When the server goes away, calls report
 /// [`ClientError::ServerGone`] once and the client drops its ports; later
 /// calls reopen them as soon as a server serves the prefix again, so the
 /// same client survives a server restart.
@@ -383,7 +385,9 @@ impl PlantClient {
             let error = match self.poll_state() {
                 Ok(Some(state)) => return Ok(state),
                 Ok(None) => None,
-                Err(e @ (ClientError::ServerGone { .. } | ClientError::ServerNotRunning { .. })) => {
+                Err(
+                    e @ (ClientError::ServerGone { .. } | ClientError::ServerNotRunning { .. }),
+                ) => {
                     if !was_gone {
                         return Err(e);
                     }
@@ -480,7 +484,7 @@ impl PlantClient {
     fn disconnect(&mut self, clean_dead_nodes: bool) {
         if let Some(ports) = self.ports.take() {
             if clean_dead_nodes {
-                ports.state_service.try_cleanup_dead_nodes();
+                ports.clean_dead_nodes();
             }
             drop(ports);
         }
@@ -525,7 +529,7 @@ impl PlantClient {
         // A dead server's services still exist: clean them and report it as
         // not running instead of waiting for states that never come.
         if liveness(&ports.state_service) == Liveness::Dead {
-            ports.state_service.try_cleanup_dead_nodes();
+            ports.clean_dead_nodes();
             return Err(ClientError::ServerNotRunning {
                 prefix: self.prefix.clone(),
                 service: self.service_names.state.text.clone(),
@@ -565,14 +569,27 @@ impl Ports {
             state_event: None,
             force_event: None,
             state_service,
-            _force_service: force_service,
+            force_service,
             status_service: None,
-            _event_services: Vec::new(),
+            event_services: Vec::new(),
             seen_server: false,
             optional_retry_at: Instant::now(),
         };
         ports.retry_optional(node, names, true);
         Ok(ports)
+    }
+
+    /// Removes the stale resources of the dead nodes on every open service
+    /// (a killed server leaves one node per thread).
+    fn clean_dead_nodes(&self) {
+        self.state_service.try_cleanup_dead_nodes();
+        self.force_service.try_cleanup_dead_nodes();
+        if let Some(status) = &self.status_service {
+            status.try_cleanup_dead_nodes();
+        }
+        for service in &self.event_services {
+            service.try_cleanup_dead_nodes();
+        }
     }
 
     /// Opens the optional ports that are still missing (status, events);
@@ -601,14 +618,14 @@ impl Ports {
             && let Ok(listener) = service.listener_builder().create()
         {
             self.state_event = Some(listener);
-            self._event_services.push(service);
+            self.event_services.push(service);
         }
         if self.force_event.is_none()
             && let Ok(service) = open_event(node, &names.force_event)
             && let Ok(notifier) = service.notifier_builder().create()
         {
             self.force_event = Some(notifier);
-            self._event_services.push(service);
+            self.event_services.push(service);
         }
     }
 }

@@ -39,11 +39,11 @@
 //! use vibroplant_client::testing::TestServer;
 //!
 //! let server = TestServer::builder().set("excitation.source", "external").spawn().unwrap();
-//! let mut client = server.client().unwrap(); // lockstep by default
-//! for tick in 1..=1000 {
+//! let mut client = server.client().unwrap(); // lockstep by default: ticks from 0
+//! for tick in 0..1000 {
 //!     client.send_force_for_tick(tick, 100.0).unwrap();
-//!     let state = client.wait_state(Duration::from_secs(5)).unwrap();
-//!     assert!(state.x_m[0].is_finite());
+//!     let state = client.next_state(Duration::from_secs(5)).unwrap();
+//!     assert_eq!((state.tick, state.force_applied_n), (tick, 100.0));
 //! }
 //! // Dropping `server` stops it and removes its iceoryx2 resources.
 //! ```
@@ -57,9 +57,10 @@
 //!
 //! - A [`PlantClient`] is bound to the thread that created it (iceoryx2 `ipc`
 //!   ports are `!Send`).
-//! - Sending and receiving are allocation-free while connected; reconnecting
-//!   after a server restart, liveness checks of a silent server and
-//!   [`ClientError::Ipc`] allocate.
+//! - Receiving is allocation-free while connected. Sending makes exactly one
+//!   small allocation: iceoryx2 0.10's `Publisher::loan_uninit` boxes a
+//!   48-byte `Rc` per loaned sample. Reconnecting after a server restart,
+//!   liveness checks of a silent server and [`ClientError::Ipc`] allocate.
 //! - A server restarted before the client noticed it was gone must reopen
 //!   the services the client still holds (iceoryx2 keeps a service while any
 //!   live node uses it).

@@ -11,13 +11,17 @@
 //!     .spawn()
 //!     .unwrap();
 //! let mut client = server.client().unwrap();
-//! for tick in 1..=100 {
+//! // Lockstep: tick k runs once the command for tick k arrived; the state of
+//! // tick k is the state at t_k and the force applied over [t_k, t_k+1).
+//! for tick in 0..100 {
 //!     client.send_force_for_tick(tick, 10.0).unwrap();
-//!     client.wait_state(Duration::from_secs(5)).unwrap();
+//!     client.next_state(Duration::from_secs(5)).unwrap();
 //! }
 //! drop(client);
 //! let exit = server.terminate().unwrap();
 //! assert!(exit.status.success(), "{}", exit.stderr);
+//! let recording = std::fs::read_to_string(exit.record_path.as_ref().unwrap()).unwrap();
+//! assert_eq!(recording.lines().count(), 1 + 100); // header + ticks 0..=99
 //! ```
 //!
 //! # Finding the binary
@@ -43,6 +47,7 @@
 //! thread is panicking, so a failed test's logs survive; the path is
 //! printed).
 
+use std::collections::BTreeSet;
 use std::collections::hash_map::RandomState;
 use std::ffi::OsString;
 use std::fmt;
@@ -266,13 +271,14 @@ impl TestServerBuilder {
             prefix,
             binary,
             command_line,
-            work_dir,
+            work_dir: WorkDir(work_dir),
             stdout_path,
             stderr_path,
             record_path,
             stats_json_path,
             stop_timeout: self.stop_timeout,
             exit: None,
+            leave_stale_resources: false,
         };
         server.pid = server.child.as_ref().map_or(0, Child::id);
         server.wait_ready(self.startup_timeout)?;
@@ -280,8 +286,9 @@ impl TestServerBuilder {
     }
 }
 
-/// How a [`TestServer`] process ended.
-#[derive(Debug, Clone)]
+/// How a [`TestServer`] process ended. Owns the server's work directory
+/// (recording, stats), which it removes when dropped.
+#[derive(Debug)]
 pub struct ServerExit {
     /// The exit status (`success()` for exit code 0).
     pub status: ExitStatus,
@@ -289,6 +296,36 @@ pub struct ServerExit {
     pub stdout: String,
     /// Everything it wrote to stderr.
     pub stderr: String,
+    /// The `--record` file, if [`TestServerBuilder::record`] was set.
+    pub record_path: Option<PathBuf>,
+    /// The `--stats-json` file, if [`TestServerBuilder::stats_json`] was set.
+    pub stats_json_path: Option<PathBuf>,
+    work_dir: WorkDir,
+}
+
+impl ServerExit {
+    /// The server's work directory, removed when `self` is dropped.
+    pub fn work_dir(&self) -> &Path {
+        &self.work_dir.0
+    }
+}
+
+/// A directory removed on drop, unless the thread is panicking (then its
+/// path is printed, so a failed test's logs survive).
+#[derive(Debug)]
+struct WorkDir(PathBuf);
+
+impl Drop for WorkDir {
+    fn drop(&mut self) {
+        if self.0.as_os_str().is_empty() {
+            return;
+        }
+        if std::thread::panicking() {
+            eprintln!("vibroplant TestServer: files kept in {}", self.0.display());
+        } else {
+            let _ = fs::remove_dir_all(&self.0);
+        }
+    }
 }
 
 /// A `vibroplant serve` process on its own prefix, for one test.
@@ -300,13 +337,15 @@ pub struct TestServer {
     prefix: String,
     binary: PathBuf,
     command_line: String,
-    work_dir: PathBuf,
+    work_dir: WorkDir,
     stdout_path: PathBuf,
     stderr_path: PathBuf,
     record_path: Option<PathBuf>,
     stats_json_path: Option<PathBuf>,
     stop_timeout: Duration,
     exit: Option<ExitStatus>,
+    /// Set by [`TestServer::kill`]: a crash leaves its resources behind.
+    leave_stale_resources: bool,
 }
 
 impl fmt::Debug for TestServer {
@@ -315,7 +354,7 @@ impl fmt::Debug for TestServer {
             .field("pid", &self.pid)
             .field("prefix", &self.prefix)
             .field("binary", &self.binary)
-            .field("work_dir", &self.work_dir)
+            .field("work_dir", &self.work_dir.0)
             .finish_non_exhaustive()
     }
 }
@@ -347,9 +386,10 @@ impl TestServer {
     }
 
     /// A directory of this server's files (config, logs, recording), removed
-    /// on drop; a test may put its own files here.
+    /// on drop (or handed to the [`ServerExit`] of [`terminate`](Self::terminate)
+    /// and [`wait_exit`](Self::wait_exit)); a test may put its own files here.
     pub fn work_dir(&self) -> &Path {
-        &self.work_dir
+        &self.work_dir.0
     }
 
     /// The `--record` file, if [`TestServerBuilder::record`] was set.
@@ -416,6 +456,7 @@ impl TestServer {
         let _ = self.wait_for_exit(self.stop_timeout);
         let pid = self.pid;
         self.child = None;
+        self.leave_stale_resources = true;
         pid
     }
 
@@ -437,6 +478,9 @@ impl TestServer {
             status,
             stdout: self.stdout(),
             stderr: self.stderr(),
+            record_path: self.record_path.clone(),
+            stats_json_path: self.stats_json_path.clone(),
+            work_dir: WorkDir(std::mem::take(&mut self.work_dir.0)),
         })
     }
 
@@ -514,17 +558,16 @@ impl Drop for TestServer {
                 let _ = self.wait_for_exit(self.stop_timeout);
             }
         }
-        remove_stale_resources_of(self.pid);
+        if !self.leave_stale_resources {
+            remove_stale_resources_of(self.pid);
+        }
         if std::thread::panicking() {
             eprintln!(
-                "TestServer on prefix `{}` (pid {}): logs kept in {}",
-                self.prefix,
-                self.pid,
-                self.work_dir.display()
+                "vibroplant TestServer on prefix `{}` was pid {}",
+                self.prefix, self.pid
             );
-        } else {
-            let _ = fs::remove_dir_all(&self.work_dir);
         }
+        // `self.work_dir` drops after this: removed unless panicking.
     }
 }
 
@@ -677,9 +720,137 @@ impl Residue {
     }
 }
 
-/// The iceoryx2 resources under `prefix` that still exist (see [`Residue`]).
-/// Every name of [`ServiceNames`] is checked under every messaging pattern.
+/// The iceoryx2 resources under `prefix` that still exist, found by name:
+/// its services, and files named after their hashes. Ports' files (named by
+/// ids, not by the prefix) are only found by a [`Resources`] captured while
+/// they existed.
 pub fn residue(prefix: &str) -> Residue {
+    Resources {
+        prefix: prefix.to_owned(),
+        ..Resources::default()
+    }
+    .with_hashes()
+    .left()
+}
+
+/// Every iceoryx2 resource of one prefix, as names to look for: the services'
+/// hashes and ids, and the ids of every node registered at them and of
+/// those nodes' ports (data segments, event and connection files are named
+/// after these). Capture it while the processes run, then check
+/// [`Resources::left`] after they stopped.
+///
+/// ```no_run
+/// use vibroplant_client::testing::{Resources, TestServer};
+///
+/// let server = TestServer::builder().spawn().unwrap();
+/// let client = server.client().unwrap();
+/// let resources = Resources::capture(server.prefix());
+/// drop(client);
+/// server.terminate().unwrap();
+/// assert!(resources.left().is_empty(), "{:?}", resources.left());
+/// ```
+#[derive(Debug, Clone, Default)]
+pub struct Resources {
+    prefix: String,
+    /// Service hashes: matched as substrings of file names.
+    hashes: BTreeSet<String>,
+    /// Node, port and service ids: matched as whole `_`/`.`-separated tokens.
+    ids: BTreeSet<String>,
+}
+
+impl Resources {
+    /// The resources of `prefix` that exist now.
+    pub fn capture(prefix: &str) -> Self {
+        let mut resources = Self {
+            prefix: prefix.to_owned(),
+            ..Self::default()
+        };
+        resources.add_now();
+        resources
+    }
+
+    /// Adds the resources of the prefix that exist now (ports created since
+    /// the last capture, nodes that joined).
+    pub fn add_now(&mut self) {
+        let mut node_ids = BTreeSet::new();
+        for (name, pattern) in service_names_and_patterns(&self.prefix) {
+            let hash =
+                ServiceHash::new::<<ipc::Service as Service>::ServiceNameHasher>(&name, pattern);
+            self.hashes.insert(hash.as_str().to_owned());
+            if let Ok(Some(details)) =
+                ipc::Service::details(&name, Config::global_config(), pattern)
+            {
+                let id = details.static_details.unique_service_id().value();
+                self.ids.insert(id.to_string());
+                for node in details.dynamic_details.iter().flat_map(|d| &d.nodes) {
+                    node_ids.insert(node.node_id().value().to_string());
+                }
+            }
+        }
+        // A node's directory lists the services it uses (`<hash>.service_tag`)
+        // and its ports (`<port id>.port_tag`).
+        let nodes_dir = iceoryx2_root().join("nodes");
+        for entry in fs::read_dir(&nodes_dir).into_iter().flatten().flatten() {
+            let node_id = entry.file_name().to_string_lossy().into_owned();
+            let Ok(tags) = fs::read_dir(entry.path()) else {
+                continue;
+            };
+            let tags: Vec<String> = tags
+                .flatten()
+                .map(|t| t.file_name().to_string_lossy().into_owned())
+                .collect();
+            let uses_prefix = tags.iter().any(|t| {
+                t.ends_with(".service_tag") && self.hashes.iter().any(|h| t.contains(h.as_str()))
+            });
+            if uses_prefix || node_ids.contains(&node_id) {
+                for tag in &tags {
+                    if let Some(port) = tag.strip_suffix(".port_tag") {
+                        let port = port.trim_start_matches("iox2_");
+                        self.ids.insert(port.to_owned());
+                    }
+                }
+                self.ids.insert(node_id);
+            }
+        }
+        self.ids.extend(node_ids);
+    }
+
+    /// What still exists: services of the prefix, and files in `/dev/shm`
+    /// and the iceoryx2 root named after any captured resource.
+    pub fn left(&self) -> Residue {
+        let mut residue = Residue::default();
+        for (name, pattern) in service_names_and_patterns(&self.prefix) {
+            if ipc::Service::does_exist(&name, Config::global_config(), pattern).unwrap_or(false) {
+                residue
+                    .services
+                    .push(format!("{} ({pattern:?})", name.as_str()));
+            }
+        }
+        let matches = |file_name: &str| {
+            self.hashes.iter().any(|h| file_name.contains(h.as_str()))
+                || file_name
+                    .split(['_', '.'])
+                    .any(|token| self.ids.contains(token))
+        };
+        for dir in iceoryx2_dirs() {
+            scan_with(&dir, &matches, &mut residue.files);
+        }
+        residue
+    }
+}
+
+impl Resources {
+    fn with_hashes(mut self) -> Self {
+        for (name, pattern) in service_names_and_patterns(&self.prefix) {
+            let hash =
+                ServiceHash::new::<<ipc::Service as Service>::ServiceNameHasher>(&name, pattern);
+            self.hashes.insert(hash.as_str().to_owned());
+        }
+        self
+    }
+}
+
+fn service_names_and_patterns(prefix: &str) -> Vec<(ServiceName, MessagingPattern)> {
     let names = ServiceNames::new(prefix);
     let patterns = [
         MessagingPattern::PublishSubscribe,
@@ -687,58 +858,42 @@ pub fn residue(prefix: &str) -> Residue {
         MessagingPattern::RequestResponse,
         MessagingPattern::Blackboard,
     ];
-    let mut residue = Residue::default();
-    let mut hashes = Vec::new();
-    for name in [
+    [
         &names.force,
         &names.state,
         &names.status,
         &names.control,
         &names.state_event,
         &names.force_event,
-    ] {
-        let Ok(service_name) = ServiceName::new(name) else {
-            continue;
-        };
-        for pattern in patterns {
-            if ipc::Service::does_exist(&service_name, Config::global_config(), pattern)
-                .unwrap_or(false)
-            {
-                residue.services.push(format!("{name} ({pattern:?})"));
-            }
-            let hash = ServiceHash::new::<<ipc::Service as Service>::ServiceNameHasher>(
-                &service_name,
-                pattern,
-            );
-            hashes.push(hash.as_str().to_owned());
-        }
-    }
-    for dir in iceoryx2_dirs() {
-        scan(&dir, &hashes, &mut residue.files);
-    }
-    residue
+    ]
+    .into_iter()
+    .filter_map(|n| ServiceName::new(n).ok())
+    .flat_map(|n| patterns.map(|p| (n, p)))
+    .collect()
 }
 
-/// The directories iceoryx2 keeps `ipc` resources in.
-pub fn iceoryx2_dirs() -> Vec<PathBuf> {
-    let root = PathBuf::from(Config::global_config().global.root_path().to_string());
-    vec![PathBuf::from("/dev/shm"), root]
+fn iceoryx2_root() -> PathBuf {
+    PathBuf::from(Config::global_config().global.root_path().to_string())
 }
 
-fn scan(dir: &Path, needles: &[String], found: &mut Vec<PathBuf>) {
+fn scan_with(dir: &Path, matches: &impl Fn(&str) -> bool, found: &mut Vec<PathBuf>) {
     let Ok(entries) = fs::read_dir(dir) else {
         return;
     };
     for entry in entries.flatten() {
         let path = entry.path();
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if needles.iter().any(|n| name.contains(n.as_str())) {
+        if matches(&entry.file_name().to_string_lossy()) {
             found.push(path.clone());
         }
         if entry.file_type().is_ok_and(|t| t.is_dir()) {
-            scan(&path, needles, found);
+            scan_with(&path, matches, found);
         }
     }
+}
+
+/// The directories iceoryx2 keeps `ipc` resources in.
+pub fn iceoryx2_dirs() -> Vec<PathBuf> {
+    vec![PathBuf::from("/dev/shm"), iceoryx2_root()]
 }
 
 #[cfg(test)]
@@ -750,7 +905,10 @@ mod tests {
         let a = unique_prefix("t");
         let b = unique_prefix("t");
         assert_ne!(a, b);
-        assert!(ServiceName::new(&ServiceNames::new(&a).state).is_ok(), "{a}");
+        assert!(
+            ServiceName::new(&ServiceNames::new(&a).state).is_ok(),
+            "{a}"
+        );
     }
 
     #[test]

@@ -83,7 +83,10 @@ impl FakeServer {
     }
 
     /// Publishes the next tick, echoing `applied` (seq, sent_at_ns, force).
-    pub fn publish(&mut self, applied: Option<ForceCommand>) -> Result<PlantState, Box<dyn core::error::Error>> {
+    pub fn publish(
+        &mut self,
+        applied: Option<ForceCommand>,
+    ) -> Result<PlantState, Box<dyn core::error::Error>> {
         self.tick += 1;
         let mut state = PlantState {
             tick: self.tick,
@@ -137,10 +140,30 @@ pub fn fake_server_child_entry() {
     }
 }
 
+/// A child process, killed (SIGKILL) and reaped on drop, so a failing test
+/// leaves no helper behind.
+#[derive(Debug)]
+pub struct ChildGuard(pub Child);
+
+impl ChildGuard {
+    /// SIGKILL and reap; returns the pid.
+    pub fn kill(&mut self) -> u32 {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+        self.0.id()
+    }
+}
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
 /// Starts this test executable as a fake server child on `prefix`, running
 /// `entry_test` (a test that calls [`fake_server_child_entry`]); returns
 /// once its state service exists.
-pub fn spawn_fake_server_child(prefix: &str, entry_test: &str) -> Child {
+pub fn spawn_fake_server_child(prefix: &str, entry_test: &str) -> ChildGuard {
     let child = Command::new(std::env::current_exe().expect("current exe"))
         .args(["--exact", entry_test, "--nocapture", "--test-threads=1"])
         .env(CHILD_ENV, prefix)
@@ -148,6 +171,7 @@ pub fn spawn_fake_server_child(prefix: &str, entry_test: &str) -> Child {
         .stdout(Stdio::null())
         .spawn()
         .expect("spawn fake server child");
+    let child = ChildGuard(child);
     let name = ServiceName::new(&ServiceNames::new(prefix).status).expect("service name");
     for _ in 0..2000 {
         if ipc::Service::does_exist(

@@ -22,13 +22,23 @@ pub(crate) enum LoopEvent {
         missed: u64,
     },
     /// The step of `tick` would have left a non-finite state.
-    Fault { tick: u64 },
+    Fault {
+        tick: u64,
+    },
     /// A state sample could not be published.
-    Publish { tick: u64, fault: PublishFault },
+    Publish {
+        tick: u64,
+        fault: PublishFault,
+    },
+    /// `--schedule` change `index` was applied before `tick`.
+    Scheduled {
+        index: usize,
+        tick: u64,
+    },
 }
 
 /// The kinds that are rate-limited separately.
-const KINDS: [&str; 10] = [
+const KINDS: [&str; 11] = [
     "commands rejected (wrong schema_version)",
     "commands rejected (non-finite force_n)",
     "commands rejected (target_tick already run)",
@@ -39,6 +49,7 @@ const KINDS: [&str; 10] = [
     "overruns",
     "faults",
     "publish failures",
+    "schedule changes",
 ];
 
 impl LoopEvent {
@@ -56,18 +67,21 @@ impl LoopEvent {
             Self::Overrun { .. } => 7,
             Self::Fault { .. } => 8,
             Self::Publish { .. } => 9,
+            Self::Scheduled { .. } => 10,
         }
     }
 }
 
 /// What the log lines need to know about the server.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub(crate) struct LogContext {
     pub max_force_n: f64,
     pub input_timeout_ms: f64,
     pub on_input_loss: InputLossPolicy,
     pub ramp_ms: f64,
     pub dt_s: f64,
+    /// The `--schedule` changes, described.
+    pub schedule: Vec<String>,
 }
 
 /// The text of one event.
@@ -136,6 +150,11 @@ pub(crate) fn describe(event: &LoopEvent, cx: &LogContext) -> String {
         LoopEvent::Publish { tick, fault } => {
             format!("transport: state of tick {tick} not published ({fault:?} failed)")
         }
+        LoopEvent::Scheduled { index, tick } => format!(
+            "schedule: change {} applied before tick {tick} ({})",
+            index + 1,
+            cx.schedule.get(index).map_or("?", |s| s.as_str())
+        ),
     }
 }
 
@@ -159,6 +178,10 @@ impl EventLog {
     /// The line to print for `event`, or `None` when its kind already printed one this
     /// period.
     pub(crate) fn line(&mut self, event: &LoopEvent) -> Option<String> {
+        if matches!(event, LoopEvent::Scheduled { .. }) {
+            // Few and planned: every one is worth its line.
+            return Some(describe(event, &self.context));
+        }
         let slot = &mut self.suppressed[event.kind()];
         match slot {
             Some(n) => {
@@ -199,6 +222,7 @@ mod tests {
             on_input_loss: InputLossPolicy::Zero,
             ramp_ms: 50.0,
             dt_s: 1e-4,
+            schedule: Vec::new(),
         }
     }
 

@@ -112,6 +112,19 @@ pub(crate) struct Applied {
     pub age_ns: Option<u64>,
 }
 
+impl Applied {
+    /// No external force (a paused or faulted plant); keeps the tick's input `flags`.
+    pub(crate) fn none(flags: u32) -> Self {
+        Self {
+            force_n: 0.0,
+            flags,
+            seq: 0,
+            sent_at_ns: 0,
+            age_ns: None,
+        }
+    }
+}
+
 /// Counters since start (the loop publishes them).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub(crate) struct InputCounts {
@@ -244,6 +257,12 @@ impl Input {
         }
     }
 
+    /// New limits (a control-plane `set`, e.g. of `excitation.source`); the held
+    /// command and a loss stay.
+    pub(crate) fn set_limits(&mut self, limits: InputLimits) {
+        self.limits = limits;
+    }
+
     /// Forgets a command kept for a later tick (after a reset of the tick count).
     pub(crate) fn clear_pending(&mut self) {
         self.pending = None;
@@ -297,8 +316,8 @@ impl Input {
         if !fresh {
             flags |= flags::INPUT_STALE;
         }
-        let age_ns = (held.sent_at_ns != 0 && held.sent_at_ns <= now_ns)
-            .then(|| now_ns - held.sent_at_ns);
+        let age_ns =
+            (held.sent_at_ns != 0 && held.sent_at_ns <= now_ns).then(|| now_ns - held.sent_at_ns);
         let Some(loss) = self.loss else {
             if held.saturated {
                 flags |= flags::INPUT_SATURATED;
@@ -336,12 +355,13 @@ impl Input {
         if held.saturated {
             flags |= flags::INPUT_SATURATED;
         }
+        // A lost input's age is not a measure of the link: kept out of the histogram.
         Applied {
             force_n,
             flags,
             seq: held.seq,
             sent_at_ns: held.sent_at_ns,
-            age_ns,
+            age_ns: None,
         }
     }
 
@@ -564,7 +584,7 @@ mod tests {
         let mut queue = Queue(
             [
                 command(1, 1.0).for_tick(0),
-                command(2, 2.0), // not lockstep: rejected
+                command(2, 2.0),             // not lockstep: rejected
                 command(3, 3.0).for_tick(0), // second one for tick 0: past at tick 1
                 command(4, 4.0).for_tick(2),
             ]
@@ -575,7 +595,10 @@ mod tests {
         assert_eq!(input.apply(0, 0, &mut sink).force_n, 1.0);
         assert!(!input.take_for_tick(&mut queue, 0, 1, &mut sink));
         assert_eq!(input.counts().rejected, 2);
-        assert!(queue.0.is_empty(), "the command for tick 2 waits in pending");
+        assert!(
+            queue.0.is_empty(),
+            "the command for tick 2 waits in pending"
+        );
         assert!(!input.take_for_tick(&mut queue, 0, 1, &mut sink));
         queue.0.push_back(command(5, 5.0).for_tick(3));
         assert!(input.take_for_tick(&mut queue, 0, 2, &mut sink));
@@ -586,7 +609,13 @@ mod tests {
     #[test]
     fn lockstep_non_finite_force_runs_the_tick_with_the_held_force() {
         let mut input = Input::new(limits(InputLossPolicy::Zero));
-        let mut queue = Queue([command(1, 1.0).for_tick(0), command(2, f64::NAN).for_tick(1)].into());
+        let mut queue = Queue(
+            [
+                command(1, 1.0).for_tick(0),
+                command(2, f64::NAN).for_tick(1),
+            ]
+            .into(),
+        );
         let mut sink = |_| {};
         assert!(input.take_for_tick(&mut queue, 0, 0, &mut sink));
         input.apply(0, 0, &mut sink);

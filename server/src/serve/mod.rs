@@ -12,15 +12,28 @@
 //! channel out of it is bounded and written with `try_send`. Each thread has its own
 //! iceoryx2 node ([`transport`]).
 
+/// `eprintln!` that never panics: a server whose stderr was closed keeps serving.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
+mod control;
 mod events;
 mod input;
 mod pacing;
 mod plant;
 mod record;
+mod schedule;
 mod signals;
 mod stats;
 mod tick_loop;
 mod transport;
+
+#[cfg(test)]
+mod tests;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -35,13 +48,15 @@ use vibroplant_schemas::{ServiceNames, run_state};
 use crate::config::{Config, ConfigError, Mode, ServerConfig, Source, TimingKind};
 use crate::params::RangeError;
 use crate::rt::{KnobReport, Knobs, Timing};
+use control::ControlPlane;
 use events::{EventLog, LogContext};
 use input::{Input, InputLimits};
 use plant::Plant;
 use record::Recording;
+use schedule::Scheduled;
 use stats::{Counters, TelemetryReport, TelemetrySetup};
-use tick_loop::{LoopEnd, LoopSetup, Outlets};
-use transport::{LoopPorts, PublisherWatch, StatusPorts, TransportError};
+use tick_loop::{Links, LoopEnd, LoopSetup};
+use transport::{LoopPorts, StatusPorts, SupervisorPorts, TransportError};
 
 pub use record::{RECORD_HEADER, meta_path};
 
@@ -73,6 +88,8 @@ pub enum ServeError {
     Duration(f64),
     #[error("{0}")]
     Record(String),
+    #[error("{0}")]
+    Schedule(String),
     #[error("cannot install the SIGINT/SIGTERM handlers: {0}")]
     Signals(std::io::Error),
     #[error("{0}")]
@@ -96,8 +113,14 @@ impl ServeError {
     /// running.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Self::Config(_) | Self::Range(_) | Self::Duration(_) | Self::Record(_) => 2,
-            Self::Transport(TransportError::AlreadyServing { .. } | TransportError::BadPrefix { .. }) => 2,
+            Self::Config(_)
+            | Self::Range(_)
+            | Self::Duration(_)
+            | Self::Record(_)
+            | Self::Schedule(_) => 2,
+            Self::Transport(
+                TransportError::AlreadyServing { .. } | TransportError::BadPrefix { .. },
+            ) => 2,
             _ => 1,
         }
     }
@@ -105,16 +128,22 @@ impl ServeError {
 
 /// Runs the server until SIGINT/SIGTERM, the end of `--duration` or a lockstep timeout.
 pub fn run(opts: ServeOptions) -> ExitCode {
-    match serve(&opts) {
+    run_scheduled(opts, None)
+}
+
+/// [`run`] with `--schedule FILE.toml`: `set` commands at given simulated times (see
+/// the `schedule` module for the file format).
+pub fn run_scheduled(opts: ServeOptions, schedule: Option<PathBuf>) -> ExitCode {
+    match serve(&opts, schedule.as_deref()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("vibroplant serve: {e}");
+            say!("vibroplant serve: {e}");
             ExitCode::from(e.exit_code())
         }
     }
 }
 
-fn serve(opts: &ServeOptions) -> Result<(), ServeError> {
+fn serve(opts: &ServeOptions, schedule: Option<&std::path::Path>) -> Result<(), ServeError> {
     signals::reset();
     let config = Config::load(opts.config.as_deref(), &opts.sets)?;
     let dt_s = config.integration.dt_s;
@@ -126,10 +155,13 @@ fn serve(opts: &ServeOptions) -> Result<(), ServeError> {
     };
     transport::check_prefix(&opts.prefix)?;
     signals::install().map_err(ServeError::Signals)?;
+    // iceoryx2 warns on stderr about things the server reports itself (no config file,
+    // dead nodes cleaned); IOX2_LOG_LEVEL=info brings them back.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
 
     let cleanup = transport::cleanup_dead_nodes();
     if cleanup.cleaned + cleanup.failed > 0 {
-        eprintln!(
+        say!(
             "vibroplant serve: removed the stale iceoryx2 resources of {} dead node(s){}",
             cleanup.cleaned,
             if cleanup.failed > 0 {
@@ -148,8 +180,15 @@ fn serve(opts: &ServeOptions) -> Result<(), ServeError> {
     }
 
     let plant = Plant::new(&config)?;
+    let schedule: Vec<Scheduled> = match schedule {
+        Some(path) => schedule::load(path, &config).map_err(ServeError::Schedule)?,
+        None => Vec::new(),
+    };
+    let schedule_text: Vec<String> = schedule.iter().map(|c| c.text.clone()).collect();
     let recording = match &opts.record {
-        Some(path) => Some(Recording::create(path, &config, &opts.prefix).map_err(ServeError::Record)?),
+        Some(path) => {
+            Some(Recording::create(path, &config, &opts.prefix).map_err(ServeError::Record)?)
+        }
         None => None,
     };
 
@@ -164,12 +203,16 @@ fn serve(opts: &ServeOptions) -> Result<(), ServeError> {
         None => (None, None),
     };
     let (departures_tx, departures_rx) = bounded(64);
-    let outlets = Outlets {
+    let (commands_tx, commands_rx) = bounded(control::COMMAND_CHANNEL);
+    let (acks_tx, acks_rx) = bounded(control::COMMAND_CHANNEL);
+    let links = Links {
         counters: counters.clone(),
         ticks: ticks_tx,
         events: events_tx,
         rows: rows_tx,
         departures: departures_rx,
+        commands: commands_rx,
+        acks: acks_tx,
     };
     let uses_force = config.excitation.source != Source::Internal;
     let server = &config.server;
@@ -184,8 +227,15 @@ fn serve(opts: &ServeOptions) -> Result<(), ServeError> {
         max_slots,
     };
     let input = Input::new(InputLimits::new(server, dt_s, uses_force));
-    let (loop_thread, knob_reports) =
-        spawn_loop(&opts.prefix, knobs(server), loop_setup, plant, input, outlets)?;
+    let (loop_thread, knob_reports) = spawn_loop(
+        &opts.prefix,
+        knobs(server),
+        loop_setup,
+        plant,
+        input,
+        schedule,
+        links,
+    )?;
 
     banner(&config, &opts.prefix, &knob_reports, timing(server));
 
@@ -204,8 +254,16 @@ fn serve(opts: &ServeOptions) -> Result<(), ServeError> {
         on_input_loss: server.on_input_loss,
         ramp_ms: server.ramp_ms,
         dt_s,
+        schedule: schedule_text,
     });
-    let telemetry_thread = spawn_telemetry(&opts.prefix, telemetry_setup, counters.clone(), log, ticks_rx, events_rx);
+    let telemetry_thread = spawn_telemetry(
+        &opts.prefix,
+        telemetry_setup,
+        counters.clone(),
+        log,
+        ticks_rx,
+        events_rx,
+    );
     let recorder_thread = match (recording, rows_rx) {
         (Some(recording), Some(rows)) => {
             let counters = counters.clone();
@@ -219,14 +277,20 @@ fn serve(opts: &ServeOptions) -> Result<(), ServeError> {
         _ => None,
     };
 
-    // Supervise: watch the force publishers until the loop ends.
-    let mut watch = PublisherWatch::open(&opts.prefix);
+    // Supervise until the loop ends: control requests, force publishers that left.
+    let recording = opts.record.is_some();
+    let mut control = ControlPlane::new(config.clone(), commands_tx, acks_rx, recording);
+    let mut watch = SupervisorPorts::open(&opts.prefix);
+    if let Err(e) = &watch {
+        say!("vibroplant serve: warning: no control plane and no dead-controller detection: {e}");
+    }
     let mut next_watch = Instant::now();
     while !loop_thread.is_finished() {
         std::thread::sleep(Duration::from_millis(2));
-        if let Ok(watch) = &mut watch
-            && Instant::now() >= next_watch
-        {
+        let Ok(watch) = &mut watch else { continue };
+        let controllers = watch.connected_controllers();
+        watch.serve_control(|request| control.handle(request, &counters, controllers));
+        if Instant::now() >= next_watch {
             next_watch += WATCH_PERIOD;
             watch.scan(|origin, departure| {
                 let _ = departures_tx.try_send((origin, departure));
@@ -236,7 +300,9 @@ fn serve(opts: &ServeOptions) -> Result<(), ServeError> {
     let end = loop_thread
         .join()
         .map_err(|_| ServeError::Thread("loop", "panicked".into()))?;
-    counters.run_state.store(run_state::STOPPING, Ordering::Relaxed);
+    counters
+        .run_state
+        .store(run_state::STOPPING, Ordering::Relaxed);
     let telemetry = telemetry_thread.join();
     let recorded = recorder_thread.map(|t| t.join());
 
@@ -245,10 +311,12 @@ fn serve(opts: &ServeOptions) -> Result<(), ServeError> {
     let how = match (end, signals::received()) {
         (LoopEnd::Stopped, Some(signal)) => format!("stopped by {signal}"),
         (LoopEnd::Stopped, None) => "stopped".to_owned(),
-        (LoopEnd::DurationReached, _) => format!("--duration {} s reached", opts.duration_s.unwrap_or(0.0)),
+        (LoopEnd::DurationReached, _) => {
+            format!("--duration {} s reached", opts.duration_s.unwrap_or(0.0))
+        }
         (LoopEnd::LockstepTimeout { tick, .. }, _) => format!("lockstep timeout at tick {tick}"),
     };
-    eprintln!("vibroplant serve: {how}");
+    say!("vibroplant serve: {how}");
     let mut failure = None;
     match telemetry {
         Ok(Ok(report)) => print_report(&report, &mut failure),
@@ -258,11 +326,15 @@ fn serve(opts: &ServeOptions) -> Result<(), ServeError> {
     match recorded {
         Some(Ok(Ok(r))) => {
             let lost = counters.record_drops.load(Ordering::Relaxed);
-            eprintln!(
+            say!(
                 "vibroplant serve: recorded {} rows to {} ({lost} lost{}); replay: vibroplant simulate --force-from {}",
                 r.rows,
                 r.path.display(),
-                if lost > 0 { ": the tick column has gaps" } else { "" },
+                if lost > 0 {
+                    ": the tick column has gaps"
+                } else {
+                    ""
+                },
                 r.path.display()
             );
         }
@@ -310,7 +382,8 @@ fn spawn_loop(
     setup: LoopSetup,
     mut plant: Plant,
     mut input: Input,
-    outlets: Outlets,
+    schedule: Vec<Scheduled>,
+    links: Links,
 ) -> Result<(JoinHandle<LoopEnd>, Vec<KnobReport>), ServeError> {
     let (ready_tx, ready_rx) = bounded(1);
     let prefix = prefix.to_owned();
@@ -326,7 +399,7 @@ fn spawn_loop(
                 }
             };
             let _ = ready_tx.send(Ok(reports));
-            tick_loop::run_loop(&ports, &mut plant, &mut input, &setup, &outlets)
+            tick_loop::run_loop(&ports, &mut plant, &mut input, &setup, &schedule, &links)
             // Ports, node and the knob guard drop here: services released.
         })
         .map_err(|e| ServeError::Thread("loop", e.to_string()))?;
@@ -353,7 +426,9 @@ fn spawn_telemetry(
         .name("vp-telemetry".into())
         .spawn(move || {
             let ports = StatusPorts::open(&prefix).inspect_err(|_| signals::request_stop())?;
-            Ok(stats::run_telemetry(setup, counters, ports, log, ticks, events))
+            Ok(stats::run_telemetry(
+                setup, counters, ports, log, ticks, events,
+            ))
         })
         .expect("spawn the telemetry thread")
 }
@@ -363,7 +438,10 @@ fn banner(config: &Config, prefix: &str, knobs: &[KnobReport], timing: Timing) {
     let s = &config.server;
     let e = &config.excitation;
     let source = match e.source {
-        Source::Internal => format!("internal (P = {} N, ω = {} rad/s)", e.amplitude_n, e.omega_rad_s),
+        Source::Internal => format!(
+            "internal (P = {} N, ω = {} rad/s)",
+            e.amplitude_n, e.omega_rad_s
+        ),
         Source::External => format!("external (ForceCommand on {})", names.force),
         Source::Sum => format!(
             "sum: internal P = {} N, ω = {} rad/s plus ForceCommand on {}",
@@ -371,35 +449,57 @@ fn banner(config: &Config, prefix: &str, knobs: &[KnobReport], timing: Timing) {
         ),
     };
     let mode = match s.mode {
-        Mode::Realtime => format!("realtime {} Hz, timing {timing}, overrun policy {:?}", s.rate_hz, s.overrun_policy),
-        Mode::Lockstep => format!("lockstep (tick k runs when the command with target_tick = k arrives), dt {} s", config.integration.dt_s),
-        Mode::Fast => format!("fast (as fast as possible), dt {} s", config.integration.dt_s),
+        Mode::Realtime => format!(
+            "realtime {} Hz, timing {timing}, overrun policy {:?}",
+            s.rate_hz, s.overrun_policy
+        ),
+        Mode::Lockstep => format!(
+            "lockstep (tick k runs when the command with target_tick = k arrives), dt {} s",
+            config.integration.dt_s
+        ),
+        Mode::Fast => format!(
+            "fast (as fast as possible), dt {} s",
+            config.integration.dt_s
+        ),
     };
-    eprintln!(
+    say!(
         "vibroplant serve: prefix \"{prefix}\": state on {}, force on {}, status on {}; {mode}; source {source}; status every {} ms; Ctrl-C to stop",
-        names.state, names.force, names.status, s.status_period_ms
+        names.state,
+        names.force,
+        names.status,
+        s.status_period_ms
     );
     for r in knobs {
         if r.applied {
-            eprintln!("vibroplant serve: knob {}: {}", r.knob, r.detail);
+            say!("vibroplant serve: knob {}: {}", r.knob, r.detail);
         } else {
-            eprintln!("vibroplant serve: knob {} NOT applied: {}", r.knob, r.detail);
+            say!(
+                "vibroplant serve: knob {} NOT applied: {}",
+                r.knob,
+                r.detail
+            );
         }
+    }
+    if config.plant.armature_is_free() && e.source != Source::External {
+        say!(
+            "vibroplant serve: warning: {}",
+            crate::analysis::FREE_ARMATURE_WARNING
+        );
     }
     if s.timing == TimingKind::Spin
         && s.fifo_priority > 0
         && let Some(w) = crate::rt::rt_throttling_warning()
     {
-        eprintln!("vibroplant serve: warning: {w}");
+        say!("vibroplant serve: warning: {w}");
     }
 }
 
 fn print_report(report: &TelemetryReport, failure: &mut Option<ServeError>) {
     for line in &report.summary {
-        eprintln!("vibroplant serve: {line}");
+        say!("vibroplant serve: {line}");
     }
     for e in &report.errors {
-        eprintln!("vibroplant serve: {e}");
+        say!("vibroplant serve: {e}");
         *failure = Some(ServeError::Output(e.clone()));
     }
 }

@@ -122,7 +122,10 @@ mod tests {
         let mut p = pacer(OverrunPolicy::CatchUp, 2);
         // Slot 0 on time; slot 1 (deadline 1.1 ms) wakes 450 µs late: slots 2..=5 are
         // due too; two are caught up, two dropped.
-        let got = run(&mut p, &[1_000_000, 1_550_000, 1_550_100, 1_550_200, 1_650_000]);
+        let got = run(
+            &mut p,
+            &[1_000_000, 1_550_000, 1_550_100, 1_550_200, 1_650_000],
+        );
         assert_eq!(
             got,
             [

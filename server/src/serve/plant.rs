@@ -103,6 +103,12 @@ impl Plant {
         self.model = model;
     }
 
+    /// Puts the plant at `z` (tests: a state whose next step overflows).
+    #[cfg(test)]
+    pub(crate) fn set_z(&mut self, z: [f64; 6]) {
+        self.state.z = nalgebra::Vector6::from_column_slice(&z);
+    }
+
     fn sample(&self, state: &PlantState, force_n: f64) -> TickState {
         let x = state.x();
         let v = state.v();

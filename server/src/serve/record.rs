@@ -81,7 +81,11 @@ impl Recording {
     }
 
     /// Writes rows until the loop hangs up, then flushes. Runs on its own thread.
-    pub(crate) fn run(mut self, rows: Receiver<RecordRow>, counters: Arc<Counters>) -> Result<RecordReport, String> {
+    pub(crate) fn run(
+        mut self,
+        rows: Receiver<RecordRow>,
+        counters: Arc<Counters>,
+    ) -> Result<RecordReport, String> {
         let mut written = 0u64;
         let mut result = Ok(());
         loop {

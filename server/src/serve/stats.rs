@@ -283,7 +283,7 @@ impl Telemetry {
             match events.try_recv() {
                 Ok(e) => {
                     if let Some(line) = self.log.line(&e) {
-                        eprintln!("vibroplant serve: {line}");
+                        say!("vibroplant serve: {line}");
                     }
                 }
                 Err(TryRecvError::Empty) => return false,
@@ -296,9 +296,9 @@ impl Telemetry {
     fn end_period(&mut self) {
         let state = run_state_of(&self.counters);
         self.publish_status(state);
-        eprintln!("{}", self.status_line(state));
+        say!("{}", self.status_line(state));
         for line in self.log.end_period(self.setup.status_period.as_secs_f64()) {
-            eprintln!("vibroplant serve: {line}");
+            say!("vibroplant serve: {line}");
         }
         self.window.reset();
         self.amplitudes = Window::new();
@@ -444,10 +444,7 @@ impl Telemetry {
         {
             errors.push(format!("--hgrm-dir {}: {e}", dir.display()));
         }
-        TelemetryReport {
-            summary,
-            errors,
-        }
+        TelemetryReport { summary, errors }
     }
 
     /// `lateness.hgrm`, `period.hgrm`, `step.hgrm`, `input_age.hgrm`, values in µs.
@@ -499,7 +496,12 @@ mod tests {
             input_age_ns: Summary::default(),
         };
         let json: serde_json::Value = serde_json::to_value(stats).unwrap();
-        let keys: Vec<&str> = json.as_object().unwrap().keys().map(|k| k.as_str()).collect();
+        let keys: Vec<&str> = json
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(|k| k.as_str())
+            .collect();
         let mut pinned = [
             "ticks",
             "overruns",

@@ -3,9 +3,11 @@
 //! Tick k: wait for its start (deadline, lockstep command, or at once), take the newest
 //! valid force command, step the plant from t_k to t_{k+1}, publish the sample of tick k
 //! (state at t_k, force over [t_k, t_{k+1})) zero-copy and notify `state_event`, then
-//! hand the tick's numbers to the telemetry and recorder threads. Nothing in the
-//! iteration allocates, blocks on I/O or logs: results leave through bounded channels
-//! with `try_send`, and whatever does not fit is counted.
+//! hand the tick's numbers to the telemetry and recorder threads. Control-plane commands
+//! and `--schedule` changes are applied at the top of an iteration, before the tick.
+//! Nothing in the iteration allocates (except inside iceoryx2's `loan_uninit`, see
+//! `tests.rs`), blocks on I/O or logs: results leave through bounded channels with
+//! `try_send`, and whatever does not fit is counted.
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -14,11 +16,13 @@ use std::time::Duration;
 use crossbeam_channel::{Receiver, Sender};
 use vibroplant_schemas::{PlantState, SCHEMA_VERSION, flags, run_state};
 
+use super::control::{Ack, Action, Command};
 use super::events::LoopEvent;
 use super::input::{Applied, Input, InputEvent, LossReason, Origin};
 use super::pacing::Pacer;
 use super::plant::{Plant, TickState};
 use super::record::RecordRow;
+use super::schedule::Scheduled;
 use super::signals;
 use super::stats::{Counters, TickSample};
 use super::transport::{Departure, LoopPorts};
@@ -28,8 +32,8 @@ use crate::rt::{Timing, now_ns};
 /// Lockstep: how long the loop spins on the subscriber before it sleeps on
 /// `force_event` (a controller that answers within this wakes no one).
 const LOCKSTEP_SPIN_NS: u64 = 50_000;
-/// Lockstep: the longest sleep on `force_event` between checks for a stop request (and
-/// for commands sent without a notification).
+/// Lockstep: the longest sleep on `force_event` between checks for a stop request, a
+/// control command, and commands sent without a notification.
 const LOCKSTEP_SLEEP: Duration = Duration::from_millis(1);
 
 /// How the loop runs.
@@ -48,15 +52,19 @@ pub(crate) struct LoopSetup {
     pub max_slots: Option<u64>,
 }
 
-/// Where the loop's results go; every channel is bounded and written with `try_send`.
+/// The loop's channels to the other threads: bounded, written with `try_send`, read
+/// with `try_recv`.
 #[derive(Debug)]
-pub(crate) struct Outlets {
+pub(crate) struct Links {
     pub counters: Arc<Counters>,
     pub ticks: Sender<TickSample>,
     pub events: Sender<LoopEvent>,
     pub rows: Option<Sender<RecordRow>>,
     /// Force publishers that died or left, from the supervisor.
     pub departures: Receiver<(Origin, Departure)>,
+    /// Control-plane commands, from the supervisor, and their acknowledgements.
+    pub commands: Receiver<Command>,
+    pub acks: Sender<Ack>,
 }
 
 /// Why the loop returned.
@@ -76,10 +84,12 @@ pub(crate) fn run_loop(
     plant: &mut Plant,
     input: &mut Input,
     setup: &LoopSetup,
-    out: &Outlets,
+    schedule: &[Scheduled],
+    links: &Links,
 ) -> LoopEnd {
     let mut clock = Clock::new(setup);
     let mut book = Book::default();
+    let mut control = Control::default();
     loop {
         if signals::stop_requested() {
             return LoopEnd::Stopped;
@@ -87,50 +97,138 @@ pub(crate) fn run_loop(
         if setup.max_slots.is_some_and(|max| book.slots >= max) {
             return LoopEnd::DurationReached;
         }
-        let tick = plant.tick();
-        let start = match clock.next_start(ports, input, plant, out) {
-            Ok(start) => start,
-            Err(end) => return end,
+        control.apply(plant, input, schedule, links);
+        let start = match clock.next_start(ports, input, plant, control.paused, links) {
+            Next::Tick(start) => start,
+            Next::Control => continue,
+            Next::End(end) => return end,
         };
+        let tick = plant.tick();
         if setup.mode != Mode::Lockstep {
-            take_inputs(ports, input, out, start.wake_ns, tick);
+            take_inputs(ports, input, links, start.wake_ns, tick);
         }
-        let applied = input.apply(start.wake_ns, tick, &mut |e| emit(out, LoopEvent::Input(e)));
-        let was_faulted = plant.is_faulted();
-        let state = if was_faulted {
+        let mut applied = input.apply(start.wake_ns, tick, &mut |e| {
+            emit(links, LoopEvent::Input(e))
+        });
+        let frozen = control.paused || plant.is_faulted();
+        let state = if frozen {
+            applied = Applied::none(applied.flags);
             plant.hold()
         } else {
             plant.step(applied.force_n)
         };
-        let stepped = !plant.is_faulted();
-        if plant.is_faulted() && !was_faulted {
-            emit(out, LoopEvent::Fault { tick });
-            out.counters
-                .run_state
-                .store(run_state::FAULTED, Ordering::Relaxed);
+        let stepped = !frozen && !plant.is_faulted();
+        if !frozen && plant.is_faulted() {
+            emit(links, LoopEvent::Fault { tick });
+            control.publish_run_state(plant, links);
         }
-        let mut flags = applied.flags;
-        flags |= if start.overrun { flags::OVERRUN } else { 0 };
-        flags |= if plant.is_faulted() { flags::FAULTED } else { 0 };
+        let flags = applied.flags
+            | if start.overrun { flags::OVERRUN } else { 0 }
+            | if plant.is_faulted() {
+                flags::FAULTED
+            } else {
+                0
+            }
+            | if control.paused { flags::PAUSED } else { 0 }
+            | if std::mem::take(&mut control.reset) {
+                flags::RESET
+            } else {
+                0
+            };
         let sample = wire_sample(&state, &applied, flags, plant.dt_s());
         if let Err(fault) = ports.publish(sample) {
-            out.counters.publish_faults.fetch_add(1, Ordering::Relaxed);
-            emit(out, LoopEvent::Publish { tick, fault });
+            links
+                .counters
+                .publish_faults
+                .fetch_add(1, Ordering::Relaxed);
+            emit(links, LoopEvent::Publish { tick, fault });
         }
         let end_ns = now_ns();
-        if stepped && let Some(rows) = &out.rows {
-            let row = RecordRow {
-                tick,
-                x_m: state.x_m,
-                v_m_s: state.v_m_s,
-                force_n: state.force_n,
-                flags,
-            };
-            if rows.try_send(row).is_err() {
-                out.counters.record_drops.fetch_add(1, Ordering::Relaxed);
-            }
+        if stepped {
+            record(links, &state, flags);
         }
-        book.account(setup, out, input, &start, &state, &applied, flags, stepped, end_ns, plant.tick());
+        book.account(
+            setup,
+            links,
+            input,
+            &start,
+            &state,
+            &applied,
+            flags,
+            stepped,
+            end_ns,
+            plant.tick(),
+        );
+    }
+}
+
+/// Pause, reset and parameter changes, applied between ticks.
+#[derive(Debug, Default)]
+struct Control {
+    paused: bool,
+    /// The next sample carries `RESET`.
+    reset: bool,
+    /// Index of the next `--schedule` change.
+    next_change: usize,
+}
+
+impl Control {
+    /// Applies the schedule's changes due now and every queued control command.
+    #[inline]
+    fn apply(
+        &mut self,
+        plant: &mut Plant,
+        input: &mut Input,
+        schedule: &[Scheduled],
+        links: &Links,
+    ) {
+        while let Some(change) = schedule.get(self.next_change)
+            && change.tick <= plant.tick()
+        {
+            let retune = change.retune.clone();
+            plant.replace_stepper(retune.stepper, retune.model);
+            input.set_limits(retune.limits);
+            emit(
+                links,
+                LoopEvent::Scheduled {
+                    index: self.next_change,
+                    tick: plant.tick(),
+                },
+            );
+            self.next_change += 1;
+        }
+        while let Ok(command) = links.commands.try_recv() {
+            match command.action {
+                Action::Pause => self.paused = true,
+                Action::Resume => self.paused = false,
+                Action::Reset => {
+                    plant.reset();
+                    input.clear_pending();
+                    self.reset = true;
+                }
+                Action::Retune(retune) => {
+                    plant.replace_stepper(retune.stepper, retune.model);
+                    input.set_limits(retune.limits);
+                }
+            }
+            self.publish_run_state(plant, links);
+            let ack = Ack {
+                id: command.id,
+                tick: plant.tick(),
+            };
+            let _ = links.acks.try_send(ack);
+        }
+    }
+
+    fn publish_run_state(&self, plant: &Plant, links: &Links) {
+        let state = if plant.is_faulted() {
+            run_state::FAULTED
+        } else if self.paused {
+            run_state::PAUSED
+        } else {
+            run_state::RUNNING
+        };
+        links.counters.run_state.store(state, Ordering::Relaxed);
     }
 }
 
@@ -145,33 +243,52 @@ struct Start {
     missed: u64,
 }
 
+impl Start {
+    fn at(wake_ns: u64) -> Self {
+        Self {
+            wake_ns,
+            lateness_ns: None,
+            overrun: false,
+            missed: 0,
+        }
+    }
+}
+
+/// What the clock decided.
+#[derive(Debug, Clone, Copy)]
+enum Next {
+    Tick(Start),
+    /// Lockstep: a control command arrived while waiting; apply it first.
+    Control,
+    End(LoopEnd),
+}
+
 /// Decides when each tick starts.
 #[derive(Debug)]
 struct Clock {
-    mode: Mode,
+    setup: LoopSetup,
     pacer: Pacer,
-    lockstep_timeout_ns: u64,
-    /// Paces a faulted lockstep or fast server (it publishes its frozen state at the
-    /// tick rate, sleeping in between).
-    frozen: Pacer,
+    /// Paces a paused or faulted lockstep or fast server: it publishes its frozen state
+    /// at the tick rate, sleeping in between. Restarted on entering the frozen state.
+    frozen: Option<Pacer>,
 }
 
 impl Clock {
     fn new(setup: &LoopSetup) -> Self {
-        let pacer = |timing| {
-            Pacer::new(
-                timing,
-                setup.rate_hz,
-                setup.overrun_policy,
-                setup.max_catch_up_ticks,
-            )
-        };
         Self {
-            mode: setup.mode,
-            pacer: pacer(setup.timing),
-            lockstep_timeout_ns: setup.lockstep_timeout_ns,
-            frozen: pacer(Timing::Sleep),
+            setup: *setup,
+            pacer: Self::pacer(setup, setup.timing),
+            frozen: None,
         }
+    }
+
+    fn pacer(setup: &LoopSetup, timing: Timing) -> Pacer {
+        Pacer::new(
+            timing,
+            setup.rate_hz,
+            setup.overrun_policy,
+            setup.max_catch_up_ticks,
+        )
     }
 
     fn next_start(
@@ -179,62 +296,72 @@ impl Clock {
         ports: &LoopPorts,
         input: &mut Input,
         plant: &Plant,
-        out: &Outlets,
-    ) -> Result<Start, LoopEnd> {
-        let immediate = |wake_ns| Start {
-            wake_ns,
-            lateness_ns: None,
-            overrun: false,
-            missed: 0,
-        };
-        match self.mode {
-            Mode::Realtime => {
-                let wake = self.pacer.wait();
-                Ok(Start {
-                    wake_ns: wake.wake_ns,
-                    lateness_ns: Some(wake.lateness_ns),
-                    overrun: wake.overrun,
-                    missed: wake.missed,
-                })
-            }
-            _ if plant.is_faulted() => {
-                let wake = self.frozen.wait();
+        paused: bool,
+        links: &Links,
+    ) -> Next {
+        if self.setup.mode == Mode::Realtime {
+            let wake = self.pacer.wait();
+            return Next::Tick(Start {
+                wake_ns: wake.wake_ns,
+                lateness_ns: Some(wake.lateness_ns),
+                overrun: wake.overrun,
+                missed: wake.missed,
+            });
+        }
+        if paused || plant.is_faulted() {
+            let setup = self.setup;
+            let frozen = self
+                .frozen
+                .get_or_insert_with(|| Self::pacer(&setup, Timing::Sleep));
+            let wake = frozen.wait();
+            if self.setup.mode == Mode::Lockstep && !paused {
+                // Faulted: commands are answered with the frozen state, not kept.
                 while ports.receive().is_some() {}
-                Ok(immediate(wake.wake_ns))
             }
-            Mode::Fast => Ok(immediate(now_ns())),
+            return Next::Tick(Start::at(wake.wake_ns));
+        }
+        self.frozen = None;
+        match self.setup.mode {
             Mode::Lockstep => {
                 // The first command may take as long as the controller needs to start.
-                let timeout_ns = input.has_had_input().then_some(self.lockstep_timeout_ns);
-                wait_for_command(ports, input, plant.tick(), timeout_ns, out).map(immediate)
+                let timeout_ns = input
+                    .has_had_input()
+                    .then_some(self.setup.lockstep_timeout_ns);
+                wait_for_command(ports, input, plant.tick(), timeout_ns, links)
             }
+            _ => Next::Tick(Start::at(now_ns())),
         }
     }
 }
 
-/// Lockstep: waits until the command for `tick` has arrived; returns the time it was
-/// taken. Spins briefly, then sleeps on `force_event` in short slices.
+/// Lockstep: waits until the command for `tick` has arrived. Spins briefly, then sleeps
+/// on `force_event` in short slices.
 fn wait_for_command(
     ports: &LoopPorts,
     input: &mut Input,
     tick: u64,
     timeout_ns: Option<u64>,
-    out: &Outlets,
-) -> Result<u64, LoopEnd> {
+    links: &Links,
+) -> Next {
     let began_ns = now_ns();
     let mut spin_until_ns = began_ns + LOCKSTEP_SPIN_NS;
     loop {
         let now = now_ns();
         let mut source = ports;
-        if input.take_for_tick(&mut source, now, tick, &mut |e| emit(out, LoopEvent::Input(e))) {
-            return Ok(now);
+        if input.take_for_tick(&mut source, now, tick, &mut |e| {
+            emit(links, LoopEvent::Input(e))
+        }) {
+            return Next::Tick(Start::at(now));
         }
         if signals::stop_requested() {
-            return Err(LoopEnd::Stopped);
+            return Next::End(LoopEnd::Stopped);
+        }
+        if !links.commands.is_empty() {
+            return Next::Control;
         }
         let waited_ns = now - began_ns;
         if timeout_ns.is_some_and(|t| waited_ns > t) {
-            return Err(LoopEnd::LockstepTimeout { tick, waited_ns });
+            return Next::End(LoopEnd::LockstepTimeout { tick, waited_ns });
         }
         if now < spin_until_ns {
             std::hint::spin_loop();
@@ -248,9 +375,9 @@ fn wait_for_command(
 /// Real time and fast: departures from the supervisor, then every queued command (the
 /// newest valid one wins).
 #[inline]
-fn take_inputs(ports: &LoopPorts, input: &mut Input, out: &Outlets, now_ns: u64, tick: u64) {
-    let mut emit_input = |e: InputEvent| emit(out, LoopEvent::Input(e));
-    while let Ok((origin, departure)) = out.departures.try_recv() {
+fn take_inputs(ports: &LoopPorts, input: &mut Input, links: &Links, now_ns: u64, tick: u64) {
+    let mut emit_input = |e: InputEvent| emit(links, LoopEvent::Input(e));
+    while let Ok((origin, departure)) = links.departures.try_recv() {
         let reason = match departure {
             Departure::Dead => LossReason::PublisherDead,
             Departure::Gone => LossReason::PublisherGone,
@@ -263,9 +390,28 @@ fn take_inputs(ports: &LoopPorts, input: &mut Input, out: &Outlets, now_ns: u64,
 }
 
 #[inline]
-fn emit(out: &Outlets, event: LoopEvent) {
-    if out.events.try_send(event).is_err() {
-        out.counters.telemetry_drops.fetch_add(1, Ordering::Relaxed);
+fn emit(links: &Links, event: LoopEvent) {
+    if links.events.try_send(event).is_err() {
+        links
+            .counters
+            .telemetry_drops
+            .fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+#[inline]
+fn record(links: &Links, state: &TickState, flags: u32) {
+    if let Some(rows) = &links.rows {
+        let row = RecordRow {
+            tick: state.tick,
+            x_m: state.x_m,
+            v_m_s: state.v_m_s,
+            force_n: state.force_n,
+            flags,
+        };
+        if rows.try_send(row).is_err() {
+            links.counters.record_drops.fetch_add(1, Ordering::Relaxed);
+        }
     }
 }
 
@@ -307,7 +453,7 @@ impl Book {
     fn account(
         &mut self,
         setup: &LoopSetup,
-        out: &Outlets,
+        links: &Links,
         input: &Input,
         start: &Start,
         state: &TickState,
@@ -328,19 +474,21 @@ impl Book {
             .replace(start.wake_ns)
             .map(|last| start.wake_ns.saturating_sub(last));
 
-        let c = &out.counters;
+        let c = &links.counters;
         let counts = input.counts();
         c.ticks.store(self.ticks, Ordering::Relaxed);
         c.overruns.store(self.overruns, Ordering::Relaxed);
         c.missed_ticks.store(self.missed_ticks, Ordering::Relaxed);
         c.rejected_inputs.store(counts.rejected, Ordering::Relaxed);
-        c.saturated_inputs.store(counts.saturated, Ordering::Relaxed);
-        c.input_loss_events.store(counts.loss_events, Ordering::Relaxed);
+        c.saturated_inputs
+            .store(counts.saturated, Ordering::Relaxed);
+        c.input_loss_events
+            .store(counts.loss_events, Ordering::Relaxed);
         c.sim_tick.store(sim_tick, Ordering::Relaxed);
 
         if start.overrun && measured {
             emit(
-                out,
+                links,
                 LoopEvent::Overrun {
                     tick: state.tick,
                     lateness_ns: start.lateness_ns.unwrap_or(0),
@@ -358,7 +506,7 @@ impl Book {
             step_ns: end_ns.saturating_sub(start.wake_ns),
             input_age_ns: applied.age_ns,
         };
-        if out.ticks.try_send(sample).is_err() {
+        if links.ticks.try_send(sample).is_err() {
             c.telemetry_drops.fetch_add(1, Ordering::Relaxed);
         }
     }

@@ -10,7 +10,7 @@
 //! |-----------|--------|-------|
 //! | `vibroplant serve <prefix>` | loop | `state` publisher, `state_event` notifier, `force` subscriber, `force_event` listener |
 //! | `vibroplant serve <prefix> (telemetry)` | telemetry | `status` publisher |
-//! | `vibroplant serve <prefix> (supervisor)` | main | (watches the `force` service) |
+//! | `vibroplant serve <prefix> (supervisor)` | main | `control` server (and a watch on the `force` publishers) |
 //!
 //! The loop's node name marks the live server of a prefix: a second server finds it
 //! with [`live_server`] and refuses to start.
@@ -21,10 +21,13 @@ use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;
-use vibroplant_schemas::{ForceCommand, PlantState, ServerStatus, ServiceNames};
+use vibroplant_schemas::{
+    ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, ServiceNames,
+};
 
 use super::input::{CommandSource, Origin};
 
@@ -361,24 +364,45 @@ pub enum Departure {
     Gone,
 }
 
-/// The supervisor's watch on the `force` service: finds publishers that died or left.
+/// The supervisor's ports: the `control` server, and a watch on the `force` service
+/// that finds publishers that died or left.
 #[derive(Debug)]
-pub struct PublisherWatch {
+pub struct SupervisorPorts {
+    control: Server<ipc::Service, ControlRequest, (), ControlResponse, ()>,
     force_service: PubSubService<ipc::Service, ForceCommand, ()>,
     known: Vec<Origin>,
     _node: Node<ipc::Service>,
 }
 
-impl PublisherWatch {
+impl SupervisorPorts {
     pub fn open(prefix: &str) -> Result<Self, TransportError> {
         let names = ServiceNames::new(prefix);
         let node = create_node(&format!("{} (supervisor)", server_node_name(prefix)))?;
         let force_service = open_force(&node, &names)?;
+        let control = node
+            .service_builder(&service_name(&names.control)?)
+            .request_response::<ControlRequest, ControlResponse>()
+            .max_servers(1)
+            .open_or_create()
+            .map_err(|e| service_error("open or create the service", &names.control, e))?
+            .server_builder()
+            .create()
+            .map_err(|e| service_error("create the server", &names.control, e))?;
         Ok(Self {
+            control,
             force_service,
             known: Vec::new(),
             _node: node,
         })
+    }
+
+    /// Answers every pending control request with `answer`.
+    pub fn serve_control(&self, mut answer: impl FnMut(&ControlRequest) -> ControlResponse) {
+        while let Ok(Some(request)) = self.control.receive() {
+            let response = answer(request.payload());
+            // A client that gave up meanwhile just misses its answer.
+            let _ = request.send_copy(response);
+        }
     }
 
     /// Force publishers connected now.

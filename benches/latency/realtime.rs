@@ -1,0 +1,276 @@
+//! Row 4: the server in real time at 10 kHz, next to a bare timer loop.
+//!
+//! For each knob set (off: the defaults, timer slack 1 ns; on: CPU 1, `SCHED_FIFO` 80,
+//! `mlockall`, `/dev/cpu_dma_latency` held at 0), first the floor, then the server:
+//!
+//! - **bare timer**: [`run_bare_timer`] on a thread of this process with `hybrid` timing
+//!   (50 µs margin, the server's default) and the same knobs: lateness (wake − deadline),
+//!   period, overruns (ticks woken ≥ one period late);
+//! - **server**: `vibroplant serve --set server.mode=realtime --duration S --stats-json …
+//!   --hgrm-dir …` with the built-in source, and a [`PlantClient`] in this process sleeping
+//!   on `state_event` ([`WaitMode::Event`]) that records `receipt − published_at_ns` of
+//!   every `PlantState` (same `CLOCK_MONOTONIC`). Lateness, period and overruns come from the
+//!   server's `--stats-json` and `.hgrm` files.
+//!
+//! Both leave out the first `grace_ticks` ticks (the server's `server.grace_ticks`).
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use vibroplant_client::testing::{TestServer, unique_prefix};
+use vibroplant_client::{ClientError, WaitMode};
+use vibroplant_server::rt::{Knobs, Timing, now_ns, run_bare_timer};
+use vibroplant_server::telemetry::{Summary, new_histogram};
+
+use crate::args::Plan;
+use crate::report::{Row, key};
+
+const PERIOD_NS: u64 = 100_000;
+const RATE_HZ: u64 = 10_000;
+
+/// One knob set, as `Knobs` for the bare timer and as `--set` pairs for the server.
+struct KnobSet {
+    name: &'static str,
+    /// `""` for the pinned keys, `"_knobs"` for the knobs-on keys.
+    infix: &'static str,
+    knobs: Knobs,
+    sets: &'static [(&'static str, &'static str)],
+}
+
+fn knob_sets() -> [KnobSet; 2] {
+    [
+        KnobSet {
+            name: "knobs off",
+            infix: "",
+            knobs: Knobs::default(),
+            sets: &[],
+        },
+        KnobSet {
+            name: "knobs on",
+            infix: "_knobs",
+            knobs: Knobs {
+                cpu: Some(1),
+                fifo_priority: Some(80),
+                mlockall: true,
+                cpu_dma_latency: true,
+                timer_slack_ns: Some(1),
+            },
+            sets: &[
+                ("server.cpu", "1"),
+                ("server.fifo_priority", "80"),
+                ("server.mlockall", "true"),
+                ("server.cpu_dma_latency", "true"),
+            ],
+        },
+    ]
+}
+
+pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
+    let mut rows = Vec::new();
+    for set in knob_sets() {
+        let bare_key = |what: &str| format!("bare_timer{}_{what}", set.infix);
+        let rt_key = |what: &str| format!("realtime{}_{what}", set.infix);
+
+        eprintln!(
+            "latency: bare timer, {}: {} ticks at 10 kHz",
+            set.name, plan.realtime_ticks
+        );
+        let bare = run_bare_timer(
+            PERIOD_NS,
+            plan.grace_ticks + plan.realtime_ticks,
+            plan.grace_ticks,
+            Timing::default(),
+            &set.knobs,
+        );
+        for report in bare.knobs.iter().filter(|r| !r.applied) {
+            eprintln!(
+                "latency: bare timer: knob {} not applied: {}",
+                report.knob, report.detail
+            );
+        }
+        rows.push(Row::latency(
+            &bare_key("lateness_ns"),
+            &format!("bare timer lateness, hybrid, {}", set.name),
+            &bare.lateness,
+            None,
+        ));
+        rows.push(Row::latency(
+            &bare_key("period_ns"),
+            &format!("bare timer period, {}", set.name),
+            &bare.period,
+            None,
+        ));
+        rows.push(Row::scalar(
+            &bare_key("overruns_per_100k"),
+            &format!("bare timer overruns per 100 k ticks, {}", set.name),
+            per_100k(bare.overruns, bare.lateness.len()),
+            "",
+            bare.lateness.len(),
+            None,
+        ));
+
+        eprintln!(
+            "latency: server in real time, {}: {} ticks at 10 kHz",
+            set.name, plan.realtime_ticks
+        );
+        let server = run_server(binary, &set, plan)?;
+        rows.push(Row::latency(
+            &rt_key("state_latency_ns"),
+            &format!("real-time state latency (published_at_ns → receipt, event), {}", set.name),
+            &server.state_latency,
+            Some(key::IOX_RAW_EVENT_ONE_WAY),
+        ));
+        rows.push(Row::server_latency(
+            &rt_key("lateness_ns"),
+            &format!("real-time tick lateness, hybrid, {}", set.name),
+            server.lateness,
+            server.lateness_hgrm,
+            Some(&bare_key("lateness_ns")),
+        ));
+        rows.push(Row::server_latency(
+            &rt_key("period_ns"),
+            &format!("real-time tick period, {}", set.name),
+            server.period,
+            server.period_hgrm,
+            Some(&bare_key("period_ns")),
+        ));
+        rows.push(Row::scalar(
+            &rt_key("overruns_per_100k"),
+            &format!("real-time overruns per 100 k ticks, {}", set.name),
+            per_100k(server.overruns, server.lateness.count),
+            "",
+            server.lateness.count,
+            Some(&bare_key("overruns_per_100k")),
+        ));
+    }
+    debug_assert!(rows.iter().any(|r| r.key == key::REALTIME_LATENESS));
+    Ok(rows)
+}
+
+fn per_100k(count: u64, ticks: u64) -> f64 {
+    if ticks == 0 {
+        f64::NAN
+    } else {
+        count as f64 * 100_000.0 / ticks as f64
+    }
+}
+
+struct ServerRun {
+    state_latency: hdrhistogram::Histogram<u64>,
+    lateness: Summary,
+    lateness_hgrm: String,
+    period: Summary,
+    period_hgrm: String,
+    overruns: u64,
+}
+
+/// A private directory for the server's `--stats-json` and `--hgrm-dir`, removed on drop.
+pub struct WorkDir(PathBuf);
+
+impl WorkDir {
+    pub fn new(tag: &str) -> Result<Self, String> {
+        let dir = std::env::temp_dir().join(format!(
+            "vibroplant-bench-{}-{tag}-{}",
+            std::process::id(),
+            now_ns()
+        ));
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        Ok(Self(dir))
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for WorkDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn run_server(binary: &Path, set: &KnobSet, plan: &Plan) -> Result<ServerRun, String> {
+    let work = WorkDir::new("realtime")?;
+    let stats_json = work.path().join("stats.json");
+    let hgrm_dir = work.path().join("hgrm");
+    let slots = plan.grace_ticks + plan.realtime_ticks;
+    let duration_s = slots as f64 / RATE_HZ as f64;
+    let mut builder = TestServer::builder()
+        .binary(binary)
+        .prefix(unique_prefix("bench-realtime"))
+        .set("server.mode", "realtime")
+        .set("server.grace_ticks", plan.grace_ticks)
+        .arg("--duration")
+        .arg(duration_s.to_string())
+        .arg("--stats-json")
+        .arg(&stats_json)
+        .arg("--hgrm-dir")
+        .arg(&hgrm_dir);
+    for (k, v) in set.sets {
+        builder = builder.set(*k, *v);
+    }
+    let server = builder
+        .spawn()
+        .map_err(|e| format!("starting the real-time server: {e}"))?;
+    let mut client = server
+        .client_builder()
+        .wait(WaitMode::Event)
+        .create()
+        .map_err(|e| format!("connecting to the real-time server: {e}"))?;
+
+    let mut state_latency = new_histogram();
+    let deadline = Instant::now() + Duration::from_secs_f64(duration_s + 30.0);
+    loop {
+        match client.next_state(Duration::from_millis(500)) {
+            Ok(state) => {
+                let received_at_ns = now_ns();
+                if state.tick >= plan.grace_ticks {
+                    state_latency
+                        .saturating_record(received_at_ns.saturating_sub(state.published_at_ns));
+                }
+            }
+            // The server stops by itself after --duration.
+            Err(ClientError::ServerGone { .. } | ClientError::Timeout(_)) => break,
+            Err(e) => return Err(format!("real-time subscriber: {e}")),
+        }
+        if Instant::now() > deadline {
+            return Err("the real-time server did not stop after --duration".into());
+        }
+    }
+    drop(client);
+    let exit = server
+        .wait_exit(Duration::from_secs(30))
+        .map_err(|e| format!("the real-time server: {e}"))?;
+    if !exit.status.success() {
+        return Err(format!(
+            "the real-time server exited with {}:\n{}",
+            exit.status, exit.stderr
+        ));
+    }
+    for line in exit.stderr.lines().filter(|l| l.contains("not applied") || l.contains("warning")) {
+        eprintln!("latency: server: {line}");
+    }
+
+    let text = std::fs::read_to_string(&stats_json)
+        .map_err(|e| format!("{}: {e}", stats_json.display()))?;
+    let stats: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", stats_json.display()))?;
+    let summary = |name: &str| -> Result<Summary, String> {
+        serde_json::from_value(stats[name].clone())
+            .map_err(|e| format!("--stats-json {name}: {e}"))
+    };
+    let hgrm = |name: &str| -> Result<String, String> {
+        let path = hgrm_dir.join(format!("{name}.hgrm"));
+        std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))
+    };
+    Ok(ServerRun {
+        state_latency,
+        lateness: summary("lateness_ns")?,
+        lateness_hgrm: hgrm("lateness")?,
+        period: summary("period_ns")?,
+        period_hgrm: hgrm("period")?,
+        overruns: stats["overruns"]
+            .as_u64()
+            .ok_or("--stats-json has no overruns count")?,
+    })
+}

@@ -1,0 +1,41 @@
+//! What every drive controller offers the run loop.
+
+use vibroplant_schemas::PlantState;
+
+/// A drive controller: one force per tick, from the states it has seen.
+///
+/// Tick k's sample carries the state at t_k and the force applied over
+/// [t_k, t_{k+1}) (the server's convention), so the state of tick k decides
+/// the force of tick k + 1: in lockstep the controller sends the command for
+/// tick k, waits for the state of tick k, and computes the command for k + 1.
+pub trait Controller {
+    /// The force for `tick` before any state was seen (lockstep's first
+    /// command, for the tick the server waits for). Unit: N.
+    fn start(&mut self, tick: u64) -> f64;
+
+    /// Takes the state of tick k and returns the force for tick k + 1. Unit: N.
+    fn update(&mut self, state: &PlantState) -> f64;
+
+    /// What the controller currently does and sees.
+    fn report(&self) -> Report;
+}
+
+/// A controller's view for status lines and the summary.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Report {
+    /// Tray amplitude at the drive frequency, newest per-cycle estimate;
+    /// `None` before the first three drive cycles. Unit: m.
+    pub tray_amplitude_m: Option<f64>,
+    /// Tray phase relative to the applied force (zero-order hold corrected),
+    /// negative = lag. Unit: rad.
+    pub tray_phase_rad: Option<f64>,
+    /// Amplitude P of the commanded drive `P sin θ`. Unit: N.
+    pub drive_amplitude_n: f64,
+    /// Drive frequency ω. Unit: rad/s.
+    pub omega_rad_s: f64,
+    /// Resonance tracking only: the estimated working-mode natural frequency.
+    /// Unit: rad/s.
+    pub natural_omega_rad_s: Option<f64>,
+    /// The drive amplitude is at `max_force_n` (amplitude control). Unit: bool.
+    pub saturated: bool,
+}

@@ -1,0 +1,250 @@
+//! `resonance`: tracks the drive frequency to hold the tray at a ratio z below
+//! its working-mode (tray–frame) resonance while the load changes.
+
+use vibroplant_schemas::PlantState;
+
+use crate::controller::{Controller, Report};
+use crate::estimator::{DriveSync, Phasors, wrap_pi};
+
+/// Settings of a [`ResonanceTracker`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ResonanceConfig {
+    /// Frequency ratio to hold, ω = z · ω_n (the paper designs for 0.97).
+    /// Unit: none.
+    pub z: f64,
+    /// Damping ratio assumed for the working mode. Unit: none.
+    pub zeta: f64,
+    /// Drive amplitude P. Unit: N.
+    pub amplitude_n: f64,
+    /// Drive frequency at the start. Unit: rad/s.
+    pub omega_rad_s: f64,
+    /// Lowest drive frequency the tracker commands. Unit: rad/s.
+    pub omega_min_rad_s: f64,
+    /// Highest drive frequency the tracker commands. Unit: rad/s.
+    pub omega_max_rad_s: f64,
+    /// Step of the server. Unit: s.
+    pub dt_s: f64,
+    /// Fraction of the way to the new estimate taken per drive cycle. Unit: none.
+    pub gain_per_cycle: f64,
+    /// Largest relative frequency change per drive cycle. Unit: none.
+    pub max_step_per_cycle: f64,
+    /// The drive amplitude ramps from 0 to P over this time. Unit: s.
+    pub ramp_s: f64,
+    /// The frequency is held until the response has settled this long after
+    /// the start. Unit: s.
+    pub hold_s: f64,
+}
+
+impl ResonanceConfig {
+    /// Defaults: z, P and the start frequency as given; ζ = 0.02, ω within
+    /// [0.5, 2] × the start, gain 0.05 per cycle, steps ≤ 0.2 % per cycle,
+    /// 0.1 s ramp, 0.3 s hold, dt 1e-4 s.
+    pub fn new(z: f64, amplitude_n: f64, omega_rad_s: f64) -> Self {
+        Self {
+            z,
+            zeta: 0.02,
+            amplitude_n,
+            omega_rad_s,
+            omega_min_rad_s: 0.5 * omega_rad_s,
+            omega_max_rad_s: 2.0 * omega_rad_s,
+            dt_s: 1e-4,
+            gain_per_cycle: 0.05,
+            max_step_per_cycle: 0.002,
+            ramp_s: 0.1,
+            hold_s: 0.3,
+        }
+    }
+}
+
+/// The ratio r = ω/ω_n of a single lightly damped mode whose response lags
+/// its force by `lag_rad` (0 < lag < π): the root in (0, ∞) of
+/// `tan lag = 2ζr / (1 − r²)`, i.e. `r² sin lag + 2ζ r cos lag − sin lag = 0`.
+pub fn ratio_from_lag(lag_rad: f64, zeta: f64) -> f64 {
+    let (s, c) = lag_rad.sin_cos();
+    (-zeta * c + (zeta * zeta * c * c + s * s).sqrt()) / s
+}
+
+/// The lag of a single mode at ratio `r`, rad in (0, π).
+pub fn lag_from_ratio(r: f64, zeta: f64) -> f64 {
+    (2.0 * zeta * r).atan2(1.0 - r * r)
+}
+
+/// Tracks ω = z · ω_n from the phase between force and tray.
+///
+/// Once per drive cycle the lock-in ([`crate::estimator`]) gives the phase φ
+/// of the tray displacement relative to the applied force over the last three
+/// cycles. Corrected for the zero-order hold (a held force lags its samples by
+/// ω·dt/2), the lag `−φ` of a lightly damped mode is
+/// `atan(2ζr / (1 − r²))` with r = ω/ω_n: with the assumed ζ this gives r, so
+/// ω_n ≈ ω / r, and the tracker moves ω a fraction `gain_per_cycle` of the
+/// way to z·ω_n each cycle (at most `max_step_per_cycle`). With the right ζ
+/// the estimate does not depend on ω, so the iteration converges in a few
+/// time constants of the filter; a wrong ζ biases ω_n by about
+/// `(1 − z²)/(2z) · Δζ/ζ` (0.03 Δζ/ζ at z = 0.97). The drive's phase stays
+/// continuous through every frequency change.
+#[derive(Debug, Clone)]
+pub struct ResonanceTracker {
+    config: ResonanceConfig,
+    sync: DriveSync,
+    natural_rad_s: Option<f64>,
+    last: Option<Phasors>,
+}
+
+impl ResonanceTracker {
+    pub fn new(config: ResonanceConfig) -> Self {
+        Self {
+            config,
+            sync: DriveSync::new(config.omega_rad_s, config.omega_min_rad_s, config.dt_s),
+            natural_rad_s: None,
+            last: None,
+        }
+    }
+
+    /// The drive frequency now, rad/s.
+    pub fn omega_rad_s(&self) -> f64 {
+        self.sync.oscillator().omega_rad_s()
+    }
+
+    /// The estimated working-mode natural frequency, rad/s.
+    pub fn natural_omega_rad_s(&self) -> Option<f64> {
+        self.natural_rad_s
+    }
+
+    fn elapsed_s(&self) -> f64 {
+        self.sync.elapsed_ticks() as f64 * self.config.dt_s
+    }
+
+    fn drive_amplitude_n(&self) -> f64 {
+        let c = &self.config;
+        let ramp = if c.ramp_s > 0.0 {
+            (self.elapsed_s() / c.ramp_s).min(1.0)
+        } else {
+            1.0
+        };
+        c.amplitude_n * ramp
+    }
+
+    fn force(&self) -> f64 {
+        self.drive_amplitude_n() * self.sync.oscillator().theta_rad().sin()
+    }
+
+    fn on_cycle(&mut self, phasors: Phasors) {
+        self.last = Some(phasors);
+        let c = self.config;
+        if self.elapsed_s() < c.hold_s.max(c.ramp_s) {
+            return;
+        }
+        let omega = self.omega_rad_s();
+        // eq.: a held force lags its samples by half a step.
+        let lag = wrap_pi(-(phasors.tray_phase_rad + 0.5 * omega * c.dt_s));
+        let lag = lag.clamp(1e-3, std::f64::consts::PI - 1e-3);
+        let natural = omega / ratio_from_lag(lag, c.zeta);
+        self.natural_rad_s = Some(natural);
+        let wanted = c.z * natural;
+        let max_step = c.max_step_per_cycle * omega;
+        let step = (c.gain_per_cycle * (wanted - omega)).clamp(-max_step, max_step);
+        let next = (omega + step).clamp(c.omega_min_rad_s, c.omega_max_rad_s);
+        self.sync.set_omega(next);
+    }
+
+    fn restart(&mut self) {
+        self.natural_rad_s = None;
+        self.last = None;
+        self.sync.set_omega(self.config.omega_rad_s);
+    }
+}
+
+impl Controller for ResonanceTracker {
+    fn start(&mut self, tick: u64) -> f64 {
+        self.sync.set_omega(self.config.omega_rad_s);
+        self.sync.anchor(tick);
+        self.restart();
+        self.force()
+    }
+
+    fn update(&mut self, state: &PlantState) -> f64 {
+        let observed = self.sync.observe(state);
+        if observed.restarted {
+            self.restart();
+        }
+        if let Some(phasors) = observed.phasors {
+            self.on_cycle(phasors);
+        }
+        self.force()
+    }
+
+    fn report(&self) -> Report {
+        Report {
+            tray_amplitude_m: self.last.map(|p| p.tray_amplitude_m),
+            tray_phase_rad: self
+                .last
+                .map(|p| p.tray_phase_rad + 0.5 * self.omega_rad_s() * self.config.dt_s),
+            drive_amplitude_n: self.drive_amplitude_n(),
+            omega_rad_s: self.omega_rad_s(),
+            natural_omega_rad_s: self.natural_rad_s,
+            saturated: false,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{self, DT_S, Rig};
+
+    const CHANGE_TICK: u64 = 20_000;
+
+    #[test]
+    fn ratio_from_lag_inverts_lag_from_ratio() {
+        for r in [0.5, 0.9, 0.97, 1.0, 1.03, 1.5] {
+            let lag = lag_from_ratio(r, 0.02);
+            assert!((ratio_from_lag(lag, 0.02) - r).abs() < 1e-12, "r {r}");
+        }
+    }
+
+    #[test]
+    fn tracks_z_below_the_working_mode_through_a_load_change() {
+        let z = 0.97;
+        let before = sim::working_mode_rad_s(&sim::damped(56.742));
+        let after = sim::working_mode_rad_s(&sim::damped(70.0));
+        let mut tracker = ResonanceTracker::new(ResonanceConfig::new(z, 480.0, 314.0));
+        let mut rig = Rig::new(&sim::damped(56.742));
+        let mut omegas = Vec::new();
+        let mut last = None;
+        sim::close_loop(
+            &mut tracker,
+            &mut rig,
+            (6.0 / DT_S) as u64,
+            |k, rig| {
+                if k == CHANGE_TICK {
+                    rig.set_params(&sim::damped(70.0));
+                }
+            },
+            |step| {
+                let a = step.report.tray_amplitude_m;
+                if a != last {
+                    omegas.push((step.state.sim_time_s, step.report.omega_rad_s));
+                    last = a;
+                }
+            },
+        );
+        for (i, (t, w)) in omegas.iter().enumerate() {
+            if i % 5 == 0 {
+                eprintln!("t {t:.3} omega {w:.3}");
+            }
+        }
+        let w_before = omegas.iter().rfind(|(t, _)| *t < 2.0).unwrap().1;
+        let w_final = tracker.omega_rad_s();
+        eprintln!(
+            "before: {w_before:.3} vs {:.3} ({:+.3} %); final {w_final:.3} vs {:.3} ({:+.3} %)",
+            z * before,
+            (w_before / (z * before) - 1.0) * 100.0,
+            z * after,
+            (w_final / (z * after) - 1.0) * 100.0
+        );
+        let settle = sim::settling_time_s(&omegas, z * after, 0.01, 2.0, 6.0);
+        eprintln!("settle within 1 % after the change: {settle:?} s");
+        assert!((w_before / (z * before) - 1.0).abs() < 0.01);
+        assert!((w_final / (z * after) - 1.0).abs() < 0.01);
+    }
+}

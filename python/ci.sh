@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# The Python peer's CI: a fresh virtual environment with the pinned
+# dependencies from PyPI, the binaries the tests drive, and the pytest suite.
+#   bash python/ci.sh [pytest args...]
+set -euo pipefail
+cd "$(dirname "$0")/.."            # the repository root
+repo=$(pwd)
+
+cargo build -p vibroplant-server --bin vibroplant
+# The Rust controllers (bit-identity and benchmark rows), where they exist yet.
+if [ -d client/src/bin/vibroplant-drive ]; then
+  cargo build -p vibroplant-client --bin vibroplant-drive
+fi
+if [ -f server/examples/serve_peer.rs ]; then
+  cargo build -p vibroplant-server --example serve_peer
+fi
+
+venv=${VIBROPLANT_PY_VENV:-$repo/python/.venv}
+python3 -m venv "$venv"
+"$venv/bin/python" -m pip install --quiet -e "$repo/python[test]"
+
+export VIBROPLANT_BIN=$repo/target/debug/vibroplant
+[ -x target/debug/vibroplant-drive ] && export VIBROPLANT_DRIVE_BIN=$repo/target/debug/vibroplant-drive
+[ -x target/debug/examples/serve_peer ] && export VIBROPLANT_PEER_BIN=$repo/target/debug/examples/serve_peer
+
+set +e
+(cd python && "$venv/bin/python" -m pytest "$@")
+status=$?
+set -e
+if [ "$status" -eq 5 ]; then
+  echo "python/ci.sh: pytest collected no tests: failing" >&2
+  exit 1
+fi
+exit "$status"

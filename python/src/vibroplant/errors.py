@@ -1,0 +1,148 @@
+"""What a :class:`~vibroplant.PlantClient` or :mod:`~vibroplant.ctl` call can fail
+with, and what to do about it. The messages match the Rust client's
+(``client/src/error.rs``).
+
+==========================================  ==================================================
+call                                        can raise
+==========================================  ==================================================
+``PlantClient(...)``                        ServerNotRunning, IncompatibleService, InvalidPrefix, IpcError
+``send_force``, ``send_force_for_tick``     ServerGone, IpcError
+``latest_state``, ``status``                SchemaMismatch, ServerGone, IpcError
+``wait_state``, ``next_state``,             all of the above, and Timeout
+``wait_tick``
+``Control(...)``, ``ctl.*``                 ServerNotRunning (ControlUnavailable), Timeout,
+                                            ControlRefused, IpcError
+==========================================  ==================================================
+
+Every exception derives from :class:`VibroplantError`.
+"""
+
+from __future__ import annotations
+
+import enum
+
+
+class VibroplantError(Exception):
+    """Base of every vibroplant exception."""
+
+
+class ServerNotRunning(VibroplantError):
+    """The server's services do not exist (or belong to a dead server)."""
+
+    def __init__(self, prefix: str, service: str):
+        self.prefix = prefix
+        self.service = service
+        super().__init__(
+            f"no vibroplant server on prefix `{prefix}`: service `{service}` does not exist; "
+            f"start one with `vibroplant serve --prefix {prefix}`"
+        )
+
+
+class ControlUnavailable(ServerNotRunning):
+    """The server runs (its state service exists) but serves no control plane."""
+
+    def __init__(self, prefix: str, service: str):
+        VibroplantError.__init__(
+            self,
+            f"the vibroplant server on prefix `{prefix}` has no control plane: service "
+            f"`{service}` does not exist (a server without `ctl` support?)",
+        )
+        self.prefix = prefix
+        self.service = service
+
+
+class InvalidPrefix(VibroplantError, ValueError):
+    """The prefix gives no valid iceoryx2 service or node names."""
+
+    def __init__(self, prefix: str, detail: str = ""):
+        self.prefix = prefix
+        extra = f" ({detail})" if detail else ""
+        super().__init__(
+            f"prefix `{prefix}` gives invalid iceoryx2 service names{extra}: use letters, "
+            f"digits, `-`, `_`, `.` and `/`, e.g. `lab/rig2`"
+        )
+
+
+class SchemaMismatch(VibroplantError):
+    """A received sample carries another ``SCHEMA_VERSION`` than this client."""
+
+    def __init__(self, server: int, client: int):
+        self.server = server
+        self.client = client
+        super().__init__(
+            f"schema version mismatch: the server sends SCHEMA_VERSION {server}, this client "
+            f"speaks {client}; use a vibroplant Python package and a server built from the "
+            f"same vibroplant-schemas"
+        )
+
+
+class IncompatibleService(VibroplantError):
+    """iceoryx2 refused to connect: the service's payload type (name, size or
+    alignment) or messaging pattern differs from this client's."""
+
+    def __init__(self, service: str, detail: str):
+        self.service = service
+        self.detail = detail
+        super().__init__(
+            f"service `{service}` is incompatible with this client ({detail}): the server was "
+            f"probably built with another SCHEMA_VERSION; use a vibroplant Python package and a "
+            f"server built from the same vibroplant-schemas"
+        )
+
+
+class Timeout(VibroplantError, TimeoutError):
+    """Nothing arrived within the timeout given to the call."""
+
+    def __init__(self, timeout_s: float, what: str = "new state"):
+        self.timeout_s = timeout_s
+        hint = (
+            " (in lockstep the server waits for send_force_for_tick of its next tick)"
+            if what == "new state"
+            else ""
+        )
+        super().__init__(f"no {what} within {timeout_s:g} s{hint}")
+
+
+class GoneReason(enum.Enum):
+    """Why a client considers its server gone."""
+
+    #: The server's iceoryx2 node died (the process crashed or was killed).
+    NODE_DEAD = "its process died (dead iceoryx2 node)"
+    #: Nothing publishes ``<prefix>/state`` any more: the server stopped.
+    STOPPED = "it stopped publishing (no publisher on the state service)"
+    #: The server is registered but sent no state within the server timeout.
+    SILENT = "it sent no state within the server timeout"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class ServerGone(VibroplantError):
+    """The server was reachable and is not any more. The client reconnects by
+    itself once a server serves the prefix again."""
+
+    def __init__(self, prefix: str, reason: GoneReason):
+        self.prefix = prefix
+        self.reason = reason
+        super().__init__(
+            f"vibroplant server on prefix `{prefix}` is gone: {reason}; restart it with "
+            f"`vibroplant serve --prefix {prefix}`, this client reconnects by itself"
+        )
+
+
+class ControlRefused(VibroplantError):
+    """The server answered a control request with ``ok = 0``."""
+
+    def __init__(self, op: str, message: str):
+        self.op = op
+        self.message = message
+        super().__init__(f"control {op} refused by the server: {message}")
+
+
+class IpcError(VibroplantError):
+    """An iceoryx2 operation failed for another reason."""
+
+    def __init__(self, operation: str, detail: object):
+        self.operation = operation
+        self.detail = str(detail)
+        super().__init__(f"iceoryx2: {operation} failed: {detail!r}")

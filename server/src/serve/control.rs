@@ -1,0 +1,297 @@
+//! The control plane: `pause`, `resume`, `reset`, `set KEY=VALUE` and `status`, served
+//! off the RT thread (iceoryx2 request–response on `<prefix>/control`, polled by the
+//! supervisor) and applied by the loop at a tick boundary.
+//!
+//! Everything expensive happens here: a `set` is validated with the configuration's own
+//! rules (same one-line messages) and discretized (the matrix exponential) before the
+//! loop sees it. The loop receives plain data by value through a bounded channel
+//! (`try_recv` once per tick) and acknowledges with the tick it applied the command at.
+
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, Sender, TrySendError};
+use vibroplant_schemas::{ControlRequest, ControlResponse, SCHEMA_VERSION, op, run_state};
+
+use super::input::InputLimits;
+use super::stats::Counters;
+use crate::config::{Config, Source};
+use crate::model::Model;
+use crate::params::RangeError;
+use crate::stepper::Stepper;
+
+/// Capacity of the command channel to the loop.
+pub(crate) const COMMAND_CHANNEL: usize = 8;
+/// How long a request waits for the loop to apply it.
+const ACK_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// A new discretization and input limits, computed off the RT thread. Plain fixed-size
+/// data: moving it into the loop and dropping the old one never allocates.
+#[derive(Debug, Clone)]
+pub(crate) struct Retune {
+    pub stepper: Stepper,
+    pub model: Model,
+    pub limits: InputLimits,
+}
+
+impl Retune {
+    /// Discretizes `config` (call off the RT thread).
+    pub(crate) fn new(config: &Config) -> Result<Self, RangeError> {
+        let dt_s = config.integration.dt_s;
+        Ok(Self {
+            stepper: Stepper::new(
+                &config.plant,
+                dt_s,
+                config.integration.integrator,
+                config.excitation.sine(),
+            )?,
+            model: Model::new(&config.plant),
+            limits: InputLimits::new(
+                &config.server,
+                dt_s,
+                config.excitation.source != Source::Internal,
+            ),
+        })
+    }
+}
+
+/// What the loop does at the next tick boundary.
+#[derive(Debug, Clone)]
+// `Retune` travels by value (no `Box`) so the loop never frees memory.
+#[allow(clippy::large_enum_variant)]
+pub(crate) enum Action {
+    /// Stop stepping; keep publishing the frozen state with `PAUSED`.
+    Pause,
+    Resume,
+    /// Rest at tick 0; clears a fault; the next sample carries `RESET`.
+    Reset,
+    /// New plant or excitation parameters from this tick on.
+    Retune(Retune),
+}
+
+/// One command to the loop; `id` pairs it with its [`Ack`].
+#[derive(Debug, Clone)]
+pub(crate) struct Command {
+    pub id: u64,
+    pub action: Action,
+}
+
+/// The loop applied command `id` before running `tick`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Ack {
+    pub id: u64,
+    pub tick: u64,
+}
+
+/// Answers control requests; owns the live configuration.
+#[derive(Debug)]
+pub(crate) struct ControlPlane {
+    config: Config,
+    commands: Sender<Command>,
+    acks: Receiver<Ack>,
+    next_id: u64,
+    recording: bool,
+}
+
+impl ControlPlane {
+    pub(crate) fn new(
+        config: Config,
+        commands: Sender<Command>,
+        acks: Receiver<Ack>,
+        recording: bool,
+    ) -> Self {
+        Self {
+            config,
+            commands,
+            acks,
+            next_id: 1,
+            recording,
+        }
+    }
+
+    /// The answer to one request (blocks up to a second for the loop's acknowledgement).
+    pub(crate) fn handle(
+        &mut self,
+        request: &ControlRequest,
+        counters: &Counters,
+        controllers: u32,
+    ) -> ControlResponse {
+        if request.schema_version != SCHEMA_VERSION {
+            return ControlResponse::failure(&format!(
+                "schema_version {} refused: this server speaks {SCHEMA_VERSION}",
+                request.schema_version
+            ));
+        }
+        match request.op {
+            op::PAUSE => self.command(Action::Pause, |tick| format!("paused at tick {tick}")),
+            op::RESUME => self.command(Action::Resume, |tick| format!("resumed at tick {tick}")),
+            op::RESET => self.command(Action::Reset, |_| {
+                "reset: the plant is at rest at tick 0".to_owned()
+            }),
+            op::SET => self.set(request),
+            op::STATUS => ControlResponse::success(&status_line(
+                counters,
+                controllers,
+                self.config.integration.dt_s,
+            )),
+            other => ControlResponse::failure(&format!(
+                "unknown op {other}: expected PAUSE (1), RESUME (2), RESET (3), SET (4) or STATUS (5)"
+            )),
+        }
+    }
+
+    fn set(&mut self, request: &ControlRequest) -> ControlResponse {
+        let (Ok(key), Ok(value)) = (request.key(), request.value()) else {
+            return ControlResponse::failure("key and value must be UTF-8");
+        };
+        let (key, value) = (key.trim(), value.trim());
+        if !(key.starts_with("plant.") || key.starts_with("excitation.")) {
+            return ControlResponse::failure(&format!(
+                "`{key}` cannot be set while running: only plant.* and excitation.* keys (server.* and integration.* need a restart)"
+            ));
+        }
+        let config = match with_set(&self.config, key, value) {
+            Ok(config) => config,
+            Err(message) => return ControlResponse::failure(&message),
+        };
+        let retune = match Retune::new(&config) {
+            Ok(retune) => retune,
+            Err(e) => return ControlResponse::failure(&e.to_string()),
+        };
+        let recording = self.recording;
+        let response = self.command(Action::Retune(retune), |tick| {
+            let note = if recording {
+                " (the recording's .meta.toml holds the start configuration: replay is exact up to this tick)"
+            } else {
+                ""
+            };
+            format!("{key} = {value} from tick {tick}{note}")
+        });
+        if response.is_ok() {
+            self.config = config;
+        }
+        response
+    }
+
+    /// Sends `action` to the loop and waits for it to be applied.
+    fn command(&mut self, action: Action, done: impl FnOnce(u64) -> String) -> ControlResponse {
+        let id = self.next_id;
+        self.next_id += 1;
+        match self.commands.try_send(Command { id, action }) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) => {
+                return ControlResponse::failure("busy: earlier commands are not applied yet");
+            }
+            Err(TrySendError::Disconnected(_)) => {
+                return ControlResponse::failure("the loop has stopped");
+            }
+        }
+        let deadline = Instant::now() + ACK_TIMEOUT;
+        while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+            match self.acks.recv_timeout(left) {
+                Ok(ack) if ack.id == id => return ControlResponse::success(&done(ack.tick)),
+                Ok(_) => continue,
+                Err(_) => break,
+            }
+        }
+        ControlResponse::failure(
+            "sent, but the loop did not apply it within 1 s (it applies at its next tick boundary)",
+        )
+    }
+}
+
+/// `config` with `key = value` applied, checked like `--set` (same messages).
+pub(crate) fn with_set(config: &Config, key: &str, value: &str) -> Result<Config, String> {
+    let text = toml::to_string(config).map_err(|e| e.to_string())?;
+    Config::from_toml("set", &text, &[format!("{key}={value}")]).map_err(|e| e.to_string())
+}
+
+/// `running, tick 12345 (t = 1.2345 s), 1 controller, overruns 0, rejected 0, saturated 0, input losses 0`
+pub(crate) fn status_line(counters: &Counters, controllers: u32, dt_s: f64) -> String {
+    use std::sync::atomic::Ordering::Relaxed;
+    let state = match counters.run_state.load(Relaxed) {
+        run_state::PAUSED => "paused",
+        run_state::FAULTED => "FAULTED",
+        run_state::STOPPING => "stopping",
+        _ => "running",
+    };
+    let tick = counters.sim_tick.load(Relaxed);
+    format!(
+        "{state}, tick {tick} (t = {:.4} s), {controllers} controller(s), overruns {}, rejected {}, saturated {}, input losses {}",
+        tick as f64 * dt_s,
+        counters.overruns.load(Relaxed),
+        counters.rejected_inputs.load(Relaxed),
+        counters.saturated_inputs.load(Relaxed),
+        counters.input_loss_events.load(Relaxed),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crossbeam_channel::bounded;
+
+    fn plane() -> (ControlPlane, Receiver<Command>, Sender<Ack>) {
+        let (commands, commands_rx) = bounded(COMMAND_CHANNEL);
+        let (acks_tx, acks) = bounded(COMMAND_CHANNEL);
+        (
+            ControlPlane::new(Config::default(), commands, acks, false),
+            commands_rx,
+            acks_tx,
+        )
+    }
+
+    #[test]
+    fn an_invalid_set_is_refused_with_the_config_message_and_nothing_is_sent() {
+        let (mut plane, commands, _acks) = plane();
+        let counters = Counters::new();
+        for (key, value, expected) in [
+            ("plant.m_a", "-3", "plant.m_a"),
+            ("plant.nope", "1", "unknown key `plant.nope`"),
+            ("server.rate_hz", "5000", "cannot be set while running"),
+            ("excitation.source", "\"sideways\"", "excitation"),
+        ] {
+            let request = ControlRequest::set_config(key, value).unwrap();
+            let response = plane.handle(&request, &counters, 0);
+            assert!(!response.is_ok(), "{key}={value}");
+            let message = response.message().unwrap();
+            assert!(message.contains(expected), "{key}={value}: {message}");
+        }
+        assert!(commands.is_empty());
+        assert_eq!(plane.config, Config::default());
+    }
+
+    #[test]
+    fn a_valid_set_is_applied_when_the_loop_acknowledges_it() {
+        let (mut plane, commands, acks) = plane();
+        let loop_thread = std::thread::spawn(move || {
+            let command = commands.recv().unwrap();
+            assert!(matches!(command.action, Action::Retune(_)));
+            acks.send(Ack {
+                id: command.id,
+                tick: 42,
+            })
+            .unwrap();
+        });
+        let request = ControlRequest::set_config("plant.m_a", "70").unwrap();
+        let response = plane.handle(&request, &Counters::new(), 0);
+        loop_thread.join().unwrap();
+        assert!(response.is_ok(), "{:?}", response.message());
+        assert_eq!(response.message().unwrap(), "plant.m_a = 70 from tick 42");
+        assert_eq!(plane.config.plant.m_a, 70.0);
+    }
+
+    #[test]
+    fn a_foreign_schema_version_is_refused_naming_both() {
+        let (mut plane, _commands, _acks) = plane();
+        let mut request = ControlRequest::new(op::STATUS);
+        request.schema_version = SCHEMA_VERSION + 1;
+        let response = plane.handle(&request, &Counters::new(), 0);
+        let message = response.message().unwrap().to_owned();
+        assert!(!response.is_ok());
+        assert!(
+            message.contains(&format!("{}", SCHEMA_VERSION + 1))
+                && message.contains(&SCHEMA_VERSION.to_string()),
+            "{message}"
+        );
+    }
+}

@@ -1,0 +1,666 @@
+//! `vibroplant serve` end to end: the real binary, real `ipc` services, a
+//! real client library, one unique prefix per test, and no iceoryx2 residue
+//! (`/dev/shm`, `/tmp/iceoryx2`) after each test.
+//!
+//! Server tests take a lock ([`support::serial`]) so that only one real-time
+//! server runs at a time. No test asserts a maximum runtime: bounds on the
+//! server's reaction (the watchdog) are measured in simulated ticks.
+
+mod support;
+
+use std::process::Child;
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+use support::{
+    Csv, STATE_COLUMNS, assert_no_residue, child_role, forces, run, run_ok, serial, server,
+    spawn_child,
+};
+use vibroplant_client::testing::{Resources, TestServer};
+use vibroplant_client::{
+    ClientError, ForceCommand, GoneReason, PlantClient, PlantState, SCHEMA_VERSION, flags,
+    monotonic_ns,
+};
+use vibroplant_schemas::{ServiceNames, run_state};
+
+type TestResult = Result<(), Box<dyn core::error::Error>>;
+
+/// Generous: waits that only end early when things work.
+const PATIENCE: Duration = Duration::from_secs(20);
+
+/// The server's tick: 10 kHz.
+const DT_S: f64 = 1e-4;
+
+/// Waits for the first state that satisfies `done`, within [`PATIENCE`].
+fn state_where(
+    client: &mut PlantClient,
+    mut done: impl FnMut(&PlantState) -> bool,
+) -> Result<PlantState, ClientError> {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        let state = client.next_state(PATIENCE)?;
+        if done(&state) {
+            return Ok(state);
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no such state within {PATIENCE:?}; last {state:?}"
+        );
+    }
+}
+
+/// Kills the child on drop, so a failing test leaves no helper behind.
+struct ChildGuard(Child);
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Not a test: the body of the `force_publisher` helper process. Run as a
+/// child (`CHILD_ENV = "<prefix>|<force_n>"`), it sends `force_n` every
+/// 0.5 ms until it is killed or its parent dies.
+#[test]
+fn child_force_publisher() {
+    let Some(role) = child_role() else {
+        return;
+    };
+    let (prefix, force) = role.split_once('|').expect("prefix|force_n");
+    let force_n: f64 = force.parse().expect("force_n");
+    // SAFETY: getppid(2) has no preconditions.
+    let parent = unsafe { libc::getppid() };
+    let mut client = loop {
+        match PlantClient::builder()
+            .prefix(prefix)
+            .node_name("force-publisher")
+            .create()
+        {
+            Ok(client) => break client,
+            Err(_) => std::thread::sleep(Duration::from_millis(10)),
+        }
+    };
+    // SAFETY: as above.
+    while unsafe { libc::getppid() } == parent {
+        let _ = client.send_force(force_n);
+        std::thread::sleep(Duration::from_micros(500));
+    }
+}
+
+#[test]
+fn samples_flow_at_10_khz_in_real_time() -> TestResult {
+    let _serial = serial();
+    let server = server().set("server.mode", "realtime").spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    {
+        let mut client = server.client()?;
+        client.wait_state(PATIENCE)?;
+        resources.add_now();
+        let start = Instant::now();
+        let (mut count, mut first, mut last) = (0u64, None, 0);
+        while start.elapsed() < Duration::from_secs(1) {
+            let state = client.next_state(PATIENCE)?;
+            first.get_or_insert(state.tick);
+            last = state.tick;
+            count += 1;
+        }
+        let rate_hz = count as f64 / start.elapsed().as_secs_f64();
+        let first = first.unwrap_or(0);
+        eprintln!("received {count} states in 1 s ({rate_hz:.0}/s), ticks {first}..={last}");
+        assert!(rate_hz >= 5000.0, "only {rate_hz:.0} states/s received");
+        assert!(last - first + 1 >= count, "a state arrived twice");
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+#[test]
+fn lockstep_states_are_bit_identical_to_simulate_force_from_of_the_same_forces() -> TestResult {
+    let _serial = serial();
+    let n = 5000;
+    let sent = forces(n, 800.0);
+    let server = server()
+        .set("excitation.source", "external")
+        .record()
+        .spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    let mut states = Vec::with_capacity(n);
+    {
+        let mut client = server.client()?;
+        for (k, &force_n) in sent.iter().enumerate() {
+            let seq = client.send_force_for_tick(k as u64, force_n)?;
+            let state = client.next_state(PATIENCE)?;
+            if k == 0 {
+                resources.add_now();
+            }
+            assert_eq!(state.tick, k as u64);
+            assert_eq!(state.flags, 0, "tick {k}");
+            assert_eq!(state.applied_seq, seq);
+            assert_eq!(
+                state.force_applied_n.to_bits(),
+                force_n.to_bits(),
+                "tick {k}"
+            );
+            states.push(state);
+        }
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+
+    // The same forces, offline: one row per tick plus the final state.
+    let forces_csv = exit.work_dir().join("forces.csv");
+    let mut text = String::from("tick,force_n\n");
+    for (k, f) in sent.iter().chain([&0.0]).enumerate() {
+        text += &format!("{k},{f}\n");
+    }
+    std::fs::write(&forces_csv, text)?;
+    let simulated = exit.work_dir().join("simulated.csv");
+    run_ok(&[
+        "simulate",
+        "--set",
+        "excitation.source=external",
+        "--force-from",
+        forces_csv.to_str().ok_or("path")?,
+        "--csv",
+        simulated.to_str().ok_or("path")?,
+    ]);
+    let sim = Csv::read(&simulated);
+    assert_eq!(sim.rows.len(), n + 1);
+    for (k, state) in states.iter().enumerate() {
+        assert_eq!(sim.u64(k, "tick"), k as u64);
+        let live = state.x_m.iter().chain(&state.v_m_s);
+        for (column, value) in STATE_COLUMNS.iter().zip(live) {
+            assert_eq!(sim.bits(k, column), value.to_bits(), "tick {k} {column}");
+        }
+        assert_eq!(
+            sim.bits(k, "force_n"),
+            state.force_applied_n.to_bits(),
+            "tick {k}"
+        );
+    }
+
+    // The server's own recording says the same.
+    let record = Csv::read(exit.record_path.as_deref().ok_or("no recording")?);
+    assert_eq!(record.rows.len(), n);
+    for k in 0..n {
+        assert_eq!(record.u64(k, "tick"), k as u64);
+        for column in STATE_COLUMNS.iter().chain(&["force_n"]) {
+            assert_eq!(
+                record.bits(k, column),
+                sim.bits(k, column),
+                "tick {k} {column}"
+            );
+        }
+    }
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+/// `simulate --force-from` of a recording (with its `.meta.toml`) equals the
+/// recording bit for bit: every state column of every row, and the force of
+/// every row but the last (simulate writes its own convention for the force
+/// after the final state: 0 when replaying, `Sine::force_at` for the internal
+/// source, which is not the exact stepper's oscillator to the last bit).
+fn assert_replays_bit_identically(exit: &vibroplant_client::testing::ServerExit) -> usize {
+    let record_path = exit.record_path.as_deref().expect("recorded");
+    let record = Csv::read(record_path);
+    let replay_path = exit.work_dir().join("replay.csv");
+    run_ok(&[
+        "simulate",
+        "--force-from",
+        record_path.to_str().expect("path"),
+        "--csv",
+        replay_path.to_str().expect("path"),
+    ]);
+    let replay = Csv::read(&replay_path);
+    assert_eq!(replay.rows.len(), record.rows.len());
+    for k in 0..record.rows.len() {
+        assert_eq!(record.u64(k, "tick"), k as u64, "the recording has no gaps");
+        assert_eq!(replay.u64(k, "tick"), k as u64);
+        for column in STATE_COLUMNS {
+            assert_eq!(
+                record.bits(k, column),
+                replay.bits(k, column),
+                "tick {k} {column}"
+            );
+        }
+        if k + 1 < record.rows.len() {
+            assert_eq!(
+                record.bits(k, "force_n"),
+                replay.bits(k, "force_n"),
+                "tick {k}"
+            );
+        }
+    }
+    record.rows.len()
+}
+
+#[test]
+fn a_recorded_real_time_run_on_the_internal_source_replays_bit_identically() -> TestResult {
+    let _serial = serial();
+    let server = server().set("server.mode", "realtime").record().spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    {
+        let mut client = server.client()?;
+        state_where(&mut client, |s| s.tick >= 5000)?;
+        resources.add_now();
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    let rows = assert_replays_bit_identically(&exit);
+    assert!(rows >= 5000, "{rows} rows");
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+#[test]
+fn a_recorded_real_time_run_with_an_external_controller_replays_bit_identically() -> TestResult {
+    let _serial = serial();
+    let server = server()
+        .set("server.mode", "realtime")
+        .set("excitation.source", "external")
+        .record()
+        .spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    {
+        let mut client = server.client()?;
+        loop {
+            // The paper's drive, sampled by a controller process: 480 sin(314 t).
+            let state = client.wait_state(PATIENCE)?;
+            client.send_force(480.0 * (314.0 * state.sim_time_s).sin())?;
+            if state.tick >= 5000 {
+                break;
+            }
+        }
+        resources.add_now();
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    let record = Csv::read(exit.record_path.as_deref().ok_or("no recording")?);
+    let forced = (0..record.rows.len())
+        .filter(|&k| f64::from_bits(record.bits(k, "force_n")) != 0.0)
+        .count();
+    assert!(
+        forced > 1000,
+        "the controller's force reached the plant ({forced} ticks)"
+    );
+    assert_replays_bit_identically(&exit);
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+/// Sends a `ForceCommand` of another schema version with a raw iceoryx2
+/// publisher, as a peer built from other schemas would.
+fn send_foreign_schema_command(prefix: &str, target_tick: u64) -> TestResult {
+    let names = ServiceNames::new(prefix);
+    let node = NodeBuilder::new()
+        .name(&NodeName::new("foreign-schema-peer")?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()?;
+    let service = node
+        .service_builder(&names.force.as_str().try_into()?)
+        .publish_subscribe::<ForceCommand>()
+        .open()?;
+    let publisher = service.publisher_builder().create()?;
+    let mut command = ForceCommand::new(1, monotonic_ns(), 50.0).for_tick(target_tick);
+    command.schema_version = SCHEMA_VERSION + 1;
+    publisher.send_copy(command)?;
+    // Keep the publisher until the server has read the sample.
+    std::thread::sleep(Duration::from_millis(200));
+    Ok(())
+}
+
+#[test]
+fn non_finite_huge_and_foreign_schema_forces_are_rejected_or_saturated_counted_and_flagged()
+-> TestResult {
+    let _serial = serial();
+    let server = server()
+        .set("excitation.source", "external")
+        .set("server.max_force_n", 1000)
+        .set("server.status_period_ms", 50)
+        .stats_json()
+        .spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    {
+        let mut client = server.client()?;
+        resources.add_now();
+        let plan = [
+            (10.0, 0, 10.0),
+            (f64::NAN, flags::INPUT_REJECTED, 10.0),
+            (f64::INFINITY, flags::INPUT_REJECTED, 10.0),
+            (f64::NEG_INFINITY, flags::INPUT_REJECTED, 10.0),
+            (1e300, flags::INPUT_SATURATED, 1000.0),
+            (-1e12, flags::INPUT_SATURATED, -1000.0),
+            (20.0, 0, 20.0),
+        ];
+        let checked = flags::INPUT_REJECTED | flags::INPUT_SATURATED;
+        for (k, &(sent, flag, applied)) in plan.iter().enumerate() {
+            client.send_force_for_tick(k as u64, sent)?;
+            let state = client.next_state(PATIENCE)?;
+            assert_eq!(state.tick, k as u64);
+            assert_eq!(
+                state.flags & checked,
+                flag,
+                "tick {k}: sent {sent}, {state:?}"
+            );
+            assert_eq!(state.force_applied_n, applied, "tick {k}: sent {sent}");
+            assert!(
+                state
+                    .x_m
+                    .iter()
+                    .chain(&state.v_m_s)
+                    .chain(&state.a_m_s2)
+                    .all(|v| v.is_finite())
+            );
+        }
+
+        // Tick 7: a command of another schema version first, then a valid one.
+        let tick = plan.len() as u64;
+        send_foreign_schema_command(&prefix, tick)?;
+        client.send_force_for_tick(tick, 30.0)?;
+        let state = client.next_state(PATIENCE)?;
+        assert_eq!(state.tick, tick);
+        assert_ne!(state.flags & flags::INPUT_REJECTED, 0, "{state:?}");
+        assert_eq!(state.force_applied_n, 30.0);
+
+        // Counted in the status (published every 50 ms).
+        let deadline = Instant::now() + PATIENCE;
+        loop {
+            let status = client.status()?;
+            if let Some(s) = status
+                && s.rejected_inputs == 4
+                && s.saturated_inputs == 2
+            {
+                break;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "status never counted them: {status:?}"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
+        exit.stats_json_path.as_ref().ok_or("stats")?,
+    )?)?;
+    assert_eq!(stats["rejected_inputs"], 4, "{stats}");
+    assert_eq!(stats["saturated_inputs"], 2, "{stats}");
+    assert_eq!(stats["ticks"], 8, "{stats}");
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+#[test]
+fn a_killed_publisher_trips_the_watchdog_and_the_server_keeps_ticking() -> TestResult {
+    let _serial = serial();
+    let (input_timeout_ms, status_period_ms) = (10.0, 100.0);
+    let server = server()
+        .set("server.mode", "realtime")
+        .set("excitation.source", "external")
+        .set("server.input_timeout_ms", input_timeout_ms)
+        .set("server.status_period_ms", status_period_ms)
+        .stats_json()
+        .spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    let mut publisher = ChildGuard(spawn_child(
+        "child_force_publisher",
+        &format!("{prefix}|100"),
+    ));
+    let publisher_pid = publisher.0.id();
+    {
+        let mut client = server.client()?;
+        state_where(&mut client, |s| {
+            s.force_applied_n == 100.0 && s.flags & flags::INPUT_LOST == 0
+        })?;
+        resources.add_now(); // the publisher's node and ports too
+
+        let killed_at_ns = monotonic_ns();
+        publisher.0.kill()?; // SIGKILL
+        publisher.0.wait()?;
+        let first_after = state_where(&mut client, |s| s.published_at_ns >= killed_at_ns)?;
+        let lost = if first_after.flags & flags::INPUT_LOST != 0 {
+            first_after
+        } else {
+            state_where(&mut client, |s| s.flags & flags::INPUT_LOST != 0)?
+        };
+        let after_s = (lost.tick - first_after.tick) as f64 * DT_S;
+        eprintln!(
+            "input lost {:.1} ms (simulated) after the kill",
+            after_s * 1e3
+        );
+        assert!(
+            after_s <= (input_timeout_ms + status_period_ms) * 1e-3,
+            "watchdog tripped {after_s} s after the kill"
+        );
+        assert_eq!(lost.force_applied_n, 0.0, "on_input_loss = zero");
+        assert_ne!(lost.flags & flags::INPUT_STALE, 0);
+
+        // The server keeps ticking, and counts the loss.
+        state_where(&mut client, |s| s.tick >= lost.tick + 2000)?;
+        let deadline = Instant::now() + PATIENCE;
+        while client.status()?.is_none_or(|s| s.input_loss_events < 1) {
+            assert!(Instant::now() < deadline, "status never counted the loss");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+
+        // A new controller takes over.
+        let deadline = Instant::now() + PATIENCE;
+        loop {
+            client.send_force(50.0)?;
+            let state = client.wait_state(PATIENCE)?;
+            if state.force_applied_n == 50.0 && state.flags & flags::INPUT_LOST == 0 {
+                break;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "the new controller never took over"
+            );
+        }
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
+        exit.stats_json_path.as_ref().ok_or("stats")?,
+    )?)?;
+    assert!(stats["input_loss_events"].as_u64() >= Some(1), "{stats}");
+    assert_no_residue(&resources, &[pid, publisher_pid]);
+    Ok(())
+}
+
+#[test]
+fn a_second_server_on_the_same_prefix_is_refused() -> TestResult {
+    let _serial = serial();
+    let server = server().set("excitation.source", "external").spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    let second = run(&[
+        "serve",
+        "--prefix",
+        &prefix,
+        "--set",
+        "server.mode=lockstep",
+    ]);
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("another vibroplant server"), "{stderr}");
+    assert!(stderr.contains(&format!("pid {pid}")), "{stderr}");
+    assert!(stderr.contains(&prefix), "{stderr}");
+    {
+        // The first one still serves.
+        let mut client = server.client()?;
+        client.send_force_for_tick(0, 5.0)?;
+        let state = client.next_state(PATIENCE)?;
+        assert_eq!((state.tick, state.force_applied_n), (0, 5.0));
+        resources.add_now();
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+#[test]
+fn sigterm_exits_0_with_a_complete_recording_and_a_final_status() -> TestResult {
+    let _serial = serial();
+    let server = server()
+        .set("server.mode", "realtime")
+        .set("server.status_period_ms", 100)
+        .record()
+        .stats_json()
+        .spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    let mut client = server.client()?;
+    state_where(&mut client, |s| s.tick >= 3000)?;
+    resources.add_now();
+    let exit = server.terminate()?;
+    assert_eq!(exit.status.code(), Some(0), "{}", exit.stderr);
+
+    let record = Csv::read(exit.record_path.as_deref().ok_or("no recording")?);
+    assert_eq!(
+        record.header.join(","),
+        "tick,t_s,x1_m,x2_m,x3_m,v1_m_s,v2_m_s,v3_m_s,force_n,flags"
+    );
+    let rows = record.rows.len();
+    for k in 0..rows {
+        assert_eq!(record.u64(k, "tick"), k as u64, "row {k}");
+    }
+    let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
+        exit.stats_json_path.as_ref().ok_or("stats")?,
+    )?)?;
+    assert_eq!(
+        stats["ticks"].as_u64(),
+        Some(rows as u64),
+        "one row per tick: {stats}"
+    );
+    assert!(
+        exit.stderr.contains(&format!("recorded {rows} rows")),
+        "{}",
+        exit.stderr
+    );
+    assert!(exit.stderr.contains("(0 lost"), "{}", exit.stderr);
+
+    // The last status says it stopped, and then the client finds it gone.
+    let status = client.status()?.ok_or("no status")?;
+    assert_eq!(status.run_state, run_state::STOPPING, "{status:?}");
+    let err = loop {
+        match client.wait_state(PATIENCE) {
+            Ok(_) => continue,
+            Err(e) => break e,
+        }
+    };
+    assert!(
+        matches!(
+            err,
+            ClientError::ServerGone {
+                reason: GoneReason::Stopped,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    drop(client);
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+#[test]
+fn a_killed_server_is_reported_gone_and_the_same_client_continues_after_a_restart() -> TestResult {
+    let _serial = serial();
+    let first = server().set("excitation.source", "external").spawn()?;
+    let prefix = first.prefix().to_owned();
+    let mut client = first
+        .client_builder()
+        .server_timeout(Duration::from_millis(300))
+        .create()?;
+    client.send_force_for_tick(0, 1.0)?;
+    assert_eq!(client.next_state(PATIENCE)?.tick, 0);
+    let mut resources = Resources::capture(&prefix);
+
+    let first_pid = first.kill(); // SIGKILL: no cleanup
+    let err = client.wait_state(PATIENCE).unwrap_err();
+    eprintln!("client after kill -9 of the server: {err}");
+    assert!(
+        matches!(
+            err,
+            ClientError::ServerGone {
+                reason: GoneReason::NodeDead | GoneReason::Stopped,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+
+    let second = server()
+        .prefix(prefix.clone())
+        .set("excitation.source", "external")
+        .spawn()?;
+    let deadline = Instant::now() + PATIENCE;
+    while let Err(e) = client.send_force_for_tick(0, 2.0) {
+        assert!(Instant::now() < deadline, "never reconnected: {e}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let state = client.next_state(PATIENCE)?;
+    assert_eq!((state.tick, state.force_applied_n), (0, 2.0), "{state:?}");
+    resources.add_now();
+    drop(client);
+    let second_pid = second.pid();
+    let exit = second.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert_no_residue(&resources, &[first_pid, second_pid]);
+    Ok(())
+}
+
+#[test]
+fn a_test_server_leaves_nothing_behind_even_when_not_stopped_explicitly() -> TestResult {
+    let _serial = serial();
+    let server: TestServer = server().set("excitation.source", "external").spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    assert!(!resources.left().services.is_empty());
+    {
+        let mut client = server.client()?;
+        client.send_force_for_tick(0, 1.0)?;
+        client.next_state(PATIENCE)?;
+        resources.add_now();
+        assert!(!resources.left().files.is_empty());
+    }
+    drop(server);
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+/// The crate-level example of `vibroplant_client::testing`, as a downstream
+/// project would write it (the binary found next to the test executable).
+#[test]
+fn a_plant_in_the_loop_test_in_ten_lines() {
+    let _serial = serial();
+    support::bin(); // build it, as `cargo build --workspace --bins` would
+    let server = TestServer::builder()
+        .set("excitation.source", "external")
+        .spawn()
+        .unwrap();
+    let mut client = server.client().unwrap(); // lockstep by default: ticks from 0
+    for tick in 0..1000 {
+        client.send_force_for_tick(tick, 100.0).unwrap();
+        let state = client.next_state(Duration::from_secs(5)).unwrap();
+        assert_eq!((state.tick, state.force_applied_n), (tick, 100.0));
+    }
+    let mut resources = Resources::capture(server.prefix());
+    resources.add_now();
+    let pid = server.pid();
+    drop(client);
+    drop(server); // stops it and removes its iceoryx2 resources
+    assert_no_residue(&resources, &[pid]);
+}
