@@ -1,7 +1,7 @@
 //! Offline simulation (`vibroplant simulate`): the paper's runs (cases a–d),
 //! CSV output and replay of recorded forces by tick.
 
-use crate::config::{Config, Source};
+use crate::config::Config;
 use crate::model::{Model, PlantState};
 use crate::stepper::Stepper;
 use std::io::{self, BufRead, Write};
@@ -126,11 +126,9 @@ pub fn run(
         record(&mut run, &state);
     }
     if let Some(out) = rows {
-        // The last state has no step after it: its force is the one at t_N.
-        let last = match config.excitation.sine() {
-            Some(s) if config.excitation.source == Source::Internal => s.force_at(state.tick, dt),
-            _ => 0.0,
-        };
+        // The last row's force is the one the next step would apply.
+        let external = forces.force(state.tick).unwrap_or(0.0);
+        let last = stepper.internal_force_n(state.tick) + external;
         write_row(out, &state, dt, last)?;
     }
     Ok(run)

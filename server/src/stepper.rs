@@ -184,6 +184,18 @@ impl Stepper {
         self.sine
     }
 
+    /// The built-in source's force at `t_k`, exactly as the next `step` from
+    /// `tick` applies it (0 without a built-in source), N.
+    pub fn internal_force_n(&mut self, tick: u64) -> f64 {
+        let Some(sine) = self.sine else {
+            return 0.0;
+        };
+        match &mut self.kernel {
+            Kernel::Exact(e) => e.oscillator(tick, sine, self.dt_s)[0],
+            Kernel::Rk4(_) => sine.force_at(tick, self.dt_s),
+        }
+    }
+
     /// Advances `state` from tick k to k + 1 with the external force `force_n`
     /// held over the step (zero-order hold), plus the built-in source if any.
     /// Returns the total force applied at `t_k`, N.
@@ -200,6 +212,16 @@ impl Stepper {
 }
 
 impl Exact {
+    /// The oscillator state at `tick`: the cached one, re-anchored on anchor
+    /// ticks and whenever the state jumped.
+    fn oscillator(&mut self, tick: u64, sine: Sine, dt_s: f64) -> Vector2<f64> {
+        if tick != self.osc_tick || tick.is_multiple_of(ANCHOR_TICKS) {
+            self.osc = sine.oscillator_at(tick, dt_s);
+            self.osc_tick = tick;
+        }
+        self.osc
+    }
+
     fn new(model: &Model, dt_s: f64, sine: Option<Sine>) -> Self {
         // Augmented state (z, o, p): ż = A z + B (o₁ + p), ȯ = W o, ṗ = 0.
         let omega = sine.map_or(0.0, |s| s.omega_rad_s);
@@ -235,10 +257,7 @@ impl Exact {
         let tick = state.tick;
         let (osc, internal) = match sine {
             Some(sine) => {
-                if tick != self.osc_tick || tick.is_multiple_of(ANCHOR_TICKS) {
-                    self.osc = sine.oscillator_at(tick, dt_s);
-                }
-                let osc = self.osc;
+                let osc = self.oscillator(tick, sine, dt_s);
                 self.osc = self.rot * osc;
                 self.osc_tick = tick + 1;
                 (osc, osc[0])
