@@ -202,10 +202,7 @@ fn lockstep_states_are_bit_identical_to_simulate_force_from_of_the_same_forces()
 }
 
 /// `simulate --force-from` of a recording (with its `.meta.toml`) equals the
-/// recording bit for bit: every state column of every row, and the force of
-/// every row but the last (simulate writes its own convention for the force
-/// after the final state: 0 when replaying, `Sine::force_at` for the internal
-/// source, which is not the exact stepper's oscillator to the last bit).
+/// recording bit for bit: every state column and the force of every row.
 fn assert_replays_bit_identically(exit: &vibroplant_client::testing::ServerExit) -> usize {
     let record_path = exit.record_path.as_deref().expect("recorded");
     let record = Csv::read(record_path);
@@ -229,13 +226,11 @@ fn assert_replays_bit_identically(exit: &vibroplant_client::testing::ServerExit)
                 "tick {k} {column}"
             );
         }
-        if k + 1 < record.rows.len() {
-            assert_eq!(
-                record.bits(k, "force_n"),
-                replay.bits(k, "force_n"),
-                "tick {k}"
-            );
-        }
+        assert_eq!(
+            record.bits(k, "force_n"),
+            replay.bits(k, "force_n"),
+            "tick {k} force_n"
+        );
     }
     record.rows.len()
 }
