@@ -113,44 +113,35 @@ def _python_loop(server: TestServer, ticks: int, wait: str) -> Dict[str, float]:
     }
 
 
-def rust_drive_row(server_bin: Path, drive_bin: Path, ticks: int) -> Dict[str, float]:
-    with lockstep_server(server_bin) as server:
-        started = time.perf_counter()
+def _on_cpu0() -> None:
+    os.sched_setaffinity(0, {0})
+
+
+def rust_drive_row(server_bin: Path, drive_bin: Path, ticks: int, pin: bool = False) -> Dict[str, float]:
+    with lockstep_server(server_bin, pin) as server:
         done = subprocess.run(
             [str(drive_bin), "sine", "--prefix", server.prefix, "--lockstep",
-             "--duration", repr(ticks * 1e-4), "--json"],
-            capture_output=True, text=True, timeout=600,
+             "--duration", repr((ticks - 1) * 1e-4), "--json", "--quiet"],
+            capture_output=True, text=True, timeout=600, preexec_fn=_on_cpu0 if pin else None,
         )
-        wall_s = time.perf_counter() - started
         server.terminate()
     if done.returncode != 0:
         raise RuntimeError(f"vibroplant-drive failed: {done.stderr.strip()}")
-    row: Dict[str, float] = {"process_wall_s": wall_s}
-    try:
-        summary = json.loads(done.stdout.strip().splitlines()[-1])
-    except (ValueError, IndexError):
-        summary = {}
-    row.update(_numbers(summary))
-    return row
+    summary = json.loads(done.stdout)
+    latency = summary["latency"]
+    return {
+        "ticks_per_s": summary["states"] / summary["wall_s"],
+        "rtt_mean_us": summary["wall_s"] / summary["states"] * 1e6,
+        "rtt_p50_us": latency["p50_ns"] / 1e3,
+        "rtt_p99_us": latency["p99_ns"] / 1e3,
+    }
 
 
-def _numbers(summary, prefix: str = "") -> Dict[str, float]:
-    """Every number of the drive's --json summary, flattened (its keys are the
-    drive's: ticks_per_s, latency p50/p99, ...)."""
-    out: Dict[str, float] = {}
-    for key, value in summary.items():
-        if isinstance(value, dict):
-            out.update(_numbers(value, f"{prefix}{key}."))
-        elif isinstance(value, (int, float)) and not isinstance(value, bool):
-            out[f"{prefix}{key}"] = float(value)
-    return out
-
-
-def rust_raw_row(server_bin: Path, peer_bin: Path, ticks: int) -> Dict[str, float]:
-    with lockstep_server(server_bin) as server:
+def rust_raw_row(server_bin: Path, peer_bin: Path, ticks: int, pin: bool = False) -> Dict[str, float]:
+    with lockstep_server(server_bin, pin) as server:
         done = subprocess.run(
             [str(peer_bin), "lockstep", "--prefix", server.prefix, "--ticks", str(ticks)],
-            capture_output=True, text=True, timeout=600,
+            capture_output=True, text=True, timeout=600, preexec_fn=_on_cpu0 if pin else None,
         )
         server.terminate()
     match = re.search(r"\(([\d.]+) ticks/s\)", done.stdout)
@@ -192,9 +183,9 @@ def run(ticks: int, rounds: int, server_bin: Path, drive_bin: Optional[Path], pe
     if pin:
         rows = {"python event, pinned": [], "python spin, pinned": []}
     if drive_bin is not None:
-        rows["rust drive (PlantClient)"] = []
+        rows["rust vibroplant-drive sine (PlantClient, event)"] = []
     if peer_bin is not None:
-        rows["rust raw iceoryx2 (serve_peer)"] = []
+        rows["rust raw iceoryx2 (serve_peer, event)"] = []
     if rust_bench:
         rows["rust PlantClient spin (benches/latency)"] = []
         rows["rust PlantClient event (benches/latency)"] = []
@@ -207,10 +198,10 @@ def run(ticks: int, rounds: int, server_bin: Path, drive_bin: Optional[Path], pe
                 rows[name].append(python_row(server_bin, ticks, "spin", pin))
             elif name in bench_rows:
                 rows[name].append(bench_rows[name])
-            elif name.startswith("rust drive"):
-                rows[name].append(rust_drive_row(server_bin, drive_bin, ticks))
+            elif name.startswith("rust vibroplant-drive"):
+                rows[name].append(rust_drive_row(server_bin, drive_bin, ticks, pin))
             else:
-                rows[name].append(rust_raw_row(server_bin, peer_bin, ticks))
+                rows[name].append(rust_raw_row(server_bin, peer_bin, ticks, pin))
     medians = {}
     for name, results in rows.items():
         keys = results[0].keys()

@@ -90,15 +90,19 @@ def test_real_server_control_plane(serve):
             assert f"`{server.prefix}/control` does not exist" in str(err.value)
             pytest.skip("the server has no control plane yet: checked that ctl says so")
         with vp.Control(server.prefix) as ctl:
+            assert "running" in ctl.status()
             ctl.pause()
             paused = wait_for_flag(client, vp.Flags.PAUSED, True)
             again = client.wait_state(timeout=5.0)
             assert again.tick == paused.tick  # frozen
             ctl.resume()
             wait_for_flag(client, vp.Flags.PAUSED, False)
-            with pytest.raises(vp.ControlRefused):
+            with pytest.raises(vp.ControlRefused) as err:
                 ctl.set("plant.m_a", -1)
+            assert "must be finite and > 0" in str(err.value)
+            assert "plant.m_a" in ctl.set("plant.m_a", 70.0)
+            before = client.wait_state(timeout=5.0).tick
             ctl.reset()
             deadline = time.monotonic() + 5.0
-            while client.wait_state(timeout=5.0).tick > 5000:
+            while client.wait_state(timeout=5.0).tick >= before:
                 assert time.monotonic() < deadline, "reset not seen in the state stream"

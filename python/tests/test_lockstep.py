@@ -15,12 +15,11 @@ from typing import Dict, List
 
 import pytest
 
-import vibroplant as vp
 
 from conftest import run_example
 
-DURATION_S = 1.0  # 10 000 ticks
-TICKS = 10_000
+DURATION_S = 1.0  # ticks 0..=10 000, as `vibroplant-drive --duration 1`
+TICKS = 10_001
 STATE_COLUMNS = ["x1_m", "x2_m", "x3_m", "v1_m_s", "v2_m_s", "v3_m_s"]
 
 
@@ -60,8 +59,9 @@ def python_sine_run(serve, tmp_path: Path, **drive_args) -> tuple:
 
 def test_python_sine_drive_forces_are_the_formula(serve, tmp_path):
     summary, states, _, _ = python_sine_run(serve, tmp_path)
-    assert summary["ticks"] == TICKS and summary["last_tick"] == TICKS - 1
-    assert summary["flags_seen"] == 0, vp.flag_names(summary["flags_seen"])
+    assert summary["states"] == summary["commands"] == TICKS
+    assert (summary["first_tick"], summary["last_tick"]) == (0, TICKS - 1)
+    assert not any(summary["flags"].values()), summary["flags"]
     for row in states:
         k = int(row["tick"])
         assert bits(row["force_n"]) == struct.pack("<d", 480.0 * math.sin(314.0 * (k * 1e-4)))
@@ -81,10 +81,7 @@ def test_python_lockstep_equals_the_recording_and_its_replay(serve, tmp_path, vi
         capture_output=True,
     )
     replayed = read_csv(replay)
-    assert_same_rows(states, replayed, STATE_COLUMNS, "python states vs simulate --force-from")
-    # simulate writes 0 as the force of its last row (no step follows it); every
-    # other force is the recorded one.
-    assert_same_rows(states[:-1], replayed[:-1], ["force_n"], "forces vs simulate --force-from")
+    assert_same_rows(states, replayed, STATE_COLUMNS + ["force_n"], "python states vs simulate --force-from")
 
 
 def test_python_lockstep_is_bit_identical_to_the_rust_drive(serve, tmp_path, drive_bin):
@@ -117,11 +114,10 @@ def test_python_lockstep_is_bit_identical_to_the_rust_drive(serve, tmp_path, dri
     exit = server.terminate()
     assert exit.returncode == 0, exit.stderr
     rust_recording = read_csv(exit.record_path)
-    common = min(len(rust_recording), len(python_recording))
-    assert common >= TICKS - 1, f"rust drive ran {len(rust_recording)} ticks"
+    assert len(rust_recording) == len(python_recording) == TICKS
     assert_same_rows(
-        python_recording[:common],
-        rust_recording[:common],
+        python_recording,
+        rust_recording,
         STATE_COLUMNS + ["force_n", "flags"],
         "python drive vs rust drive recordings",
     )

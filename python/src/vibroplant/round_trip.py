@@ -16,9 +16,11 @@ class LatencySummary:
     """Percentiles of the recorded round trips, ns (0 when none were recorded)."""
 
     count: int
+    min_ns: int
     p50_ns: int
     p90_ns: int
     p99_ns: int
+    p999_ns: int
     max_ns: int
 
 
@@ -47,9 +49,11 @@ class RoundTrip:
         """The percentiles of everything recorded since the last reset (nearest rank)."""
         data = sorted(self._samples)
         if not data:
-            return LatencySummary(0, 0, 0, 0, 0)
+            return LatencySummary(0, 0, 0, 0, 0, 0, 0)
 
         def rank(q: float) -> int:
             return data[min(len(data) - 1, max(0, int(round(q * len(data) + 0.5)) - 1))]
 
-        return LatencySummary(len(data), rank(0.50), rank(0.90), rank(0.99), data[-1])
+        return LatencySummary(
+            len(data), data[0], rank(0.50), rank(0.90), rank(0.99), rank(0.999), data[-1]
+        )

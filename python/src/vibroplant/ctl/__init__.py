@@ -12,7 +12,7 @@ over iceoryx2 request–response on ``<prefix>/control``
         ctl.resume()
         print(ctl.status())
 
-or from a shell, like ``vibroplant ctl``::
+or from a shell, like ``vibroplant ctl`` (see ``vibroplant/ctl/__main__.py``)::
 
     python -m vibroplant.ctl --prefix lab/rig2 set plant.m_a=70 plant.mu1=290
 
@@ -23,13 +23,11 @@ error for an invalid value) when the server refuses.
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
-from typing import List, Optional, Sequence, Union
+from typing import Union
 
-from ._iox import iox2
-from .errors import (
+from .._iox import iox2
+from ..errors import (
     ControlRefused,
     ControlUnavailable,
     IncompatibleService,
@@ -38,9 +36,8 @@ from .errors import (
     SchemaMismatch,
     ServerNotRunning,
     Timeout,
-    VibroplantError,
 )
-from .schemas import (
+from ..schemas import (
     DEFAULT_PREFIX,
     SCHEMA_VERSION,
     ControlRequest,
@@ -257,51 +254,3 @@ def set(  # noqa: A001  (the control plane's own word)
 ) -> str:
     """One-shot :meth:`Control.set`."""
     return _call(prefix, timeout, Op.SET, key, format_value(value))
-
-
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """``python -m vibroplant.ctl [--prefix P] pause|resume|reset|status|set K=V...``.
-
-    Exit 0 when every request was carried out, 1 when the server refused one
-    (nothing after it is sent), 2 when no server answered."""
-    parser = argparse.ArgumentParser(
-        prog="python -m vibroplant.ctl",
-        description="Control a running vibroplant server (like `vibroplant ctl`).",
-    )
-    parser.add_argument("--prefix", default=DEFAULT_PREFIX, help="the server's service prefix")
-    parser.add_argument(
-        "--timeout-s", type=float, default=DEFAULT_CONTROL_TIMEOUT_S, help="wait per request, s"
-    )
-    parser.add_argument("command", choices=["pause", "resume", "reset", "status", "set"])
-    parser.add_argument("assignments", nargs="*", metavar="KEY=VALUE", help="for set")
-    args = parser.parse_args(argv)
-    if args.command == "set" and not args.assignments:
-        parser.error("set needs at least one KEY=VALUE")
-    if args.command != "set" and args.assignments:
-        parser.error(f"{args.command} takes no KEY=VALUE")
-    requests: List[tuple] = []
-    for assignment in args.assignments:
-        key, sep, value = assignment.partition("=")
-        if not sep or not key:
-            parser.error(f"`{assignment}`: expected KEY=VALUE")
-        requests.append((Op.SET, key, value))
-    if not requests:
-        requests.append((Op[args.command.upper()], "", ""))
-    try:
-        with Control(args.prefix, timeout=args.timeout_s) as ctl:
-            for op, key, value in requests:
-                print(ctl.request(op, key, value))
-    except ControlRefused as e:
-        print(f"vibroplant.ctl: {e}", file=sys.stderr)
-        return 1
-    except ValueError as e:
-        print(f"vibroplant.ctl: {e}", file=sys.stderr)
-        return 1
-    except VibroplantError as e:
-        print(f"vibroplant.ctl: {e}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
