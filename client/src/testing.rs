@@ -222,7 +222,9 @@ impl TestServerBuilder {
             None => find_binary()?,
         };
         let prefix = self.prefix.unwrap_or_else(|| unique_prefix("server"));
-        let work_dir = unique_work_dir()?;
+        // Removed on every early return below, and with the server.
+        let work = WorkDir(unique_work_dir()?);
+        let work_dir = work.0.clone();
         let io = |what: &str, path: &Path| {
             let what = format!("{what} {}", path.display());
             move |source| TestServerError::Io { what, source }
@@ -271,7 +273,7 @@ impl TestServerBuilder {
             prefix,
             binary,
             command_line,
-            work_dir: WorkDir(work_dir),
+            work_dir: work,
             stdout_path,
             stderr_path,
             record_path,

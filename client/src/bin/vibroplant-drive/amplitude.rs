@@ -87,10 +87,6 @@ impl AmplitudeController {
         }
     }
 
-    pub fn config(&self) -> &AmplitudeConfig {
-        &self.config
-    }
-
     /// The drive amplitude of the oscillator's current tick, N.
     fn drive_amplitude_n(&self) -> f64 {
         let progress =
@@ -153,7 +149,9 @@ impl Controller for AmplitudeController {
     fn report(&self) -> Report {
         Report {
             tray_amplitude_m: self.last.map(|p| p.tray_amplitude_m),
-            tray_phase_rad: self.last.map(|p| p.tray_phase_rad),
+            tray_phase_rad: self
+                .last
+                .map(|p| p.tray_phase_rad + 0.5 * self.config.omega_rad_s * self.config.dt_s),
             drive_amplitude_n: self.drive_amplitude_n(),
             omega_rad_s: self.config.omega_rad_s,
             natural_omega_rad_s: None,
@@ -172,9 +170,16 @@ mod tests {
     /// The scripted load change: m_a 56.742 → 70 kg at 2 s.
     const CHANGE_TICK: u64 = 20_000;
 
-    /// Per-cycle amplitude estimates (t, m) and the final drive amplitude.
-    fn run_with_load_change(seconds: f64) -> (Vec<(f64, f64)>, Vec<(f64, f64)>, f64) {
-        let mut controller = AmplitudeController::new(AmplitudeConfig::new(TARGET_M, OMEGA));
+    /// `(t, value)` once per drive cycle.
+    type Series = Vec<(f64, f64)>;
+
+    /// A run of `seconds` with the load change at 2 s: the per-cycle amplitude
+    /// estimates (t, m), the drive amplitudes (t, N) and the controller.
+    fn run_with_load_change(
+        config: AmplitudeConfig,
+        seconds: f64,
+    ) -> (Series, Series, AmplitudeController) {
+        let mut controller = AmplitudeController::new(config);
         let mut rig = Rig::new(&sim::damped(56.742));
         let mut estimates = Vec::new();
         let mut drive = Vec::new();
@@ -190,41 +195,89 @@ mod tests {
             },
             |step| {
                 let a = step.report.tray_amplitude_m;
-                if a.is_some() && a != last {
+                if let Some(value) = a
+                    && a != last
+                {
                     let t = step.state.sim_time_s;
-                    estimates.push((t, a.unwrap()));
+                    estimates.push((t, value));
                     drive.push((t, step.report.drive_amplitude_n));
                     last = a;
                 }
             },
         );
-        let p = controller.report().drive_amplitude_n;
-        (estimates, drive, p)
+        (estimates, drive, controller)
     }
 
     #[test]
     fn settles_within_2_percent_and_holds_through_a_load_change() {
-        let (est, drive, p_final) = run_with_load_change(6.0);
-        for (i, (t, a)) in est.iter().enumerate() {
-            if i % 5 == 0 {
-                eprintln!("t {t:.3} A {:.4} mm P {:.1} N", a * 1e3, drive[i].1);
-            }
-        }
+        let (est, _, controller) = run_with_load_change(AmplitudeConfig::new(TARGET_M, OMEGA), 6.0);
         let settle = sim::settling_time_s(&est, TARGET_M, 0.02, 0.0, 2.0);
+        let before = sim::worst_error(&est, TARGET_M, 1.5, 2.0);
         let recover = sim::settling_time_s(&est, TARGET_M, 0.02, 2.0, 6.0);
-        let worst_after = sim::worst_error(&est, TARGET_M, 2.0, 6.0);
+        let peak_after = sim::worst_error(&est, TARGET_M, 2.0, 6.0);
         let steady = sim::worst_error(&est, TARGET_M, 5.0, 6.0);
+        let p_final = controller.report().drive_amplitude_n;
+        // The model's steady state under the final drive: an estimate-free check.
         let model = sim::steady_tray_amplitude_m(&sim::damped(70.0), p_final, OMEGA);
         eprintln!(
-            "settle {settle:?} s, recover {recover:?} s, worst after change {:.1} %, \
-             steady error {:.3} %, P {p_final:.1} N, model amplitude at P {:.4} mm",
-            worst_after * 100.0,
+            "amplitude 0.7 mm at 314 rad/s, mu1 290: settled within 2 % after {settle:?} s \
+             (worst in 1.5..2 s {:.2} %); load change at 2 s: peak error {:.1} %, back within \
+             2 % after {recover:?} s; steady error (5..6 s, worst per-cycle estimate) {:.3} %; \
+             final P {p_final:.1} N, model steady amplitude at that P {:.4} mm ({:+.3} %)",
+            before * 100.0,
+            peak_after * 100.0,
             steady * 100.0,
-            model * 1e3
+            model * 1e3,
+            (model / TARGET_M - 1.0) * 100.0
         );
-        assert!(settle.is_some_and(|s| s < 1.5), "{settle:?}");
-        assert!(recover.is_some_and(|s| s < 2.0), "{recover:?}");
-        assert!(steady < 0.02);
-        assert!((model / TARGET_M - 1.0).abs() < 0.02, "{model}");
+        assert!(settle.is_some_and(|s| s < 1.5), "settling {settle:?}");
+        assert!(recover.is_some_and(|s| s < 1.5), "recovery {recover:?}");
+        assert!(steady < 0.005, "steady error {steady}");
+        assert!((model / TARGET_M - 1.0).abs() < 0.005, "{model}");
+    }
+
+    #[test]
+    fn anti_windup_leaves_saturation_as_soon_as_the_target_is_reachable() {
+        // 56.742 kg needs ≈ 525 N for 0.7 mm, more than the 400 N allowed; at
+        // 70 kg 286 N suffice. A wound-up integrator would keep P pinned for
+        // seconds after the load change.
+        let config = AmplitudeConfig {
+            max_force_n: 400.0,
+            ..AmplitudeConfig::new(TARGET_M, OMEGA)
+        };
+        let (est, drive, _) = run_with_load_change(config, 5.0);
+        let pinned = drive
+            .iter()
+            .filter(|(t, _)| (1.0..2.0).contains(t))
+            .all(|(_, p)| *p >= 400.0 - 1e-9);
+        assert!(pinned, "P should sit at the limit before the load change");
+        let recover = sim::settling_time_s(&est, TARGET_M, 0.02, 2.0, 5.0);
+        eprintln!("saturated at 400 N until 2 s, back within 2 % after {recover:?} s");
+        assert!(recover.is_some_and(|s| s < 1.5), "recovery {recover:?}");
+        assert!(drive.last().is_some_and(|(_, p)| *p < 400.0));
+    }
+
+    #[test]
+    fn drive_starts_from_zero_and_never_exceeds_the_limit() {
+        let config = AmplitudeConfig {
+            max_force_n: 300.0,
+            ..AmplitudeConfig::new(2e-3, OMEGA)
+        };
+        let mut controller = AmplitudeController::new(config);
+        let mut rig = Rig::new(&sim::damped(56.742));
+        let mut worst: f64 = 0.0;
+        sim::close_loop(
+            &mut controller,
+            &mut rig,
+            10_000,
+            |_, _| {},
+            |step| {
+                worst = worst.max(step.state.force_applied_n.abs());
+                assert!(step.report.drive_amplitude_n <= 300.0);
+            },
+        );
+        assert!(worst <= 300.0, "{worst}");
+        assert!(controller.report().saturated);
+        assert_eq!(AmplitudeController::new(config).start(0), 0.0);
     }
 }

@@ -332,7 +332,7 @@ fn solve3(m: &[[f64; 3]; 3], r: &[f64; 3]) -> Option<[f64; 3]> {
     };
     let d = det(m);
     let scale = m[0][0] * m[1][1] * m[2][2];
-    if !(d.abs() > 1e-12 * scale.abs()) {
+    if !d.is_finite() || d.abs() <= 1e-12 * scale.abs() {
         return None;
     }
     let mut out = [0.0; 3];
@@ -398,7 +398,9 @@ mod tests {
         // at the drive's 50 Hz: the estimate stays within 0.5 %.
         let omega = 314.0;
         let bounce = 2.0 * std::f64::consts::PI * 4.556;
-        let est = run(omega, 1.0, |t| 7e-4 * (omega * t).sin() + 7e-4 * (bounce * t + 0.3).sin());
+        let est = run(omega, 1.0, |t| {
+            7e-4 * (omega * t).sin() + 7e-4 * (bounce * t + 0.3).sin()
+        });
         let worst = est
             .iter()
             .map(|e| (e.tray_amplitude_m / 7e-4 - 1.0).abs())

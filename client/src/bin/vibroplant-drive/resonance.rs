@@ -37,7 +37,7 @@ pub struct ResonanceConfig {
 
 impl ResonanceConfig {
     /// Defaults: z, P and the start frequency as given; ζ = 0.02, ω within
-    /// [0.5, 2] × the start, gain 0.05 per cycle, steps ≤ 0.2 % per cycle,
+    /// [0.5, 2] × the start, gain 0.05 per cycle, steps ≤ 1 % per cycle,
     /// 0.1 s ramp, 0.3 s hold, dt 1e-4 s.
     pub fn new(z: f64, amplitude_n: f64, omega_rad_s: f64) -> Self {
         Self {
@@ -49,7 +49,7 @@ impl ResonanceConfig {
             omega_max_rad_s: 2.0 * omega_rad_s,
             dt_s: 1e-4,
             gain_per_cycle: 0.05,
-            max_step_per_cycle: 0.002,
+            max_step_per_cycle: 0.01,
             ramp_s: 0.1,
             hold_s: 0.3,
         }
@@ -65,6 +65,7 @@ pub fn ratio_from_lag(lag_rad: f64, zeta: f64) -> f64 {
 }
 
 /// The lag of a single mode at ratio `r`, rad in (0, π).
+#[cfg(test)]
 pub fn lag_from_ratio(r: f64, zeta: f64) -> f64 {
     (2.0 * zeta * r).atan2(1.0 - r * r)
 }
@@ -105,11 +106,6 @@ impl ResonanceTracker {
         self.sync.oscillator().omega_rad_s()
     }
 
-    /// The estimated working-mode natural frequency, rad/s.
-    pub fn natural_omega_rad_s(&self) -> Option<f64> {
-        self.natural_rad_s
-    }
-
     fn elapsed_s(&self) -> f64 {
         self.sync.elapsed_ticks() as f64 * self.config.dt_s
     }
@@ -135,7 +131,7 @@ impl ResonanceTracker {
             return;
         }
         let omega = self.omega_rad_s();
-        // eq.: a held force lags its samples by half a step.
+        // A force held over each tick lags its samples by half a step.
         let lag = wrap_pi(-(phasors.tray_phase_rad + 0.5 * omega * c.dt_s));
         let lag = lag.clamp(1e-3, std::f64::consts::PI - 1e-3);
         let natural = omega / ratio_from_lag(lag, c.zeta);
@@ -202,12 +198,10 @@ mod tests {
         }
     }
 
-    #[test]
-    fn tracks_z_below_the_working_mode_through_a_load_change() {
-        let z = 0.97;
-        let before = sim::working_mode_rad_s(&sim::damped(56.742));
-        let after = sim::working_mode_rad_s(&sim::damped(70.0));
-        let mut tracker = ResonanceTracker::new(ResonanceConfig::new(z, 480.0, 314.0));
+    /// Runs the tracker from `omega_start` for 6 s with the load change at 2 s;
+    /// returns the per-cycle drive frequencies (t, rad/s) and the tracker.
+    fn run(omega_start: f64) -> (Vec<(f64, f64)>, ResonanceTracker) {
+        let mut tracker = ResonanceTracker::new(ResonanceConfig::new(0.97, 480.0, omega_start));
         let mut rig = Rig::new(&sim::damped(56.742));
         let mut omegas = Vec::new();
         let mut last = None;
@@ -222,29 +216,49 @@ mod tests {
             },
             |step| {
                 let a = step.report.tray_amplitude_m;
-                if a != last {
+                if a.is_some() && a != last {
                     omegas.push((step.state.sim_time_s, step.report.omega_rad_s));
                     last = a;
                 }
             },
         );
-        for (i, (t, w)) in omegas.iter().enumerate() {
-            if i % 5 == 0 {
-                eprintln!("t {t:.3} omega {w:.3}");
-            }
-        }
+        (omegas, tracker)
+    }
+
+    #[test]
+    fn tracks_z_below_the_working_mode_through_a_load_change() {
+        let z = 0.97;
+        let want_before = z * sim::working_mode_rad_s(&sim::damped(56.742));
+        let want_after = z * sim::working_mode_rad_s(&sim::damped(70.0));
+        let (omegas, tracker) = run(314.0);
+        let settle_before = sim::settling_time_s(&omegas, want_before, 0.01, 0.0, 2.0);
         let w_before = omegas.iter().rfind(|(t, _)| *t < 2.0).unwrap().1;
+        let settle_after = sim::settling_time_s(&omegas, want_after, 0.01, 2.0, 6.0);
         let w_final = tracker.omega_rad_s();
+        let natural = tracker.report().natural_omega_rad_s.unwrap();
         eprintln!(
-            "before: {w_before:.3} vs {:.3} ({:+.3} %); final {w_final:.3} vs {:.3} ({:+.3} %)",
-            z * before,
-            (w_before / (z * before) - 1.0) * 100.0,
-            z * after,
-            (w_final / (z * after) - 1.0) * 100.0
+            "resonance z 0.97, mu1 290: within 1 % of z*w_n after {settle_before:?} s, at 2 s \
+             {w_before:.3} rad/s vs {want_before:.3} ({:+.3} %); after the load change within \
+             1 % after {settle_after:?} s, final {w_final:.3} vs {want_after:.3} ({:+.3} %), \
+             estimated w_n {natural:.3} vs {:.3} rad/s",
+            (w_before / want_before - 1.0) * 100.0,
+            (w_final / want_after - 1.0) * 100.0,
+            want_after / z
         );
-        let settle = sim::settling_time_s(&omegas, z * after, 0.01, 2.0, 6.0);
-        eprintln!("settle within 1 % after the change: {settle:?} s");
-        assert!((w_before / (z * before) - 1.0).abs() < 0.01);
-        assert!((w_final / (z * after) - 1.0).abs() < 0.01);
+        assert!((w_before / want_before - 1.0).abs() < 0.01);
+        assert!((w_final / want_after - 1.0).abs() < 0.01);
+        assert!(settle_after.is_some_and(|s| s < 2.0), "{settle_after:?}");
+    }
+
+    #[test]
+    fn converges_from_a_start_far_below() {
+        let want_after = 0.97 * sim::working_mode_rad_s(&sim::damped(70.0));
+        let want_before = 0.97 * sim::working_mode_rad_s(&sim::damped(56.742));
+        let (omegas, tracker) = run(250.0);
+        let settle = sim::settling_time_s(&omegas, want_before, 0.01, 0.0, 2.0);
+        eprintln!("from 250 rad/s: within 1 % of z*w_n after {settle:?} s");
+        assert!(settle.is_some_and(|s| s < 1.7), "{settle:?}");
+        let w = tracker.omega_rad_s();
+        assert!((w / want_after - 1.0).abs() < 0.01, "{w} vs {want_after}");
     }
 }

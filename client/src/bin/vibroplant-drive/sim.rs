@@ -31,9 +31,7 @@ pub fn working_mode_rad_s(params: &PlantParams) -> f64 {
 
 /// Steady-state tray amplitude under `P sin ωt`, m (the model's exact answer).
 pub fn steady_tray_amplitude_m(params: &PlantParams, amplitude_n: f64, omega_rad_s: f64) -> f64 {
-    analysis::complex_amplitudes(params, amplitude_n, omega_rad_s)
-        .expect("off resonance")[0]
-        .norm()
+    analysis::complex_amplitudes(params, amplitude_n, omega_rad_s).expect("off resonance")[0].norm()
 }
 
 /// A plant stepped in-process.

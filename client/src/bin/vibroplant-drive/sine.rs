@@ -38,16 +38,6 @@ impl SineDrive {
     pub fn force_at(&self, tick: u64) -> f64 {
         self.amplitude_n * (self.omega_rad_s * (tick as f64 * self.dt_s)).sin()
     }
-
-    /// The step the forces are computed with, s.
-    pub fn dt_s(&self) -> f64 {
-        self.dt_s
-    }
-
-    /// Uses the server's step from now on (learnt from the state stream).
-    pub fn set_dt_s(&mut self, dt_s: f64) {
-        self.dt_s = dt_s;
-    }
 }
 
 impl Controller for SineDrive {
@@ -69,7 +59,9 @@ impl Controller for SineDrive {
     fn report(&self) -> Report {
         Report {
             tray_amplitude_m: self.last.map(|p| p.tray_amplitude_m),
-            tray_phase_rad: self.last.map(|p| p.tray_phase_rad),
+            tray_phase_rad: self
+                .last
+                .map(|p| p.tray_phase_rad + 0.5 * self.omega_rad_s * self.dt_s),
             drive_amplitude_n: self.amplitude_n,
             omega_rad_s: self.omega_rad_s,
             natural_omega_rad_s: None,

@@ -1,0 +1,483 @@
+//! The loop that couples a [`Controller`] to a server: real time or lockstep,
+//! a status line per second, a summary at the end.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use vibroplant_client::{
+    ClientError, LatencySummary, PlantClient, PlantState, RoundTrip, WaitMode, flags,
+};
+
+use crate::controller::{Controller, Report};
+use crate::impulse::ImpulseBalance;
+
+/// How to run a controller.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub prefix: String,
+    /// Stop after driving the plant this long (simulated time); `None`: until
+    /// SIGINT/SIGTERM. Unit: s.
+    pub duration_s: Option<f64>,
+    pub lockstep: bool,
+    pub wait: WaitMode,
+    /// Longest wait for one state before giving up.
+    pub timeout: Duration,
+    /// Step assumed until the state stream shows the server's. Unit: s.
+    pub dt_s: f64,
+    /// No status lines.
+    pub quiet: bool,
+}
+
+/// Builds the controller for a step `dt_s` (again if the server's step turns
+/// out to differ from `--dt-s`).
+pub type Factory<'a> = dyn Fn(f64) -> Box<dyn Controller> + 'a;
+
+/// Why the run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// `--duration` reached.
+    Duration,
+    /// SIGINT or SIGTERM.
+    Signal,
+    /// A client error (in `error`).
+    Error,
+}
+
+/// Counts of states that carried each flag.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct FlagCounts {
+    pub input_stale: u64,
+    pub input_rejected: u64,
+    pub input_saturated: u64,
+    pub overrun: u64,
+    pub faulted: u64,
+    pub paused: u64,
+    pub input_lost: u64,
+    pub reset: u64,
+}
+
+impl FlagCounts {
+    fn add(&mut self, bits: u32) {
+        let count = |bit: u32, n: &mut u64| *n += u64::from(bits & bit != 0);
+        count(flags::INPUT_STALE, &mut self.input_stale);
+        count(flags::INPUT_REJECTED, &mut self.input_rejected);
+        count(flags::INPUT_SATURATED, &mut self.input_saturated);
+        count(flags::OVERRUN, &mut self.overrun);
+        count(flags::FAULTED, &mut self.faulted);
+        count(flags::PAUSED, &mut self.paused);
+        count(flags::INPUT_LOST, &mut self.input_lost);
+        count(flags::RESET, &mut self.reset);
+    }
+
+    /// The non-zero counts as `name n` pairs, or `-`.
+    fn brief(&self) -> String {
+        let all = [
+            ("stale", self.input_stale),
+            ("rejected", self.input_rejected),
+            ("saturated", self.input_saturated),
+            ("overrun", self.overrun),
+            ("faulted", self.faulted),
+            ("paused", self.paused),
+            ("lost", self.input_lost),
+            ("reset", self.reset),
+        ];
+        let set: Vec<String> = all
+            .iter()
+            .filter(|(_, n)| *n > 0)
+            .map(|(name, n)| format!("{name} {n}"))
+            .collect();
+        if set.is_empty() {
+            "-".into()
+        } else {
+            set.join(", ")
+        }
+    }
+}
+
+/// Command → state latency in the JSON summary, ns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct LatencyJson {
+    pub count: u64,
+    pub min_ns: u64,
+    pub p50_ns: u64,
+    pub p90_ns: u64,
+    pub p99_ns: u64,
+    pub p999_ns: u64,
+    pub max_ns: u64,
+}
+
+impl From<LatencySummary> for LatencyJson {
+    fn from(s: LatencySummary) -> Self {
+        Self {
+            count: s.count,
+            min_ns: s.min_ns,
+            p50_ns: s.p50_ns,
+            p90_ns: s.p90_ns,
+            p99_ns: s.p99_ns,
+            p999_ns: s.p999_ns,
+            max_ns: s.max_ns,
+        }
+    }
+}
+
+/// Everything the run measured; `--json` prints it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub controller: &'static str,
+    pub prefix: String,
+    /// `lockstep` or `realtime`.
+    pub mode: &'static str,
+    pub stop_reason: StopReason,
+    /// The client error that ended the run, if any.
+    pub error: Option<String>,
+    /// States received. Unit: count.
+    pub states: u64,
+    /// Commands sent. Unit: count.
+    pub commands: u64,
+    /// First and last tick seen. Unit: tick.
+    pub first_tick: Option<u64>,
+    pub last_tick: Option<u64>,
+    /// Simulated time driven (last − first tick). Unit: s.
+    pub sim_time_s: f64,
+    /// Wall-clock time of the run. Unit: s.
+    pub wall_s: f64,
+    /// The step the controller used. Unit: s.
+    pub dt_s: f64,
+    pub tray_amplitude_m: Option<f64>,
+    pub tray_phase_rad: Option<f64>,
+    pub drive_amplitude_n: f64,
+    pub omega_rad_s: f64,
+    pub natural_omega_rad_s: Option<f64>,
+    pub saturated: bool,
+    /// The force of the last command. Unit: N.
+    pub last_force_n: f64,
+    /// Real time: the largest summed impulse error of late commands before it
+    /// was paid back (see `impulse.rs`). Unit: N·s.
+    pub worst_impulse_error_n_s: f64,
+    pub latency: LatencyJson,
+    /// Time spent in the controller's `update` per state.
+    pub compute: ComputeJson,
+    pub flags: FlagCounts,
+}
+
+/// Duration of the controller's `update`, ns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct ComputeJson {
+    pub p50_ns: u64,
+    pub p99_ns: u64,
+    pub max_ns: u64,
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+/// SIGINT and SIGTERM end the run after the current tick, with a summary.
+pub fn install_signal_handlers() {
+    let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, handler);
+        libc::signal(libc::SIGTERM, handler);
+    }
+}
+
+fn stop_requested() -> bool {
+    STOP.load(Ordering::Relaxed)
+}
+
+/// The run's bookkeeping, shared by both modes.
+struct Book<'a> {
+    name: &'static str,
+    options: &'a RunOptions,
+    factory: &'a Factory<'a>,
+    controller: Box<dyn Controller>,
+    dt_s: f64,
+    dt_checked: bool,
+    started: Instant,
+    total: RoundTrip,
+    window: RoundTrip,
+    compute: Histogram<u64>,
+    flags: FlagCounts,
+    window_flags: FlagCounts,
+    states: u64,
+    commands: u64,
+    first_tick: Option<u64>,
+    last_tick: Option<u64>,
+    last_force_n: f64,
+    worst_impulse_error_n_s: f64,
+    next_status: Instant,
+}
+
+impl<'a> Book<'a> {
+    fn new(name: &'static str, options: &'a RunOptions, factory: &'a Factory<'a>) -> Self {
+        let now = Instant::now();
+        Self {
+            name,
+            options,
+            factory,
+            controller: factory(options.dt_s),
+            dt_s: options.dt_s,
+            dt_checked: false,
+            started: now,
+            total: RoundTrip::new(),
+            window: RoundTrip::new(),
+            compute: Histogram::new_with_bounds(1, 10_000_000_000, 3)
+                .expect("constant histogram bounds are valid"),
+            flags: FlagCounts::default(),
+            window_flags: FlagCounts::default(),
+            states: 0,
+            commands: 0,
+            first_tick: None,
+            last_tick: None,
+            last_force_n: 0.0,
+            worst_impulse_error_n_s: 0.0,
+            next_status: now + Duration::from_secs(1),
+        }
+    }
+
+    /// Books a received state and returns the controller's force for the
+    /// next tick.
+    fn on_state(&mut self, state: &PlantState) -> f64 {
+        self.total.record(state);
+        self.window.record(state);
+        self.flags.add(state.flags);
+        self.window_flags.add(state.flags);
+        self.states += 1;
+        self.first_tick.get_or_insert(state.tick);
+        self.last_tick = Some(state.tick);
+        self.check_dt(state);
+        let began = Instant::now();
+        let force = self.controller.update(state);
+        let compute_ns = began.elapsed().as_nanos().min(u128::from(u64::MAX)) as u64;
+        self.compute.saturating_record(compute_ns);
+        if !self.options.quiet && Instant::now() >= self.next_status {
+            self.status_line(state);
+        }
+        force
+    }
+
+    /// The first state past tick 0 shows the server's step: rebuild the
+    /// controller if it differs from the one assumed.
+    fn check_dt(&mut self, state: &PlantState) {
+        if self.dt_checked || state.tick == 0 {
+            return;
+        }
+        self.dt_checked = true;
+        let dt = state.sim_time_s / state.tick as f64;
+        if dt.is_finite() && dt > 0.0 && (dt / self.dt_s - 1.0).abs() > 1e-9 {
+            eprintln!(
+                "vibroplant-drive: the server steps dt = {dt:e} s, not {:e} s: using the server's",
+                self.dt_s
+            );
+            self.dt_s = dt;
+            self.controller = (self.factory)(dt);
+        }
+    }
+
+    fn status_line(&mut self, state: &PlantState) {
+        let report = self.controller.report();
+        let lat = self.window.summary();
+        eprintln!(
+            "t {:8.3} s  tray {}  P {:7.1} N  force {:+8.1} N  omega {:7.3} rad/s{}  latency p50 {} p99 {}  flags {}",
+            state.sim_time_s,
+            amplitude_mm(report.tray_amplitude_m),
+            report.drive_amplitude_n,
+            state.force_applied_n,
+            report.omega_rad_s,
+            report
+                .natural_omega_rad_s
+                .map(|w| format!(" (omega_n {w:.3})"))
+                .unwrap_or_default(),
+            micros(lat.p50_ns, lat.count),
+            micros(lat.p99_ns, lat.count),
+            self.window_flags.brief(),
+        );
+        self.window.reset();
+        self.window_flags = FlagCounts::default();
+        self.next_status += Duration::from_secs(1);
+        let now = Instant::now();
+        if self.next_status < now {
+            self.next_status = now + Duration::from_secs(1);
+        }
+    }
+
+    fn done(&self) -> bool {
+        if stop_requested() {
+            return true;
+        }
+        match (self.options.duration_s, self.first_tick, self.last_tick) {
+            (Some(d), Some(first), Some(last)) => (last - first.min(last)) as f64 * self.dt_s >= d,
+            _ => false,
+        }
+    }
+
+    fn summary(&self, stop_reason: StopReason, error: Option<String>) -> Summary {
+        let Report {
+            tray_amplitude_m,
+            tray_phase_rad,
+            drive_amplitude_n,
+            omega_rad_s,
+            natural_omega_rad_s,
+            saturated,
+        } = self.controller.report();
+        let sim_ticks = match (self.first_tick, self.last_tick) {
+            (Some(a), Some(b)) => b.saturating_sub(a),
+            _ => 0,
+        };
+        Summary {
+            controller: self.name,
+            prefix: self.options.prefix.clone(),
+            mode: if self.options.lockstep {
+                "lockstep"
+            } else {
+                "realtime"
+            },
+            stop_reason,
+            error,
+            states: self.states,
+            commands: self.commands,
+            first_tick: self.first_tick,
+            last_tick: self.last_tick,
+            sim_time_s: sim_ticks as f64 * self.dt_s,
+            wall_s: self.started.elapsed().as_secs_f64(),
+            dt_s: self.dt_s,
+            tray_amplitude_m,
+            tray_phase_rad,
+            drive_amplitude_n,
+            omega_rad_s,
+            natural_omega_rad_s,
+            saturated,
+            last_force_n: self.last_force_n,
+            worst_impulse_error_n_s: self.worst_impulse_error_n_s,
+            latency: self.total.summary().into(),
+            compute: ComputeJson {
+                p50_ns: self.compute.value_at_quantile(0.5),
+                p99_ns: self.compute.value_at_quantile(0.99),
+                max_ns: self.compute.max(),
+            },
+            flags: self.flags,
+        }
+    }
+}
+
+fn amplitude_mm(a: Option<f64>) -> String {
+    match a {
+        Some(a) => format!("{:.4} mm", a * 1e3),
+        None => "   -    mm".into(),
+    }
+}
+
+fn micros(ns: u64, count: u64) -> String {
+    if count == 0 {
+        "-".into()
+    } else {
+        format!("{:.1} us", ns as f64 / 1e3)
+    }
+}
+
+/// Runs `name` on the server of `options.prefix` until the duration, a signal
+/// or an error. The summary is returned in every case; `Err` carries the
+/// error that ended the run (after the summary).
+pub fn run(
+    name: &'static str,
+    options: &RunOptions,
+    factory: &Factory<'_>,
+) -> Result<Summary, (Box<Summary>, ClientError)> {
+    let mut book = Book::new(name, options, factory);
+    let mut client = match PlantClient::builder()
+        .prefix(&options.prefix)
+        .wait(options.wait)
+        .server_timeout(options.timeout)
+        .node_name("vibroplant-drive")
+        .create()
+    {
+        Ok(client) => client,
+        Err(e) => {
+            return Err((
+                Box::new(book.summary(StopReason::Error, Some(e.to_string()))),
+                e,
+            ));
+        }
+    };
+    let result = if options.lockstep {
+        lockstep(&mut client, &mut book)
+    } else {
+        realtime(&mut client, &mut book)
+    };
+    match result {
+        Ok(()) => {
+            let reason = if stop_requested() {
+                StopReason::Signal
+            } else {
+                StopReason::Duration
+            };
+            Ok(book.summary(reason, None))
+        }
+        Err(e) => Err((
+            Box::new(book.summary(StopReason::Error, Some(e.to_string()))),
+            e,
+        )),
+    }
+}
+
+/// Real time: take every queued state in order (the controller sees each
+/// tick), answer the newest with the force for the next tick. The server
+/// applies it at the first tick that starts after it arrived; late commands are
+/// paid back by the [`ImpulseBalance`].
+fn realtime(client: &mut PlantClient, book: &mut Book<'_>) -> Result<(), ClientError> {
+    let mut balance = ImpulseBalance::new(book.dt_s);
+    while !book.done() {
+        let mut state = client.next_state(book.options.timeout)?;
+        let intended = loop {
+            balance.observe(&state);
+            let intended = book.on_state(&state);
+            balance.intend(state.tick + 1, intended);
+            match client.next_state(Duration::ZERO) {
+                Ok(newer) => state = newer,
+                Err(ClientError::Timeout(_)) => break intended,
+                Err(e) => return Err(e),
+            }
+        };
+        let force = balance.command(intended);
+        client.send_force(force)?;
+        book.commands += 1;
+        book.last_force_n = force;
+        book.worst_impulse_error_n_s = balance.worst_n_s();
+    }
+    Ok(())
+}
+
+/// Lockstep: one command per tick; the server steps tick k once the command for
+/// k arrived, and its state is what the command for k + 1 is computed from.
+fn lockstep(client: &mut PlantClient, book: &mut Book<'_>) -> Result<(), ClientError> {
+    // A server that already ran shows its last state (the state service keeps
+    // one sample of history): continue after it. A fresh one waits for tick 0.
+    let mut tick = match client.wait_state(Duration::from_millis(50)) {
+        Ok(state) => state.tick + 1,
+        Err(ClientError::Timeout(_)) => 0,
+        Err(e) => return Err(e),
+    };
+    let mut force = book.controller.start(tick);
+    while !book.done() {
+        client.send_force_for_tick(tick, force)?;
+        book.commands += 1;
+        book.last_force_n = force;
+        let state = loop {
+            let state = client.next_state(book.options.timeout)?;
+            // Older states (history, or queued before this command) are skipped;
+            // a later or restarted tick (another controller, a reset) resyncs.
+            if state.tick >= tick || state.flags & flags::RESET != 0 {
+                break state;
+            }
+        };
+        force = book.on_state(&state);
+        tick = state.tick + 1;
+    }
+    Ok(())
+}

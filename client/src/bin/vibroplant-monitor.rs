@@ -1,0 +1,881 @@
+//! `vibroplant-monitor`: a live terminal view of one vibroplant server, for a
+//! person at the rig; `--once --json` prints one snapshot for scripts.
+//!
+//! ```text
+//! vibroplant-monitor --prefix lab/rig2          # refreshes once a second
+//! vibroplant-monitor --once --json | jq .tray   # one snapshot, exit 0
+//! ```
+//!
+//! The monitor only listens: it subscribes to `<prefix>/state` and
+//! `<prefix>/status` and never opens a force publisher, so it is not counted
+//! as a controller and cannot disturb the plant. Per window (the last second
+//! of simulated time by default) it shows, per mass, half the peak-to-peak
+//! displacement (every mode included, e.g. the isolator bounce mode), the
+//! force's amplitude and frequency (from its zero crossings), the command →
+//! state latency seen in the states' echo (`published_at_ns −
+//! applied_sent_at_ns`, one value per command), the flags, and the newest
+//! [`ServerStatus`].
+//!
+//! Exit status: 0 after `--once` or Ctrl-C; 1 when no server serves the
+//! prefix (its services do not exist, or nothing arrives within
+//! `--timeout-ms`), with a message naming the prefix.
+
+use std::collections::VecDeque;
+use std::io::{IsTerminal, Write};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use clap::Parser;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use serde::Serialize;
+use vibroplant_client::{PlantState, RoundTrip, SCHEMA_VERSION, ServerStatus, flags};
+use vibroplant_schemas::{DEFAULT_PREFIX, ServiceNames, run_state};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "vibroplant-monitor",
+    version,
+    about = "Live view of one vibroplant server: amplitudes, status, latency, flags"
+)]
+struct Cli {
+    /// The server's service prefix (`vibroplant serve --prefix`).
+    #[arg(long, default_value = DEFAULT_PREFIX)]
+    prefix: String,
+    /// Print one snapshot (after one window) and exit.
+    #[arg(long)]
+    once: bool,
+    /// Print snapshots as JSON (one object per line when live).
+    #[arg(long)]
+    json: bool,
+    /// Window of the amplitudes and counts, simulated time, s.
+    #[arg(long, default_value_t = 1.0)]
+    window_s: f64,
+    /// Give up when neither a state nor a status arrives for this long, ms.
+    #[arg(long, default_value_t = 2000)]
+    timeout_ms: u64,
+    /// Stop the live view after this many seconds of wall-clock time.
+    #[arg(long)]
+    duration: Option<f64>,
+}
+
+/// Why the monitor cannot watch the prefix.
+#[derive(Debug)]
+enum MonitorError {
+    NotRunning {
+        prefix: String,
+        service: String,
+    },
+    Silent {
+        prefix: String,
+        timeout: Duration,
+    },
+    SchemaMismatch {
+        server: u32,
+    },
+    Ipc {
+        operation: &'static str,
+        detail: String,
+    },
+}
+
+impl std::fmt::Display for MonitorError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::NotRunning { prefix, service } => write!(
+                f,
+                "no vibroplant server on prefix `{prefix}`: service `{service}` does not exist; \
+                 start one with `vibroplant serve --prefix {prefix}`"
+            ),
+            Self::Silent { prefix, timeout } => write!(
+                f,
+                "the vibroplant server on prefix `{prefix}` sent neither a state nor a status \
+                 within {timeout:?}: it stopped or died (restart it with `vibroplant serve \
+                 --prefix {prefix}`)"
+            ),
+            Self::SchemaMismatch { server } => write!(
+                f,
+                "schema version mismatch: the server sends SCHEMA_VERSION {server}, this monitor \
+                 was built with {SCHEMA_VERSION}; rebuild both from the same vibroplant-schemas"
+            ),
+            Self::Ipc { operation, detail } => write!(f, "iceoryx2: {operation} failed: {detail}"),
+        }
+    }
+}
+
+fn ipc(operation: &'static str) -> impl FnOnce(&dyn std::fmt::Debug) -> MonitorError {
+    move |e| MonitorError::Ipc {
+        operation,
+        detail: format!("{e:?}"),
+    }
+}
+
+type PubSub<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+
+/// The subscriptions of one monitor.
+struct Ports {
+    state: Subscriber<ipc::Service, PlantState, ()>,
+    status: Option<Subscriber<ipc::Service, ServerStatus, ()>>,
+    _state_service: PubSub<PlantState>,
+    _status_service: Option<PubSub<ServerStatus>>,
+}
+
+impl Ports {
+    fn open(node: &Node<ipc::Service>, prefix: &str) -> Result<Self, MonitorError> {
+        let names = ServiceNames::new(prefix);
+        let not_running = |service: &str| MonitorError::NotRunning {
+            prefix: prefix.to_owned(),
+            service: service.to_owned(),
+        };
+        let state_name = ServiceName::new(&names.state).map_err(|_| not_running(&names.state))?;
+        let state_service = node
+            .service_builder(&state_name)
+            .publish_subscribe::<PlantState>()
+            .open()
+            .map_err(|e| match e {
+                PublishSubscribeOpenError::DoesNotExist
+                | PublishSubscribeOpenError::IsMarkedForDestruction => not_running(&names.state),
+                e => ipc("opening the state service")(&e),
+            })?;
+        let buffer = state_service.static_config().subscriber_max_buffer_size();
+        let state = state_service
+            .subscriber_builder()
+            .buffer_size(buffer)
+            .create()
+            .map_err(|e| ipc("creating the state subscriber")(&e))?;
+        let status_service = ServiceName::new(&names.status).ok().and_then(|name| {
+            node.service_builder(&name)
+                .publish_subscribe::<ServerStatus>()
+                .open()
+                .ok()
+        });
+        let status = status_service
+            .as_ref()
+            .and_then(|s| s.subscriber_builder().create().ok());
+        Ok(Self {
+            state,
+            status,
+            _state_service: state_service,
+            _status_service: status_service,
+        })
+    }
+}
+
+/// What one window of states shows of one mass.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+struct MassView {
+    /// Half the peak-to-peak displacement over the window. Unit: m.
+    half_peak_to_peak_m: f64,
+    /// Mean displacement over the window. Unit: m.
+    mean_m: f64,
+    /// Newest displacement. Unit: m.
+    x_m: f64,
+    /// Newest velocity. Unit: m/s.
+    v_m_s: f64,
+}
+
+/// The applied force over the window.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+struct ForceView {
+    /// Largest |p|. Unit: N.
+    peak_n: f64,
+    /// Root mean square. Unit: N.
+    rms_n: f64,
+    /// From the upward zero crossings; `None` with fewer than two. Unit: Hz.
+    frequency_hz: Option<f64>,
+    /// Newest applied force. Unit: N.
+    last_n: f64,
+}
+
+/// Command → state latency over the window, from the states' echo. Unit: ns.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+struct LatencyView {
+    count: u64,
+    p50_ns: u64,
+    p99_ns: u64,
+    max_ns: u64,
+}
+
+/// States of the window carrying each flag. Unit: count.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+struct FlagView {
+    input_stale: u64,
+    input_rejected: u64,
+    input_saturated: u64,
+    overrun: u64,
+    faulted: u64,
+    paused: u64,
+    input_lost: u64,
+    reset: u64,
+}
+
+const FLAG_NAMES: [(u32, &str); 8] = [
+    (flags::INPUT_STALE, "INPUT_STALE"),
+    (flags::INPUT_REJECTED, "INPUT_REJECTED"),
+    (flags::INPUT_SATURATED, "INPUT_SATURATED"),
+    (flags::OVERRUN, "OVERRUN"),
+    (flags::FAULTED, "FAULTED"),
+    (flags::PAUSED, "PAUSED"),
+    (flags::INPUT_LOST, "INPUT_LOST"),
+    (flags::RESET, "RESET"),
+];
+
+impl FlagView {
+    fn add(&mut self, bits: u32) {
+        let fields = [
+            &mut self.input_stale,
+            &mut self.input_rejected,
+            &mut self.input_saturated,
+            &mut self.overrun,
+            &mut self.faulted,
+            &mut self.paused,
+            &mut self.input_lost,
+            &mut self.reset,
+        ];
+        for ((bit, _), n) in FLAG_NAMES.iter().zip(fields) {
+            *n += u64::from(bits & bit != 0);
+        }
+    }
+}
+
+/// The newest [`ServerStatus`], with `run_state` spelled out.
+#[derive(Debug, Clone, Copy, Serialize)]
+struct StatusView {
+    run_state: &'static str,
+    sim_time_s: f64,
+    ticks: u64,
+    overruns: u64,
+    missed_ticks: u64,
+    rejected_inputs: u64,
+    saturated_inputs: u64,
+    input_loss_events: u64,
+    telemetry_drops: u64,
+    connected_controllers: u32,
+    lateness_p50_ns: u64,
+    lateness_p99_ns: u64,
+    lateness_p999_ns: u64,
+    lateness_max_ns: u64,
+    step_p50_ns: u64,
+    step_p99_ns: u64,
+    step_max_ns: u64,
+    period_p50_ns: u64,
+    period_p99_ns: u64,
+    input_age_p50_ns: u64,
+    input_age_p99_ns: u64,
+    /// Age of this status when the snapshot was taken. Unit: ns.
+    age_ns: u64,
+}
+
+fn run_state_name(state: u32) -> &'static str {
+    match state {
+        run_state::RUNNING => "running",
+        run_state::PAUSED => "paused",
+        run_state::FAULTED => "faulted",
+        run_state::STOPPING => "stopping",
+        _ => "unknown",
+    }
+}
+
+impl StatusView {
+    fn new(s: &ServerStatus, now_ns: u64) -> Self {
+        Self {
+            run_state: run_state_name(s.run_state),
+            sim_time_s: s.sim_time_s,
+            ticks: s.ticks,
+            overruns: s.overruns,
+            missed_ticks: s.missed_ticks,
+            rejected_inputs: s.rejected_inputs,
+            saturated_inputs: s.saturated_inputs,
+            input_loss_events: s.input_loss_events,
+            telemetry_drops: s.telemetry_drops,
+            connected_controllers: s.connected_controllers,
+            lateness_p50_ns: s.lateness_p50_ns,
+            lateness_p99_ns: s.lateness_p99_ns,
+            lateness_p999_ns: s.lateness_p999_ns,
+            lateness_max_ns: s.lateness_max_ns,
+            step_p50_ns: s.step_p50_ns,
+            step_p99_ns: s.step_p99_ns,
+            step_max_ns: s.step_max_ns,
+            period_p50_ns: s.period_p50_ns,
+            period_p99_ns: s.period_p99_ns,
+            input_age_p50_ns: s.input_age_p50_ns,
+            input_age_p99_ns: s.input_age_p99_ns,
+            age_ns: now_ns.saturating_sub(s.published_at_ns),
+        }
+    }
+}
+
+/// One snapshot: what `--json` prints.
+#[derive(Debug, Clone, Serialize)]
+struct Snapshot {
+    prefix: String,
+    /// The window asked for, simulated time. Unit: s.
+    window_s: f64,
+    /// States in the window. Unit: count.
+    states: u64,
+    /// Ticks the monitor did not see (it fell behind the server). Unit: count.
+    missed_by_monitor: u64,
+    first_tick: Option<u64>,
+    last_tick: Option<u64>,
+    /// Simulated time of the newest state. Unit: s.
+    sim_time_s: Option<f64>,
+    tray: Option<MassView>,
+    frame: Option<MassView>,
+    armature: Option<MassView>,
+    force: Option<ForceView>,
+    latency: LatencyView,
+    flags: FlagView,
+    /// Flags of the newest state, by name.
+    current_flags: Vec<&'static str>,
+    status: Option<StatusView>,
+}
+
+/// The states of the current window and the newest status.
+struct Window {
+    window_s: f64,
+    states: VecDeque<PlantState>,
+    missed: VecDeque<(f64, u64)>,
+    status: Option<ServerStatus>,
+}
+
+impl Window {
+    fn new(window_s: f64) -> Self {
+        Self {
+            window_s,
+            states: VecDeque::with_capacity((window_s * 10_500.0) as usize + 16),
+            missed: VecDeque::new(),
+            status: None,
+        }
+    }
+
+    fn push(&mut self, state: PlantState) {
+        if let Some(last) = self.states.back() {
+            if state.tick < last.tick || state.flags & flags::RESET != 0 {
+                self.states.clear();
+                self.missed.clear();
+            } else if state.tick > last.tick + 1 {
+                self.missed
+                    .push_back((state.sim_time_s, state.tick - last.tick - 1));
+            }
+        }
+        let from = state.sim_time_s - self.window_s;
+        self.states.push_back(state);
+        while self.states.front().is_some_and(|s| s.sim_time_s <= from) {
+            self.states.pop_front();
+        }
+        while self.missed.front().is_some_and(|(t, _)| *t <= from) {
+            self.missed.pop_front();
+        }
+    }
+
+    fn snapshot(&self, prefix: &str) -> Snapshot {
+        let states = &self.states;
+        let n = states.len();
+        let mass = |i: usize| {
+            let last = states.back()?;
+            let (mut lo, mut hi, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
+            for s in states {
+                lo = lo.min(s.x_m[i]);
+                hi = hi.max(s.x_m[i]);
+                sum += s.x_m[i];
+            }
+            Some(MassView {
+                half_peak_to_peak_m: 0.5 * (hi - lo),
+                mean_m: sum / n as f64,
+                x_m: last.x_m[i],
+                v_m_s: last.v_m_s[i],
+            })
+        };
+        let force = states.back().map(|last| {
+            let mut peak: f64 = 0.0;
+            let mut square = 0.0;
+            let mut crossings = Vec::new();
+            let mut previous: Option<&PlantState> = None;
+            for s in states {
+                peak = peak.max(s.force_applied_n.abs());
+                square += s.force_applied_n * s.force_applied_n;
+                if let Some(p) = previous
+                    && p.force_applied_n < 0.0
+                    && s.force_applied_n >= 0.0
+                {
+                    let frac = -p.force_applied_n / (s.force_applied_n - p.force_applied_n);
+                    crossings.push(p.sim_time_s + frac * (s.sim_time_s - p.sim_time_s));
+                }
+                previous = Some(s);
+            }
+            let frequency_hz = match (crossings.first(), crossings.last()) {
+                (Some(a), Some(b)) if crossings.len() >= 2 && b > a => {
+                    Some((crossings.len() - 1) as f64 / (b - a))
+                }
+                _ => None,
+            };
+            ForceView {
+                peak_n: peak,
+                rms_n: (square / n as f64).sqrt(),
+                frequency_hz,
+                last_n: last.force_applied_n,
+            }
+        });
+        let mut latency = RoundTrip::new();
+        let mut flag_view = FlagView::default();
+        for s in states {
+            // Command → state publication, one value per command.
+            latency.record_at(s, s.published_at_ns);
+            flag_view.add(s.flags);
+        }
+        let l = latency.summary();
+        let current_flags = states
+            .back()
+            .map(|s| {
+                FLAG_NAMES
+                    .iter()
+                    .filter(|(bit, _)| s.flags & bit != 0)
+                    .map(|(_, name)| *name)
+                    .collect()
+            })
+            .unwrap_or_default();
+        Snapshot {
+            prefix: prefix.to_owned(),
+            window_s: self.window_s,
+            states: n as u64,
+            missed_by_monitor: self.missed.iter().map(|(_, m)| m).sum(),
+            first_tick: states.front().map(|s| s.tick),
+            last_tick: states.back().map(|s| s.tick),
+            sim_time_s: states.back().map(|s| s.sim_time_s),
+            tray: mass(0),
+            frame: mass(1),
+            armature: mass(2),
+            force,
+            latency: LatencyView {
+                count: l.count,
+                p50_ns: l.p50_ns,
+                p99_ns: l.p99_ns,
+                max_ns: l.max_ns,
+            },
+            flags: flag_view,
+            current_flags,
+            status: self
+                .status
+                .as_ref()
+                .map(|s| StatusView::new(s, vibroplant_client::monotonic_ns())),
+        }
+    }
+}
+
+/// Drains both subscribers; returns whether anything arrived.
+fn drain(ports: &Ports, window: &mut Window) -> Result<bool, MonitorError> {
+    let mut any = false;
+    loop {
+        match ports.state.receive() {
+            Ok(Some(sample)) => {
+                let state = *sample;
+                if state.schema_version != SCHEMA_VERSION {
+                    return Err(MonitorError::SchemaMismatch {
+                        server: state.schema_version,
+                    });
+                }
+                window.push(state);
+                any = true;
+            }
+            Ok(None) => break,
+            Err(e) => return Err(ipc("receiving a state")(&e)),
+        }
+    }
+    if let Some(status) = &ports.status {
+        loop {
+            match status.receive() {
+                Ok(Some(sample)) => {
+                    let s = *sample;
+                    if s.schema_version != SCHEMA_VERSION {
+                        return Err(MonitorError::SchemaMismatch {
+                            server: s.schema_version,
+                        });
+                    }
+                    window.status = Some(s);
+                    any = true;
+                }
+                Ok(None) => break,
+                Err(e) => return Err(ipc("receiving a status")(&e)),
+            }
+        }
+    }
+    Ok(any)
+}
+
+fn mm(v: Option<&MassView>) -> String {
+    v.map(|m| format!("{:9.4} mm", m.half_peak_to_peak_m * 1e3))
+        .unwrap_or_else(|| "        - mm".into())
+}
+
+fn us(ns: u64) -> String {
+    format!("{:.1} us", ns as f64 / 1e3)
+}
+
+fn render(s: &Snapshot) -> String {
+    let mut out = String::new();
+    let line = |out: &mut String, text: String| {
+        out.push_str(&text);
+        out.push('\n');
+    };
+    line(
+        &mut out,
+        format!(
+            "vibroplant-monitor  prefix {}  sim time {}  states {} in the last {} s{}",
+            s.prefix,
+            s.sim_time_s
+                .map(|t| format!("{t:.3} s"))
+                .unwrap_or_else(|| "-".into()),
+            s.states,
+            s.window_s,
+            if s.missed_by_monitor > 0 {
+                format!("  ({} ticks missed by the monitor)", s.missed_by_monitor)
+            } else {
+                String::new()
+            }
+        ),
+    );
+    line(
+        &mut out,
+        format!(
+            "amplitude (half peak-to-peak)  tray {}  frame {}  armature {}",
+            mm(s.tray.as_ref()),
+            mm(s.frame.as_ref()),
+            mm(s.armature.as_ref())
+        ),
+    );
+    if let Some(f) = &s.force {
+        line(
+            &mut out,
+            format!(
+                "force  peak {:.1} N  rms {:.1} N  frequency {}  now {:+.1} N",
+                f.peak_n,
+                f.rms_n,
+                f.frequency_hz
+                    .map(|h| format!("{h:.3} Hz ({:.2} rad/s)", h * std::f64::consts::TAU))
+                    .unwrap_or_else(|| "-".into()),
+                f.last_n
+            ),
+        );
+    }
+    line(
+        &mut out,
+        if s.latency.count > 0 {
+            format!(
+                "command -> state  {} commands  p50 {}  p99 {}  max {}",
+                s.latency.count,
+                us(s.latency.p50_ns),
+                us(s.latency.p99_ns),
+                us(s.latency.max_ns)
+            )
+        } else {
+            "command -> state  no commands applied in the window".into()
+        },
+    );
+    let f = &s.flags;
+    line(
+        &mut out,
+        format!(
+            "flags in window  stale {}  rejected {}  saturated {}  overrun {}  faulted {}  paused {}  lost {}  reset {}   now [{}]",
+            f.input_stale,
+            f.input_rejected,
+            f.input_saturated,
+            f.overrun,
+            f.faulted,
+            f.paused,
+            f.input_lost,
+            f.reset,
+            s.current_flags.join(" ")
+        ),
+    );
+    match &s.status {
+        Some(st) => {
+            line(
+                &mut out,
+                format!(
+                    "server {}  ticks {}  controllers {}  overruns {}  missed {}  rejected {}  saturated {}  input losses {}  telemetry drops {}",
+                    st.run_state,
+                    st.ticks,
+                    st.connected_controllers,
+                    st.overruns,
+                    st.missed_ticks,
+                    st.rejected_inputs,
+                    st.saturated_inputs,
+                    st.input_loss_events,
+                    st.telemetry_drops
+                ),
+            );
+            line(
+                &mut out,
+                format!(
+                    "  lateness p50 {} p99 {} p99.9 {} max {}  step p50 {} p99 {} max {}",
+                    us(st.lateness_p50_ns),
+                    us(st.lateness_p99_ns),
+                    us(st.lateness_p999_ns),
+                    us(st.lateness_max_ns),
+                    us(st.step_p50_ns),
+                    us(st.step_p99_ns),
+                    us(st.step_max_ns)
+                ),
+            );
+            line(
+                &mut out,
+                format!(
+                    "  period p50 {} p99 {}  input age p50 {} p99 {}  (status {:.0} ms old)",
+                    us(st.period_p50_ns),
+                    us(st.period_p99_ns),
+                    us(st.input_age_p50_ns),
+                    us(st.input_age_p99_ns),
+                    st.age_ns as f64 / 1e6
+                ),
+            );
+        }
+        None => line(&mut out, "server status: none received yet".into()),
+    }
+    out
+}
+
+fn print_snapshot(s: &Snapshot, json: bool, live: bool) -> Result<(), String> {
+    let mut stdout = std::io::stdout().lock();
+    let result = if json {
+        let text = if live {
+            serde_json::to_string(s)
+        } else {
+            serde_json::to_string_pretty(s)
+        }
+        .map_err(|e| e.to_string())?;
+        writeln!(stdout, "{text}")
+    } else if live && std::io::stdout().is_terminal() {
+        // Clear the screen and home the cursor.
+        write!(stdout, "\x1b[2J\x1b[H{}", render(s))
+    } else {
+        writeln!(stdout, "{}", render(s))
+    };
+    result
+        .and_then(|()| stdout.flush())
+        .map_err(|e| format!("writing to stdout: {e}"))
+}
+
+/// One monitor: its node, its subscriptions and the current window.
+struct Monitor {
+    node: Node<ipc::Service>,
+    ports: Ports,
+    window: Window,
+    prefix: String,
+    timeout: Duration,
+    last_data: Instant,
+}
+
+impl Monitor {
+    /// Subscribes to the server on `prefix`; fails when it does not exist.
+    fn open(prefix: &str, window_s: f64, timeout: Duration) -> Result<Self, MonitorError> {
+        let name = NodeName::new("vibroplant-monitor").map_err(|e| ipc("naming the node")(&e))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .create::<ipc::Service>()
+            .map_err(|e| ipc("creating the monitor node")(&e))?;
+        let ports = Ports::open(&node, prefix)?;
+        Ok(Self {
+            node,
+            ports,
+            window: Window::new(window_s),
+            prefix: prefix.to_owned(),
+            timeout,
+            last_data: Instant::now(),
+        })
+    }
+
+    /// Takes everything that arrived; fails when nothing did for the timeout.
+    fn poll(&mut self) -> Result<(), MonitorError> {
+        let now = Instant::now();
+        if drain(&self.ports, &mut self.window)? {
+            self.last_data = now;
+        } else if now - self.last_data > self.timeout {
+            return Err(MonitorError::Silent {
+                prefix: self.prefix.clone(),
+                timeout: self.timeout,
+            });
+        }
+        Ok(())
+    }
+
+    fn snapshot(&self) -> Snapshot {
+        self.window.snapshot(&self.prefix)
+    }
+
+    /// Sleeps `d`; `false` on SIGINT/SIGTERM.
+    fn sleep(&self, d: Duration) -> bool {
+        self.node.wait(d).is_ok()
+    }
+}
+
+/// The state queue holds 0.1 s at 10 kHz: drain well within that.
+const POLL: Duration = Duration::from_millis(10);
+
+/// One window's snapshot of the server on `prefix`, with a status (waited
+/// for up to `timeout` after the window).
+fn snapshot_once(prefix: &str, window_s: f64, timeout: Duration) -> Result<Snapshot, MonitorError> {
+    let mut monitor = Monitor::open(prefix, window_s, timeout)?;
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs_f64(window_s) {
+        monitor.poll()?;
+        if !monitor.sleep(POLL) {
+            break;
+        }
+    }
+    // The server publishes its status once per `server.status_period_ms`
+    // (1 s by default): wait for one, up to the timeout.
+    let waiting = Instant::now();
+    monitor.poll()?;
+    while monitor.window.status.is_none() && waiting.elapsed() < monitor.timeout {
+        if !monitor.sleep(POLL) {
+            break;
+        }
+        monitor.poll()?;
+    }
+    Ok(monitor.snapshot())
+}
+
+fn monitor(cli: &Cli) -> Result<(), String> {
+    if !(cli.window_s.is_finite() && cli.window_s > 0.0) {
+        return Err(format!(
+            "--window-s {} is invalid: must be finite and > 0 (s)",
+            cli.window_s
+        ));
+    }
+    let timeout = Duration::from_millis(cli.timeout_ms.max(1));
+    if cli.once {
+        let snapshot =
+            snapshot_once(&cli.prefix, cli.window_s, timeout).map_err(|e| e.to_string())?;
+        return print_snapshot(&snapshot, cli.json, false);
+    }
+    let mut monitor =
+        Monitor::open(&cli.prefix, cli.window_s, timeout).map_err(|e| e.to_string())?;
+    let started = Instant::now();
+    let mut next_refresh = started + Duration::from_secs(1);
+    loop {
+        monitor.poll().map_err(|e| e.to_string())?;
+        let now = Instant::now();
+        if now >= next_refresh {
+            print_snapshot(&monitor.snapshot(), cli.json, true)?;
+            next_refresh += Duration::from_secs(1);
+        }
+        if cli
+            .duration
+            .is_some_and(|d| (now - started).as_secs_f64() >= d)
+            || !monitor.sleep(POLL)
+        {
+            return Ok(());
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    match monitor(&cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("vibroplant-monitor: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vibroplant_client::testing::{TestServer, unique_prefix};
+
+    fn state(tick: u64, x1: f64, force: f64) -> PlantState {
+        PlantState {
+            tick,
+            sim_time_s: tick as f64 * 1e-4,
+            x_m: [x1, 0.0, 0.0],
+            force_applied_n: force,
+            ..PlantState::default()
+        }
+    }
+
+    #[test]
+    fn window_keeps_the_last_second_and_measures_it() {
+        let mut window = Window::new(1.0);
+        let w = 314.0;
+        for k in 0..30_000u64 {
+            let t = k as f64 * 1e-4;
+            let amplitude = if t < 2.0 { 5e-3 } else { 7e-4 };
+            window.push(state(k, amplitude * (w * t).sin(), 480.0 * (w * t).sin()));
+        }
+        let s = window.snapshot("p");
+        assert_eq!(s.states, 10_000);
+        assert_eq!((s.first_tick, s.last_tick), (Some(20_000), Some(29_999)));
+        let tray = s.tray.unwrap();
+        assert!(
+            (tray.half_peak_to_peak_m / 7e-4 - 1.0).abs() < 1e-3,
+            "{tray:?}"
+        );
+        let force = s.force.unwrap();
+        let hz = force.frequency_hz.unwrap();
+        assert!(
+            (hz / (w / std::f64::consts::TAU) - 1.0).abs() < 1e-3,
+            "{hz}"
+        );
+        assert!((force.peak_n / 480.0 - 1.0).abs() < 1e-3);
+        assert_eq!(s.missed_by_monitor, 0);
+    }
+
+    #[test]
+    fn window_counts_gaps_and_restarts_on_reset() {
+        let mut window = Window::new(1.0);
+        window.push(state(10, 0.0, 0.0));
+        window.push(state(15, 0.0, 0.0));
+        assert_eq!(window.snapshot("p").missed_by_monitor, 4);
+        let mut reset = state(0, 0.0, 0.0);
+        reset.flags = flags::RESET;
+        window.push(reset);
+        let s = window.snapshot("p");
+        assert_eq!((s.states, s.missed_by_monitor), (1, 0));
+        assert_eq!(s.current_flags, vec!["RESET"]);
+    }
+
+    #[test]
+    fn no_server_is_a_clear_error() {
+        let prefix = unique_prefix("monitor-nobody");
+        let err = snapshot_once(&prefix, 0.1, Duration::from_millis(200)).expect_err("no server");
+        let message = err.to_string();
+        assert!(
+            message.contains(&format!("`{prefix}/state` does not exist")),
+            "{message}"
+        );
+        assert!(
+            message.contains(&format!("vibroplant serve --prefix {prefix}")),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn snapshot_of_a_running_server_shows_the_internal_drive() {
+        // Realtime, the paper's internal source (480 N at 314 rad/s).
+        let server = TestServer::builder()
+            .set("server.mode", "realtime")
+            .spawn()
+            .expect("vibroplant serve");
+        let s = snapshot_once(server.prefix(), 0.5, Duration::from_secs(5)).expect("snapshot");
+        assert!(s.states > 1000, "{s:?}");
+        let force = s.force.expect("force");
+        let hz = force.frequency_hz.expect("frequency");
+        assert!((hz - 314.0 / std::f64::consts::TAU).abs() < 0.5, "{hz}");
+        assert!(
+            force.peak_n > 400.0 && force.peak_n <= 480.0 + 1e-9,
+            "{force:?}"
+        );
+        assert!(s.tray.is_some_and(|t| t.half_peak_to_peak_m > 0.0));
+        let status = s.status.expect("a status within the timeout");
+        assert_eq!(status.run_state, "running");
+        assert_eq!(
+            status.connected_controllers, 0,
+            "the monitor is no controller"
+        );
+    }
+}
