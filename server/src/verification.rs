@@ -60,8 +60,8 @@ fn steady_state_matches_a_direct_real_solve_of_eq_9_on_random_damped_plants() {
             panic!("damped/random plant resonant at {w}: {p:?}")
         };
         let x = steady_state_real_solve(&p, amp, w);
-        for i in 0..3 {
-            let a = x[i].norm();
+        for (i, xi) in x.iter().enumerate() {
+            let a = xi.norm();
             assert!(
                 (ss.amplitude_m[i] - a).abs() <= 1e-9 * a,
                 "A{i}: {} vs {a}",
@@ -69,11 +69,7 @@ fn steady_state_matches_a_direct_real_solve_of_eq_9_on_random_damped_plants() {
             );
             // Compare phases through the complex amplitude, robust to the ±π cut.
             let ours = Complex::from_polar(ss.amplitude_m[i], ss.phase_rad[i]);
-            assert!(
-                (ours - x[i]).norm() <= 1e-9 * a,
-                "phase {i}: {ours} vs {}",
-                x[i]
-            );
+            assert!((ours - xi).norm() <= 1e-9 * a, "phase {i}: {ours} vs {xi}");
             assert!(
                 ss.phase_rad[i] > -std::f64::consts::PI && ss.phase_rad[i] <= std::f64::consts::PI
             );
