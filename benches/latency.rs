@@ -5,24 +5,28 @@
 //!                                [--rows iox,lockstep,udp,realtime]
 //! ```
 //!
-//! Rows run one after the other, never two at once (the machine has two cores):
+//! Rows run one after the other, never two at once (the machine has two cores). The
+//! measuring thread runs on CPU 0 and the peer process (or the server's loop thread) on
+//! CPU 1 whenever both are allowed ([`affinity`]):
 //!
 //! 1. **raw iceoryx2 ping-pong** between this process and a re-executed copy of itself,
-//!    busy-poll and event wake-up, 64 B and `size_of::<PlantState>()` = 128 B payloads: the
-//!    floor of the lockstep rows;
+//!    busy-poll and event wake-up, 64 B and `size_of::<PlantState>()` = 128 B payloads, with
+//!    the one-way latency and the closed-loop round-trip rate: the floor of the lockstep rows;
 //! 2. **lockstep** round trips through the real `vibroplant serve` (controller sends
-//!    `ForceCommand` for tick k, waits for `PlantState` k), busy-poll and event, plus
-//!    closed-loop throughput in ticks/s;
+//!    `ForceCommand` for tick k, waits for `PlantState` k) with `PlantClient`, busy-poll and
+//!    event, the closed-loop throughput in ticks/s, the same with a controller on bare
+//!    iceoryx2 ports, unpinned, and the server's own work per tick;
 //! 3. **UDP on 127.0.0.1**, same payloads, blocking `recv` and a non-blocking spin;
 //! 4. **real time at 10 kHz**: one-way state latency (`published_at_ns` → receipt) and tick
 //!    lateness, period and overruns from the server's `--stats-json`, with the timing knobs
-//!    off and on, each after a bare timer loop with the same clock strategy and knobs (the
-//!    cyclictest convention) as its floor.
+//!    off and on, each bracketed by a bare timer loop with the same clock strategy and knobs
+//!    (the cyclictest convention) as its floor; knobs off also without a subscriber.
 //!
-//! Output: a markdown table on stdout (µs, with ratios to each row's floor), `--json` with
-//! the pinned keys of issue 5 plus extra keys (see [`report`]), one `.hgrm` file per
-//! latency row and an SVG latency-by-percentile plot. `--quick` runs in well under a minute
-//! and exits non-zero when a row produced no samples; timings are never asserted.
+//! Output: a markdown table on stdout (µs, with ratios to each row's floor, and issue 5's
+//! goals), `--json` with the pinned keys of issue 5 plus extra keys (see [`report`]), one
+//! `.hgrm` file per latency row and an SVG latency-by-percentile plot. `--quick` runs in
+//! about 10 s and exits non-zero when a row produced no samples; timings are never
+//! asserted. The full run takes about two minutes.
 //!
 //! The plant server is `target/release/vibroplant` (or `$VIBROPLANT_BIN`); the harness runs
 //! `cargo build --release -p vibroplant-server --bin vibroplant` first (see [`server_bin`]).
@@ -43,6 +47,8 @@ mod machine;
 mod peer;
 #[path = "latency/plot.rs"]
 mod plot;
+#[path = "latency/rate.rs"]
+mod rate;
 #[path = "latency/realtime.rs"]
 mod realtime;
 #[path = "latency/report.rs"]
@@ -155,8 +161,7 @@ fn finish(options: &Options, report: &Report, duration_s: f64) -> Result<(), Str
     if let Some(path) = &options.json {
         let json = report.json(&machine, options, duration_s);
         let text = serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?;
-        std::fs::write(path, text + "\n")
-            .map_err(|e| format!("--json {}: {e}", path.display()))?;
+        std::fs::write(path, text + "\n").map_err(|e| format!("--json {}: {e}", path.display()))?;
         eprintln!("latency: wrote {}", path.display());
     }
     if let Some(dir) = &options.hgrm_dir {
@@ -171,7 +176,8 @@ fn finish(options: &Options, report: &Report, duration_s: f64) -> Result<(), Str
             .filter(|row| plot::PLOTTED.contains(&row.key.as_str()))
             .map(|row| (row.label.clone(), row.curve()))
             .collect();
-        plot::percentile_svg(path, &curves).map_err(|e| format!("--plot {}: {e}", path.display()))?;
+        plot::percentile_svg(path, &curves)
+            .map_err(|e| format!("--plot {}: {e}", path.display()))?;
         eprintln!("latency: wrote {}", path.display());
     }
     let empty: Vec<&Row> = report.rows.iter().filter(|row| row.is_empty()).collect();

@@ -60,7 +60,9 @@ fn bench_encode_decode(c: &mut Criterion) {
         b.iter(|| {
             let cmd: ForceCommand = *black_box(&command);
             black_box(
-                cmd.schema_version == SCHEMA_VERSION && cmd.force_n.is_finite() && cmd.is_lockstep(),
+                cmd.schema_version == SCHEMA_VERSION
+                    && cmd.force_n.is_finite()
+                    && cmd.is_lockstep(),
             )
         })
     });
@@ -125,15 +127,18 @@ fn loan_send_receive<S: Service>(c: &mut Criterion, kind: &str, sizing: Sizing) 
         .create()
         .expect("subscriber");
     let mut tick = 0;
-    c.bench_function(&format!("plant_state/loan_write_send_receive_{kind}"), |b| {
-        b.iter(|| {
-            tick += 1;
-            let sample = publisher.loan_uninit().expect("loan");
-            sample.write_payload(state(tick)).send().expect("send");
-            let received = subscriber.receive().expect("receive").expect("a sample");
-            black_box(received.payload().tick)
-        })
-    });
+    c.bench_function(
+        &format!("plant_state/loan_write_send_receive_{kind}"),
+        |b| {
+            b.iter(|| {
+                tick += 1;
+                let sample = publisher.loan_uninit().expect("loan");
+                sample.write_payload(state(tick)).send().expect("send");
+                let received = subscriber.receive().expect("receive").expect("a sample");
+                black_box(received.payload().tick)
+            })
+        },
+    );
 }
 
 /// `Notifier::notify` on an `ipc` event service with one listener in the same process:

@@ -18,7 +18,8 @@ pub fn config_of(owner_pid: u32) -> Config {
         .expect("iox2_vpbench<pid>_ is a valid file name");
     let root = root_dir(owner_pid);
     config.global.set_root_path(
-        &Path::new(root.to_string_lossy().as_bytes()).expect("/tmp/vibroplant-bench-<pid> is valid"),
+        &Path::new(root.to_string_lossy().as_bytes())
+            .expect("/tmp/vibroplant-bench-<pid> is valid"),
     );
     config
 }

@@ -27,6 +27,7 @@ use crate::affinity::{self, Pinned};
 use crate::args::Plan;
 use crate::cleanup;
 use crate::peer::Peer;
+use crate::rate::{Rate, RateMeter};
 use crate::report::{Row, key};
 
 /// Peer role name after [`PEER_ARG`].
@@ -77,7 +78,7 @@ impl Wake {
 pub struct PingPong {
     pub rtt: Histogram<u64>,
     pub one_way: Histogram<u64>,
-    pub round_trips_per_s: f64,
+    pub rate: Rate,
 }
 
 /// The raw iceoryx2 rows: PlantState-size payload under the pinned keys, 64 B under `_64b`.
@@ -85,7 +86,12 @@ pub fn rows(plan: &Plan) -> Result<Vec<Row>, String> {
     let mut rows = Vec::new();
     for (words, bytes_key) in [(STATE_WORDS, ""), (8, "_64b")] {
         let bytes = words * 8;
-        let poll = measure(words, Wake::Poll, plan.poll_round_trips, plan.warmup_round_trips)?;
+        let poll = measure(
+            words,
+            Wake::Poll,
+            plan.poll_round_trips,
+            plan.warmup_round_trips,
+        )?;
         rows.push(Row::latency(
             &format!("iox_raw{bytes_key}_rtt_ns"),
             &format!("raw iceoryx2 RTT, poll, {bytes} B"),
@@ -101,10 +107,18 @@ pub fn rows(plan: &Plan) -> Result<Vec<Row>, String> {
             ));
             rows.push(Row::scalar(
                 key::IOX_RAW_ROUND_TRIPS_PER_S,
-                &format!("raw iceoryx2 round trips/s, poll, {bytes} B"),
-                poll.round_trips_per_s,
+                &format!("raw iceoryx2 round trips/s, poll, {bytes} B (median of 20 windows)"),
+                poll.rate.median_per_s,
                 "1/s",
-                poll.rtt.len(),
+                poll.rate.count,
+                None,
+            ));
+            rows.push(Row::scalar(
+                "iox_raw_round_trips_per_s_overall",
+                &format!("raw iceoryx2 round trips/s, poll, {bytes} B (whole run)"),
+                poll.rate.overall_per_s,
+                "1/s",
+                poll.rate.count,
                 None,
             ));
         }
@@ -133,7 +147,12 @@ pub fn rows(plan: &Plan) -> Result<Vec<Row>, String> {
 }
 
 /// One ping-pong run with a `words`-word payload.
-pub fn measure(words: usize, wake: Wake, round_trips: u64, warmup: u64) -> Result<PingPong, String> {
+pub fn measure(
+    words: usize,
+    wake: Wake,
+    round_trips: u64,
+    warmup: u64,
+) -> Result<PingPong, String> {
     eprintln!(
         "latency: raw iceoryx2 {} B {}: {round_trips} round trips",
         words * 8,
@@ -180,13 +199,18 @@ struct Ports<const N: usize> {
 impl<const N: usize> Ports<N> {
     #[inline]
     fn send(&self, payload: [u64; N], wake: Wake) -> Result<(), String> {
-        let sample = self.publisher.loan_uninit().map_err(|e| format!("loan: {e:?}"))?;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| format!("loan: {e:?}"))?;
         sample
             .write_payload(payload)
             .send()
             .map_err(|e| format!("send: {e:?}"))?;
         if wake == Wake::Event {
-            self.notifier.notify().map_err(|e| format!("notify: {e:?}"))?;
+            self.notifier
+                .notify()
+                .map_err(|e| format!("notify: {e:?}"))?;
         }
         Ok(())
     }
@@ -214,7 +238,7 @@ impl<const N: usize> Ports<N> {
                 Wake::Poll => {
                     spins = spins.wrapping_add(1);
                     std::hint::spin_loop();
-                    if spins % 65_536 != 0 {
+                    if !spins.is_multiple_of(65_536) {
                         continue;
                     }
                 }
@@ -244,7 +268,11 @@ fn node(owner_pid: u32) -> Result<Node<ipc::Service>, String> {
         .map_err(|e| format!("iceoryx2 node: {e:?}"))
 }
 
-fn measure_n<const N: usize>(wake: Wake, round_trips: u64, warmup: u64) -> Result<PingPong, String> {
+fn measure_n<const N: usize>(
+    wake: Wake,
+    round_trips: u64,
+    warmup: u64,
+) -> Result<PingPong, String> {
     let owner = std::process::id();
     let run = format!("{}-{}-{}", wake.name(), N * 8, now_ns());
     let names = Names::new(owner, &run)?;
@@ -320,10 +348,10 @@ fn measure_n<const N: usize>(wake: Wake, round_trips: u64, warmup: u64) -> Resul
     let mut rtt = new_histogram();
     let mut one_way = new_histogram();
     let mut payload = [0u64; N];
-    let mut measured_from_ns = 0;
+    let mut rate = None;
     for seq in 0..warmup + round_trips {
         if seq == warmup {
-            measured_from_ns = now_ns();
+            rate = Some(RateMeter::start(round_trips));
         }
         payload[SEQ] = seq;
         let sent_at_ns = now_ns();
@@ -337,20 +365,17 @@ fn measure_n<const N: usize>(wake: Wake, round_trips: u64, warmup: u64) -> Resul
         if pong[SEQ] != seq {
             return Err(format!("pong {} answers ping {seq}", pong[SEQ]));
         }
-        if seq >= warmup {
+        if let Some(rate) = &mut rate {
             rtt.saturating_record(received_at_ns - sent_at_ns);
             one_way.saturating_record(pong[PEER_RECEIVED_AT_NS].saturating_sub(sent_at_ns));
+            rate.count();
         }
     }
-    let elapsed_s = (now_ns() - measured_from_ns) as f64 * 1e-9;
+    let rate = rate.unwrap_or_else(|| RateMeter::start(0)).finish();
     payload[SEQ] = STOP;
     ports.send(payload, wake)?;
     peer.wait()?;
-    Ok(PingPong {
-        rtt,
-        one_way,
-        round_trips_per_s: round_trips as f64 / elapsed_s,
-    })
+    Ok(PingPong { rtt, one_way, rate })
 }
 
 /// The peer process: `<owner pid> <run> <words> <wake>`.

@@ -16,13 +16,16 @@ use std::path::Path;
 use std::time::Duration;
 
 use hdrhistogram::Histogram;
+use iceoryx2::prelude::*;
 use vibroplant_client::testing::{TestServer, unique_prefix};
 use vibroplant_client::{PlantClient, WaitMode};
+use vibroplant_schemas::{ForceCommand, PlantState};
 use vibroplant_server::rt::now_ns;
 use vibroplant_server::telemetry::{Summary, new_histogram};
 
 use crate::affinity::{self, Pinned};
 use crate::args::Plan;
+use crate::rate::{Rate, RateMeter};
 use crate::realtime::WorkDir;
 use crate::report::{Row, key};
 
@@ -73,6 +76,17 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
         plan.sleep_round_trips,
     )?;
     drop(client);
+
+    eprintln!(
+        "latency: lockstep poll, bare iceoryx2 ports: {} round trips",
+        plan.poll_round_trips
+    );
+    let bare = bare_ports_round_trips(
+        &server,
+        &mut tick,
+        plan.warmup_round_trips,
+        plan.poll_round_trips,
+    )?;
     drop(pinned);
     stop(server)?;
     let step = server_step(&stats_json, &hgrm_dir)?;
@@ -90,6 +104,12 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
             &event,
             Some(key::IOX_RAW_EVENT),
         ),
+        Row::latency(
+            "lockstep_bare_ports_rtt_ns",
+            "lockstep RTT, poll, controller on bare iceoryx2 ports (no PlantClient)",
+            &bare,
+            Some(key::IOX_RAW),
+        ),
         Row::server_latency(
             "lockstep_server_step_ns",
             "lockstep server work per tick (command taken → state published), both phases",
@@ -99,11 +119,19 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
         ),
         Row::scalar(
             key::LOCKSTEP_TICKS_PER_S,
-            "lockstep throughput, closed loop, poll",
-            ticks_per_s,
+            "lockstep throughput, closed loop, poll (median of 20 windows)",
+            ticks_per_s.median_per_s,
             "ticks/s",
-            plan.throughput_ticks,
+            ticks_per_s.count,
             Some(key::IOX_RAW_ROUND_TRIPS_PER_S),
+        ),
+        Row::scalar(
+            "lockstep_ticks_per_s_overall",
+            "lockstep throughput, closed loop, poll (whole run)",
+            ticks_per_s.overall_per_s,
+            "ticks/s",
+            ticks_per_s.count,
+            Some("iox_raw_round_trips_per_s_overall"),
         ),
     ];
 
@@ -199,7 +227,10 @@ fn step(client: &mut PlantClient, tick: u64, force_n: f64) -> Result<f64, String
         .wait_state(TIMEOUT)
         .map_err(|e| format!("lockstep tick {tick}: {e}"))?;
     if state.tick != tick {
-        return Err(format!("lockstep: asked for tick {tick}, got the state of tick {}", state.tick));
+        return Err(format!(
+            "lockstep: asked for tick {tick}, got the state of tick {}",
+            state.tick
+        ));
     }
     Ok(100.0 - 2_000.0 * state.v_m_s[0])
 }
@@ -224,13 +255,102 @@ fn round_trips(
     Ok(rtt)
 }
 
-fn throughput(client: &mut PlantClient, tick: &mut u64, ticks: u64) -> Result<f64, String> {
+fn fail(what: &str, e: impl core::fmt::Debug) -> String {
+    format!("bare ports: {what}: {e:?}")
+}
+
+/// Lockstep round trips with the controller on bare iceoryx2 ports: loan–write–send the
+/// command, notify `force_event` (the protocol), spin on the state subscriber. The same
+/// server and protocol as [`round_trips`] without [`PlantClient`]'s bookkeeping, so the
+/// difference between the two rows is the client library's cost.
+fn bare_ports_round_trips(
+    server: &TestServer,
+    tick: &mut u64,
+    warmup: u64,
+    round_trips: u64,
+) -> Result<Histogram<u64>, String> {
+    let names = server.service_names();
+    let service_name = |name: &str| ServiceName::new(name).map_err(|e| fail("service name", e));
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| fail("node", e))?;
+    let force = node
+        .service_builder(&service_name(&names.force)?)
+        .publish_subscribe::<ForceCommand>()
+        .open()
+        .map_err(|e| fail("open force", e))?;
+    let state = node
+        .service_builder(&service_name(&names.state)?)
+        .publish_subscribe::<PlantState>()
+        .open()
+        .map_err(|e| fail("open state", e))?;
+    let force_event = node
+        .service_builder(&service_name(&names.force_event)?)
+        .event()
+        .open()
+        .map_err(|e| fail("open force_event", e))?;
+    let publisher = force
+        .publisher_builder()
+        .create()
+        .map_err(|e| fail("publisher", e))?;
+    let subscriber = state
+        .subscriber_builder()
+        .buffer_size(2)
+        .create()
+        .map_err(|e| fail("subscriber", e))?;
+    let notifier = force_event
+        .notifier_builder()
+        .create()
+        .map_err(|e| fail("notifier", e))?;
+
+    let mut rtt = new_histogram();
     let mut force_n = 0.0;
-    let started_ns = now_ns();
+    for i in 0..warmup + round_trips {
+        let sent_at_ns = now_ns();
+        let command = ForceCommand::new(i + 1, sent_at_ns, force_n).for_tick(*tick);
+        publisher
+            .loan_uninit()
+            .map_err(|e| fail("loan", e))?
+            .write_payload(command)
+            .send()
+            .map_err(|e| fail("send", e))?;
+        notifier.notify().map_err(|e| fail("notify", e))?;
+        let mut spins: u32 = 0;
+        let state = loop {
+            if let Some(sample) = subscriber.receive().map_err(|e| fail("receive", e))? {
+                // The history sample of an earlier tick comes first after connecting.
+                if sample.tick == *tick {
+                    break *sample;
+                }
+                continue;
+            }
+            spins = spins.wrapping_add(1);
+            std::hint::spin_loop();
+            if spins.is_multiple_of(65_536) && now_ns() - sent_at_ns > TIMEOUT.as_nanos() as u64 {
+                return Err(format!(
+                    "bare ports: no state for tick {} within {TIMEOUT:?}",
+                    *tick
+                ));
+            }
+        };
+        let received_at_ns = now_ns();
+        force_n = 100.0 - 2_000.0 * state.v_m_s[0];
+        *tick += 1;
+        if i >= warmup {
+            rtt.saturating_record(received_at_ns - sent_at_ns);
+        }
+    }
+    Ok(rtt)
+}
+
+fn throughput(client: &mut PlantClient, tick: &mut u64, ticks: u64) -> Result<Rate, String> {
+    let mut force_n = 0.0;
+    let mut rate = RateMeter::start(ticks);
     for _ in 0..ticks {
         force_n = step(client, *tick, force_n)?;
         *tick += 1;
+        rate.count();
     }
-    let elapsed_s = (now_ns() - started_ns) as f64 * 1e-9;
-    Ok(ticks as f64 / elapsed_s)
+    Ok(rate.finish())
 }

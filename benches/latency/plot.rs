@@ -8,7 +8,7 @@ use plotters::prelude::*;
 
 /// The rows drawn: every latency row but the 64 B twins (on top of their 128 B rows) and the
 /// tick periods (≈ 100 µs by construction).
-pub const PLOTTED: [&str; 13] = [
+pub const PLOTTED: [&str; 14] = [
     "iox_raw_rtt_ns",
     "iox_raw_event_rtt_ns",
     "iox_raw_event_one_way_ns",
@@ -19,6 +19,7 @@ pub const PLOTTED: [&str; 13] = [
     "realtime_state_latency_ns",
     "realtime_knobs_state_latency_ns",
     "realtime_lateness_ns",
+    "realtime_alone_lateness_ns",
     "bare_timer_lateness_ns",
     "realtime_knobs_lateness_ns",
     "bare_timer_knobs_lateness_ns",
@@ -26,7 +27,7 @@ pub const PLOTTED: [&str; 13] = [
 
 const SIZE_PX: (u32, u32) = (1100, 700);
 const FONT: &str = "sans-serif";
-const COLORS: [RGBColor; 13] = [
+const COLORS: [RGBColor; 14] = [
     RGBColor(31, 119, 180),
     RGBColor(174, 199, 232),
     RGBColor(120, 160, 200),
@@ -37,6 +38,7 @@ const COLORS: [RGBColor; 13] = [
     RGBColor(148, 103, 189),
     RGBColor(197, 176, 213),
     RGBColor(255, 127, 14),
+    RGBColor(255, 187, 120),
     RGBColor(127, 127, 127),
     RGBColor(140, 86, 75),
     RGBColor(23, 190, 207),
@@ -67,7 +69,10 @@ pub fn percentile_svg(path: &Path, curves: &[(String, Vec<(f64, f64)>)]) -> Resu
         let root = SVGBackend::with_string(&mut svg, SIZE_PX).into_drawing_area();
         root.fill(&WHITE).map_err(|e| e.to_string())?;
         let mut chart = ChartBuilder::on(&root)
-            .caption("Latency by percentile (one run, rows one after another)", (FONT, 20))
+            .caption(
+                "Latency by percentile (one run, rows one after another)",
+                (FONT, 20),
+            )
             .margin(15)
             .x_label_area_size(45)
             .y_label_area_size(80)
@@ -103,11 +108,13 @@ pub fn percentile_svg(path: &Path, curves: &[(String, Vec<(f64, f64)>)]) -> Resu
                 .draw_series(LineSeries::new(line, color.stroke_width(2)))
                 .map_err(|e| e.to_string())?
                 .label(label.as_str())
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
+                });
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
+            .position(SeriesLabelPosition::LowerRight)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font((FONT, 12))

@@ -1,7 +1,8 @@
 //! Row 4: the server in real time at 10 kHz, next to a bare timer loop.
 //!
 //! For each knob set (off: the defaults, timer slack 1 ns; on: CPU 1, `SCHED_FIFO` 80,
-//! `mlockall`, `/dev/cpu_dma_latency` held at 0), first the floor, then the server:
+//! `mlockall`, `/dev/cpu_dma_latency` held at 0), the floor in two halves around the server
+//! runs (so a change of the machine's load reaches both):
 //!
 //! - **bare timer**: [`run_bare_timer`] on a thread of this process with `hybrid` timing
 //!   (50 µs margin, the server's default) and the same knobs: lateness (wake − deadline),
@@ -12,11 +13,14 @@
 //!   every `PlantState` (same `CLOCK_MONOTONIC`). Lateness, period and overruns come from the
 //!   server's `--stats-json` and `.hgrm` files.
 //!
-//! Both leave out the first `grace_ticks` ticks (the server's `server.grace_ticks`).
+//! Both leave out the first `grace_ticks` ticks (the server's `server.grace_ticks`). With
+//! the knobs off the server also runs once without a subscriber (`realtime_alone_*`), which
+//! separates what the subscriber's wake-ups cost the loop from what the loop costs itself.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use hdrhistogram::Histogram;
 use vibroplant_client::testing::{TestServer, unique_prefix};
 use vibroplant_client::{ClientError, WaitMode};
 use vibroplant_server::rt::{Knobs, Timing, now_ns, run_bare_timer};
@@ -71,23 +75,26 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
         let bare_key = |what: &str| format!("bare_timer{}_{what}", set.infix);
         let rt_key = |what: &str| format!("realtime{}_{what}", set.infix);
 
+        // The floor brackets the server runs (half before, half after), so a change of the
+        // machine's load during the server runs reaches both.
+        let first_half = plan.realtime_ticks / 2;
+        let mut bare = bare_timer(&set, plan, first_half);
         eprintln!(
-            "latency: bare timer, {}: {} ticks at 10 kHz",
+            "latency: server in real time, {}: {} ticks at 10 kHz",
             set.name, plan.realtime_ticks
         );
-        let bare = run_bare_timer(
-            PERIOD_NS,
-            plan.grace_ticks + plan.realtime_ticks,
-            plan.grace_ticks,
-            Timing::default(),
-            &set.knobs,
-        );
-        for report in bare.knobs.iter().filter(|r| !r.applied) {
+        let server = run_server(binary, &set, plan, true)?;
+        let alone = if set.infix.is_empty() {
             eprintln!(
-                "latency: bare timer: knob {} not applied: {}",
-                report.knob, report.detail
+                "latency: server in real time, {}, no subscriber: {} ticks at 10 kHz",
+                set.name, plan.realtime_ticks
             );
-        }
+            Some(run_server(binary, &set, plan, false)?)
+        } else {
+            None
+        };
+        bare.add(bare_timer(&set, plan, plan.realtime_ticks - first_half));
+
         rows.push(Row::latency(
             &bare_key("lateness_ns"),
             &format!("bare timer lateness, hybrid, {}", set.name),
@@ -108,15 +115,12 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
             bare.lateness.len(),
             None,
         ));
-
-        eprintln!(
-            "latency: server in real time, {}: {} ticks at 10 kHz",
-            set.name, plan.realtime_ticks
-        );
-        let server = run_server(binary, &set, plan)?;
         rows.push(Row::latency(
             &rt_key("state_latency_ns"),
-            &format!("real-time state latency (published_at_ns → receipt, event), {}", set.name),
+            &format!(
+                "real-time state latency (published_at_ns → receipt, event), {}",
+                set.name
+            ),
             &server.state_latency,
             Some(key::IOX_RAW_EVENT_ONE_WAY),
         ));
@@ -134,6 +138,16 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
             server.period_hgrm,
             Some(&bare_key("period_ns")),
         ));
+        rows.push(Row::server_latency(
+            &rt_key("step_ns"),
+            &format!(
+                "real-time server work per tick (wake → state published), {}",
+                set.name
+            ),
+            server.step,
+            server.step_hgrm,
+            None,
+        ));
         rows.push(Row::scalar(
             &rt_key("overruns_per_100k"),
             &format!("real-time overruns per 100 k ticks, {}", set.name),
@@ -142,9 +156,70 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
             server.lateness.count,
             Some(&bare_key("overruns_per_100k")),
         ));
+        if let Some(alone) = alone {
+            rows.push(Row::server_latency(
+                "realtime_alone_lateness_ns",
+                &format!("real-time tick lateness, {}, no subscriber", set.name),
+                alone.lateness,
+                alone.lateness_hgrm,
+                Some(&bare_key("lateness_ns")),
+            ));
+            rows.push(Row::scalar(
+                "realtime_alone_overruns_per_100k",
+                &format!(
+                    "real-time overruns per 100 k ticks, {}, no subscriber",
+                    set.name
+                ),
+                per_100k(alone.overruns, alone.lateness.count),
+                "",
+                alone.lateness.count,
+                Some(&bare_key("overruns_per_100k")),
+            ));
+        }
     }
     debug_assert!(rows.iter().any(|r| r.key == key::REALTIME_LATENESS));
     Ok(rows)
+}
+
+/// The bare timer's lateness, period and overruns over `ticks` measured ticks.
+struct Bare {
+    lateness: Histogram<u64>,
+    period: Histogram<u64>,
+    overruns: u64,
+}
+
+impl Bare {
+    fn add(&mut self, other: Bare) {
+        self.lateness
+            .add(&other.lateness)
+            .expect("histograms of one shape add up");
+        self.period
+            .add(&other.period)
+            .expect("histograms of one shape add up");
+        self.overruns += other.overruns;
+    }
+}
+
+fn bare_timer(set: &KnobSet, plan: &Plan, ticks: u64) -> Bare {
+    eprintln!("latency: bare timer, {}: {ticks} ticks at 10 kHz", set.name);
+    let result = run_bare_timer(
+        PERIOD_NS,
+        plan.grace_ticks + ticks,
+        plan.grace_ticks,
+        Timing::default(),
+        &set.knobs,
+    );
+    for report in result.knobs.iter().filter(|r| !r.applied) {
+        eprintln!(
+            "latency: bare timer: knob {} not applied: {}",
+            report.knob, report.detail
+        );
+    }
+    Bare {
+        lateness: result.lateness,
+        period: result.period,
+        overruns: result.overruns,
+    }
 }
 
 fn per_100k(count: u64, ticks: u64) -> f64 {
@@ -156,11 +231,13 @@ fn per_100k(count: u64, ticks: u64) -> f64 {
 }
 
 struct ServerRun {
-    state_latency: hdrhistogram::Histogram<u64>,
+    state_latency: Histogram<u64>,
     lateness: Summary,
     lateness_hgrm: String,
     period: Summary,
     period_hgrm: String,
+    step: Summary,
+    step_hgrm: String,
     overruns: u64,
 }
 
@@ -189,7 +266,14 @@ impl Drop for WorkDir {
     }
 }
 
-fn run_server(binary: &Path, set: &KnobSet, plan: &Plan) -> Result<ServerRun, String> {
+/// Runs the server for `plan.grace_ticks + plan.realtime_ticks` ticks; with `subscribe`, a
+/// [`PlantClient`](vibroplant_client::PlantClient) here records the state latency.
+fn run_server(
+    binary: &Path,
+    set: &KnobSet,
+    plan: &Plan,
+    subscribe: bool,
+) -> Result<ServerRun, String> {
     let work = WorkDir::new("realtime")?;
     let stats_json = work.path().join("stats.json");
     let hgrm_dir = work.path().join("hgrm");
@@ -212,34 +296,12 @@ fn run_server(binary: &Path, set: &KnobSet, plan: &Plan) -> Result<ServerRun, St
     let server = builder
         .spawn()
         .map_err(|e| format!("starting the real-time server: {e}"))?;
-    let mut client = server
-        .client_builder()
-        .wait(WaitMode::Event)
-        .create()
-        .map_err(|e| format!("connecting to the real-time server: {e}"))?;
-
     let mut state_latency = new_histogram();
-    let deadline = Instant::now() + Duration::from_secs_f64(duration_s + 30.0);
-    loop {
-        match client.next_state(Duration::from_millis(500)) {
-            Ok(state) => {
-                let received_at_ns = now_ns();
-                if state.tick >= plan.grace_ticks {
-                    state_latency
-                        .saturating_record(received_at_ns.saturating_sub(state.published_at_ns));
-                }
-            }
-            // The server stops by itself after --duration.
-            Err(ClientError::ServerGone { .. } | ClientError::Timeout(_)) => break,
-            Err(e) => return Err(format!("real-time subscriber: {e}")),
-        }
-        if Instant::now() > deadline {
-            return Err("the real-time server did not stop after --duration".into());
-        }
+    if subscribe {
+        record_state_latency(&server, duration_s, plan.grace_ticks, &mut state_latency)?;
     }
-    drop(client);
     let exit = server
-        .wait_exit(Duration::from_secs(30))
+        .wait_exit(Duration::from_secs_f64(duration_s + 30.0))
         .map_err(|e| format!("the real-time server: {e}"))?;
     if !exit.status.success() {
         return Err(format!(
@@ -247,7 +309,11 @@ fn run_server(binary: &Path, set: &KnobSet, plan: &Plan) -> Result<ServerRun, St
             exit.status, exit.stderr
         ));
     }
-    for line in exit.stderr.lines().filter(|l| l.contains("not applied") || l.contains("warning")) {
+    for line in exit
+        .stderr
+        .lines()
+        .filter(|l| l.contains("not applied") || l.contains("warning"))
+    {
         eprintln!("latency: server: {line}");
     }
 
@@ -256,8 +322,7 @@ fn run_server(binary: &Path, set: &KnobSet, plan: &Plan) -> Result<ServerRun, St
     let stats: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| format!("{}: {e}", stats_json.display()))?;
     let summary = |name: &str| -> Result<Summary, String> {
-        serde_json::from_value(stats[name].clone())
-            .map_err(|e| format!("--stats-json {name}: {e}"))
+        serde_json::from_value(stats[name].clone()).map_err(|e| format!("--stats-json {name}: {e}"))
     };
     let hgrm = |name: &str| -> Result<String, String> {
         let path = hgrm_dir.join(format!("{name}.hgrm"));
@@ -269,8 +334,42 @@ fn run_server(binary: &Path, set: &KnobSet, plan: &Plan) -> Result<ServerRun, St
         lateness_hgrm: hgrm("lateness")?,
         period: summary("period_ns")?,
         period_hgrm: hgrm("period")?,
+        step: summary("step_ns")?,
+        step_hgrm: hgrm("step")?,
         overruns: stats["overruns"]
             .as_u64()
             .ok_or("--stats-json has no overruns count")?,
     })
+}
+
+/// Records `receipt − published_at_ns` of every state after the grace ticks until the
+/// server stops by itself (`--duration`).
+fn record_state_latency(
+    server: &TestServer,
+    duration_s: f64,
+    grace_ticks: u64,
+    state_latency: &mut Histogram<u64>,
+) -> Result<(), String> {
+    let mut client = server
+        .client_builder()
+        .wait(WaitMode::Event)
+        .create()
+        .map_err(|e| format!("connecting to the real-time server: {e}"))?;
+    let deadline = Instant::now() + Duration::from_secs_f64(duration_s + 30.0);
+    loop {
+        match client.next_state(Duration::from_millis(500)) {
+            Ok(state) => {
+                let received_at_ns = now_ns();
+                if state.tick >= grace_ticks {
+                    state_latency
+                        .saturating_record(received_at_ns.saturating_sub(state.published_at_ns));
+                }
+            }
+            Err(ClientError::ServerGone { .. } | ClientError::Timeout(_)) => return Ok(()),
+            Err(e) => return Err(format!("real-time subscriber: {e}")),
+        }
+        if Instant::now() > deadline {
+            return Err("the real-time server did not stop after --duration".into());
+        }
+    }
 }

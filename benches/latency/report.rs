@@ -10,9 +10,14 @@
 //! |---|---|
 //! | `iox_raw_64b_rtt_ns`, `iox_raw_event_64b_rtt_ns`, `udp_blocking_64b_rtt_ns`, `udp_poll_64b_rtt_ns` | the 64 B payload |
 //! | `iox_raw_one_way_ns`, `iox_raw_event_one_way_ns` | ping send → peer receipt, 128 B (floor of the state latency) |
-//! | `iox_raw_round_trips_per_s` | closed-loop raw round trips/s, poll, 128 B (floor of `lockstep_ticks_per_s`) |
+//! | `iox_raw_round_trips_per_s` | closed-loop raw round trips/s, poll, 128 B, median of 20 windows (floor of `lockstep_ticks_per_s`) |
+//! | `lockstep_ticks_per_s_overall`, `iox_raw_round_trips_per_s_overall` | the same rates over the whole run, stalls included |
+//! | `lockstep_bare_ports_rtt_ns` | lockstep with the controller on bare iceoryx2 ports instead of `PlantClient` |
+//! | `lockstep_unpinned_rtt_ns` | lockstep, poll, neither side pinned to a CPU |
+//! | `lockstep_server_step_ns`, `realtime_step_ns` | the server's own work per tick (its `step_ns`) |
 //! | `realtime_period_ns`, `bare_timer_period_ns` | tick-to-tick period |
 //! | `realtime_knobs_*`, `bare_timer_knobs_*` | the same rows with the timing knobs on |
+//! | `realtime_alone_lateness_ns`, `realtime_alone_overruns_per_100k` | knobs off, the server without a subscriber |
 //!
 //! Besides the rows: `ratios` (each row against its floor), `goals` (issue 5's goals,
 //! measured) and `meta` (date, machine, command, run kind and duration, knobs).
@@ -87,7 +92,12 @@ pub struct Row {
 }
 
 impl Row {
-    pub fn latency(key: &str, label: &str, histogram: &Histogram<u64>, floor: Option<&str>) -> Self {
+    pub fn latency(
+        key: &str,
+        label: &str,
+        histogram: &Histogram<u64>,
+        floor: Option<&str>,
+    ) -> Self {
         let mut hgrm = Vec::new();
         write_hgrm_to(&mut hgrm, histogram, 1_000.0).expect("writing to a Vec cannot fail");
         Self::server_latency(
@@ -238,7 +248,10 @@ impl Report {
                 if s.count == 0 || f.count == 0 {
                     return None;
                 }
-                Some((ratio(s.p50 as f64, f.p50 as f64), Some(ratio(s.p99 as f64, f.p99 as f64))))
+                Some((
+                    ratio(s.p50 as f64, f.p50 as f64),
+                    Some(ratio(s.p99 as f64, f.p99 as f64)),
+                ))
             }
             (Measure::Scalar { value: v, .. }, Measure::Scalar { value: f, .. }) => {
                 Some((ratio(*v, *f), None))
@@ -267,8 +280,10 @@ impl Report {
         ));
         let ticks = self.scalar(key::LOCKSTEP_TICKS_PER_S);
         goals.push(Goal {
-            goal: "lockstep ≥ 300 k ticks/s (closed loop, poll)",
-            measured: ticks.map_or("not measured".to_owned(), |t| format!("{:.0} k ticks/s", t / 1e3)),
+            goal: "lockstep ≥ 300 k ticks/s (closed loop, poll, median window)",
+            measured: ticks.map_or("not measured".to_owned(), |t| {
+                format!("{:.0} k ticks/s", t / 1e3)
+            }),
             met: ticks.map(|t| t >= 300e3),
         });
         // "p50 ≥ 20× lower than UDP blocking": UDP p50 / lockstep p50 ≥ 20.
@@ -286,8 +301,16 @@ impl Report {
             met: udp.zip(lock).map(|(u, l)| ratio(u, l) >= 20.0),
         });
         for (knobs, rt, bare) in [
-            ("knobs off", key::REALTIME_LATENESS, key::BARE_TIMER_LATENESS),
-            ("knobs on", "realtime_knobs_lateness_ns", "bare_timer_knobs_lateness_ns"),
+            (
+                "knobs off",
+                key::REALTIME_LATENESS,
+                key::BARE_TIMER_LATENESS,
+            ),
+            (
+                "knobs on",
+                "realtime_knobs_lateness_ns",
+                "bare_timer_knobs_lateness_ns",
+            ),
         ] {
             let goal = if knobs == "knobs off" {
                 "real-time lateness p99 ≤ 1.2× bare timer p99 (knobs off)"
@@ -377,7 +400,9 @@ impl Report {
                 us(s.p99),
                 us(s.p999),
                 us(s.max),
-                row.floor.as_deref().map_or("—".to_owned(), |f| format!("`{f}`")),
+                row.floor
+                    .as_deref()
+                    .map_or("—".to_owned(), |f| format!("`{f}`")),
             );
         }
         let _ = writeln!(out, "\n| row | key | value | floor | × |");
@@ -395,7 +420,9 @@ impl Report {
                 row.label,
                 row.key,
                 format_scalar(*value),
-                row.floor.as_deref().map_or("—".to_owned(), |f| format!("`{f}`")),
+                row.floor
+                    .as_deref()
+                    .map_or("—".to_owned(), |f| format!("`{f}`")),
             );
         }
         let _ = writeln!(out, "\n| goal | measured | met |");

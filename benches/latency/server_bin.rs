@@ -38,7 +38,14 @@ pub fn vibroplant_binary() -> Result<PathBuf, String> {
     let mut build = Command::new(cargo);
     build
         .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(["build", "--quiet", "-p", "vibroplant-server", "--bin", "vibroplant"])
+        .args([
+            "build",
+            "--quiet",
+            "-p",
+            "vibroplant-server",
+            "--bin",
+            "vibroplant",
+        ])
         .arg("--target-dir")
         .arg(target_dir);
     match profile.as_str() {

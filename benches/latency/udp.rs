@@ -71,7 +71,12 @@ pub fn rows(plan: &Plan) -> Result<Vec<Row>, String> {
                 key::IOX_RAW_EVENT_64B
             }),
         ));
-        let poll = measure(bytes, Wait::Poll, plan.poll_round_trips, plan.warmup_round_trips)?;
+        let poll = measure(
+            bytes,
+            Wait::Poll,
+            plan.poll_round_trips,
+            plan.warmup_round_trips,
+        )?;
         rows.push(Row::latency(
             &format!("udp_poll{suffix}_rtt_ns"),
             &format!("UDP 127.0.0.1 RTT, poll, {bytes} B"),
@@ -111,7 +116,7 @@ fn receive(
         if wait == Wait::Poll {
             spins = spins.wrapping_add(1);
             std::hint::spin_loop();
-            if spins % 65_536 != 0 {
+            if !spins.is_multiple_of(65_536) {
                 continue;
             }
         }
@@ -129,7 +134,12 @@ fn set_word(buf: &mut [u8], i: usize, value: u64) {
     buf[8 * i..8 * i + 8].copy_from_slice(&value.to_le_bytes());
 }
 
-fn measure(bytes: usize, wait: Wait, round_trips: u64, warmup: u64) -> Result<Histogram<u64>, String> {
+fn measure(
+    bytes: usize,
+    wait: Wait,
+    round_trips: u64,
+    warmup: u64,
+) -> Result<Histogram<u64>, String> {
     eprintln!(
         "latency: UDP {bytes} B {}: {round_trips} round trips",
         wait.name()
@@ -186,7 +196,10 @@ fn measure(bytes: usize, wait: Wait, round_trips: u64, warmup: u64) -> Result<Hi
         };
         let received_at_ns = now_ns();
         if n != bytes || word(&pong, 0) != seq {
-            return Err(format!("UDP pong {} ({n} B) answers ping {seq}", word(&pong, 0)));
+            return Err(format!(
+                "UDP pong {} ({n} B) answers ping {seq}",
+                word(&pong, 0)
+            ));
         }
         if seq >= warmup {
             rtt.saturating_record(received_at_ns - sent_at_ns);
