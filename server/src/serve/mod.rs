@@ -237,6 +237,8 @@ fn serve(opts: &ServeOptions, schedule: Option<&std::path::Path>) -> Result<(), 
         links,
     )?;
 
+    // Threads inherit the affinity of their creator: telemetry and recorder too.
+    keep_off_cpu(knobs(server).cpu);
     banner(&config, &opts.prefix, &knob_reports, timing(server));
 
     let telemetry_setup = TelemetrySetup {
@@ -352,6 +354,27 @@ fn serve(opts: &ServeOptions, schedule: Option<&std::path::Path>) -> Result<(), 
         });
     }
     failure.map_or(Ok(()), Err)
+}
+
+/// With `server.cpu` set, the other threads (supervisor, telemetry, recorder) keep off
+/// the loop's CPU, so their wake-ups never preempt it. Best effort: silent when the CPU
+/// set does not allow it.
+fn keep_off_cpu(cpu: Option<usize>) {
+    let Some(cpu) = cpu else { return };
+    // SAFETY: cpu_set_t is plain bits; the calls only read and write `set`, which is
+    // valid for its size; pid 0 is the calling thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of_val(&set), &mut set) != 0
+            || cpu >= 8 * std::mem::size_of_val(&set)
+        {
+            return;
+        }
+        libc::CPU_CLR(cpu, &mut set);
+        if libc::CPU_COUNT(&set) > 0 {
+            libc::sched_setaffinity(0, std::mem::size_of_val(&set), &set);
+        }
+    }
 }
 
 fn timing(server: &ServerConfig) -> Timing {

@@ -191,7 +191,14 @@ fn loop_iterations_do_not_allocate_while_commands_and_states_flow() {
         let mut input = Input::new(InputLimits::new(&config.server, 1e-4, true));
         let (links, _keep) = links();
         // Warm-up: connections to the test's ports are set up on first use.
-        let end = run_loop(ports, &mut plant, &mut input, &fast_setup(2_000), &[], &links);
+        let end = run_loop(
+            ports,
+            &mut plant,
+            &mut input,
+            &fast_setup(2_000),
+            &[],
+            &links,
+        );
         assert_eq!(end, LoopEnd::DurationReached);
         // iceoryx2 0.10 allocates inside every `Publisher::loan_uninit` (a small `Arc`
         // for the sample's shared state); that is the only allocation allowed.
@@ -203,7 +210,14 @@ fn loop_iterations_do_not_allocate_while_commands_and_states_flow() {
         ports.publish(probe).unwrap();
         let per_publish = allocations() - before;
         let before = allocations();
-        run_loop(ports, &mut plant, &mut input, &fast_setup(20_000), &[], &links);
+        run_loop(
+            ports,
+            &mut plant,
+            &mut input,
+            &fast_setup(20_000),
+            &[],
+            &links,
+        );
         let allocated = allocations() - before;
         let ticks = links.counters.ticks.load(Ordering::Relaxed);
         (allocated, per_publish, ticks, input.counts())

@@ -123,43 +123,34 @@ pub(crate) fn run_loop(
             control.publish_run_state(plant, links);
         }
         let flags = applied.flags
-            | if start.overrun { flags::OVERRUN } else { 0 }
-            | if plant.is_faulted() {
-                flags::FAULTED
-            } else {
-                0
-            }
-            | if control.paused { flags::PAUSED } else { 0 }
-            | if std::mem::take(&mut control.reset) {
-                flags::RESET
-            } else {
-                0
-            };
-        let sample = wire_sample(&state, &applied, flags, plant.dt_s());
-        if let Err(fault) = ports.publish(sample) {
-            links
-                .counters
-                .publish_faults
-                .fetch_add(1, Ordering::Relaxed);
-            emit(links, LoopEvent::Publish { tick, fault });
-        }
+            | bit(start.overrun, flags::OVERRUN)
+            | bit(plant.is_faulted(), flags::FAULTED)
+            | bit(control.paused, flags::PAUSED)
+            | bit(std::mem::take(&mut control.reset), flags::RESET);
+        publish(
+            ports,
+            links,
+            wire_sample(&state, &applied, flags, plant.dt_s()),
+        );
         let end_ns = now_ns();
         if stepped {
             record(links, &state, flags);
         }
-        book.account(
-            setup,
-            links,
-            input,
-            &start,
-            &state,
-            &applied,
+        let done = Done {
+            start,
+            state,
+            age_ns: applied.age_ns,
             flags,
             stepped,
             end_ns,
-            plant.tick(),
-        );
+        };
+        book.account(setup, links, input, &done, plant.tick());
     }
+}
+
+#[inline]
+fn bit(on: bool, flag: u32) -> u32 {
+    if on { flag } else { 0 }
 }
 
 /// Pause, reset and parameter changes, applied between ticks.
@@ -399,6 +390,17 @@ fn emit(links: &Links, event: LoopEvent) {
     }
 }
 
+/// Loan, write, send the sample; a failure is counted and logged, never fatal.
+#[inline]
+fn publish(ports: &LoopPorts, links: &Links, sample: PlantState) {
+    if let Err(fault) = ports.publish(sample) {
+        let counter = &links.counters.publish_faults;
+        counter.fetch_add(1, Ordering::Relaxed);
+        let tick = sample.tick;
+        emit(links, LoopEvent::Publish { tick, fault });
+    }
+}
+
 #[inline]
 fn record(links: &Links, state: &TickState, flags: u32) {
     if let Some(rows) = &links.rows {
@@ -433,6 +435,17 @@ fn wire_sample(state: &TickState, applied: &Applied, flags: u32, dt_s: f64) -> P
     }
 }
 
+/// What one finished tick leaves for the bookkeeping.
+#[derive(Debug, Clone, Copy)]
+struct Done {
+    start: Start,
+    state: TickState,
+    age_ns: Option<u64>,
+    flags: u32,
+    stepped: bool,
+    end_ns: u64,
+}
+
 /// The loop's own bookkeeping between ticks.
 #[derive(Debug, Default)]
 struct Book {
@@ -448,21 +461,23 @@ struct Book {
 
 impl Book {
     /// Counts the tick, updates the shared counters and hands the sample to telemetry.
-    #[allow(clippy::too_many_arguments)]
     #[inline]
     fn account(
         &mut self,
         setup: &LoopSetup,
         links: &Links,
         input: &Input,
-        start: &Start,
-        state: &TickState,
-        applied: &Applied,
-        flags: u32,
-        stepped: bool,
-        end_ns: u64,
+        done: &Done,
         sim_tick: u64,
     ) {
+        let Done {
+            start,
+            state,
+            age_ns,
+            flags,
+            stepped,
+            end_ns,
+        } = *done;
         let measured = self.iterations >= setup.grace_ticks;
         self.iterations += 1;
         self.slots += 1 + start.missed;
@@ -504,7 +519,7 @@ impl Book {
             lateness_ns: start.lateness_ns,
             period_ns,
             step_ns: end_ns.saturating_sub(start.wake_ns),
-            input_age_ns: applied.age_ns,
+            input_age_ns: age_ns,
         };
         if links.ticks.try_send(sample).is_err() {
             c.telemetry_drops.fetch_add(1, Ordering::Relaxed);
