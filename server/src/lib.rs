@@ -16,3 +16,4 @@ pub mod stepper;
 pub mod telemetry;
 #[cfg(test)]
 mod verification;
+pub mod ctl;

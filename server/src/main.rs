@@ -10,7 +10,7 @@ use vibroplant_server::config::{Config, Source};
 use vibroplant_server::serve::{self, ServeOptions};
 use vibroplant_server::simulate::{self, CSV_HEADER, NoForce, Replay};
 use vibroplant_server::stepper::Integrator;
-use vibroplant_server::{design, plot};
+use vibroplant_server::{ctl, design, plot};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -43,12 +43,35 @@ enum Command {
     },
     /// Offline fixed-step simulation from rest (Figs. 8, 9).
     Simulate(SimulateArgs),
+    /// Control a running server: pause, resume, reset, status, set KEY=VALUE...
+    Ctl {
+        #[arg(long, default_value = vibroplant_schemas::DEFAULT_PREFIX)]
+        prefix: String,
+        #[command(subcommand)]
+        command: CtlCommand,
+    },
     /// The wire contract's byte layout.
     Schema {
         #[arg(long, default_value = vibroplant_schemas::DEFAULT_PREFIX)]
         prefix: String,
         #[arg(long)]
         json: bool,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum CtlCommand {
+    /// Freeze the plant (the state is still published).
+    Pause,
+    Resume,
+    /// Zero state, tick 0.
+    Reset,
+    /// Print the server's status.
+    Status,
+    /// Change plant or excitation parameters at a tick boundary, e.g. `set plant.m_a=70`.
+    Set {
+        #[arg(value_name = "KEY=VALUE", required = true)]
+        pairs: Vec<String>,
     },
 }
 
@@ -84,6 +107,9 @@ struct ServeArgs {
     hgrm_dir: Option<PathBuf>,
     #[arg(long, value_name = "FILE.csv")]
     record: Option<PathBuf>,
+    /// `set` commands at given simulated times (`[[change]] at_s = 2.0, set = ["plant.m_a=70"]`).
+    #[arg(long, value_name = "FILE.toml")]
+    schedule: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -141,7 +167,7 @@ fn main() -> ExitCode {
             });
         }
         Some(Command::Serve(a)) => {
-            return serve::run(ServeOptions {
+            let opts = ServeOptions {
                 config: a.plant.config,
                 sets: a.plant.sets,
                 prefix: a.prefix,
@@ -149,7 +175,18 @@ fn main() -> ExitCode {
                 stats_json: a.stats_json,
                 hgrm_dir: a.hgrm_dir,
                 record: a.record,
-            });
+            };
+            return serve::run_scheduled(opts, a.schedule);
+        }
+        Some(Command::Ctl { prefix, command }) => {
+            let command = match command {
+                CtlCommand::Pause => ctl::Command::Pause,
+                CtlCommand::Resume => ctl::Command::Resume,
+                CtlCommand::Reset => ctl::Command::Reset,
+                CtlCommand::Status => ctl::Command::Status,
+                CtlCommand::Set { pairs } => ctl::Command::Set(pairs),
+            };
+            return ctl::run(&prefix, &command);
         }
         Some(Command::Design { json }) => cmd_design(json),
         Some(Command::Response(a)) => cmd_response(a),

@@ -1,0 +1,147 @@
+//! `vibroplant ctl` against a real server: an invalid `set` is refused and
+//! changes nothing; `pause`, `resume` and `reset` behave as documented, seen in
+//! the state stream.
+
+mod support;
+
+use std::time::{Duration, Instant};
+
+use support::{Csv, STATE_COLUMNS, assert_no_residue, forces, run, run_ok, serial, server};
+use vibroplant_client::testing::Resources;
+use vibroplant_client::{PlantClient, PlantState, flags};
+
+type TestResult = Result<(), Box<dyn core::error::Error>>;
+
+const PATIENCE: Duration = Duration::from_secs(20);
+
+fn ctl(prefix: &str, args: &[&str]) -> std::process::Output {
+    let mut all = vec!["ctl", "--prefix", prefix];
+    all.extend_from_slice(args);
+    run(&all)
+}
+
+fn state_where(client: &mut PlantClient, mut done: impl FnMut(&PlantState) -> bool) -> PlantState {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        let s = client.next_state(PATIENCE).expect("state");
+        if done(&s) {
+            return s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no such state within {PATIENCE:?}"
+        );
+    }
+}
+
+#[test]
+fn an_invalid_set_is_refused_and_changes_nothing() -> TestResult {
+    let _serial = serial();
+    let n = 2000;
+    let sent = forces(n, 600.0);
+    let server = server()
+        .set("excitation.source", "external")
+        .record()
+        .spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    {
+        let mut client = server.client()?;
+        for (k, &f) in sent.iter().enumerate() {
+            if k == n / 2 {
+                let out = ctl(&prefix, &["set", "plant.m_a=-5"]);
+                let err = String::from_utf8_lossy(&out.stderr);
+                assert_eq!(out.status.code(), Some(1), "{err}");
+                assert!(err.contains("plant.m_a") && err.contains("> 0"), "{err}");
+                let out = ctl(&prefix, &["set", "server.mode=fast"]);
+                assert_eq!(out.status.code(), Some(1));
+                let out = ctl(&prefix, &["set", "plant.nonsense=1"]);
+                assert_eq!(out.status.code(), Some(1));
+            }
+            client.send_force_for_tick(k as u64, f)?;
+            let state = client.next_state(PATIENCE)?;
+            if k == 0 {
+                resources.add_now();
+            }
+            assert_eq!(state.tick, k as u64);
+        }
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    // Nothing changed: the whole run replays bit for bit on the original plant.
+    let record_path = exit.record_path.clone().expect("recorded");
+    let replay_path = exit.work_dir().join("replay.csv");
+    run_ok(&[
+        "simulate",
+        "--force-from",
+        record_path.to_str().expect("path"),
+        "--csv",
+        replay_path.to_str().expect("path"),
+    ]);
+    let (record, replay) = (Csv::read(&record_path), Csv::read(&replay_path));
+    assert_eq!(record.rows.len(), replay.rows.len());
+    for k in 0..record.rows.len() {
+        for c in STATE_COLUMNS {
+            assert_eq!(record.bits(k, c), replay.bits(k, c), "tick {k} {c}");
+        }
+    }
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+#[test]
+fn pause_resume_and_reset_are_seen_in_the_state_stream() -> TestResult {
+    let _serial = serial();
+    let server = server().set("server.mode", "realtime").spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    {
+        let mut client = server.client()?;
+        let first = state_where(&mut client, |s| s.tick > 2000);
+        resources.add_now();
+        assert_eq!(first.flags & flags::PAUSED, 0);
+
+        let out = ctl(&prefix, &["pause"]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let paused = state_where(&mut client, |s| s.flags & flags::PAUSED != 0);
+        // Frozen: later samples keep the tick and the state.
+        let later = state_where(&mut client, |s| {
+            s.flags & flags::PAUSED != 0 && s.published_at_ns > paused.published_at_ns + 20_000_000
+        });
+        assert_eq!(later.tick, paused.tick);
+        assert_eq!(later.x_m.map(f64::to_bits), paused.x_m.map(f64::to_bits));
+
+        let out = ctl(&prefix, &["resume"]);
+        assert!(out.status.success());
+        let resumed = state_where(&mut client, |s| s.flags & flags::PAUSED == 0);
+        assert!(resumed.tick >= paused.tick);
+        state_where(&mut client, |s| s.tick > resumed.tick + 100);
+
+        let out = ctl(&prefix, &["reset"]);
+        assert!(out.status.success());
+        let reset = state_where(&mut client, |s| s.flags & flags::RESET != 0);
+        assert!(reset.tick < 1000, "reset sample at tick {}", reset.tick);
+        let out = ctl(&prefix, &["status"]);
+        assert!(out.status.success());
+        assert!(String::from_utf8_lossy(&out.stdout).contains("running"));
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+#[test]
+fn ctl_without_a_server_names_the_service_and_exits_2() {
+    let out = ctl("vibroplant-test/no-server-here", &["status"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("vibroplant-test/no-server-here/control"),
+        "{err}"
+    );
+}
