@@ -4,6 +4,7 @@
 
 pub mod analysis;
 pub mod config;
+pub mod ctl;
 pub mod design;
 mod expm;
 pub mod model;
@@ -16,4 +17,3 @@ pub mod stepper;
 pub mod telemetry;
 #[cfg(test)]
 mod verification;
-pub mod ctl;

@@ -1,0 +1,277 @@
+//! The example controllers end to end: a real `vibroplant serve` in real
+//! time, a real `vibroplant-drive` process on the same unique prefix, a
+//! scripted load change (`serve --schedule`), and no iceoryx2 residue after
+//! each test.
+//!
+//! Both tests run a damped plant: `plant.mu1 = 290` N·s/m, about 2 % damping
+//! of the working (tray–frame) mode. The paper's μ = 0 plant never settles,
+//! and at 70 kg its working mode sits right on the drive's 314 rad/s, so no
+//! amplitude could be held there without damping.
+//!
+//! No test asserts a maximum runtime: durations are simulated time (a
+//! real-time run takes about as long in wall time).
+
+mod support;
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Once;
+use std::time::Duration;
+
+use support::{assert_no_residue, run_ok, serial, server};
+use vibroplant_client::testing::{Resources, unique_prefix};
+
+type TestResult = Result<(), Box<dyn core::error::Error>>;
+
+/// The server's tick: 10 kHz.
+const DT_S: f64 = 1e-4;
+
+/// The scripted load change: the tray mass 56.742 kg → 70 kg at t = 2 s.
+const CHANGE_AT_S: f64 = 2.0;
+const SCHEDULE: &str = "[[change]]\nat_s = 2.0\nset = [\"plant.m_a=70\"]\n";
+
+/// Simulated time each controller drives, s.
+const DRIVE_S: f64 = 6.0;
+
+/// Simulated time the controller must have driven after the load change for
+/// its final value to count as settled, s.
+const SETTLE_AFTER_CHANGE_S: f64 = 3.0;
+
+/// The `vibroplant-drive` binary of this build profile, built on demand like
+/// [`support::bin`] builds `vibroplant` (it belongs to `vibroplant-client`).
+fn drive_bin() -> PathBuf {
+    static BUILT: Once = Once::new();
+    let dir = support::bin()
+        .parent()
+        .expect("target/<profile>")
+        .to_path_buf();
+    BUILT.call_once(|| {
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.args([
+            "build",
+            "-q",
+            "-p",
+            "vibroplant-client",
+            "--bin",
+            "vibroplant-drive",
+        ]);
+        if dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        assert!(
+            cmd.status().expect("run cargo").success(),
+            "building vibroplant-drive failed"
+        );
+    });
+    dir.join("vibroplant-drive")
+}
+
+/// A file removed on drop.
+struct TempFile(PathBuf);
+
+impl TempFile {
+    fn new(name: &str, text: &str) -> Self {
+        let path = std::env::temp_dir().join(name);
+        std::fs::write(&path, text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        Self(path)
+    }
+
+    fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// Kills the child on drop, so a failing test leaves no controller behind.
+struct ChildGuard(Child);
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// What one controller run printed, and its JSON summary.
+struct DriveRun {
+    pid: u32,
+    summary: serde_json::Value,
+    stderr: String,
+}
+
+/// Runs the damped external plant in real time with the load change
+/// scheduled, and `vibroplant-drive <args> --prefix … --duration DRIVE_S
+/// --json` against it; checks that the controller drove through the change
+/// long enough to settle, and that no resource is left.
+fn drive_through_load_change(
+    tag: &str,
+    args: &[&str],
+) -> Result<DriveRun, Box<dyn core::error::Error>> {
+    let drive = drive_bin();
+    let prefix = unique_prefix(tag);
+    let schedule = TempFile::new(
+        &format!("{}-schedule.toml", prefix.replace('/', "-")),
+        SCHEDULE,
+    );
+    let server = server()
+        .prefix(&prefix)
+        .set("server.mode", "realtime")
+        .set("excitation.source", "external")
+        .set("plant.mu1", 290)
+        .arg("--schedule")
+        .arg(schedule.path())
+        .spawn()?;
+    let server_pid = server.pid();
+    let mut resources = Resources::capture(&prefix);
+    let mut child = ChildGuard(
+        Command::new(&drive)
+            .args(args)
+            .args([
+                "--prefix",
+                &prefix,
+                "--duration",
+                &DRIVE_S.to_string(),
+                "--json",
+            ])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()?,
+    );
+    let pid = child.0.id();
+    // Capture the controller's node and ports while it runs.
+    let status = loop {
+        resources.add_now();
+        if let Some(status) = child.0.try_wait()? {
+            break status;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let (mut stdout, mut stderr) = (String::new(), String::new());
+    child
+        .0
+        .stdout
+        .take()
+        .ok_or("stdout")?
+        .read_to_string(&mut stdout)?;
+    child
+        .0
+        .stderr
+        .take()
+        .ok_or("stderr")?
+        .read_to_string(&mut stderr)?;
+    assert!(
+        status.success(),
+        "vibroplant-drive {args:?} failed ({status}):\n{stderr}"
+    );
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert!(
+        exit.stderr.contains("plant.m_a=70"),
+        "the server did not log the load change:\n{}",
+        exit.stderr
+    );
+    assert_no_residue(&resources, &[server_pid, pid]);
+
+    let summary: serde_json::Value = serde_json::from_str(&stdout)
+        .map_err(|e| format!("summary JSON: {e}\n{stdout}\n{stderr}"))?;
+    assert_eq!(summary["stop_reason"], "duration", "{summary:#}\n{stderr}");
+    let change_tick = (CHANGE_AT_S / DT_S).round() as u64;
+    let first = summary["first_tick"].as_u64().ok_or("first_tick")?;
+    let last = summary["last_tick"].as_u64().ok_or("last_tick")?;
+    assert!(
+        first < change_tick,
+        "the controller started at tick {first}, after the load change at tick {change_tick}"
+    );
+    assert!(
+        last >= change_tick + (SETTLE_AFTER_CHANGE_S / DT_S) as u64,
+        "the controller stopped at tick {last}, too soon after the load change: {summary:#}"
+    );
+    eprintln!(
+        "{tag}: drove ticks {first}..={last}, load change at tick {change_tick}, wall {} s",
+        summary["wall_s"]
+    );
+    Ok(DriveRun {
+        pid,
+        summary,
+        stderr,
+    })
+}
+
+/// The working (tray–frame) mode's natural frequency, Hz: the third of
+/// `vibroplant modes --json`.
+fn working_mode_hz(modes_json: &[u8]) -> Result<f64, Box<dyn core::error::Error>> {
+    let modes: serde_json::Value = serde_json::from_slice(modes_json)?;
+    Ok(modes["natural_frequencies_hz"][2]
+        .as_f64()
+        .ok_or("natural_frequencies_hz[2]")?)
+}
+
+#[test]
+fn amplitude_holds_the_tray_within_2_percent_through_the_load_change() -> TestResult {
+    let _serial = serial();
+    let target_m = 0.7e-3;
+    let run = drive_through_load_change("ctl-amplitude", &["amplitude", "--target-mm", "0.7"])?;
+    let amplitude = run.summary["tray_amplitude_m"]
+        .as_f64()
+        .ok_or("no tray amplitude estimate")?;
+    eprintln!(
+        "amplitude (pid {}): final tray amplitude {:.4} mm (target 0.7 mm), drive {:.1} N",
+        run.pid,
+        amplitude * 1e3,
+        run.summary["drive_amplitude_n"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+    );
+    assert!(
+        (amplitude / target_m - 1.0).abs() < 0.02,
+        "tray {amplitude} m at the end, target {target_m} m: {:#}\n{}",
+        run.summary,
+        run.stderr
+    );
+    Ok(())
+}
+
+#[test]
+fn resonance_follows_the_load_change_to_within_1_percent_of_z_times_the_new_working_mode()
+-> TestResult {
+    let _serial = serial();
+    let z = 0.97;
+    let modes = run_ok(&[
+        "modes",
+        "--set",
+        "plant.m_a=70",
+        "--set",
+        "plant.mu1=290",
+        "--json",
+    ]);
+    let working_hz = working_mode_hz(&modes.stdout)?;
+    let want = z * working_hz * 2.0 * std::f64::consts::PI;
+    // Before the change (56.742 kg) the target is about 3.5 % higher: ending
+    // near `want` means the tracker followed the load change.
+    let before_hz =
+        working_mode_hz(&run_ok(&["modes", "--set", "plant.mu1=290", "--json"]).stdout)?;
+    let before = z * before_hz * 2.0 * std::f64::consts::PI;
+    assert!((before / want - 1.0).abs() > 0.02, "{before} vs {want}");
+    let run = drive_through_load_change("ctl-resonance", &["resonance", "--z", "0.97"])?;
+    let omega = run.summary["omega_rad_s"].as_f64().ok_or("omega_rad_s")?;
+    eprintln!(
+        "resonance (pid {}): final ω {omega:.2} rad/s, want {want:.2} rad/s ({z} × {:.2}), estimated ω_n {}",
+        run.pid,
+        working_hz * 2.0 * std::f64::consts::PI,
+        run.summary["natural_omega_rad_s"]
+    );
+    assert!(
+        (omega / want - 1.0).abs() < 0.01,
+        "omega {omega} rad/s at the end vs {want}: {:#}\n{}",
+        run.summary,
+        run.stderr
+    );
+    Ok(())
+}
