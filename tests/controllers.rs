@@ -16,7 +16,6 @@ mod support;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::Once;
 use std::time::Duration;
 
 use support::{assert_no_residue, run_ok, serial, server};
@@ -37,35 +36,6 @@ const DRIVE_S: f64 = 6.0;
 /// Simulated time the controller must have driven after the load change for
 /// its final value to count as settled, s.
 const SETTLE_AFTER_CHANGE_S: f64 = 3.0;
-
-/// The `vibroplant-drive` binary of this build profile, built on demand like
-/// [`support::bin`] builds `vibroplant` (it belongs to `vibroplant-client`).
-fn drive_bin() -> PathBuf {
-    static BUILT: Once = Once::new();
-    let dir = support::bin()
-        .parent()
-        .expect("target/<profile>")
-        .to_path_buf();
-    BUILT.call_once(|| {
-        let mut cmd = Command::new(env!("CARGO"));
-        cmd.args([
-            "build",
-            "-q",
-            "-p",
-            "vibroplant-client",
-            "--bin",
-            "vibroplant-drive",
-        ]);
-        if dir.file_name().is_some_and(|n| n == "release") {
-            cmd.arg("--release");
-        }
-        assert!(
-            cmd.status().expect("run cargo").success(),
-            "building vibroplant-drive failed"
-        );
-    });
-    dir.join("vibroplant-drive")
-}
 
 /// A file removed on drop.
 struct TempFile(PathBuf);
@@ -113,7 +83,7 @@ fn drive_through_load_change(
     tag: &str,
     args: &[&str],
 ) -> Result<DriveRun, Box<dyn core::error::Error>> {
-    let drive = drive_bin();
+    let drive = support::drive_bin();
     let prefix = unique_prefix(tag);
     let schedule = TempFile::new(
         &format!("{}-schedule.toml", prefix.replace('/', "-")),

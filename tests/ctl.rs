@@ -4,34 +4,19 @@
 
 mod support;
 
-use std::time::{Duration, Instant};
-
-use support::{Csv, STATE_COLUMNS, assert_no_residue, forces, run, run_ok, serial, server};
+use support::{
+    Csv, PATIENCE, STATE_COLUMNS, assert_no_residue, forces, run, run_ok, serial, server,
+    state_where,
+};
+use vibroplant_client::flags;
 use vibroplant_client::testing::Resources;
-use vibroplant_client::{PlantClient, PlantState, flags};
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;
-
-const PATIENCE: Duration = Duration::from_secs(20);
 
 fn ctl(prefix: &str, args: &[&str]) -> std::process::Output {
     let mut all = vec!["ctl", "--prefix", prefix];
     all.extend_from_slice(args);
     run(&all)
-}
-
-fn state_where(client: &mut PlantClient, mut done: impl FnMut(&PlantState) -> bool) -> PlantState {
-    let deadline = Instant::now() + PATIENCE;
-    loop {
-        let s = client.next_state(PATIENCE).expect("state");
-        if done(&s) {
-            return s;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "no such state within {PATIENCE:?}"
-        );
-    }
 }
 
 #[test]
@@ -97,7 +82,7 @@ fn pause_resume_and_reset_are_seen_in_the_state_stream() -> TestResult {
     let mut resources = Resources::capture(&prefix);
     {
         let mut client = server.client()?;
-        let first = state_where(&mut client, |s| s.tick > 2000);
+        let first = state_where(&mut client, |s| s.tick > 2000)?;
         resources.add_now();
         assert_eq!(first.flags & flags::PAUSED, 0);
 
@@ -107,23 +92,23 @@ fn pause_resume_and_reset_are_seen_in_the_state_stream() -> TestResult {
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let paused = state_where(&mut client, |s| s.flags & flags::PAUSED != 0);
+        let paused = state_where(&mut client, |s| s.flags & flags::PAUSED != 0)?;
         // Frozen: later samples keep the tick and the state.
         let later = state_where(&mut client, |s| {
             s.flags & flags::PAUSED != 0 && s.published_at_ns > paused.published_at_ns + 20_000_000
-        });
+        })?;
         assert_eq!(later.tick, paused.tick);
         assert_eq!(later.x_m.map(f64::to_bits), paused.x_m.map(f64::to_bits));
 
         let out = ctl(&prefix, &["resume"]);
         assert!(out.status.success());
-        let resumed = state_where(&mut client, |s| s.flags & flags::PAUSED == 0);
+        let resumed = state_where(&mut client, |s| s.flags & flags::PAUSED == 0)?;
         assert!(resumed.tick >= paused.tick);
-        state_where(&mut client, |s| s.tick > resumed.tick + 100);
+        state_where(&mut client, |s| s.tick > resumed.tick + 100)?;
 
         let out = ctl(&prefix, &["reset"]);
         assert!(out.status.success());
-        let reset = state_where(&mut client, |s| s.flags & flags::RESET != 0);
+        let reset = state_where(&mut client, |s| s.flags & flags::RESET != 0)?;
         assert!(reset.tick < 1000, "reset sample at tick {}", reset.tick);
         let out = ctl(&prefix, &["status"]);
         assert!(out.status.success());

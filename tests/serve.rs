@@ -13,41 +13,19 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 use support::{
-    Csv, STATE_COLUMNS, assert_no_residue, child_role, forces, run, run_ok, serial, server,
-    spawn_child,
+    Csv, PATIENCE, STATE_COLUMNS, assert_no_residue, child_role, forces, run, run_ok, serial,
+    server, spawn_child, state_where,
 };
 use vibroplant_client::testing::{Resources, TestServer};
 use vibroplant_client::{
-    ClientError, ForceCommand, GoneReason, PlantClient, PlantState, SCHEMA_VERSION, flags,
-    monotonic_ns,
+    ClientError, ForceCommand, GoneReason, PlantClient, SCHEMA_VERSION, flags, monotonic_ns,
 };
 use vibroplant_schemas::{ServiceNames, run_state};
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;
 
-/// Generous: waits that only end early when things work.
-const PATIENCE: Duration = Duration::from_secs(20);
-
 /// The server's tick: 10 kHz.
 const DT_S: f64 = 1e-4;
-
-/// Waits for the first state that satisfies `done`, within [`PATIENCE`].
-fn state_where(
-    client: &mut PlantClient,
-    mut done: impl FnMut(&PlantState) -> bool,
-) -> Result<PlantState, ClientError> {
-    let deadline = Instant::now() + PATIENCE;
-    loop {
-        let state = client.next_state(PATIENCE)?;
-        if done(&state) {
-            return Ok(state);
-        }
-        assert!(
-            Instant::now() < deadline,
-            "no such state within {PATIENCE:?}; last {state:?}"
-        );
-    }
-}
 
 /// Kills the child on drop, so a failing test leaves no helper behind.
 struct ChildGuard(Child);

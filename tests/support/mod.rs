@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 use vibroplant_client::testing::{
     Resources, TestServerBuilder, nodes_of_process, remove_stale_resources_of,
 };
+use vibroplant_client::{ClientError, PlantClient, PlantState};
 
 /// The `vibroplant` binary of this build profile, built on demand: it belongs
 /// to the `vibroplant-server` package, which cargo does not build for the
@@ -18,31 +19,58 @@ use vibroplant_client::testing::{
 /// this a no-op).
 pub fn bin() -> PathBuf {
     static BUILT: Once = Once::new();
+    built_bin(&BUILT, "vibroplant-server", "vibroplant")
+}
+
+/// The `vibroplant-drive` binary of this build profile, built on demand like
+/// [`bin`] (it belongs to `vibroplant-client`).
+pub fn drive_bin() -> PathBuf {
+    static BUILT: Once = Once::new();
+    built_bin(&BUILT, "vibroplant-client", "vibroplant-drive")
+}
+
+/// `target/<profile>/<name>`, built once per test process with
+/// `cargo build -p <package> --bin <name>` of the same profile.
+fn built_bin(once: &Once, package: &str, name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("current exe");
     let dir = exe
         .parent()
         .and_then(Path::parent)
         .expect("target/<profile>/deps/<test>")
         .to_path_buf();
-    BUILT.call_once(|| {
+    once.call_once(|| {
         let mut cmd = Command::new(env!("CARGO"));
-        cmd.args([
-            "build",
-            "-q",
-            "-p",
-            "vibroplant-server",
-            "--bin",
-            "vibroplant",
-        ]);
+        cmd.args(["build", "-q", "-p", package, "--bin", name]);
         if dir.file_name().is_some_and(|n| n == "release") {
             cmd.arg("--release");
         }
         assert!(
             cmd.status().expect("run cargo").success(),
-            "building vibroplant failed"
+            "building {name} failed"
         );
     });
-    dir.join("vibroplant")
+    dir.join(name)
+}
+
+/// Generous: waits that only end early when things work.
+pub const PATIENCE: Duration = Duration::from_secs(20);
+
+/// Waits for the first state that satisfies `done`, within [`PATIENCE`].
+pub fn state_where(
+    client: &mut PlantClient,
+    mut done: impl FnMut(&PlantState) -> bool,
+) -> Result<PlantState, ClientError> {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        let state = client.next_state(PATIENCE)?;
+        if done(&state) {
+            return Ok(state);
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no such state within {PATIENCE:?}; last {state:?}"
+        );
+    }
 }
 
 /// A [`TestServerBuilder`] for the binary of [`bin`].
