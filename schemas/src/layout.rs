@@ -223,12 +223,12 @@ fn type_layouts() -> Vec<TypeLayout> {
                     schema_version: "-", VERSION;
                     run_state: "enum", "run state, see the run_state table";
                     ticks: "count", "ticks stepped";
-                    overruns: "count", "ticks that finished after their deadline";
+                    overruns: "count", "ticks that started one period or more late";
                     missed_ticks: "count", "periods skipped because of overruns";
                     rejected_inputs: "count", "commands rejected";
                     saturated_inputs: "count", "commands clamped to the force limit";
                     input_loss_events: "count", "times the controller was lost";
-                    telemetry_drops: "count", "telemetry records dropped";
+                    telemetry_drops: "count", "tick samples and events the telemetry thread lost";
                     connected_controllers: "count", "force publishers connected";
                     _pad0: "-", PAD;
                     lateness_p50_ns: "ns", "wake-up lateness, median";

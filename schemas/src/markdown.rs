@@ -20,7 +20,7 @@ const FLAGS: &[Named] = &[
     Named {
         name: "INPUT_REJECTED",
         value: flags::INPUT_REJECTED,
-        meaning: "newest command rejected, not applied (wrong schema_version, non-finite force_n, target_tick in the past)",
+        meaning: "a command taken this tick was rejected, not applied (wrong schema_version, non-finite force_n, lockstep target_tick past or missing)",
     },
     Named {
         name: "INPUT_SATURATED",
@@ -30,7 +30,7 @@ const FLAGS: &[Named] = &[
     Named {
         name: "OVERRUN",
         value: flags::OVERRUN,
-        meaning: "this tick's step finished after its deadline",
+        meaning: "this tick started one period or more after its deadline",
     },
     Named {
         name: "FAULTED",
@@ -45,7 +45,7 @@ const FLAGS: &[Named] = &[
     Named {
         name: "INPUT_LOST",
         value: flags::INPUT_LOST,
-        meaning: "controller lost (dead node or silent): zero force applied until one reconnects",
+        meaning: "controller lost (command older than input_timeout_ms, or node dead): on_input_loss applies until a valid command arrives",
     },
     Named {
         name: "RESET",

@@ -31,14 +31,15 @@ pub mod flags {
     /// tick: `force_applied_n` is the server's fallback and `applied_seq`
     /// names the older command it came from.
     pub const INPUT_STALE: u32 = 1 << 0;
-    /// The newest command was rejected and not applied (wrong
-    /// `schema_version`, non-finite `force_n`, or a `target_tick` in the past).
+    /// A command taken this tick was rejected and not applied (wrong
+    /// `schema_version`, non-finite `force_n`, or a lockstep `target_tick` in
+    /// the past or missing); the last valid force is held.
     pub const INPUT_REJECTED: u32 = 1 << 1;
     /// The commanded `force_n` exceeded the server's force limit and was
     /// clamped: `force_applied_n` is the clamped value.
     pub const INPUT_SATURATED: u32 = 1 << 2;
-    /// The step of this tick finished after its deadline (one period);
-    /// ticks may have been missed, see `ServerStatus::missed_ticks`.
+    /// This tick started one period or more after its deadline; ticks may
+    /// have been missed, see `ServerStatus::missed_ticks`.
     pub const OVERRUN: u32 = 1 << 3;
     /// The server is faulted: the state is frozen and no force is applied
     /// until a RESET.
@@ -46,8 +47,10 @@ pub mod flags {
     /// The simulation is paused by the control plane: `tick` and
     /// `sim_time_s` do not advance.
     pub const PAUSED: u32 = 1 << 5;
-    /// The controller was lost (its iceoryx2 node is dead or silent past the
-    /// loss timeout): the server applies zero force until one reconnects.
+    /// The controller was lost (its last valid command is older than
+    /// `server.input_timeout_ms`, or its iceoryx2 node died or disconnected):
+    /// the server applies `server.on_input_loss` (zero, hold or ramp) until a
+    /// valid command arrives.
     pub const INPUT_LOST: u32 = 1 << 6;
     /// The plant was reset to its initial conditions on this tick
     /// (`tick` restarts at 0).
@@ -205,7 +208,7 @@ pub struct ServerStatus {
     pub run_state: u32,
     /// Ticks stepped. Unit: count.
     pub ticks: u64,
-    /// Ticks whose step finished after the deadline. Unit: count.
+    /// Ticks that started one period or more after their deadline. Unit: count.
     pub overruns: u64,
     /// Periods skipped entirely because of overruns. Unit: count.
     pub missed_ticks: u64,
@@ -215,7 +218,8 @@ pub struct ServerStatus {
     pub saturated_inputs: u64,
     /// Times the controller was lost (see [`flags::INPUT_LOST`]). Unit: count.
     pub input_loss_events: u64,
-    /// Telemetry records dropped because the recorder fell behind. Unit: count.
+    /// Tick samples and events the telemetry thread never got (the loop does
+    /// not wait for it). Unit: count.
     pub telemetry_drops: u64,
     /// Force publishers currently connected. Unit: count.
     pub connected_controllers: u32,

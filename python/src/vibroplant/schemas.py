@@ -46,7 +46,7 @@ class Flags(enum.IntFlag):
     INPUT_REJECTED = 1 << 1
     #: Commanded force_n clamped to the force limit.
     INPUT_SATURATED = 1 << 2
-    #: This tick's step finished after its deadline.
+    #: This tick started one period or more after its deadline.
     OVERRUN = 1 << 3
     #: Server faulted: state frozen, no force applied until RESET.
     FAULTED = 1 << 4
