@@ -2,7 +2,7 @@
 //! CSV output and replay of recorded forces by tick.
 
 use crate::config::Config;
-use crate::model::{Model, PlantState};
+use crate::model::PlantState;
 use crate::stepper::Stepper;
 use std::io::{self, BufRead, Write};
 use std::path::Path;
@@ -198,10 +198,4 @@ impl ForceSource for Replay {
 /// The free-armature drift velocity `P/(m_p ω)` for sine forcing from rest, m/s.
 pub fn armature_drift_m_s(config: &Config) -> f64 {
     config.excitation.amplitude_n / (config.plant.m_p * config.excitation.omega_rad_s)
-}
-
-/// Accelerations at a state, for status and samples.
-pub fn accelerations(model: &Model, state: &PlantState, force_n: f64) -> [f64; 3] {
-    let a = model.acceleration(&state.x(), &state.v(), force_n);
-    [a[0], a[1], a[2]]
 }
