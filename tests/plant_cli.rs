@@ -1,38 +1,12 @@
 //! `vibroplant design | response | modes | simulate`: the paper reproduced through
 //! the real binary, pinned output formats, determinism, and bad input.
 
+mod support;
+
 use serde_json::Value;
 use std::path::PathBuf;
 use std::process::{Command, Output};
-
-/// The `vibroplant` binary of this build profile (built on demand: it belongs to
-/// the `vibroplant-server` package, not to this one).
-fn bin() -> PathBuf {
-    static BUILT: std::sync::Once = std::sync::Once::new();
-    let exe = std::env::current_exe().unwrap();
-    let dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
-    let path = dir.join("vibroplant");
-    BUILT.call_once(|| {
-        let release = dir.file_name().is_some_and(|n| n == "release");
-        let mut cmd = Command::new(env!("CARGO"));
-        cmd.args([
-            "build",
-            "-q",
-            "-p",
-            "vibroplant-server",
-            "--bin",
-            "vibroplant",
-        ]);
-        if release {
-            cmd.arg("--release");
-        }
-        assert!(
-            cmd.status().unwrap().success(),
-            "building vibroplant failed"
-        );
-    });
-    path
-}
+use support::bin;
 
 fn run(args: &[&str]) -> Output {
     Command::new(bin()).args(args).output().unwrap()
