@@ -14,7 +14,7 @@
 
 use crate::expm::expm_dd;
 use crate::model::{Model, PlantState};
-use crate::params::{PlantParams, RangeError};
+use crate::params::{PlantParams, RangeError, non_negative, positive};
 use nalgebra::{Complex, Matrix2, Matrix6, Matrix6x2, SMatrix, Vector2, Vector6};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -70,7 +70,12 @@ pub struct Sine {
 impl Sine {
     /// `P sin(ω t)` at `t = tick · dt`.
     pub fn force_at(&self, tick: u64, dt_s: f64) -> f64 {
-        self.amplitude_n * (self.omega_rad_s * (tick as f64 * dt_s)).sin()
+        self.force_at_s(tick as f64 * dt_s)
+    }
+
+    /// `P sin(ω t)`, N.
+    pub fn force_at_s(&self, t_s: f64) -> f64 {
+        self.amplitude_n * (self.omega_rad_s * t_s).sin()
     }
 
     fn oscillator_at(&self, tick: u64, dt_s: f64) -> Vector2<f64> {
@@ -129,26 +134,13 @@ impl Stepper {
         sine: Option<Sine>,
     ) -> Result<Self, RangeError> {
         params.validate()?;
-        if !(dt_s.is_finite() && dt_s > 0.0) {
-            return Err(RangeError::new(
-                "integration.dt_s",
-                dt_s,
-                "finite and > 0 (s)",
-            ));
-        }
+        positive("integration.dt_s", dt_s, "s")?;
         if let Some(s) = sine {
             if !s.amplitude_n.is_finite() {
                 let e = RangeError::new("excitation.amplitude_n", s.amplitude_n, "finite (N)");
                 return Err(e);
             }
-            if !s.omega_rad_s.is_finite() || s.omega_rad_s < 0.0 {
-                let e = RangeError::new(
-                    "excitation.omega_rad_s",
-                    s.omega_rad_s,
-                    "finite and >= 0 (rad/s)",
-                );
-                return Err(e);
-            }
+            non_negative("excitation.omega_rad_s", s.omega_rad_s, "rad/s")?;
         }
         let model = Model::new(params);
         let kernel = match integrator {
@@ -293,8 +285,7 @@ impl Rk4 {
         let p = |half_steps: u64| {
             force_n
                 + sine.map_or(0.0, |s| {
-                    s.amplitude_n
-                        * (s.omega_rad_s * ((2 * k + half_steps) as f64 * 0.5 * dt_s)).sin()
+                    s.force_at_s((2 * k + half_steps) as f64 * 0.5 * dt_s)
                 })
         };
         let (p0, p_half, p1) = (p(0), p(1), p(2));
