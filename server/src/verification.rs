@@ -286,6 +286,7 @@ fn exact_conserves_energy_of_the_undamped_unforced_plant_over_a_million_steps() 
             worst = worst.max((e - e0).abs() / e0);
         }
     }
+    eprintln!("exact: worst relative energy drift over 1e6 steps {worst:e}");
     assert!(worst < 1e-12, "energy drift {worst:e}");
 }
 
