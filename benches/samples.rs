@@ -8,7 +8,7 @@ use std::mem::MaybeUninit;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use iceoryx2::prelude::*;
-use vibroplant_schemas::{ForceCommand, PlantState, SCHEMA_VERSION, flags};
+use vibroplant::schemas::{ForceCommand, PlantState, SCHEMA_VERSION, flags};
 
 /// A state as the server writes it each tick.
 fn state(tick: u64) -> PlantState {
@@ -167,7 +167,7 @@ fn bench_notify_and_clock(c: &mut Criterion) {
     c.bench_function("event/notify_undrained_listener", |b| {
         b.iter(|| notifier.notify().expect("notify"))
     });
-    c.bench_function("clock/now_ns", |b| b.iter(vibroplant::rt::now_ns));
+    c.bench_function("clock/now_ns", |b| b.iter(vibroplant::server::rt::now_ns));
 }
 
 criterion_group!(

@@ -1,11 +1,10 @@
 //! ns per plant step: `exact` (held external force, and with the built-in sine)
-//! and `rk4`. Run: `cargo bench --bench step`.
+//! and `rk4`, and one `Rig` tick (step, accelerations, fault check) as the server
+//! runs it. Run: `cargo bench --bench step`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
-use vibroplant::config::Config;
-use vibroplant::model::PlantState;
-use vibroplant::stepper::{Integrator, Stepper};
+use vibroplant::{Config, Integrator, MassState, Model, Rig, Stepper};
 
 fn bench_step(c: &mut Criterion) {
     let config = Config::default();
@@ -20,7 +19,7 @@ fn bench_step(c: &mut Criterion) {
     ];
     for (name, integrator, sine) in cases {
         let mut stepper = Stepper::new(p, dt, integrator, sine).unwrap();
-        let mut state = PlantState::default();
+        let mut state = MassState::default();
         c.bench_function(name, |b| {
             b.iter(|| {
                 let f = stepper.step(&mut state, black_box(1.0));
@@ -28,13 +27,17 @@ fn bench_step(c: &mut Criterion) {
             })
         });
     }
+    let mut rig = Rig::new(&config.physics()).unwrap();
+    c.bench_function("rig/tick_internal_sine", |b| {
+        b.iter(|| black_box(rig.step(black_box(1.0))))
+    });
 }
 
 /// Baseline in the same run: the plain `Φ z + Γ p` product (nalgebra, f64, no
 /// compensation) that the exact stepper refines.
 fn bench_plain_product(c: &mut Criterion) {
     let config = Config::default();
-    let a = vibroplant::model::Model::new(&config.plant);
+    let a = Model::new(&config.plant);
     let dt = config.integration.dt_s;
     let phi = (a.a() * dt).exp();
     let gamma = phi * a.b_input() * dt; // any vector: the cost is what is measured

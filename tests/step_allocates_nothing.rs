@@ -1,11 +1,9 @@
-//! `Stepper::step` allocates nothing: counted by a global allocator, for both
-//! integrators, with and without the built-in source.
+//! `Stepper::step` and `Rig::step` allocate nothing: counted by a global
+//! allocator, for both integrators, with and without the built-in source.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use vibroplant::config::Config;
-use vibroplant::model::PlantState;
-use vibroplant::stepper::{Integrator, Stepper};
+use vibroplant::{Config, Integrator, MassState, Rig, Stepper};
 
 struct Counting;
 
@@ -30,7 +28,7 @@ fn step_allocates_nothing() {
     for integrator in [Integrator::Exact, Integrator::Rk4] {
         for sine in [None, config.excitation.sine()] {
             let mut stepper = Stepper::new(&config.plant, 1e-4, integrator, sine).unwrap();
-            let mut state = PlantState::default();
+            let mut state = MassState::default();
             let before = ALLOCATIONS.load(Ordering::Relaxed);
             for k in 0..10_000u32 {
                 stepper.step(&mut state, f64::from(k % 7));
@@ -42,6 +40,14 @@ fn step_allocates_nothing() {
                 "{integrator} with sine {sine:?} allocated"
             );
             assert!(state.is_finite());
+            let mut rig = Rig::with_stepper(stepper);
+            let before = ALLOCATIONS.load(Ordering::Relaxed);
+            for k in 0..10_000u32 {
+                std::hint::black_box(rig.step(f64::from(k % 7)));
+            }
+            let after = ALLOCATIONS.load(Ordering::Relaxed);
+            assert_eq!(after - before, 0, "Rig::step, {integrator}, sine {sine:?}");
+            assert!(!rig.is_faulted());
         }
     }
     // The counter works: a Vec allocates.

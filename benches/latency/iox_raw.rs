@@ -19,9 +19,9 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use vibroplant_schemas::PlantState;
-use vibroplant_server::rt::now_ns;
-use vibroplant_server::telemetry::new_histogram;
+use vibroplant::schemas::PlantState;
+use vibroplant::server::rt::now_ns;
+use vibroplant::server::telemetry::new_histogram;
 
 use crate::affinity::{self, Pinned};
 use crate::args::Plan;

@@ -17,11 +17,11 @@ use std::time::Duration;
 
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::*;
-use vibroplant_client::testing::{TestServer, unique_prefix};
-use vibroplant_client::{PlantClient, WaitMode};
-use vibroplant_schemas::{ForceCommand, PlantState};
-use vibroplant_server::rt::now_ns;
-use vibroplant_server::telemetry::{Summary, new_histogram};
+use vibroplant::client::testing::{TestServer, unique_prefix};
+use vibroplant::client::{PlantClient, WaitMode};
+use vibroplant::schemas::{ForceCommand, PlantState};
+use vibroplant::server::rt::now_ns;
+use vibroplant::server::telemetry::{Summary, new_histogram};
 
 use crate::affinity::{self, Pinned};
 use crate::args::Plan;

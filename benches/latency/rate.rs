@@ -3,7 +3,7 @@
 //! overall rate. On a shared machine one preemption of a few ms costs a 1 s run a few per
 //! cent of its overall rate but moves the median window not at all.
 
-use vibroplant_server::rt::now_ns;
+use vibroplant::server::rt::now_ns;
 
 /// Windows per run.
 pub const WINDOWS: u64 = 20;

@@ -21,10 +21,10 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use hdrhistogram::Histogram;
-use vibroplant_client::testing::{TestServer, unique_prefix};
-use vibroplant_client::{ClientError, WaitMode};
-use vibroplant_server::rt::{Knobs, Timing, now_ns, run_bare_timer};
-use vibroplant_server::telemetry::{Summary, new_histogram};
+use vibroplant::client::testing::{TestServer, unique_prefix};
+use vibroplant::client::{ClientError, WaitMode};
+use vibroplant::server::rt::{Knobs, Timing, now_ns, run_bare_timer};
+use vibroplant::server::telemetry::{Summary, new_histogram};
 
 use crate::args::Plan;
 use crate::report::{Row, key};
@@ -267,7 +267,7 @@ impl Drop for WorkDir {
 }
 
 /// Runs the server for `plan.grace_ticks + plan.realtime_ticks` ticks; with `subscribe`, a
-/// [`PlantClient`](vibroplant_client::PlantClient) here records the state latency.
+/// [`PlantClient`](vibroplant::client::PlantClient) here records the state latency.
 fn run_server(
     binary: &Path,
     set: &KnobSet,

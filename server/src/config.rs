@@ -1,72 +1,13 @@
-//! The TOML configuration (`[plant]`, `[excitation]`, `[integration]`, `[server]`)
-//! and `--set KEY=VALUE` overrides, with one-line errors naming the field.
+//! The configuration file of `vibroplant serve`: the physics sections of
+//! [`vibroplant_plant::PlantConfig`] (`[plant]`, `[excitation]`, `[integration]`)
+//! plus `[server]`, with `--set KEY=VALUE` overrides and one-line errors naming
+//! the field.
 
-use crate::params::{PLANT_KEYS, PlantParams, RangeError, non_negative, positive};
-use crate::stepper::{Integrator, Sine};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// Where the excitation force p(t) comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Source {
-    /// The paper's `P sin ωt`, integrated exactly.
-    #[default]
-    Internal,
-    /// Force samples from a controller process (zero-order hold).
-    External,
-    /// Internal plus external.
-    Sum,
-}
-
-/// `[excitation]`: the built-in source `p(t) = P sin ωt` and where force comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Excitation {
-    /// P, N (480 N: four 120 N exciters).
-    pub amplitude_n: f64,
-    /// ω, rad/s (314 rad/s ≈ 50 Hz mains).
-    pub omega_rad_s: f64,
-    pub source: Source,
-}
-
-impl Default for Excitation {
-    fn default() -> Self {
-        Self {
-            amplitude_n: 480.0,
-            omega_rad_s: 314.0,
-            source: Source::Internal,
-        }
-    }
-}
-
-impl Excitation {
-    /// The built-in sine, unless the force is external only.
-    pub fn sine(&self) -> Option<Sine> {
-        (self.source != Source::External).then_some(Sine {
-            amplitude_n: self.amplitude_n,
-            omega_rad_s: self.omega_rad_s,
-        })
-    }
-}
-
-/// `[integration]`: the fixed step.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Integration {
-    /// Step, s (1e-4 s = 10 kHz).
-    pub dt_s: f64,
-    pub integrator: Integrator,
-}
-
-impl Default for Integration {
-    fn default() -> Self {
-        Self {
-            dt_s: 1e-4,
-            integrator: Integrator::Exact,
-        }
-    }
-}
+pub use vibroplant_plant::config::{ConfigError, Excitation, Integration, PlantConfig, Source};
+use vibroplant_plant::config::{PHYSICS_SECTIONS, deserialize_section, parse_sections};
+use vibroplant_plant::params::{PlantParams, RangeError, non_negative, positive};
 
 /// How the server paces its ticks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -258,78 +199,11 @@ pub struct Config {
 
 /// Keys of each section, for one-line "unknown key" errors.
 const SECTIONS: [(&str, &[&str]); 4] = [
-    ("plant", &PLANT_KEYS),
-    ("excitation", &["amplitude_n", "omega_rad_s", "source"]),
-    ("integration", &["dt_s", "integrator"]),
+    PHYSICS_SECTIONS[0],
+    PHYSICS_SECTIONS[1],
+    PHYSICS_SECTIONS[2],
     ("server", &SERVER_KEYS),
 ];
-
-/// A configuration that cannot be used. Always one line.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ConfigError {
-    #[error("{0}")]
-    Range(#[from] RangeError),
-    #[error("unknown key `{key}`: valid keys are {valid}")]
-    UnknownKey { key: String, valid: String },
-    #[error("{origin}: malformed TOML: {message}")]
-    Malformed { origin: String, message: String },
-    #[error("--set {arg}: expected KEY=VALUE, e.g. plant.c2=1500")]
-    SetSyntax { arg: String },
-    #[error("{origin}: {key}: {message}")]
-    Type {
-        origin: String,
-        key: String,
-        message: String,
-    },
-    #[error("{path}: {message}")]
-    Io { path: String, message: String },
-}
-
-fn one_line(s: &str) -> String {
-    s.split_whitespace().collect::<Vec<_>>().join(" ")
-}
-
-fn valid_keys() -> String {
-    SECTIONS
-        .iter()
-        .flat_map(|(s, keys)| keys.iter().map(move |k| format!("{s}.{k}")))
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-/// Refuses any key that is not part of the configuration.
-fn check_keys(table: &toml::Table) -> Result<(), ConfigError> {
-    for (section, value) in table {
-        let Some((_, keys)) = SECTIONS.iter().find(|(s, _)| s == section) else {
-            return Err(ConfigError::UnknownKey {
-                key: section.clone(),
-                valid: valid_keys(),
-            });
-        };
-        let Some(inner) = value.as_table() else {
-            return Err(ConfigError::Type {
-                origin: "config".into(),
-                key: section.clone(),
-                message: "must be a table, e.g. [plant]".into(),
-            });
-        };
-        if let Some(key) = inner.keys().find(|k| !keys.contains(&k.as_str())) {
-            return Err(ConfigError::UnknownKey {
-                key: format!("{section}.{key}"),
-                valid: valid_keys(),
-            });
-        }
-    }
-    Ok(())
-}
-
-/// Parses a `--set` value: a TOML literal (`1500`, `"rk4"`, `true`) or a bare word.
-fn parse_value(raw: &str) -> toml::Value {
-    toml::from_str::<toml::Table>(&format!("v = {raw}"))
-        .ok()
-        .and_then(|mut t| t.remove("v"))
-        .unwrap_or_else(|| toml::Value::String(raw.to_owned()))
-}
 
 impl Config {
     /// Reads `path` (when given), applies `--set KEY=VALUE` overrides in order,
@@ -350,75 +224,40 @@ impl Config {
 
     /// Like [`Config::load`] on TOML text; `origin` names it in errors.
     pub fn from_toml(origin: &str, text: &str, sets: &[String]) -> Result<Self, ConfigError> {
-        let mut table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Malformed {
-            origin: origin.to_owned(),
-            message: match e.span() {
-                Some(span) => {
-                    let line = text[..span.start].matches('\n').count() + 1;
-                    format!("line {line}: {}", one_line(e.message()))
-                }
-                None => one_line(e.message()),
-            },
-        })?;
-        check_keys(&table)?;
-        for arg in sets {
-            let (key, raw) = arg
-                .split_once('=')
-                .ok_or_else(|| ConfigError::SetSyntax { arg: arg.clone() })?;
-            let key = key.trim();
-            let unknown = || ConfigError::UnknownKey {
-                key: key.to_owned(),
-                valid: valid_keys(),
-            };
-            let (section, field) = key.split_once('.').ok_or_else(unknown)?;
-            let keys = SECTIONS
-                .iter()
-                .find(|(s, _)| *s == section)
-                .map(|(_, k)| *k)
-                .ok_or_else(unknown)?;
-            if !keys.contains(&field) {
-                return Err(unknown());
-            }
-            let entry = table
-                .entry(section.to_owned())
-                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-            if let Some(t) = entry.as_table_mut() {
-                t.insert(field.to_owned(), parse_value(raw.trim()));
+        let mut physics = PlantConfig::default();
+        let mut server = ServerConfig::default();
+        for (section, value) in parse_sections(origin, text, sets, &SECTIONS)? {
+            if !physics.set_section(origin, &section, value.clone())? {
+                server = deserialize_section(origin, &section, value)?;
             }
         }
-        let config = Self::from_table(origin, table)?;
+        let config = Self::new(physics, server);
         config.validate()?;
         Ok(config)
     }
 
-    fn from_table(origin: &str, table: toml::Table) -> Result<Self, ConfigError> {
-        // Deserialize section by section so a type error names its key.
-        let mut config = Config::default();
-        for (section, value) in table {
-            let err = |e: toml::de::Error| ConfigError::Type {
-                origin: origin.to_owned(),
-                key: section.clone(),
-                message: one_line(e.message()),
-            };
-            match section.as_str() {
-                "plant" => config.plant = value.clone().try_into().map_err(err)?,
-                "excitation" => config.excitation = value.clone().try_into().map_err(err)?,
-                "integration" => config.integration = value.clone().try_into().map_err(err)?,
-                "server" => config.server = value.clone().try_into().map_err(err)?,
-                _ => unreachable!("check_keys refused `{section}`"),
-            }
+    /// The physics sections and `[server]`, as one configuration.
+    pub fn new(physics: PlantConfig, server: ServerConfig) -> Self {
+        Self {
+            plant: physics.plant,
+            excitation: physics.excitation,
+            integration: physics.integration,
+            server,
         }
-        Ok(config)
+    }
+
+    /// The sections that determine the physics (what a replay must reproduce).
+    pub fn physics(&self) -> PlantConfig {
+        PlantConfig {
+            plant: self.plant,
+            excitation: self.excitation,
+            integration: self.integration,
+        }
     }
 
     /// Every range check of the configuration.
     pub fn validate(&self) -> Result<(), RangeError> {
-        self.plant.validate()?;
-        let e = &self.excitation;
-        non_negative("excitation.amplitude_n", e.amplitude_n, "N")?;
-        non_negative("excitation.omega_rad_s", e.omega_rad_s, "rad/s")?;
-        positive("integration.dt_s", self.integration.dt_s, "s")?;
-        self.server.validate()?;
-        Ok(())
+        self.physics().validate()?;
+        self.server.validate()
     }
 }

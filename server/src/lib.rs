@@ -1,19 +1,10 @@
-//! vibroplant plant core: the three-mass vibratory conveyer of Korendiy et al.
-//! (model eq. 7, steady state eq. 9–11, design eq. 12–20), its exact fixed-step
-//! integration, frequency analysis and the real-time plant server.
+//! The vibroplant real-time plant server: the plant of `vibroplant-plant` served
+//! at a fixed rate over zero-copy iceoryx2 (`serve`), its configuration file
+//! (`config`), real-time pacing and knobs (`rt`), telemetry and plots.
 
-pub mod analysis;
 pub mod config;
 pub mod ctl;
-pub mod design;
-mod expm;
-pub mod model;
-pub mod params;
 pub mod plot;
 pub mod rt;
 pub mod serve;
-pub mod simulate;
-pub mod stepper;
 pub mod telemetry;
-#[cfg(test)]
-mod verification;

@@ -5,12 +5,12 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
-use vibroplant_server::analysis::{self, FREE_ARMATURE_WARNING};
+use vibroplant_plant::analysis::{self, FREE_ARMATURE_WARNING};
+use vibroplant_plant::simulate::{self, NoForce, Replay};
+use vibroplant_plant::{CSV_HEADER, Integrator, design};
 use vibroplant_server::config::{Config, Source};
 use vibroplant_server::serve::{self, ServeOptions};
-use vibroplant_server::simulate::{self, CSV_HEADER, NoForce, Replay};
-use vibroplant_server::stepper::Integrator;
-use vibroplant_server::{ctl, design, plot};
+use vibroplant_server::{ctl, plot};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -404,7 +404,7 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
     let history = if a.plot.is_some() { 20_000 } else { 0 };
     let started = Instant::now();
     let run = simulate::run(
-        &config,
+        &config.physics(),
         ticks,
         forces.as_mut(),
         writer.as_mut().map(|w| w as &mut dyn Write),
@@ -429,7 +429,7 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
     if config.plant.armature_is_free() && config.excitation.source != Source::External {
         eprintln!(
             "warning: {FREE_ARMATURE_WARNING} (here {:.4} m/s)",
-            simulate::armature_drift_m_s(&config)
+            simulate::armature_drift_m_s(&config.physics())
         );
     }
     if a.json {

@@ -15,9 +15,8 @@ use vibroplant_schemas::{ControlRequest, ControlResponse, SCHEMA_VERSION, op, ru
 use super::input::InputLimits;
 use super::stats::Counters;
 use crate::config::{Config, Source};
-use crate::model::Model;
-use crate::params::RangeError;
-use crate::stepper::Stepper;
+use vibroplant_plant::params::RangeError;
+use vibroplant_plant::stepper::Stepper;
 
 /// Capacity of the command channel to the loop.
 pub(crate) const COMMAND_CHANNEL: usize = 8;
@@ -29,7 +28,6 @@ const ACK_TIMEOUT: Duration = Duration::from_secs(1);
 #[derive(Debug, Clone)]
 pub(crate) struct Retune {
     pub stepper: Stepper,
-    pub model: Model,
     pub limits: InputLimits,
 }
 
@@ -38,13 +36,7 @@ impl Retune {
     pub(crate) fn new(config: &Config) -> Result<Self, RangeError> {
         let dt_s = config.integration.dt_s;
         Ok(Self {
-            stepper: Stepper::new(
-                &config.plant,
-                dt_s,
-                config.integration.integrator,
-                config.excitation.sine(),
-            )?,
-            model: Model::new(&config.plant),
+            stepper: Stepper::from_config(&config.physics())?,
             limits: InputLimits::new(
                 &config.server,
                 dt_s,

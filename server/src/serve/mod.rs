@@ -24,7 +24,6 @@ mod control;
 mod events;
 mod input;
 mod pacing;
-mod plant;
 mod record;
 mod schedule;
 mod signals;
@@ -46,17 +45,17 @@ use crossbeam_channel::bounded;
 use vibroplant_schemas::{ServiceNames, run_state};
 
 use crate::config::{Config, ConfigError, Mode, ServerConfig, Source, TimingKind};
-use crate::params::RangeError;
 use crate::rt::{KnobReport, Knobs, Timing};
 use control::ControlPlane;
 use events::{EventLog, LogContext};
 use input::{Input, InputLimits};
-use plant::Plant;
 use record::Recording;
 use schedule::Scheduled;
 use stats::{Counters, TelemetryReport, TelemetrySetup};
 use tick_loop::{Links, LoopEnd, LoopSetup};
 use transport::{LoopPorts, StatusPorts, SupervisorPorts, TransportError};
+use vibroplant_plant::Rig;
+use vibroplant_plant::params::RangeError;
 
 pub use record::{RECORD_HEADER, meta_path};
 
@@ -179,7 +178,7 @@ fn serve(opts: &ServeOptions, schedule: Option<&std::path::Path>) -> Result<(), 
         .into());
     }
 
-    let plant = Plant::new(&config)?;
+    let plant = Rig::new(&config.physics())?;
     let schedule: Vec<Scheduled> = match schedule {
         Some(path) => schedule::load(path, &config).map_err(ServeError::Schedule)?,
         None => Vec::new(),
@@ -403,7 +402,7 @@ fn spawn_loop(
     prefix: &str,
     knobs: Knobs,
     setup: LoopSetup,
-    mut plant: Plant,
+    mut plant: Rig,
     mut input: Input,
     schedule: Vec<Scheduled>,
     links: Links,
@@ -506,7 +505,7 @@ fn banner(config: &Config, prefix: &str, knobs: &[KnobReport], timing: Timing) {
     if config.plant.armature_is_free() && e.source != Source::External {
         say!(
             "vibroplant serve: warning: {}",
-            crate::analysis::FREE_ARMATURE_WARNING
+            vibroplant_plant::analysis::FREE_ARMATURE_WARNING
         );
     }
     if s.timing == TimingKind::Spin

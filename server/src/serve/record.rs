@@ -19,21 +19,18 @@ use crossbeam_channel::{Receiver, TryRecvError};
 
 use super::stats::{Counters, DRAIN_PERIOD};
 use crate::config::Config;
+use vibroplant_plant::Tick;
 
-/// The recording's header: `simulate --csv`'s columns plus `flags`.
+/// The recording's header: `simulate --csv`'s columns (`vibroplant_plant::CSV_HEADER`) plus `flags`.
 pub const RECORD_HEADER: &str = "tick,t_s,x1_m,x2_m,x3_m,v1_m_s,v2_m_s,v3_m_s,force_n,flags";
 
 /// Capacity of the row channel: 6.5 s at 10 kHz.
 pub(crate) const ROW_CHANNEL: usize = 1 << 16;
 
-/// One row of the recording.
+/// One row of the recording: the tick's sample and its `PlantState.flags`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct RecordRow {
-    pub tick: u64,
-    pub x_m: [f64; 3],
-    pub v_m_s: [f64; 3],
-    /// Total force over [t_k, t_{k+1}), N.
-    pub force_n: f64,
+    pub tick: Tick,
     pub flags: u32,
 }
 
@@ -47,7 +44,6 @@ pub fn meta_path(csv: &Path) -> PathBuf {
 pub(crate) struct Recording {
     path: PathBuf,
     out: BufWriter<File>,
-    dt_s: f64,
 }
 
 /// What the recorder wrote.
@@ -76,7 +72,6 @@ impl Recording {
         Ok(Self {
             path: path.to_owned(),
             out,
-            dt_s: config.integration.dt_s,
         })
     }
 
@@ -118,31 +113,20 @@ impl Recording {
     }
 
     fn write(&mut self, r: &RecordRow) -> io::Result<()> {
-        writeln!(
-            self.out,
-            "{},{},{},{},{},{},{},{},{},{}",
-            r.tick,
-            r.tick as f64 * self.dt_s,
-            r.x_m[0],
-            r.x_m[1],
-            r.x_m[2],
-            r.v_m_s[0],
-            r.v_m_s[1],
-            r.v_m_s[2],
-            r.force_n,
-            r.flags
-        )
+        r.tick.write_csv(&mut self.out, Some(r.flags))
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::simulate::CSV_HEADER;
 
     #[test]
     fn header_is_simulate_plus_flags() {
-        assert_eq!(RECORD_HEADER, format!("{CSV_HEADER},flags"));
+        assert_eq!(
+            RECORD_HEADER,
+            format!("{},flags", vibroplant_plant::CSV_HEADER)
+        );
     }
 
     #[test]

@@ -12,12 +12,12 @@ use iceoryx2::prelude::*;
 use vibroplant_schemas::{ForceCommand, PlantState, ServiceNames, flags, run_state};
 
 use super::input::{Input, InputLimits};
-use super::plant::Plant;
 use super::stats::Counters;
 use super::tick_loop::{Links, LoopEnd, LoopSetup, run_loop};
 use super::transport::LoopPorts;
 use crate::config::{Config, Mode, OverrunPolicy};
 use crate::rt::{Timing, now_ns};
+use vibroplant_plant::{MassState, Rig};
 
 /// Counts the allocations of each thread.
 struct CountingAllocator;
@@ -187,7 +187,7 @@ fn loop_iterations_do_not_allocate_while_commands_and_states_flow() {
     let prefix = unique_prefix("alloc");
     let config = external_config();
     let (thread, go) = on_loop_thread(&prefix, move |ports| {
-        let mut plant = Plant::new(&config).unwrap();
+        let mut plant = Rig::new(&config.physics()).unwrap();
         let mut input = Input::new(InputLimits::new(&config.server, 1e-4, true));
         let (links, _keep) = links();
         // Warm-up: connections to the test's ports are set up on first use.
@@ -261,10 +261,11 @@ fn a_faulted_plant_is_frozen_flagged_and_keeps_publishing() {
     let prefix = unique_prefix("fault");
     let config = external_config();
     let (thread, go) = on_loop_thread(&prefix, move |ports| {
-        let mut plant = Plant::new(&config).unwrap();
+        let mut plant = Rig::new(&config.physics()).unwrap();
         plant.step(0.0);
         // A finite state whose next step overflows.
-        plant.set_z([1e308; 6]);
+        let tick = plant.tick();
+        plant.set_state(MassState::new(tick, [1e308; 6].into()));
         let mut input = Input::new(InputLimits::new(&config.server, 1e-4, true));
         let (links, _keep) = links();
         run_loop(ports, &mut plant, &mut input, &fast_setup(50), &[], &links);

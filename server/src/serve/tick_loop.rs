@@ -20,7 +20,6 @@ use super::control::{Ack, Action, Command};
 use super::events::LoopEvent;
 use super::input::{Applied, Input, InputEvent, LossReason, Origin};
 use super::pacing::Pacer;
-use super::plant::{Plant, TickState};
 use super::record::RecordRow;
 use super::schedule::Scheduled;
 use super::signals;
@@ -28,6 +27,7 @@ use super::stats::{Counters, TickSample};
 use super::transport::{Departure, LoopPorts};
 use crate::config::{Mode, OverrunPolicy};
 use crate::rt::{Timing, now_ns};
+use vibroplant_plant::{Rig, Tick};
 
 /// Lockstep: how long the loop spins on the subscriber before it sleeps on
 /// `force_event` (a controller that answers within this wakes no one).
@@ -81,7 +81,7 @@ pub(crate) enum LoopEnd {
 /// Runs ticks until a stop request, the end of `--duration`, or a lockstep timeout.
 pub(crate) fn run_loop(
     ports: &LoopPorts,
-    plant: &mut Plant,
+    plant: &mut Rig,
     input: &mut Input,
     setup: &LoopSetup,
     schedule: &[Scheduled],
@@ -127,11 +127,7 @@ pub(crate) fn run_loop(
             | bit(plant.is_faulted(), flags::FAULTED)
             | bit(control.paused, flags::PAUSED)
             | bit(std::mem::take(&mut control.reset), flags::RESET);
-        publish(
-            ports,
-            links,
-            wire_sample(&state, &applied, flags, plant.dt_s()),
-        );
+        publish(ports, links, wire_sample(&state, &applied, flags));
         let end_ns = now_ns();
         if stepped {
             record(links, &state, flags);
@@ -166,18 +162,12 @@ struct Control {
 impl Control {
     /// Applies the schedule's changes due now and every queued control command.
     #[inline]
-    fn apply(
-        &mut self,
-        plant: &mut Plant,
-        input: &mut Input,
-        schedule: &[Scheduled],
-        links: &Links,
-    ) {
+    fn apply(&mut self, plant: &mut Rig, input: &mut Input, schedule: &[Scheduled], links: &Links) {
         while let Some(change) = schedule.get(self.next_change)
             && change.tick <= plant.tick()
         {
             let retune = change.retune.clone();
-            plant.replace_stepper(retune.stepper, retune.model);
+            plant.retune(retune.stepper);
             input.set_limits(retune.limits);
             emit(
                 links,
@@ -198,7 +188,7 @@ impl Control {
                     self.reset = true;
                 }
                 Action::Retune(retune) => {
-                    plant.replace_stepper(retune.stepper, retune.model);
+                    plant.retune(retune.stepper);
                     input.set_limits(retune.limits);
                 }
             }
@@ -211,7 +201,7 @@ impl Control {
         }
     }
 
-    fn publish_run_state(&self, plant: &Plant, links: &Links) {
+    fn publish_run_state(&self, plant: &Rig, links: &Links) {
         let state = if plant.is_faulted() {
             run_state::FAULTED
         } else if self.paused {
@@ -286,7 +276,7 @@ impl Clock {
         &mut self,
         ports: &LoopPorts,
         input: &mut Input,
-        plant: &Plant,
+        plant: &Rig,
         paused: bool,
         links: &Links,
     ) -> Next {
@@ -402,13 +392,10 @@ fn publish(ports: &LoopPorts, links: &Links, sample: PlantState) {
 }
 
 #[inline]
-fn record(links: &Links, state: &TickState, flags: u32) {
+fn record(links: &Links, state: &Tick, flags: u32) {
     if let Some(rows) = &links.rows {
         let row = RecordRow {
-            tick: state.tick,
-            x_m: state.x_m,
-            v_m_s: state.v_m_s,
-            force_n: state.force_n,
+            tick: *state,
             flags,
         };
         if rows.try_send(row).is_err() {
@@ -419,12 +406,12 @@ fn record(links: &Links, state: &TickState, flags: u32) {
 
 /// The `PlantState` sample of one tick.
 #[inline]
-fn wire_sample(state: &TickState, applied: &Applied, flags: u32, dt_s: f64) -> PlantState {
+fn wire_sample(state: &Tick, applied: &Applied, flags: u32) -> PlantState {
     PlantState {
         schema_version: SCHEMA_VERSION,
         flags,
         tick: state.tick,
-        sim_time_s: state.tick as f64 * dt_s,
+        sim_time_s: state.t_s,
         x_m: state.x_m,
         v_m_s: state.v_m_s,
         a_m_s2: state.a_m_s2,
@@ -439,7 +426,7 @@ fn wire_sample(state: &TickState, applied: &Applied, flags: u32, dt_s: f64) -> P
 #[derive(Debug, Clone, Copy)]
 struct Done {
     start: Start,
-    state: TickState,
+    state: Tick,
     age_ns: Option<u64>,
     flags: u32,
     stepped: bool,

@@ -1,12 +1,10 @@
 //! Offline closed loops for the tests: a controller against the server's own
-//! [`Stepper`] in-process, with the server's sample convention (tick k carries
-//! the state at t_k and the force applied over [t_k, t_{k+1})).
+//! plant ([`vibroplant_plant::Rig`]) in-process, with the server's sample
+//! convention (tick k carries the state at t_k and the force applied over
+//! [t_k, t_{k+1})).
 
+use vibroplant_plant::{Integrator, PlantParams, Stepper, analysis};
 use vibroplant_schemas::{PlantState, SCHEMA_VERSION};
-use vibroplant_server::analysis;
-use vibroplant_server::model;
-use vibroplant_server::params::PlantParams;
-use vibroplant_server::stepper::{Integrator, Stepper};
 
 use crate::controller::{Controller, Report};
 
@@ -36,36 +34,33 @@ pub fn steady_tray_amplitude_m(params: &PlantParams, amplitude_n: f64, omega_rad
 
 /// A plant stepped in-process.
 #[derive(Debug, Clone)]
-pub struct Rig {
-    stepper: Stepper,
-    state: model::PlantState,
+pub struct Rig(vibroplant_plant::Rig);
+
+fn stepper(params: &PlantParams) -> Stepper {
+    Stepper::new(params, DT_S, Integrator::Exact, None).expect("valid plant")
 }
 
 impl Rig {
     pub fn new(params: &PlantParams) -> Self {
-        Self {
-            stepper: Stepper::new(params, DT_S, Integrator::Exact, None).expect("valid plant"),
-            state: model::PlantState::default(),
-        }
+        Self(vibroplant_plant::Rig::with_stepper(stepper(params)))
     }
 
     /// A `set` of the control plane: new discretization, same state.
     pub fn set_params(&mut self, params: &PlantParams) {
-        self.stepper = Stepper::new(params, DT_S, Integrator::Exact, None).expect("valid plant");
+        self.0.retune(stepper(params));
     }
 
     /// Runs the current tick with `force_n`; returns its sample.
     pub fn tick(&mut self, force_n: f64) -> PlantState {
-        let before = self.state;
-        let applied = self.stepper.step(&mut self.state, force_n);
-        let (x, v) = (before.x(), before.v());
+        let tick = self.0.step(force_n);
         PlantState {
             schema_version: SCHEMA_VERSION,
-            tick: before.tick,
-            sim_time_s: before.tick as f64 * DT_S,
-            x_m: [x[0], x[1], x[2]],
-            v_m_s: [v[0], v[1], v[2]],
-            force_applied_n: applied,
+            tick: tick.tick,
+            sim_time_s: tick.t_s,
+            x_m: tick.x_m,
+            v_m_s: tick.v_m_s,
+            a_m_s2: tick.a_m_s2,
+            force_applied_n: tick.force_n,
             ..PlantState::default()
         }
     }

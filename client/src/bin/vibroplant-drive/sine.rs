@@ -76,7 +76,7 @@ mod tests {
 
     #[test]
     fn force_is_the_servers_sine_expression_bit_for_bit() {
-        let sine = vibroplant_server::stepper::Sine {
+        let sine = vibroplant_plant::Sine {
             amplitude_n: 480.0,
             omega_rad_s: 314.0,
         };

@@ -1,9 +1,8 @@
 //! Offline simulation (`vibroplant simulate`): the paper's runs (cases a–d),
 //! CSV output and replay of recorded forces by tick.
 
-use crate::config::Config;
-use crate::model::PlantState;
-use crate::stepper::Stepper;
+use crate::config::PlantConfig;
+use crate::rig::{Rig, Tick};
 use std::io::{self, BufRead, Write};
 use std::path::Path;
 
@@ -19,40 +18,14 @@ pub fn case(name: &str) -> Option<(f64, f64)> {
     }
 }
 
-/// The CSV header of `simulate --csv` (the recording adds `flags`).
-pub const CSV_HEADER: &str = "tick,t_s,x1_m,x2_m,x3_m,v1_m_s,v2_m_s,v3_m_s,force_n";
-
-/// One row per tick: the state at tick k and the force applied from t_k.
-pub fn write_row(
-    out: &mut (impl Write + ?Sized),
-    state: &PlantState,
-    dt_s: f64,
-    force_n: f64,
-) -> io::Result<()> {
-    let z = &state.z;
-    writeln!(
-        out,
-        "{},{},{},{},{},{},{},{},{}",
-        state.tick,
-        state.tick as f64 * dt_s,
-        z[0],
-        z[1],
-        z[2],
-        z[3],
-        z[4],
-        z[5],
-        force_n
-    )
-}
-
 /// Per-mass peak |x| over a window, m.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct Peaks(pub [f64; 3]);
 
 impl Peaks {
-    fn update(&mut self, state: &PlantState) {
-        for i in 0..3 {
-            self.0[i] = self.0[i].max(state.z[i].abs());
+    fn update(&mut self, x_m: &[f64; 3]) {
+        for (peak, x) in self.0.iter_mut().zip(x_m) {
+            *peak = peak.max(x.abs());
         }
     }
 }
@@ -83,53 +56,63 @@ impl ForceSource for NoForce {
     }
 }
 
-/// Runs `ticks` steps from rest. Rows go to `rows` (tick 0 … ticks) when given.
+/// Why a run stopped before its last tick.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("{0}")]
+    Config(#[from] crate::params::RangeError),
+    #[error("writing a row: {0}")]
+    Write(#[from] io::Error),
+    #[error(
+        "tick {tick}: the step would leave the finite range (|x| or |v| overflows); nothing after tick {tick} was written"
+    )]
+    NonFinite { tick: u64 },
+}
+
+/// Runs `ticks` steps from rest. Rows go to `rows` (tick 0 … ticks) when given;
+/// row k is the [`Tick`] of tick k, the last row the state after the last step
+/// with the force the next step would apply.
 pub fn run(
-    config: &Config,
+    config: &PlantConfig,
     ticks: u64,
     forces: &mut dyn ForceSource,
     mut rows: Option<&mut dyn Write>,
     history_points: usize,
-) -> Result<Run, Box<dyn std::error::Error>> {
+) -> Result<Run, RunError> {
     let dt = config.integration.dt_s;
-    let mut stepper = Stepper::new(
-        &config.plant,
-        dt,
-        config.integration.integrator,
-        config.excitation.sine(),
-    )?;
-    let mut state = PlantState::default();
+    let mut rig = Rig::new(config)?;
     let mut run = Run::default();
     let last_window_from = ticks.saturating_sub((0.1 / dt).round() as u64);
     let every = (ticks / history_points.max(1) as u64).max(1);
-    let record = |run: &mut Run, state: &PlantState| {
-        run.peak_m.update(state);
-        if state.tick >= last_window_from {
-            run.peak_last_0_1_s_m.update(state);
+    let record = |run: &mut Run, tick: u64, x_m: &[f64; 3]| {
+        run.peak_m.update(x_m);
+        if tick >= last_window_from {
+            run.peak_last_0_1_s_m.update(x_m);
         }
-        if history_points > 0 && state.tick.is_multiple_of(every) {
-            run.history
-                .push((state.tick as f64 * dt, [state.z[0], state.z[1], state.z[2]]));
+        if history_points > 0 && tick.is_multiple_of(every) {
+            run.history.push((tick as f64 * dt, *x_m));
         }
     };
-    record(&mut run, &state);
+    let at_rest = rig.hold();
+    record(&mut run, at_rest.tick, &at_rest.x_m);
     for _ in 0..ticks {
-        let Some(external) = forces.force(state.tick) else {
+        let Some(external) = forces.force(rig.tick()) else {
             break;
         };
-        let before = state;
-        let applied = stepper.step(&mut state, external);
+        let row: Tick = rig.step(external);
+        if rig.is_faulted() {
+            return Err(RunError::NonFinite { tick: rig.tick() });
+        }
         if let Some(out) = rows.as_deref_mut() {
-            write_row(out, &before, dt, applied)?;
+            row.write_csv(out, None)?;
         }
         run.steps += 1;
-        record(&mut run, &state);
+        let x = rig.state().x();
+        record(&mut run, rig.tick(), &[x[0], x[1], x[2]]);
     }
     if let Some(out) = rows {
-        // The last row's force is the one the next step would apply.
-        let external = forces.force(state.tick).unwrap_or(0.0);
-        let last = stepper.internal_force_n(state.tick) + external;
-        write_row(out, &state, dt, last)?;
+        let external = forces.force(rig.tick()).unwrap_or(0.0);
+        rig.peek(external).write_csv(out, None)?;
     }
     Ok(run)
 }
@@ -196,6 +179,6 @@ impl ForceSource for Replay {
 }
 
 /// The free-armature drift velocity `P/(m_p ω)` for sine forcing from rest, m/s.
-pub fn armature_drift_m_s(config: &Config) -> f64 {
+pub fn armature_drift_m_s(config: &PlantConfig) -> f64 {
     config.excitation.amplitude_n / (config.plant.m_p * config.excitation.omega_rad_s)
 }

@@ -3,7 +3,7 @@
 //! eq. (11), one matrix exponential `e^{At}` over the whole horizon, and energy.
 
 use crate::analysis::{complex_amplitudes, modes, steady_state};
-use crate::model::{Model, PlantState};
+use crate::model::{MassState, Model};
 use crate::params::PlantParams;
 use crate::stepper::{Integrator, Sine, Stepper};
 use nalgebra::{Complex, Matrix6, SMatrix, SVector, Vector3, Vector6};
@@ -146,7 +146,7 @@ fn exact_matches_closed_form_sine_response_of_random_damped_plants() {
             omega_rad_s: rng.random_range(50.0..1500.0),
         };
         let mut stepper = Stepper::new(&p, dt, Integrator::Exact, Some(sine)).unwrap();
-        let mut state = PlantState::default();
+        let mut state = MassState::default();
         let checkpoints: Vec<u64> = (0..4).map(|_| rng.random_range(1..6000)).collect();
         let last = *checkpoints.iter().max().unwrap();
         for k in 1..=last {
@@ -172,7 +172,7 @@ fn exact_matches_closed_form_response_to_held_forces() {
         let (a, b) = (m.a(), m.b_input());
         let a_inv = a.try_inverse().unwrap();
         let mut stepper = Stepper::new(&p, dt, Integrator::Exact, None).unwrap();
-        let mut state = PlantState::default();
+        let mut state = MassState::default();
         let mut reference = Vector6::zeros();
         for _ in 0..5 {
             let force = rng.random_range(-500.0..500.0);
@@ -213,7 +213,7 @@ fn exact_settles_onto_the_steady_state() {
             continue;
         }
         let mut stepper = Stepper::new(&p, dt, Integrator::Exact, Some(sine)).unwrap();
-        let mut state = PlantState::default();
+        let mut state = MassState::default();
         for _ in 0..ticks {
             stepper.step(&mut state, 0.0);
         }
@@ -236,7 +236,7 @@ fn rk4_converges_at_fourth_order() {
     let t_end = 0.2;
     let run = |dt: f64, integrator| {
         let mut s = Stepper::new(&p, dt, integrator, sine).unwrap();
-        let mut state = PlantState::new(0, Vector6::new(1e-3, -1e-3, 0.0, 0.0, 0.0, 0.0));
+        let mut state = MassState::new(0, Vector6::new(1e-3, -1e-3, 0.0, 0.0, 0.0, 0.0));
         for _ in 0..(t_end / dt).round() as u64 {
             s.step(&mut state, 0.0);
         }
@@ -275,7 +275,7 @@ fn exact_conserves_energy_of_the_undamped_unforced_plant_over_a_million_steps() 
         ..Default::default()
     };
     let model = Model::new(&p);
-    let mut state = PlantState::new(0, Vector6::new(1e-3, -2e-3, 0.5e-3, 0.1, -0.05, 0.2));
+    let mut state = MassState::new(0, Vector6::new(1e-3, -2e-3, 0.5e-3, 0.1, -0.05, 0.2));
     let e0 = model.energy(&state.x(), &state.v());
     let mut stepper = Stepper::new(&p, 1e-4, Integrator::Exact, None).unwrap();
     let mut worst: f64 = 0.0;
@@ -299,7 +299,7 @@ fn same_inputs_by_tick_give_bit_identical_states() {
     });
     let run = || {
         let mut s = Stepper::new(&p, 1e-4, Integrator::Exact, sine).unwrap();
-        let mut state = PlantState::default();
+        let mut state = MassState::default();
         let mut bits = Vec::new();
         for k in 0..5000u64 {
             s.step(&mut state, (k as f64 * 0.37).sin());
@@ -346,7 +346,7 @@ fn augmented_discretization_block_structure() {
     let a = Model::new(&p).a();
     let phi = (a * 1e-4).exp();
     let mut s = Stepper::new(&p, 1e-4, Integrator::Exact, None).unwrap();
-    let mut st = PlantState::new(0, Vector6::new(1e-3, 0.0, 0.0, 0.0, 0.0, 0.0));
+    let mut st = MassState::new(0, Vector6::new(1e-3, 0.0, 0.0, 0.0, 0.0, 0.0));
     s.step(&mut st, 0.0);
     let expect: SMatrix<f64, 6, 1> = phi.column(0).into_owned();
     assert!(rel_err_vec(&(st.z / 1e-3), &expect) < 1e-13);

@@ -12,8 +12,9 @@
 //! `sin(ω k dt)` every [`ANCHOR_TICKS`] ticks, so rounding drift stays bounded and
 //! identical inputs by tick give bit-identical states.
 
+use crate::config::PlantConfig;
 use crate::expm::expm_dd;
-use crate::model::{Model, PlantState};
+use crate::model::{MassState, Model};
 use crate::params::{PlantParams, RangeError, non_negative, positive};
 use nalgebra::{Complex, Matrix2, Matrix6, Matrix6x2, SMatrix, Vector2, Vector6};
 use serde::{Deserialize, Serialize};
@@ -84,12 +85,13 @@ impl Sine {
     }
 }
 
-/// Advances a [`PlantState`] by one fixed step. Holds only the discretized
+/// Advances a [`MassState`] by one fixed step. Holds only the discretized
 /// system and a cache of the source phase; `step` never allocates.
 #[derive(Debug, Clone)]
 pub struct Stepper {
     dt_s: f64,
     sine: Option<Sine>,
+    model: Model,
     kernel: Kernel,
 }
 
@@ -165,7 +167,27 @@ impl Stepper {
                 })
             }
         };
-        Ok(Self { dt_s, sine, kernel })
+        Ok(Self {
+            dt_s,
+            sine,
+            model,
+            kernel,
+        })
+    }
+
+    /// The configured plant, excitation and integrator, discretized.
+    pub fn from_config(config: &PlantConfig) -> Result<Self, RangeError> {
+        Self::new(
+            &config.plant,
+            config.integration.dt_s,
+            config.integration.integrator,
+            config.excitation.sine(),
+        )
+    }
+
+    /// The model this stepper discretizes.
+    pub fn model(&self) -> &Model {
+        &self.model
     }
 
     pub fn dt_s(&self) -> f64 {
@@ -192,7 +214,7 @@ impl Stepper {
     /// held over the step (zero-order hold), plus the built-in source if any.
     /// Returns the total force applied at `t_k`, N.
     #[inline]
-    pub fn step(&mut self, state: &mut PlantState, force_n: f64) -> f64 {
+    pub fn step(&mut self, state: &mut MassState, force_n: f64) -> f64 {
         let tick = state.tick;
         let applied = match &mut self.kernel {
             Kernel::Exact(e) => e.step(state, force_n, self.sine, self.dt_s),
@@ -245,7 +267,7 @@ impl Exact {
     }
 
     #[inline]
-    fn step(&mut self, state: &mut PlantState, force_n: f64, sine: Option<Sine>, dt_s: f64) -> f64 {
+    fn step(&mut self, state: &mut MassState, force_n: f64, sine: Option<Sine>, dt_s: f64) -> f64 {
         let tick = state.tick;
         let (osc, internal) = match sine {
             Some(sine) => {
@@ -279,7 +301,7 @@ impl Rk4 {
     }
 
     #[inline]
-    fn step(&self, state: &mut PlantState, force_n: f64, sine: Option<Sine>, dt_s: f64) -> f64 {
+    fn step(&self, state: &mut MassState, force_n: f64, sine: Option<Sine>, dt_s: f64) -> f64 {
         let k = state.tick;
         // The built-in sine is evaluated exactly at the stage times t, t + dt/2, t + dt.
         let p = |half_steps: u64| {

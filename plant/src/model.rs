@@ -78,9 +78,10 @@ impl Model {
     }
 }
 
-/// Positions and velocities of the three masses at a tick.
+/// Positions and velocities of the three masses at a tick: the integrator's
+/// state vector (the wire sample is `vibroplant_schemas::PlantState`).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PlantState {
+pub struct MassState {
     /// Step index since the last reset; `t = tick · dt`.
     pub tick: u64,
     /// `z = (x1, x2, x3, v1, v2, v3)`: displacements in m, velocities in m/s.
@@ -90,7 +91,7 @@ pub struct PlantState {
     pub z_lo: Vector6<f64>,
 }
 
-impl Default for PlantState {
+impl Default for MassState {
     /// At rest at tick 0: the paper's initial conditions.
     fn default() -> Self {
         Self {
@@ -101,7 +102,7 @@ impl Default for PlantState {
     }
 }
 
-impl PlantState {
+impl MassState {
     /// The state `z` at `tick` (with no rounding residual).
     pub fn new(tick: u64, z: Vector6<f64>) -> Self {
         Self {

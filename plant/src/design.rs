@@ -8,7 +8,7 @@
 //! report into a table for people; the report itself serialises to JSON.
 //!
 //! ```
-//! use vibroplant_server::design::{design, render_text, DesignInputs};
+//! use vibroplant_plant::design::{design, render_text, DesignInputs};
 //!
 //! let report = design(&DesignInputs::default());
 //! let m_p = report.row("m_p").unwrap();

@@ -1,0 +1,275 @@
+//! The physics sections of the configuration — `[plant]`, `[excitation]`,
+//! `[integration]` — and the TOML machinery every section shares: unknown keys
+//! refused, `--set KEY=VALUE` overrides, one-line errors naming the key.
+//!
+//! The server adds its `[server]` section on top (`vibroplant_server::Config`);
+//! this crate never reads it.
+
+use crate::params::{PLANT_KEYS, PlantParams, RangeError, non_negative, positive};
+use crate::stepper::{Integrator, Sine, Stepper};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+/// Where the excitation force p(t) comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    /// The paper's `P sin ωt`, integrated exactly.
+    #[default]
+    Internal,
+    /// Force samples from a controller process (zero-order hold).
+    External,
+    /// Internal plus external.
+    Sum,
+}
+
+/// `[excitation]`: the built-in source `p(t) = P sin ωt` and where force comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Excitation {
+    /// P, N (480 N: four 120 N exciters).
+    pub amplitude_n: f64,
+    /// ω, rad/s (314 rad/s ≈ 50 Hz mains).
+    pub omega_rad_s: f64,
+    pub source: Source,
+}
+
+impl Default for Excitation {
+    fn default() -> Self {
+        Self {
+            amplitude_n: 480.0,
+            omega_rad_s: 314.0,
+            source: Source::Internal,
+        }
+    }
+}
+
+impl Excitation {
+    /// The built-in sine, unless the force is external only.
+    pub fn sine(&self) -> Option<Sine> {
+        (self.source != Source::External).then_some(Sine {
+            amplitude_n: self.amplitude_n,
+            omega_rad_s: self.omega_rad_s,
+        })
+    }
+
+    /// True when a controller's force enters the plant (`external` or `sum`).
+    pub fn uses_force(&self) -> bool {
+        self.source != Source::Internal
+    }
+
+    pub fn validate(&self) -> Result<(), RangeError> {
+        non_negative("excitation.amplitude_n", self.amplitude_n, "N")?;
+        non_negative("excitation.omega_rad_s", self.omega_rad_s, "rad/s")
+    }
+}
+
+/// `[integration]`: the fixed step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Integration {
+    /// Step, s (1e-4 s = 10 kHz).
+    pub dt_s: f64,
+    pub integrator: Integrator,
+}
+
+impl Default for Integration {
+    fn default() -> Self {
+        Self {
+            dt_s: 1e-4,
+            integrator: Integrator::Exact,
+        }
+    }
+}
+
+/// Everything that determines a run's physics: the plant, its excitation and
+/// the fixed step. What `simulate` needs, and what a replay must reproduce.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantConfig {
+    pub plant: PlantParams,
+    pub excitation: Excitation,
+    pub integration: Integration,
+}
+
+impl PlantConfig {
+    /// Every range check of the three sections.
+    pub fn validate(&self) -> Result<(), RangeError> {
+        self.plant.validate()?;
+        self.excitation.validate()?;
+        positive("integration.dt_s", self.integration.dt_s, "s")
+    }
+
+    /// Parses TOML text with only the physics sections (a `[server]` section is
+    /// refused as an unknown key); `origin` names the text in errors.
+    pub fn from_toml(origin: &str, text: &str, sets: &[String]) -> Result<Self, ConfigError> {
+        let mut config = Self::default();
+        for (section, value) in parse_sections(origin, text, sets, &PHYSICS_SECTIONS)? {
+            config.set_section(origin, &section, value)?;
+        }
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Deserializes one of the three physics sections into `self`; returns
+    /// `Ok(false)` for a section that is not one of them.
+    pub fn set_section(
+        &mut self,
+        origin: &str,
+        section: &str,
+        value: toml::Value,
+    ) -> Result<bool, ConfigError> {
+        match section {
+            "plant" => self.plant = deserialize_section(origin, section, value)?,
+            "excitation" => self.excitation = deserialize_section(origin, section, value)?,
+            "integration" => self.integration = deserialize_section(origin, section, value)?,
+            _ => return Ok(false),
+        }
+        Ok(true)
+    }
+
+    /// The discretized plant (the matrix exponential: call off any real-time thread).
+    pub fn stepper(&self) -> Result<Stepper, RangeError> {
+        Stepper::from_config(self)
+    }
+}
+
+/// The keys of each physics section, for "unknown key" errors.
+pub const PHYSICS_SECTIONS: [(&str, &[&str]); 3] = [
+    ("plant", &PLANT_KEYS),
+    ("excitation", &["amplitude_n", "omega_rad_s", "source"]),
+    ("integration", &["dt_s", "integrator"]),
+];
+
+/// A configuration that cannot be used. Always one line.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{0}")]
+    Range(#[from] RangeError),
+    #[error("unknown key `{key}`: valid keys are {valid}")]
+    UnknownKey { key: String, valid: String },
+    #[error("{origin}: malformed TOML: {message}")]
+    Malformed { origin: String, message: String },
+    #[error("--set {arg}: expected KEY=VALUE, e.g. plant.c2=1500")]
+    SetSyntax { arg: String },
+    #[error("{origin}: {key}: {message}")]
+    Type {
+        origin: String,
+        key: String,
+        message: String,
+    },
+    #[error("{path}: {message}")]
+    Io { path: String, message: String },
+}
+
+/// The sections a configuration file may hold, each with its keys.
+pub type Sections<'a> = &'a [(&'a str, &'a [&'a str])];
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn valid_keys(sections: Sections) -> String {
+    sections
+        .iter()
+        .flat_map(|(s, keys)| keys.iter().map(move |k| format!("{s}.{k}")))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Refuses any key that is not one of `sections`.
+fn check_keys(table: &toml::Table, sections: Sections) -> Result<(), ConfigError> {
+    for (section, value) in table {
+        let Some((_, keys)) = sections.iter().find(|(s, _)| s == section) else {
+            return Err(ConfigError::UnknownKey {
+                key: section.clone(),
+                valid: valid_keys(sections),
+            });
+        };
+        let Some(inner) = value.as_table() else {
+            return Err(ConfigError::Type {
+                origin: "config".into(),
+                key: section.clone(),
+                message: "must be a table, e.g. [plant]".into(),
+            });
+        };
+        if let Some(key) = inner.keys().find(|k| !keys.contains(&k.as_str())) {
+            return Err(ConfigError::UnknownKey {
+                key: format!("{section}.{key}"),
+                valid: valid_keys(sections),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Parses a `--set` value: a TOML literal (`1500`, `"rk4"`, `true`) or a bare word.
+fn parse_value(raw: &str) -> toml::Value {
+    toml::from_str::<toml::Table>(&format!("v = {raw}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_owned()))
+}
+
+/// Parses TOML `text`, refuses keys outside `sections`, and applies the
+/// `--set KEY=VALUE` overrides in order. Returns the sections' tables,
+/// still to be deserialized (see [`deserialize_section`]).
+pub fn parse_sections(
+    origin: &str,
+    text: &str,
+    sets: &[String],
+    sections: Sections,
+) -> Result<toml::Table, ConfigError> {
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Malformed {
+        origin: origin.to_owned(),
+        message: match e.span() {
+            Some(span) => {
+                let line = text[..span.start].matches('\n').count() + 1;
+                format!("line {line}: {}", one_line(e.message()))
+            }
+            None => one_line(e.message()),
+        },
+    })?;
+    check_keys(&table, sections)?;
+    for arg in sets {
+        let (key, raw) = arg
+            .split_once('=')
+            .ok_or_else(|| ConfigError::SetSyntax { arg: arg.clone() })?;
+        let key = key.trim();
+        let unknown = || ConfigError::UnknownKey {
+            key: key.to_owned(),
+            valid: valid_keys(sections),
+        };
+        let (section, field) = key.split_once('.').ok_or_else(unknown)?;
+        let keys = sections
+            .iter()
+            .find(|(s, _)| *s == section)
+            .map(|(_, k)| *k)
+            .ok_or_else(unknown)?;
+        if !keys.contains(&field) {
+            return Err(unknown());
+        }
+        let entry = table
+            .entry(section.to_owned())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        if let Some(t) = entry.as_table_mut() {
+            t.insert(field.to_owned(), parse_value(raw.trim()));
+        }
+    }
+    Ok(table)
+}
+
+/// Deserializes one section's table; a type error names the section.
+pub fn deserialize_section<T: DeserializeOwned>(
+    origin: &str,
+    section: &str,
+    value: toml::Value,
+) -> Result<T, ConfigError> {
+    value
+        .try_into()
+        .map_err(|e: toml::de::Error| ConfigError::Type {
+            origin: origin.to_owned(),
+            key: section.to_owned(),
+            message: one_line(e.message()),
+        })
+}

@@ -1,0 +1,229 @@
+//! [`Rig`]: the plant tick by tick, under the one sample convention every output
+//! shares.
+//!
+//! Tick k takes the state at t_k = k·dt and the external force held over
+//! [t_k, t_{k+1}); it yields a [`Tick`] — that state, the accelerations at t_k
+//! (eq. 7) and the total force p applied from t_k (built-in source plus external)
+//! — and leaves the plant at t_{k+1}. The rows of `simulate --csv`, the rows of
+//! `serve --record` and the wire `PlantState` are all built from a [`Tick`]
+//! (rows through [`Tick::write_csv`]), so a replay can match them to the bit.
+
+use std::io::{self, Write};
+
+use crate::config::PlantConfig;
+use crate::model::MassState;
+use crate::params::RangeError;
+use crate::stepper::Stepper;
+
+/// The columns of [`Tick::write_csv`] (`simulate --csv`; a recording adds `flags`).
+pub const CSV_HEADER: &str = "tick,t_s,x1_m,x2_m,x3_m,v1_m_s,v2_m_s,v3_m_s,force_n";
+
+/// What the sample of tick k carries: the state at t_k and the force over
+/// [t_k, t_{k+1}).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tick {
+    pub tick: u64,
+    /// `t_k = k · dt`, s.
+    pub t_s: f64,
+    /// Displacements (tray, frame, armature), m.
+    pub x_m: [f64; 3],
+    /// Velocities, m/s.
+    pub v_m_s: [f64; 3],
+    /// Accelerations at t_k under `force_n`, m/s² (eq. 7).
+    pub a_m_s2: [f64; 3],
+    /// Total force p applied from t_k (built-in source plus external), N.
+    pub force_n: f64,
+}
+
+impl Tick {
+    /// Writes the row in [`CSV_HEADER`]'s columns, then `flags` when given (the
+    /// recording's extra column). Floats print as the shortest text that parses
+    /// back to the same `f64`.
+    pub fn write_csv(&self, out: &mut (impl Write + ?Sized), flags: Option<u32>) -> io::Result<()> {
+        let (x, v) = (&self.x_m, &self.v_m_s);
+        write!(
+            out,
+            "{},{},{},{},{},{},{},{},{}",
+            self.tick, self.t_s, x[0], x[1], x[2], v[0], v[1], v[2], self.force_n
+        )?;
+        match flags {
+            Some(flags) => writeln!(out, ",{flags}"),
+            None => writeln!(out),
+        }
+    }
+}
+
+/// A plant stepped tick by tick: the stepper (which owns its model), the state,
+/// and a fault latch. Plain fixed-size data: moving a `Rig` or a new
+/// [`Stepper`] into a real-time loop never allocates, and neither does
+/// [`Rig::step`].
+#[derive(Debug, Clone)]
+pub struct Rig {
+    stepper: Stepper,
+    state: MassState,
+    faulted: bool,
+}
+
+impl Rig {
+    /// The configured plant at rest at tick 0 (discretizes: call off any real-time thread).
+    pub fn new(config: &PlantConfig) -> Result<Self, RangeError> {
+        Ok(Self::with_stepper(Stepper::from_config(config)?))
+    }
+
+    /// A plant at rest at tick 0, stepped by `stepper`.
+    pub fn with_stepper(stepper: Stepper) -> Self {
+        Self {
+            stepper,
+            state: MassState::default(),
+            faulted: false,
+        }
+    }
+
+    /// The tick the next [`Rig::step`] runs.
+    pub fn tick(&self) -> u64 {
+        self.state.tick
+    }
+
+    pub fn dt_s(&self) -> f64 {
+        self.stepper.dt_s()
+    }
+
+    pub fn stepper(&self) -> &Stepper {
+        &self.stepper
+    }
+
+    /// The state the next [`Rig::step`] starts from.
+    pub fn state(&self) -> &MassState {
+        &self.state
+    }
+
+    /// True once a step would have left the finite range (see [`Rig::step`]).
+    pub fn is_faulted(&self) -> bool {
+        self.faulted
+    }
+
+    /// Runs tick k with `external_force_n` held over it and returns its sample. A
+    /// step that would leave a non-finite state is not taken: the rig latches
+    /// faulted, stays at tick k and returns the frozen state ([`Rig::hold`]).
+    #[inline]
+    pub fn step(&mut self, external_force_n: f64) -> Tick {
+        let before = self.state;
+        let mut after = before;
+        let force_n = self.stepper.step(&mut after, external_force_n);
+        if after.is_finite() && force_n.is_finite() {
+            self.state = after;
+            self.sample(&before, force_n)
+        } else {
+            self.faulted = true;
+            self.hold()
+        }
+    }
+
+    /// The current state with no force applied: what a paused or faulted plant shows.
+    #[inline]
+    pub fn hold(&self) -> Tick {
+        self.sample(&self.state, 0.0)
+    }
+
+    /// The current state with the force the next [`Rig::step`] would apply under
+    /// `external_force_n`: the last row of a run.
+    pub fn peek(&mut self, external_force_n: f64) -> Tick {
+        let force_n = self.stepper.internal_force_n(self.state.tick) + external_force_n;
+        self.sample(&self.state, force_n)
+    }
+
+    /// Back to rest at tick 0; clears a fault.
+    pub fn reset(&mut self) {
+        self.state = MassState::default();
+        self.faulted = false;
+    }
+
+    /// Takes a new discretization (a parameter change while running), keeping the
+    /// state and the tick.
+    pub fn retune(&mut self, stepper: Stepper) {
+        self.stepper = stepper;
+    }
+
+    /// Puts the plant at `state` (tests: a state whose next step overflows).
+    pub fn set_state(&mut self, state: MassState) {
+        self.state = state;
+    }
+
+    #[inline]
+    fn sample(&self, state: &MassState, force_n: f64) -> Tick {
+        let (x, v) = (state.x(), state.v());
+        let a = self.stepper.model().acceleration(&x, &v, force_n);
+        Tick {
+            tick: state.tick,
+            t_s: state.tick as f64 * self.stepper.dt_s(),
+            x_m: [x[0], x[1], x[2]],
+            v_m_s: [v[0], v[1], v[2]],
+            a_m_s2: [a[0], a[1], a[2]],
+            force_n,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn non_finite_step_latches_the_fault_and_freezes_the_state() {
+        let mut rig = Rig::new(&PlantConfig::default()).unwrap();
+        rig.step(1.0);
+        let tick = rig.tick();
+        rig.step(f64::MAX);
+        rig.step(f64::MAX);
+        let s = rig.step(f64::INFINITY);
+        assert!(rig.is_faulted());
+        assert!(s.x_m.iter().all(|x| x.is_finite()));
+        assert!(rig.tick() <= tick + 2);
+        let frozen = rig.hold();
+        assert!(frozen.x_m.iter().all(|x| x.is_finite()));
+        assert_eq!(frozen.force_n, 0.0);
+        rig.reset();
+        assert!(!rig.is_faulted());
+        assert_eq!(rig.tick(), 0);
+    }
+
+    #[test]
+    fn a_tick_carries_the_state_before_the_step_and_the_force_over_it() {
+        let mut rig = Rig::new(&PlantConfig::default()).unwrap();
+        let first = rig.step(0.0);
+        assert_eq!((first.tick, first.x_m, first.force_n), (0, [0.0; 3], 0.0));
+        let second = rig.step(0.0);
+        assert_eq!(second.tick, 1);
+        assert_eq!(second.t_s, 1.0 * rig.dt_s());
+        // P sin(ω t_1), from the exactly rotated oscillator.
+        assert!((second.force_n - 480.0 * (314.0 * 1e-4f64).sin()).abs() < 1e-9);
+        assert!(second.x_m[2] > 0.0, "the armature moved under +p");
+    }
+
+    #[test]
+    fn csv_row_has_the_header_columns_and_optional_flags() {
+        let mut rig = Rig::new(&PlantConfig::default()).unwrap();
+        rig.step(0.0);
+        let tick = rig.step(2.5);
+        let mut plain = Vec::new();
+        tick.write_csv(&mut plain, None).unwrap();
+        let plain = String::from_utf8(plain).unwrap();
+        assert_eq!(
+            plain.trim_end().split(',').count(),
+            CSV_HEADER.split(',').count()
+        );
+        let mut flagged = Vec::new();
+        tick.write_csv(&mut flagged, Some(5)).unwrap();
+        assert_eq!(
+            String::from_utf8(flagged).unwrap(),
+            format!("{},5\n", plain.trim_end())
+        );
+        let fields: Vec<f64> = plain
+            .trim_end()
+            .split(',')
+            .map(|f| f.parse().unwrap())
+            .collect();
+        assert_eq!(fields[2].to_bits(), tick.x_m[0].to_bits());
+        assert_eq!(fields[8].to_bits(), tick.force_n.to_bits());
+    }
+}
