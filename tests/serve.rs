@@ -67,7 +67,8 @@ fn child_force_publisher() {
 }
 
 #[test]
-fn samples_flow_at_10_khz_in_real_time() -> TestResult {
+fn samples_flow_in_real_time_in_tick_order_with_their_time() -> TestResult {
+    // Protocol, not speed: the rate is measured by `cargo bench --bench latency`.
     let _serial = serial();
     let server = server().set("server.mode", "realtime").spawn()?;
     let (prefix, pid) = (server.prefix().to_owned(), server.pid());
@@ -76,19 +77,21 @@ fn samples_flow_at_10_khz_in_real_time() -> TestResult {
         let mut client = server.client()?;
         client.wait_state(PATIENCE)?;
         resources.add_now();
-        let start = Instant::now();
-        let (mut count, mut first, mut last) = (0u64, None, 0);
-        while start.elapsed() < Duration::from_secs(1) {
+        let mut ticks = Vec::with_capacity(5000);
+        while ticks.len() < 5000 {
             let state = client.next_state(PATIENCE)?;
-            first.get_or_insert(state.tick);
-            last = state.tick;
-            count += 1;
+            assert_eq!(
+                state.sim_time_s,
+                state.tick as f64 * 1e-4,
+                "tick {}",
+                state.tick
+            );
+            ticks.push(state.tick);
         }
-        let rate_hz = count as f64 / start.elapsed().as_secs_f64();
-        let first = first.unwrap_or(0);
-        eprintln!("received {count} states in 1 s ({rate_hz:.0}/s), ticks {first}..={last}");
-        assert!(rate_hz >= 5000.0, "only {rate_hz:.0} states/s received");
-        assert!(last - first + 1 >= count, "a state arrived twice");
+        assert!(
+            ticks.windows(2).all(|w| w[1] > w[0]),
+            "a state arrived twice or out of order"
+        );
     }
     let exit = server.terminate()?;
     assert!(exit.status.success(), "{}", exit.stderr);

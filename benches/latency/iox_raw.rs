@@ -20,8 +20,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use vibroplant::schemas::PlantState;
+use vibroplant::server::histogram::new_histogram;
 use vibroplant::server::rt::now_ns;
-use vibroplant::server::telemetry::new_histogram;
 
 use crate::affinity::{self, Pinned};
 use crate::args::Plan;

@@ -20,8 +20,8 @@ use iceoryx2::prelude::*;
 use vibroplant::client::testing::{TestServer, unique_prefix};
 use vibroplant::client::{PlantClient, WaitMode};
 use vibroplant::schemas::{ForceCommand, PlantState};
+use vibroplant::server::histogram::{Summary, new_histogram};
 use vibroplant::server::rt::now_ns;
-use vibroplant::server::telemetry::{Summary, new_histogram};
 
 use crate::affinity::{self, Pinned};
 use crate::args::Plan;

@@ -23,8 +23,8 @@ use std::time::{Duration, Instant};
 use hdrhistogram::Histogram;
 use vibroplant::client::testing::{TestServer, unique_prefix};
 use vibroplant::client::{ClientError, WaitMode};
+use vibroplant::server::histogram::{Summary, new_histogram};
 use vibroplant::server::rt::{Knobs, Timing, now_ns, run_bare_timer};
-use vibroplant::server::telemetry::{Summary, new_histogram};
 
 use crate::args::Plan;
 use crate::report::{Row, key};

@@ -27,7 +27,7 @@ use std::path::Path;
 
 use hdrhistogram::Histogram;
 use serde_json::{Value, json};
-use vibroplant::server::telemetry::{Summary, write_hgrm_to};
+use vibroplant::server::histogram::{Summary, write_hgrm_to};
 
 use crate::args::{Options, RowGroup};
 use crate::machine::Machine;

@@ -10,8 +10,8 @@ use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
 use hdrhistogram::Histogram;
+use vibroplant::server::histogram::new_histogram;
 use vibroplant::server::rt::now_ns;
-use vibroplant::server::telemetry::new_histogram;
 
 use crate::affinity::{self, Pinned};
 use crate::args::Plan;

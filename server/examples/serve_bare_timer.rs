@@ -1,7 +1,7 @@
 //! The bare timer loop next to the server: same wait (hybrid, 50 µs margin), no work.
 //! `serve_bare_timer SECONDS [knobs]` prints lateness p50/p99/p99.9/max and overruns.
+use vibroplant_server::histogram::Summary;
 use vibroplant_server::rt::{Knobs, Timing, run_bare_timer};
-use vibroplant_server::telemetry::Summary;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -4,7 +4,7 @@
 
 pub mod config;
 pub mod ctl;
+pub mod histogram;
 pub mod plot;
 pub mod rt;
 pub mod serve;
-pub mod telemetry;

@@ -175,8 +175,9 @@ fn main() -> ExitCode {
                 stats_json: a.stats_json,
                 hgrm_dir: a.hgrm_dir,
                 record: a.record,
+                schedule: a.schedule,
             };
-            return serve::run_scheduled(opts, a.schedule);
+            return serve::run(opts);
         }
         Some(Command::Ctl { prefix, command }) => {
             let command = match command {

@@ -10,10 +10,10 @@ use hdrhistogram::Histogram;
 
 use super::clock::{Timing, now_ns};
 use super::knobs::{KnobReport, Knobs};
-use crate::telemetry::new_histogram;
+use crate::histogram::new_histogram;
 
 /// What one bare timer run measured. Histograms hold ns (see
-/// [`crate::telemetry::new_histogram`]) and cover only the ticks after the grace period.
+/// [`crate::histogram::new_histogram`]) and cover only the ticks after the grace period.
 #[derive(Debug)]
 pub struct BareTimerResult {
     /// The tick period, in ns.
@@ -127,7 +127,7 @@ impl TickStats {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::telemetry::{Summary, format_summary_line};
+    use crate::histogram::{Summary, format_summary_line};
 
     #[test]
     fn bare_timer_measures_ticks_after_the_grace_period() {

@@ -12,67 +12,11 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use vibroplant_schemas::{ControlRequest, ControlResponse, SCHEMA_VERSION, op, run_state};
 
-use super::input::InputLimits;
-use super::stats::Counters;
-use crate::config::{Config, Source};
-use vibroplant_plant::params::RangeError;
-use vibroplant_plant::stepper::Stepper;
+use super::channels::{Ack, Action, Command, Counters, Retune};
+use crate::config::Config;
 
-/// Capacity of the command channel to the loop.
-pub(crate) const COMMAND_CHANNEL: usize = 8;
 /// How long a request waits for the loop to apply it.
 const ACK_TIMEOUT: Duration = Duration::from_secs(1);
-
-/// A new discretization and input limits, computed off the RT thread. Plain fixed-size
-/// data: moving it into the loop and dropping the old one never allocates.
-#[derive(Debug, Clone)]
-pub(crate) struct Retune {
-    pub stepper: Stepper,
-    pub limits: InputLimits,
-}
-
-impl Retune {
-    /// Discretizes `config` (call off the RT thread).
-    pub(crate) fn new(config: &Config) -> Result<Self, RangeError> {
-        let dt_s = config.integration.dt_s;
-        Ok(Self {
-            stepper: Stepper::from_config(&config.physics())?,
-            limits: InputLimits::new(
-                &config.server,
-                dt_s,
-                config.excitation.source != Source::Internal,
-            ),
-        })
-    }
-}
-
-/// What the loop does at the next tick boundary.
-#[derive(Debug, Clone)]
-// `Retune` travels by value (no `Box`) so the loop never frees memory.
-#[allow(clippy::large_enum_variant)]
-pub(crate) enum Action {
-    /// Stop stepping; keep publishing the frozen state with `PAUSED`.
-    Pause,
-    Resume,
-    /// Rest at tick 0; clears a fault; the next sample carries `RESET`.
-    Reset,
-    /// New plant or excitation parameters from this tick on.
-    Retune(Retune),
-}
-
-/// One command to the loop; `id` pairs it with its [`Ack`].
-#[derive(Debug, Clone)]
-pub(crate) struct Command {
-    pub id: u64,
-    pub action: Action,
-}
-
-/// The loop applied command `id` before running `tick`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct Ack {
-    pub id: u64,
-    pub tick: u64,
-}
 
 /// Answers control requests; owns the live configuration.
 #[derive(Debug)]
@@ -223,8 +167,8 @@ mod tests {
     use crossbeam_channel::bounded;
 
     fn plane() -> (ControlPlane, Receiver<Command>, Sender<Ack>) {
-        let (commands, commands_rx) = bounded(COMMAND_CHANNEL);
-        let (acks_tx, acks) = bounded(COMMAND_CHANNEL);
+        let (commands, commands_rx) = bounded(super::super::channels::COMMAND_CAPACITY);
+        let (acks_tx, acks) = bounded(super::super::channels::COMMAND_CAPACITY);
         (
             ControlPlane::new(Config::default(), commands, acks, false),
             commands_rx,

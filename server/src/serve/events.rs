@@ -38,11 +38,13 @@ pub(crate) enum LoopEvent {
 }
 
 /// The kinds that are rate-limited separately.
-const KINDS: [&str; 11] = [
+const KINDS: [&str; 13] = [
     "commands rejected (wrong schema_version)",
     "commands rejected (non-finite force_n)",
     "commands rejected (target_tick already run)",
     "commands rejected (no target_tick in lockstep mode)",
+    "commands rejected (second command for a tick)",
+    "commands rejected (target_tick too far ahead)",
     "commands saturated",
     "input losses",
     "input recoveries",
@@ -60,14 +62,16 @@ impl LoopEvent {
                 Rejection::NonFinite { .. } => 1,
                 Rejection::PastTick { .. } => 2,
                 Rejection::NotLockstep => 3,
+                Rejection::DuplicateTick { .. } => 4,
+                Rejection::TooFarAhead { .. } => 5,
             },
-            Self::Input(InputEvent::Saturated { .. }) => 4,
-            Self::Input(InputEvent::Lost { .. }) => 5,
-            Self::Input(InputEvent::Recovered { .. }) => 6,
-            Self::Overrun { .. } => 7,
-            Self::Fault { .. } => 8,
-            Self::Publish { .. } => 9,
-            Self::Scheduled { .. } => 10,
+            Self::Input(InputEvent::Saturated { .. }) => 6,
+            Self::Input(InputEvent::Lost { .. }) => 7,
+            Self::Input(InputEvent::Recovered { .. }) => 8,
+            Self::Overrun { .. } => 9,
+            Self::Fault { .. } => 10,
+            Self::Publish { .. } => 11,
+            Self::Scheduled { .. } => 12,
         }
     }
 }
@@ -107,6 +111,13 @@ pub(crate) fn describe(event: &LoopEvent, cx: &LogContext) -> String {
             ),
             Rejection::NotLockstep => format!(
                 "input: command rejected at tick {tick}: no target_tick, but the server runs in lockstep (send one per tick with target_tick = k)"
+            ),
+            Rejection::DuplicateTick { target_tick } => format!(
+                "input: command rejected at tick {tick}: a command for target_tick {target_tick} is already waiting (the first one counts)"
+            ),
+            Rejection::TooFarAhead { target_tick } => format!(
+                "input: command rejected at tick {tick}: target_tick {target_tick} is more than {} ticks ahead",
+                super::input::LOCKSTEP_WINDOW - 1
             ),
         },
         LoopEvent::Input(InputEvent::Saturated { tick, force_n }) => format!(

@@ -1,9 +1,12 @@
 //! The external force input: validation, zero-order hold, the watchdog and the loss
 //! policy.
 //!
-//! Pure logic, no iceoryx2 and no clock: the tick loop offers every received
-//! [`ForceCommand`] with the tick's time and then asks for the force of the tick.
-//! Nothing here allocates.
+//! Pure logic, no iceoryx2 and no clock: the tick loop hands every received
+//! [`ForceCommand`] to [`Input::receive`] with the tick's time, in every mode, and
+//! then asks for the force of the tick. In lockstep a command waits in a window
+//! keyed by its `target_tick` ([`LOCKSTEP_WINDOW`] ticks ahead) until its tick is
+//! due, so no command — however far ahead, from whichever publisher — can hide
+//! the one that is due. Nothing here allocates.
 //!
 //! | situation | force applied | flags |
 //! |-----------|---------------|-------|
@@ -11,7 +14,7 @@
 //! | none arrived, the last one is younger than `input_timeout_ms` | the last valid one (zero-order hold) | `INPUT_STALE` |
 //! | no command ever | 0 | `INPUT_STALE` |
 //! | the last one is older than `input_timeout_ms`, or its publisher's node died | `on_input_loss`: 0, hold, or a ramp to 0 | `INPUT_STALE`, `INPUT_LOST` |
-//! | a command was rejected this tick (wrong `schema_version`, non-finite `force_n`, lockstep `target_tick` missing or past) | unchanged (last valid held) | `INPUT_REJECTED` |
+//! | a command was rejected this tick (wrong `schema_version`, non-finite `force_n`, lockstep `target_tick` missing, past, a second one for the same tick, or `LOCKSTEP_WINDOW` or more ahead) | unchanged (last valid held) | `INPUT_REJECTED` |
 
 use vibroplant_schemas::{ForceCommand, SCHEMA_VERSION, flags};
 
@@ -19,6 +22,9 @@ use crate::config::{InputLossPolicy, ServerConfig};
 
 /// The publisher a command came from (iceoryx2 `UniquePublisherId::value()`).
 pub(crate) type Origin = u128;
+
+/// Lockstep: how many ticks ahead (the due tick included) a command may be sent.
+pub(crate) const LOCKSTEP_WINDOW: usize = 64;
 
 /// The limits and policies of the input, from `[server]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,6 +64,10 @@ pub(crate) enum Rejection {
     PastTick { target_tick: u64 },
     /// Lockstep: the command has no `target_tick` (`ForceCommand::NOT_LOCKSTEP`).
     NotLockstep,
+    /// Lockstep: a command for `target_tick` is already waiting (the first one counts).
+    DuplicateTick { target_tick: u64 },
+    /// Lockstep: `target_tick` is [`LOCKSTEP_WINDOW`] or more ticks ahead of the due tick.
+    TooFarAhead { target_tick: u64 },
 }
 
 /// Why the watchdog declared the input lost.
@@ -133,11 +143,6 @@ pub(crate) struct InputCounts {
     pub loss_events: u64,
 }
 
-/// Where lockstep reads commands from, one at a time, oldest first.
-pub(crate) trait CommandSource {
-    fn next_command(&mut self) -> Option<(ForceCommand, Origin)>;
-}
-
 /// The input state of the loop.
 #[derive(Debug)]
 pub(crate) struct Input {
@@ -148,8 +153,8 @@ pub(crate) struct Input {
     fresh: bool,
     /// `INPUT_REJECTED` when a command was rejected this tick.
     tick_flags: u32,
-    /// Lockstep: a command received early, for a later tick.
-    pending: Option<(ForceCommand, Origin)>,
+    /// Lockstep: commands waiting for their tick, at `target_tick % LOCKSTEP_WINDOW`.
+    window: [Option<(ForceCommand, Origin)>; LOCKSTEP_WINDOW],
     counts: InputCounts,
 }
 
@@ -161,7 +166,7 @@ impl Input {
             loss: None,
             fresh: false,
             tick_flags: 0,
-            pending: None,
+            window: [None; LOCKSTEP_WINDOW],
             counts: InputCounts::default(),
         }
     }
@@ -216,44 +221,79 @@ impl Input {
         self.take(command, force_n, saturated, origin, now_ns, tick, on_event);
     }
 
-    /// Lockstep: reads commands until the one for `tick` (returns `true`, it is then
-    /// the held command) or until the source is empty or the next command is for a later
-    /// tick (kept for then; returns `false`). Commands for earlier ticks, without a
-    /// target tick or of another schema version are rejected and skipped. A command for
-    /// `tick` with a non-finite force still runs the tick, with the last valid force.
-    pub(crate) fn take_for_tick(
+    /// Takes one received command: in lockstep it waits in the window for its
+    /// `target_tick` (see [`Input::take_due`]); otherwise it is offered at once
+    /// (the newest valid one wins).
+    pub(crate) fn receive(
         &mut self,
-        source: &mut impl CommandSource,
+        command: &ForceCommand,
+        origin: Origin,
+        now_ns: u64,
+        tick: u64,
+        lockstep: bool,
+        on_event: &mut impl FnMut(InputEvent),
+    ) {
+        if lockstep {
+            self.queue(command, origin, tick, on_event);
+        } else {
+            self.offer(command, origin, now_ns, tick, on_event);
+        }
+    }
+
+    /// Lockstep: files a command under its `target_tick`. Commands of another schema
+    /// version, without a target tick, for a tick that has run, for a tick that already
+    /// has one, or [`LOCKSTEP_WINDOW`] or more ticks ahead of `tick` are rejected.
+    fn queue(
+        &mut self,
+        command: &ForceCommand,
+        origin: Origin,
+        tick: u64,
+        on_event: &mut impl FnMut(InputEvent),
+    ) {
+        let target_tick = command.target_tick;
+        let rejection = if command.schema_version != SCHEMA_VERSION {
+            Rejection::SchemaVersion {
+                got: command.schema_version,
+            }
+        } else if !command.is_lockstep() {
+            Rejection::NotLockstep
+        } else if target_tick < tick {
+            Rejection::PastTick { target_tick }
+        } else if target_tick - tick >= LOCKSTEP_WINDOW as u64 {
+            Rejection::TooFarAhead { target_tick }
+        } else {
+            let slot = &mut self.window[(target_tick % LOCKSTEP_WINDOW as u64) as usize];
+            match slot {
+                Some((waiting, _)) if waiting.target_tick == target_tick => {
+                    Rejection::DuplicateTick { target_tick }
+                }
+                _ => {
+                    *slot = Some((*command, origin));
+                    return;
+                }
+            }
+        };
+        self.reject(tick, rejection, on_event);
+    }
+
+    /// Lockstep: whether the command for `tick` has arrived; if so it becomes the held
+    /// command (received "now" for the watchdog: in lockstep every tick has its own
+    /// command). A command for `tick` with a non-finite force still runs the tick, with
+    /// the last valid force.
+    pub(crate) fn take_due(
+        &mut self,
         now_ns: u64,
         tick: u64,
         on_event: &mut impl FnMut(InputEvent),
     ) -> bool {
-        loop {
-            let Some((command, origin)) = self.pending.take().or_else(|| source.next_command())
-            else {
-                return false;
-            };
-            if command.schema_version != SCHEMA_VERSION {
-                let got = command.schema_version;
-                self.reject(tick, Rejection::SchemaVersion { got }, on_event);
-                continue;
+        let slot = &mut self.window[(tick % LOCKSTEP_WINDOW as u64) as usize];
+        match *slot {
+            Some((command, origin)) if command.target_tick == tick => {
+                *slot = None;
+                self.offer(&command, origin, now_ns, tick, on_event);
+                true
             }
-            if !command.is_lockstep() {
-                self.reject(tick, Rejection::NotLockstep, on_event);
-                continue;
-            }
-            if command.target_tick < tick {
-                let target_tick = command.target_tick;
-                self.reject(tick, Rejection::PastTick { target_tick }, on_event);
-                continue;
-            }
-            if command.target_tick > tick {
-                self.pending = Some((command, origin));
-                return false;
-            }
-            // Received "now" for the watchdog: in lockstep every tick has its own command.
-            self.offer(&command, origin, now_ns, tick, on_event);
-            return true;
+            _ => false,
         }
     }
 
@@ -263,9 +303,10 @@ impl Input {
         self.limits = limits;
     }
 
-    /// Forgets a command kept for a later tick (after a reset of the tick count).
+    /// Forgets the commands waiting for later ticks (after a reset of the tick count,
+    /// or while a faulted lockstep plant answers with its frozen state).
     pub(crate) fn clear_pending(&mut self) {
-        self.pending = None;
+        self.window = [None; LOCKSTEP_WINDOW];
     }
 
     /// Publisher `origin` died or disconnected (`reason` is `PublisherDead` or
@@ -570,58 +611,90 @@ mod tests {
         assert_eq!((a.force_n, a.flags, a.seq), (0.0, 0, 0));
     }
 
-    struct Queue(std::collections::VecDeque<ForceCommand>);
-
-    impl CommandSource for Queue {
-        fn next_command(&mut self) -> Option<(ForceCommand, Origin)> {
-            self.0.pop_front().map(|c| (c, 7))
+    fn receive_all(input: &mut Input, commands: &[ForceCommand], tick: u64) {
+        for c in commands {
+            input.receive(c, 7, 0, tick, true, &mut |_| {});
         }
     }
 
     #[test]
     fn lockstep_takes_the_command_for_the_tick_and_keeps_later_ones() {
         let mut input = Input::new(limits(InputLossPolicy::Zero));
-        let mut queue = Queue(
-            [
-                command(1, 1.0).for_tick(0),
-                command(2, 2.0),             // not lockstep: rejected
-                command(3, 3.0).for_tick(0), // second one for tick 0: past at tick 1
-                command(4, 4.0).for_tick(2),
-            ]
-            .into(),
-        );
+        let commands = [
+            command(1, 1.0).for_tick(0),
+            command(2, 2.0),             // not lockstep: rejected
+            command(3, 3.0).for_tick(0), // second one for tick 0: rejected
+            command(4, 4.0).for_tick(2),
+        ];
+        receive_all(&mut input, &commands, 0);
         let mut sink = |_| {};
-        assert!(input.take_for_tick(&mut queue, 0, 0, &mut sink));
+        assert!(input.take_due(0, 0, &mut sink));
         assert_eq!(input.apply(0, 0, &mut sink).force_n, 1.0);
-        assert!(!input.take_for_tick(&mut queue, 0, 1, &mut sink));
+        assert!(!input.take_due(0, 1, &mut sink));
         assert_eq!(input.counts().rejected, 2);
-        assert!(
-            queue.0.is_empty(),
-            "the command for tick 2 waits in pending"
-        );
-        assert!(!input.take_for_tick(&mut queue, 0, 1, &mut sink));
-        queue.0.push_back(command(5, 5.0).for_tick(3));
-        assert!(input.take_for_tick(&mut queue, 0, 2, &mut sink));
+        assert!(!input.take_due(0, 1, &mut sink), "tick 2's command waits");
+        receive_all(&mut input, &[command(5, 5.0).for_tick(3)], 1);
+        assert!(input.take_due(0, 2, &mut sink));
         assert_eq!(input.apply(0, 2, &mut sink).force_n, 4.0);
-        assert!(input.take_for_tick(&mut queue, 0, 3, &mut sink));
+        assert!(input.take_due(0, 3, &mut sink));
     }
 
     #[test]
     fn lockstep_non_finite_force_runs_the_tick_with_the_held_force() {
         let mut input = Input::new(limits(InputLossPolicy::Zero));
-        let mut queue = Queue(
-            [
-                command(1, 1.0).for_tick(0),
-                command(2, f64::NAN).for_tick(1),
-            ]
-            .into(),
-        );
+        let commands = [
+            command(1, 1.0).for_tick(0),
+            command(2, f64::NAN).for_tick(1),
+        ];
+        receive_all(&mut input, &commands, 0);
         let mut sink = |_| {};
-        assert!(input.take_for_tick(&mut queue, 0, 0, &mut sink));
+        assert!(input.take_due(0, 0, &mut sink));
         input.apply(0, 0, &mut sink);
-        assert!(input.take_for_tick(&mut queue, 0, 1, &mut sink));
+        assert!(input.take_due(0, 1, &mut sink));
         let a = input.apply(0, 1, &mut sink);
         assert_eq!(a.force_n, 1.0);
         assert_eq!(a.flags, flags::INPUT_REJECTED | flags::INPUT_STALE);
+    }
+
+    #[test]
+    fn lockstep_stray_far_future_command_is_rejected_and_never_hides_the_due_one() {
+        let mut input = Input::new(limits(InputLossPolicy::Zero));
+        // A second publisher's stray command, far ahead, arrives first.
+        let stray = command(99, 99.0).for_tick(1_000_000_000);
+        input.receive(&stray, 8, 0, 0, true, &mut |_| {});
+        // One at the window's edge is refused too; one just inside waits.
+        let edge = command(98, 98.0).for_tick(LOCKSTEP_WINDOW as u64);
+        let inside = command(97, 97.0).for_tick(LOCKSTEP_WINDOW as u64 - 1);
+        receive_all(&mut input, &[edge, inside, command(1, 1.0).for_tick(0)], 0);
+        let mut events = Vec::new();
+        let mut sink = |e| events.push(e);
+        assert!(
+            input.take_due(0, 0, &mut sink),
+            "the due command is not blocked"
+        );
+        let applied = input.apply(0, 0, &mut sink);
+        assert_eq!(applied.force_n, 1.0);
+        assert_eq!(applied.flags & flags::INPUT_REJECTED, flags::INPUT_REJECTED);
+        assert_eq!(input.counts().rejected, 2);
+        for tick in 1..LOCKSTEP_WINDOW as u64 - 1 {
+            receive_all(&mut input, &[command(tick + 1, 0.0).for_tick(tick)], tick);
+            assert!(input.take_due(0, tick, &mut sink));
+            input.apply(0, tick, &mut sink);
+        }
+        assert!(input.take_due(0, LOCKSTEP_WINDOW as u64 - 1, &mut sink));
+        assert_eq!(
+            input
+                .apply(0, LOCKSTEP_WINDOW as u64 - 1, &mut sink)
+                .force_n,
+            97.0
+        );
+    }
+
+    #[test]
+    fn lockstep_reset_forgets_waiting_commands() {
+        let mut input = Input::new(limits(InputLossPolicy::Zero));
+        receive_all(&mut input, &[command(1, 1.0).for_tick(3)], 0);
+        input.clear_pending();
+        assert!(!input.take_due(0, 3, &mut |_| {}));
     }
 }

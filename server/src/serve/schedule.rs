@@ -12,11 +12,12 @@
 //! — the same tick in every mode and run, so lockstep results stay deterministic. A
 //! change applies once: a control-plane reset does not replay the schedule.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use super::control::{Retune, with_set};
+use super::channels::Retune;
+use super::control::with_set;
 use crate::config::Config;
 
 #[derive(Debug, Deserialize)]
@@ -45,9 +46,25 @@ pub(crate) struct Scheduled {
     pub text: String,
 }
 
+/// A schedule that cannot be used: the file and what is wrong, in one line.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{problem}")]
+pub struct ScheduleError {
+    pub path: PathBuf,
+    /// `--schedule FILE: at_s = 2: plant.m_a = -1 is invalid: ...`
+    pub problem: String,
+}
+
 /// Reads, validates and discretizes a schedule against the starting `config`; changes
 /// come back in tick order.
-pub(crate) fn load(path: &Path, config: &Config) -> Result<Vec<Scheduled>, String> {
+pub(crate) fn load(path: &Path, config: &Config) -> Result<Vec<Scheduled>, ScheduleError> {
+    parse(path, config).map_err(|problem| ScheduleError {
+        path: path.to_owned(),
+        problem,
+    })
+}
+
+fn parse(path: &Path, config: &Config) -> Result<Vec<Scheduled>, String> {
     let origin = path.display();
     let text = std::fs::read_to_string(path).map_err(|e| format!("--schedule {origin}: {e}"))?;
     let file: File = toml::from_str(&text).map_err(|e| {
@@ -99,6 +116,10 @@ mod tests {
     use super::*;
 
     fn load_text(text: &str) -> Result<Vec<Scheduled>, String> {
+        load_file(text).map_err(|e| e.to_string())
+    }
+
+    fn load_file(text: &str) -> Result<Vec<Scheduled>, ScheduleError> {
         let path = std::env::temp_dir().join(format!(
             "vp-schedule-{}-{}.toml",
             std::process::id(),

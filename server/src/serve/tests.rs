@@ -3,21 +3,21 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use crossbeam_channel::bounded;
 use iceoryx2::prelude::*;
+use vibroplant_plant::MassState;
 use vibroplant_schemas::{ForceCommand, PlantState, ServiceNames, flags, run_state};
 
-use super::input::{Input, InputLimits};
-use super::stats::Counters;
-use super::tick_loop::{Links, LoopEnd, LoopSetup, run_loop};
+use super::channels::{LoopLinks, PeerLinks};
+use super::input::Input;
+use super::tick_loop::{LoopEnd, LoopSetup, run_loop};
 use super::transport::LoopPorts;
-use crate::config::{Config, Mode, OverrunPolicy};
-use crate::rt::{Timing, now_ns};
-use vibroplant_plant::{MassState, Rig};
+use super::{ServeError, Server, ServerBuilder};
+use crate::config::{Config, Mode, Source};
+use crate::rt::now_ns;
 
 /// Counts the allocations of each thread.
 struct CountingAllocator;
@@ -73,23 +73,26 @@ fn unique_prefix(name: &str) -> String {
     )
 }
 
-fn fast_setup(max_slots: u64) -> LoopSetup {
-    LoopSetup {
-        mode: Mode::Fast,
-        timing: Timing::Sleep,
-        rate_hz: 10_000.0,
-        overrun_policy: OverrunPolicy::CatchUp,
-        max_catch_up_ticks: 100,
-        grace_ticks: 0,
-        lockstep_timeout_ns: 1_000_000_000,
-        max_slots: Some(max_slots),
-    }
+/// A fast-mode server with an external force and no start-up grace.
+fn fast_external(prefix: &str) -> ServerBuilder {
+    let mut config = Config::default();
+    config.excitation.source = Source::External;
+    config.server.mode = Mode::Fast;
+    config.server.grace_ticks = 0;
+    Server::builder().config(config).prefix(prefix)
 }
 
-fn external_config() -> Config {
-    let mut config = Config::default();
-    config.excitation.source = crate::config::Source::External;
-    config
+/// The loop's parts of a built server, with `max_slots` ticks to run.
+type LoopParts = (
+    LoopSetup,
+    vibroplant_plant::Rig,
+    Input,
+    LoopLinks,
+    PeerLinks,
+);
+
+fn loop_parts(builder: ServerBuilder) -> LoopParts {
+    builder.create().unwrap().into_loop_parts()
 }
 
 struct Peer {
@@ -100,32 +103,31 @@ struct Peer {
 
 impl Peer {
     fn open(prefix: &str) -> Self {
+        Self::try_open(prefix).unwrap()
+    }
+
+    fn try_open(prefix: &str) -> Result<Self, Box<dyn std::error::Error>> {
         let names = ServiceNames::new(prefix);
         let node = NodeBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .unwrap();
+            .create::<ipc::Service>()?;
         let states = node
-            .service_builder(&names.state.as_str().try_into().unwrap())
+            .service_builder(&names.state.as_str().try_into()?)
             .publish_subscribe::<PlantState>()
-            .open()
-            .unwrap()
+            .open()?
             .subscriber_builder()
-            .create()
-            .unwrap();
+            .create()?;
         let forces = node
-            .service_builder(&names.force.as_str().try_into().unwrap())
+            .service_builder(&names.force.as_str().try_into()?)
             .publish_subscribe::<ForceCommand>()
-            .open()
-            .unwrap()
+            .open()?
             .publisher_builder()
-            .create()
-            .unwrap();
-        Self {
+            .create()?;
+        Ok(Self {
             states,
             forces,
             _node: node,
-        }
+        })
     }
 
     fn drain(&self, into: &mut Vec<PlantState>) {
@@ -154,51 +156,14 @@ fn on_loop_thread<T: Send + 'static>(
     (thread, go_tx)
 }
 
-/// The loop's channels, and their other ends (kept alive by the caller).
-fn links() -> (Links, Vec<Box<dyn std::any::Any>>) {
-    let (ticks, ticks_rx) = bounded(1 << 16);
-    let (events, events_rx) = bounded(1024);
-    let (rows, rows_rx) = bounded(1 << 16);
-    let (departures_tx, departures) = bounded(64);
-    let (commands_tx, commands) = bounded(8);
-    let (acks, acks_rx) = bounded(8);
-    let links = Links {
-        counters: Arc::new(Counters::new()),
-        ticks,
-        events,
-        rows: Some(rows),
-        departures,
-        commands,
-        acks,
-    };
-    let keep: Vec<Box<dyn std::any::Any>> = vec![
-        Box::new(ticks_rx),
-        Box::new(events_rx),
-        Box::new(rows_rx),
-        Box::new(departures_tx),
-        Box::new(commands_tx),
-        Box::new(acks_rx),
-    ];
-    (links, keep)
-}
-
 #[test]
 fn loop_iterations_do_not_allocate_while_commands_and_states_flow() {
     let prefix = unique_prefix("alloc");
-    let config = external_config();
+    let (mut setup, mut plant, mut input, links, _peers) = loop_parts(fast_external(&prefix));
     let (thread, go) = on_loop_thread(&prefix, move |ports| {
-        let mut plant = Rig::new(&config.physics()).unwrap();
-        let mut input = Input::new(InputLimits::new(&config.server, 1e-4, true));
-        let (links, _keep) = links();
         // Warm-up: connections to the test's ports are set up on first use.
-        let end = run_loop(
-            ports,
-            &mut plant,
-            &mut input,
-            &fast_setup(2_000),
-            &[],
-            &links,
-        );
+        setup.max_slots = Some(2_000);
+        let end = run_loop(ports, &mut plant, &mut input, &setup, &[], &links);
         assert_eq!(end, LoopEnd::DurationReached);
         // iceoryx2 0.10 allocates inside every `Publisher::loan_uninit` (a small `Arc`
         // for the sample's shared state); that is the only allocation allowed.
@@ -210,14 +175,8 @@ fn loop_iterations_do_not_allocate_while_commands_and_states_flow() {
         ports.publish(probe).unwrap();
         let per_publish = allocations() - before;
         let before = allocations();
-        run_loop(
-            ports,
-            &mut plant,
-            &mut input,
-            &fast_setup(20_000),
-            &[],
-            &links,
-        );
+        setup.max_slots = Some(20_000);
+        run_loop(ports, &mut plant, &mut input, &setup, &[], &links);
         let allocated = allocations() - before;
         let ticks = links.counters.ticks.load(Ordering::Relaxed);
         (allocated, per_publish, ticks, input.counts())
@@ -259,16 +218,13 @@ fn loop_iterations_do_not_allocate_while_commands_and_states_flow() {
 #[test]
 fn a_faulted_plant_is_frozen_flagged_and_keeps_publishing() {
     let prefix = unique_prefix("fault");
-    let config = external_config();
+    // A finite state whose next step overflows.
+    let overflowing = MassState::new(1, [1e308; 6].into());
+    let builder = fast_external(&prefix).initial_state(overflowing);
+    let (mut setup, mut plant, mut input, links, _peers) = loop_parts(builder);
+    setup.max_slots = Some(50);
     let (thread, go) = on_loop_thread(&prefix, move |ports| {
-        let mut plant = Rig::new(&config.physics()).unwrap();
-        plant.step(0.0);
-        // A finite state whose next step overflows.
-        let tick = plant.tick();
-        plant.set_state(MassState::new(tick, [1e308; 6].into()));
-        let mut input = Input::new(InputLimits::new(&config.server, 1e-4, true));
-        let (links, _keep) = links();
-        run_loop(ports, &mut plant, &mut input, &fast_setup(50), &[], &links);
+        run_loop(ports, &mut plant, &mut input, &setup, &[], &links);
         (
             links.counters.run_state.load(Ordering::Relaxed),
             links.counters.ticks.load(Ordering::Relaxed),
@@ -292,4 +248,77 @@ fn a_faulted_plant_is_frozen_flagged_and_keeps_publishing() {
         assert!(s.x_m.iter().chain(&s.v_m_s).all(|v| v.is_finite()));
         assert_eq!(s.force_applied_n, 0.0);
     }
+}
+
+#[test]
+fn the_builder_refuses_a_bad_setup_before_anything_runs() {
+    let prefix = unique_prefix("refuse");
+    let err = Server::builder()
+        .prefix(&prefix)
+        .duration_s(-1.0)
+        .create()
+        .unwrap_err();
+    assert!(matches!(err, ServeError::Duration(_)), "{err}");
+    assert_eq!(err.exit_code(), 2);
+    let mut config = Config::default();
+    config.server.rate_hz = 5000.0;
+    let err = Server::builder()
+        .config(config)
+        .prefix(&prefix)
+        .create()
+        .unwrap_err();
+    assert!(
+        err.to_string().starts_with("server.rate_hz = 5000"),
+        "{err}"
+    );
+    let err = Server::builder()
+        .prefix("p".repeat(300))
+        .create()
+        .unwrap_err();
+    assert!(matches!(err, ServeError::Transport(_)), "{err}");
+    let err = Server::builder()
+        .prefix(&prefix)
+        .schedule(std::env::temp_dir().join("vp-no-such-schedule.toml"))
+        .create()
+        .unwrap_err();
+    assert!(matches!(err, ServeError::Schedule(_)), "{err}");
+    assert_eq!(err.exit_code(), 2);
+}
+
+#[test]
+fn a_lockstep_server_from_the_builder_runs_every_tick_it_is_sent_and_reports_them() {
+    let prefix = unique_prefix("builder");
+    let mut config = Config::default();
+    config.excitation.source = Source::External;
+    config.server.mode = Mode::Lockstep;
+    let server = Server::builder()
+        .config(config)
+        .prefix(&prefix)
+        .duration_s(0.01) // 100 ticks
+        .create()
+        .unwrap();
+    let runner = std::thread::spawn(move || server.run());
+    let peer = loop {
+        // The services exist once the loop thread has opened its ports.
+        match Peer::try_open(&prefix) {
+            Ok(peer) => break peer,
+            Err(_) => std::thread::sleep(Duration::from_millis(5)),
+        }
+    };
+    let mut seen = Vec::new();
+    for tick in 0..100u64 {
+        let force = ForceCommand::new(tick + 1, now_ns(), tick as f64).for_tick(tick);
+        peer.forces.send_copy(force).unwrap();
+        while seen.len() as u64 <= tick {
+            peer.drain(&mut seen);
+            std::hint::spin_loop();
+        }
+    }
+    let report = runner.join().unwrap().unwrap();
+    assert_eq!(report.ticks, 100);
+    assert_eq!(report.rejected_inputs, 0);
+    assert!(report.end.contains("--duration"), "{}", report.end);
+    let ticks: Vec<u64> = seen.iter().map(|s| s.tick).collect();
+    assert_eq!(ticks, (0..100).collect::<Vec<_>>());
+    assert!(seen.iter().all(|s| s.force_applied_n == s.tick as f64));
 }

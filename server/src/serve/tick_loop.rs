@@ -9,21 +9,18 @@
 //! `tests.rs`), blocks on I/O or logs: results leave through bounded channels with
 //! `try_send`, and whatever does not fit is counted.
 
-use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use crossbeam_channel::{Receiver, Sender};
 use vibroplant_schemas::{PlantState, SCHEMA_VERSION, flags, run_state};
 
-use super::control::{Ack, Action, Command};
+use super::channels::{Ack, Action, Counters, EventSink, LoopLinks, RecordRow, TickSample};
 use super::events::LoopEvent;
 use super::input::{Applied, Input, InputEvent, LossReason, Origin};
 use super::pacing::Pacer;
-use super::record::RecordRow;
 use super::schedule::Scheduled;
 use super::signals;
-use super::stats::{Counters, TickSample};
 use super::transport::{Departure, LoopPorts};
 use crate::config::{Mode, OverrunPolicy};
 use crate::rt::{Timing, now_ns};
@@ -52,21 +49,6 @@ pub(crate) struct LoopSetup {
     pub max_slots: Option<u64>,
 }
 
-/// The loop's channels to the other threads: bounded, written with `try_send`, read
-/// with `try_recv`.
-#[derive(Debug)]
-pub(crate) struct Links {
-    pub counters: Arc<Counters>,
-    pub ticks: Sender<TickSample>,
-    pub events: Sender<LoopEvent>,
-    pub rows: Option<Sender<RecordRow>>,
-    /// Force publishers that died or left, from the supervisor.
-    pub departures: Receiver<(Origin, Departure)>,
-    /// Control-plane commands, from the supervisor, and their acknowledgements.
-    pub commands: Receiver<Command>,
-    pub acks: Sender<Ack>,
-}
-
 /// Why the loop returned.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum LoopEnd {
@@ -85,11 +67,17 @@ pub(crate) fn run_loop(
     input: &mut Input,
     setup: &LoopSetup,
     schedule: &[Scheduled],
-    links: &Links,
+    links: &LoopLinks,
 ) -> LoopEnd {
     let mut clock = Clock::new(setup);
     let mut book = Book::default();
     let mut control = Control::default();
+    let events = &links.events;
+    let inbox = Inbox {
+        ports,
+        departures: &links.departures,
+        lockstep: setup.mode == Mode::Lockstep,
+    };
     loop {
         if signals::stop_requested() {
             return LoopEnd::Stopped;
@@ -98,17 +86,15 @@ pub(crate) fn run_loop(
             return LoopEnd::DurationReached;
         }
         control.apply(plant, input, schedule, links);
-        let start = match clock.next_start(ports, input, plant, control.paused, links) {
+        let start = match clock.next_start(&inbox, input, plant, control.paused, links) {
             Next::Tick(start) => start,
             Next::Control => continue,
             Next::End(end) => return end,
         };
         let tick = plant.tick();
-        if setup.mode != Mode::Lockstep {
-            take_inputs(ports, input, links, start.wake_ns, tick);
-        }
+        inbox.take(input, events, start.wake_ns, tick);
         let mut applied = input.apply(start.wake_ns, tick, &mut |e| {
-            emit(links, LoopEvent::Input(e))
+            events.emit(LoopEvent::Input(e))
         });
         let frozen = control.paused || plant.is_faulted();
         let state = if frozen {
@@ -119,18 +105,19 @@ pub(crate) fn run_loop(
         };
         let stepped = !frozen && !plant.is_faulted();
         if !frozen && plant.is_faulted() {
-            emit(links, LoopEvent::Fault { tick });
-            control.publish_run_state(plant, links);
+            events.emit(LoopEvent::Fault { tick });
+            control.publish_run_state(plant, &links.counters);
         }
         let flags = applied.flags
             | bit(start.overrun, flags::OVERRUN)
             | bit(plant.is_faulted(), flags::FAULTED)
             | bit(control.paused, flags::PAUSED)
             | bit(std::mem::take(&mut control.reset), flags::RESET);
-        publish(ports, links, wire_sample(&state, &applied, flags));
+        let sample = wire_sample(&state, &applied, flags);
+        publish(ports, events, &links.counters, sample);
         let end_ns = now_ns();
-        if stepped {
-            record(links, &state, flags);
+        if stepped && let Some(rows) = &links.rows {
+            record(rows, &links.counters, &state, flags);
         }
         let done = Done {
             start,
@@ -162,20 +149,23 @@ struct Control {
 impl Control {
     /// Applies the schedule's changes due now and every queued control command.
     #[inline]
-    fn apply(&mut self, plant: &mut Rig, input: &mut Input, schedule: &[Scheduled], links: &Links) {
+    fn apply(
+        &mut self,
+        plant: &mut Rig,
+        input: &mut Input,
+        schedule: &[Scheduled],
+        links: &LoopLinks,
+    ) {
         while let Some(change) = schedule.get(self.next_change)
             && change.tick <= plant.tick()
         {
             let retune = change.retune.clone();
             plant.retune(retune.stepper);
             input.set_limits(retune.limits);
-            emit(
-                links,
-                LoopEvent::Scheduled {
-                    index: self.next_change,
-                    tick: plant.tick(),
-                },
-            );
+            links.events.emit(LoopEvent::Scheduled {
+                index: self.next_change,
+                tick: plant.tick(),
+            });
             self.next_change += 1;
         }
         while let Ok(command) = links.commands.try_recv() {
@@ -192,7 +182,7 @@ impl Control {
                     input.set_limits(retune.limits);
                 }
             }
-            self.publish_run_state(plant, links);
+            self.publish_run_state(plant, &links.counters);
             let ack = Ack {
                 id: command.id,
                 tick: plant.tick(),
@@ -201,7 +191,7 @@ impl Control {
         }
     }
 
-    fn publish_run_state(&self, plant: &Rig, links: &Links) {
+    fn publish_run_state(&self, plant: &Rig, counters: &Counters) {
         let state = if plant.is_faulted() {
             run_state::FAULTED
         } else if self.paused {
@@ -209,7 +199,7 @@ impl Control {
         } else {
             run_state::RUNNING
         };
-        links.counters.run_state.store(state, Ordering::Relaxed);
+        counters.run_state.store(state, Ordering::Relaxed);
     }
 }
 
@@ -274,11 +264,11 @@ impl Clock {
 
     fn next_start(
         &mut self,
-        ports: &LoopPorts,
+        inbox: &Inbox,
         input: &mut Input,
         plant: &Rig,
         paused: bool,
-        links: &Links,
+        links: &LoopLinks,
     ) -> Next {
         if self.setup.mode == Mode::Realtime {
             let wake = self.pacer.wait();
@@ -297,7 +287,8 @@ impl Clock {
             let wake = frozen.wait();
             if self.setup.mode == Mode::Lockstep && !paused {
                 // Faulted: commands are answered with the frozen state, not kept.
-                while ports.receive().is_some() {}
+                inbox.take(input, &links.events, wake.wake_ns, plant.tick());
+                input.clear_pending();
             }
             return Next::Tick(Start::at(wake.wake_ns));
         }
@@ -308,7 +299,7 @@ impl Clock {
                 let timeout_ns = input
                     .has_had_input()
                     .then_some(self.setup.lockstep_timeout_ns);
-                wait_for_command(ports, input, plant.tick(), timeout_ns, links)
+                wait_for_command(inbox, input, plant.tick(), timeout_ns, links)
             }
             _ => Next::Tick(Start::at(now_ns())),
         }
@@ -318,20 +309,18 @@ impl Clock {
 /// Lockstep: waits until the command for `tick` has arrived. Spins briefly, then sleeps
 /// on `force_event` in short slices.
 fn wait_for_command(
-    ports: &LoopPorts,
+    inbox: &Inbox,
     input: &mut Input,
     tick: u64,
     timeout_ns: Option<u64>,
-    links: &Links,
+    links: &LoopLinks,
 ) -> Next {
     let began_ns = now_ns();
     let mut spin_until_ns = began_ns + LOCKSTEP_SPIN_NS;
     loop {
         let now = now_ns();
-        let mut source = ports;
-        if input.take_for_tick(&mut source, now, tick, &mut |e| {
-            emit(links, LoopEvent::Input(e))
-        }) {
+        inbox.take(input, &links.events, now, tick);
+        if input.take_due(now, tick, &mut |e| links.events.emit(LoopEvent::Input(e))) {
             return Next::Tick(Start::at(now));
         }
         if signals::stop_requested() {
@@ -348,59 +337,67 @@ fn wait_for_command(
             std::hint::spin_loop();
             continue;
         }
-        ports.wait_for_force(LOCKSTEP_SLEEP);
+        inbox.ports.wait_for_force(LOCKSTEP_SLEEP);
         spin_until_ns = now_ns() + LOCKSTEP_SPIN_NS;
     }
 }
 
-/// Real time and fast: departures from the supervisor, then every queued command (the
-/// newest valid one wins).
-#[inline]
-fn take_inputs(ports: &LoopPorts, input: &mut Input, links: &Links, now_ns: u64, tick: u64) {
-    let mut emit_input = |e: InputEvent| emit(links, LoopEvent::Input(e));
-    while let Ok((origin, departure)) = links.departures.try_recv() {
-        let reason = match departure {
-            Departure::Dead => LossReason::PublisherDead,
-            Departure::Gone => LossReason::PublisherGone,
-        };
-        input.publisher_left(origin, reason, tick, &mut emit_input);
-    }
-    while let Some((command, origin)) = ports.receive() {
-        input.offer(&command, origin, now_ns, tick, &mut emit_input);
-    }
+/// Where the loop's input comes from: the force subscriber and the supervisor's
+/// departures. One path for every mode.
+struct Inbox<'a> {
+    ports: &'a LoopPorts,
+    departures: &'a Receiver<(Origin, Departure)>,
+    lockstep: bool,
 }
 
-#[inline]
-fn emit(links: &Links, event: LoopEvent) {
-    if links.events.try_send(event).is_err() {
-        links
-            .counters
-            .telemetry_drops
-            .fetch_add(1, Ordering::Relaxed);
+impl Inbox<'_> {
+    /// Departures first (a dead publisher's held command is lost), then every queued
+    /// command: held at once (the newest valid one wins), or, in lockstep, filed under
+    /// its target tick.
+    #[inline]
+    fn take(&self, input: &mut Input, events: &EventSink, now_ns: u64, tick: u64) {
+        let mut emit_input = |e: InputEvent| events.emit(LoopEvent::Input(e));
+        while let Ok((origin, departure)) = self.departures.try_recv() {
+            let reason = match departure {
+                Departure::Dead => LossReason::PublisherDead,
+                Departure::Gone => LossReason::PublisherGone,
+            };
+            input.publisher_left(origin, reason, tick, &mut emit_input);
+        }
+        while let Some((command, origin)) = self.ports.receive() {
+            input.receive(
+                &command,
+                origin,
+                now_ns,
+                tick,
+                self.lockstep,
+                &mut emit_input,
+            );
+        }
     }
 }
 
 /// Loan, write, send the sample; a failure is counted and logged, never fatal.
 #[inline]
-fn publish(ports: &LoopPorts, links: &Links, sample: PlantState) {
+fn publish(ports: &LoopPorts, events: &EventSink, counters: &Counters, sample: PlantState) {
     if let Err(fault) = ports.publish(sample) {
-        let counter = &links.counters.publish_faults;
-        counter.fetch_add(1, Ordering::Relaxed);
+        Counters::bump(&counters.publish_faults);
         let tick = sample.tick;
-        emit(links, LoopEvent::Publish { tick, fault });
+        events.emit(LoopEvent::Publish { tick, fault });
     }
 }
 
+/// Hands the row to the recorder; a full channel is a counted loss.
 #[inline]
-fn record(links: &Links, state: &Tick, flags: u32) {
-    if let Some(rows) = &links.rows {
-        let row = RecordRow {
+fn record(rows: &Sender<RecordRow>, counters: &Counters, state: &Tick, flags: u32) {
+    if rows
+        .try_send(RecordRow {
             tick: *state,
             flags,
-        };
-        if rows.try_send(row).is_err() {
-            links.counters.record_drops.fetch_add(1, Ordering::Relaxed);
-        }
+        })
+        .is_err()
+    {
+        Counters::bump(&counters.record_drops);
     }
 }
 
@@ -452,7 +449,7 @@ impl Book {
     fn account(
         &mut self,
         setup: &LoopSetup,
-        links: &Links,
+        links: &LoopLinks,
         input: &Input,
         done: &Done,
         sim_tick: u64,
@@ -489,14 +486,11 @@ impl Book {
         c.sim_tick.store(sim_tick, Ordering::Relaxed);
 
         if start.overrun && measured {
-            emit(
-                links,
-                LoopEvent::Overrun {
-                    tick: state.tick,
-                    lateness_ns: start.lateness_ns.unwrap_or(0),
-                    missed: start.missed,
-                },
-            );
+            links.events.emit(LoopEvent::Overrun {
+                tick: state.tick,
+                lateness_ns: start.lateness_ns.unwrap_or(0),
+                missed: start.missed,
+            });
         }
         let sample = TickSample {
             tick: state.tick,
@@ -509,7 +503,7 @@ impl Book {
             input_age_ns: age_ns,
         };
         if links.ticks.try_send(sample).is_err() {
-            c.telemetry_drops.fetch_add(1, Ordering::Relaxed);
+            Counters::bump(&c.telemetry_drops);
         }
     }
 }

@@ -29,7 +29,7 @@ use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, ServiceNames,
 };
 
-use super::input::{CommandSource, Origin};
+use super::input::Origin;
 
 /// Controllers that may publish forces at once.
 pub const FORCE_MAX_PUBLISHERS: usize = 8;
@@ -300,13 +300,6 @@ impl LoopPorts {
     /// the pending notifications.
     pub fn wait_for_force(&self, timeout: Duration) {
         let _ = self.force_event.timed_wait(|_| {}, timeout);
-    }
-}
-
-impl CommandSource for &LoopPorts {
-    #[inline]
-    fn next_command(&mut self) -> Option<(ForceCommand, Origin)> {
-        self.receive()
     }
 }
 

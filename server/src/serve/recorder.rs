@@ -17,22 +17,11 @@ use std::sync::atomic::Ordering;
 
 use crossbeam_channel::{Receiver, TryRecvError};
 
-use super::stats::{Counters, DRAIN_PERIOD};
+use super::channels::{Counters, DRAIN_PERIOD, RecordRow};
 use crate::config::Config;
-use vibroplant_plant::Tick;
 
 /// The recording's header: `simulate --csv`'s columns (`vibroplant_plant::CSV_HEADER`) plus `flags`.
 pub const RECORD_HEADER: &str = "tick,t_s,x1_m,x2_m,x3_m,v1_m_s,v2_m_s,v3_m_s,force_n,flags";
-
-/// Capacity of the row channel: 6.5 s at 10 kHz.
-pub(crate) const ROW_CHANNEL: usize = 1 << 16;
-
-/// One row of the recording: the tick's sample and its `PlantState.flags`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct RecordRow {
-    pub tick: Tick,
-    pub flags: u32,
-}
 
 /// The sidecar with the effective configuration: `<FILE.csv>.meta.toml`.
 pub fn meta_path(csv: &Path) -> PathBuf {
@@ -46,6 +35,15 @@ pub(crate) struct Recording {
     out: BufWriter<File>,
 }
 
+/// Why a recording could not be started.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("--record: {}: {source}", path.display())]
+    Io { path: PathBuf, source: io::Error },
+    #[error("--record: the configuration does not serialize: {0}")]
+    Meta(#[from] toml::ser::Error),
+}
+
 /// What the recorder wrote.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub(crate) struct RecordReport {
@@ -56,19 +54,22 @@ pub(crate) struct RecordReport {
 impl Recording {
     /// Creates the CSV (header written) and its `.meta.toml`. Done before the loop
     /// starts, so a bad path refuses to start the server.
-    pub(crate) fn create(path: &Path, config: &Config, prefix: &str) -> Result<Self, String> {
-        let err = |p: &Path, e: io::Error| format!("--record: {}: {e}", p.display());
+    pub(crate) fn create(path: &Path, config: &Config, prefix: &str) -> Result<Self, RecordError> {
+        let io = |p: &Path| {
+            let path = p.to_owned();
+            move |source| RecordError::Io { path, source }
+        };
         let meta = meta_path(path);
-        let toml = toml::to_string(config).map_err(|e| format!("--record: {e}"))?;
+        let toml = toml::to_string(config)?;
         let text = format!(
             "# Effective configuration of `vibroplant serve --prefix {prefix} --record {csv}`.\n\
              # Replay: vibroplant simulate --force-from {csv}\n\n{toml}",
             csv = path.display()
         );
-        std::fs::write(&meta, text).map_err(|e| err(&meta, e))?;
-        let file = File::create(path).map_err(|e| err(path, e))?;
+        std::fs::write(&meta, text).map_err(io(&meta))?;
+        let file = File::create(path).map_err(io(path))?;
         let mut out = BufWriter::with_capacity(1 << 20, file);
-        writeln!(out, "{RECORD_HEADER}").map_err(|e| err(path, e))?;
+        writeln!(out, "{RECORD_HEADER}").map_err(io(path))?;
         Ok(Self {
             path: path.to_owned(),
             out,

@@ -1,15 +1,14 @@
-//! Statistics: the counters the loop shares, the telemetry thread (histograms,
-//! `ServerStatus`, the status line, event log lines) and the exit report
-//! (summary, `--stats-json`, `--hgrm-dir`).
+//! The telemetry thread: histograms, `ServerStatus`, the status line, event log lines,
+//! and the exit report (summary, `--stats-json`, `--hgrm-dir`).
 //!
-//! The loop hands one [`TickSample`] per tick to the telemetry thread through a bounded
-//! channel and never waits on it: when the channel is full the sample is dropped and
-//! counted (`telemetry_drops`). Counters are atomics the loop stores every tick, so they
-//! stay exact even when samples are dropped.
+//! The loop hands one [`TickSample`] per tick to this thread through a bounded channel
+//! and never waits on it: when the channel is full the sample is dropped and counted
+//! (`telemetry_drops`). Counters are atomics the loop stores every tick, so they stay
+//! exact even when samples are dropped.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use crossbeam_channel::{Receiver, TryRecvError};
@@ -17,75 +16,12 @@ use hdrhistogram::Histogram;
 use serde::Serialize;
 use vibroplant_schemas::{SCHEMA_VERSION, ServerStatus, flags, run_state};
 
+use super::channels::{Counters, DRAIN_PERIOD, TickSample};
 use super::events::{EventLog, LoopEvent};
 use super::transport::StatusPorts;
 use crate::config::Mode;
+use crate::histogram::{Summary, format_summary_line, new_histogram, write_hgrm};
 use crate::rt::now_ns;
-use crate::telemetry::{Summary, format_summary_line, new_histogram, write_hgrm};
-
-/// Capacity of the tick-sample channel: 6.5 s at 10 kHz.
-pub(crate) const TICK_CHANNEL: usize = 1 << 16;
-/// Capacity of the event channel.
-pub(crate) const EVENT_CHANNEL: usize = 1024;
-/// How often the telemetry and recorder threads drain their channels. They poll instead
-/// of blocking so that the loop's `try_send` never has a sleeping receiver to wake (a
-/// futex syscall per tick).
-pub(crate) const DRAIN_PERIOD: Duration = Duration::from_millis(2);
-
-/// Counters since start, written by the loop, read by everyone.
-#[derive(Debug, Default)]
-pub(crate) struct Counters {
-    /// Ticks stepped.
-    pub ticks: AtomicU64,
-    /// Ticks (after the grace period) that started ≥ one period late.
-    pub overruns: AtomicU64,
-    /// Slots dropped by the overrun policy.
-    pub missed_ticks: AtomicU64,
-    pub rejected_inputs: AtomicU64,
-    pub saturated_inputs: AtomicU64,
-    pub input_loss_events: AtomicU64,
-    /// Tick samples and events the telemetry thread never got.
-    pub telemetry_drops: AtomicU64,
-    /// Recording rows lost to back-pressure.
-    pub record_drops: AtomicU64,
-    /// State samples that could not be published.
-    pub publish_faults: AtomicU64,
-    /// The tick the plant is at.
-    pub sim_tick: AtomicU64,
-    /// One of `run_state`.
-    pub run_state: AtomicU32,
-}
-
-impl Counters {
-    pub(crate) fn new() -> Self {
-        let c = Self::default();
-        c.run_state.store(run_state::RUNNING, Ordering::Relaxed);
-        c
-    }
-
-    fn get(counter: &AtomicU64) -> u64 {
-        counter.load(Ordering::Relaxed)
-    }
-}
-
-/// What the loop measured in one tick.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct TickSample {
-    pub tick: u64,
-    /// Displacements (tray, frame, armature), m.
-    pub x_m: [f64; 3],
-    pub flags: u32,
-    /// Outside the start-up grace period: the timings below go into the histograms.
-    pub measured: bool,
-    /// Wake − deadline (real-time mode only), ns.
-    pub lateness_ns: Option<u64>,
-    /// Tick start − previous tick start, ns.
-    pub period_ns: Option<u64>,
-    /// Work of the tick: input, step, publish, ns.
-    pub step_ns: u64,
-    /// Tick start − `sent_at_ns` of the applied command, ns.
-    pub input_age_ns: Option<u64>,
-}
 
 /// The four timing histograms, ns.
 #[derive(Debug, Clone)]

@@ -1,0 +1,236 @@
+//! What crosses between the server's threads: the plain-data types and the bounded
+//! channels that carry them, built in one place with named capacities.
+//!
+//! ```text
+//!  supervisor ──Departure──▶ loop ──TickSample, LoopEvent──▶ telemetry
+//!  supervisor ──Command────▶ loop ──Ack──▶ supervisor
+//!                            loop ──RecordRow──▶ recorder
+//!  every thread reads the Counters the loop stores
+//! ```
+//!
+//! The loop writes with `try_send` and reads with `try_recv`: it never waits, and what
+//! does not fit is counted (`telemetry_drops`, `record_drops`).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+
+use crossbeam_channel::{Receiver, Sender, bounded};
+use vibroplant_plant::{RangeError, Stepper, Tick};
+use vibroplant_schemas::run_state;
+
+use super::events::LoopEvent;
+use super::input::{InputLimits, Origin};
+use super::transport::Departure;
+use crate::config::Config;
+
+/// Tick samples to the telemetry thread: 6.5 s at 10 kHz.
+pub(crate) const TICK_CAPACITY: usize = 1 << 16;
+/// Events to the telemetry thread (rate-limited there; bursts fit).
+pub(crate) const EVENT_CAPACITY: usize = 1024;
+/// Rows to the recorder: 6.5 s at 10 kHz.
+pub(crate) const ROW_CAPACITY: usize = 1 << 16;
+/// Force publishers that left, from the supervisor's watch.
+pub(crate) const DEPARTURE_CAPACITY: usize = 64;
+/// Control-plane commands to the loop, and their acknowledgements.
+pub(crate) const COMMAND_CAPACITY: usize = 8;
+/// How often the telemetry and recorder threads drain their channels. They poll instead
+/// of blocking so that the loop's `try_send` never has a sleeping receiver to wake (a
+/// futex syscall per tick).
+pub(crate) const DRAIN_PERIOD: std::time::Duration = std::time::Duration::from_millis(2);
+
+/// Counters since start, written by the loop, read by everyone.
+#[derive(Debug, Default)]
+pub(crate) struct Counters {
+    /// Ticks stepped.
+    pub ticks: AtomicU64,
+    /// Ticks (after the grace period) that started ≥ one period late.
+    pub overruns: AtomicU64,
+    /// Slots dropped by the overrun policy.
+    pub missed_ticks: AtomicU64,
+    pub rejected_inputs: AtomicU64,
+    pub saturated_inputs: AtomicU64,
+    pub input_loss_events: AtomicU64,
+    /// Tick samples and events the telemetry thread never got.
+    pub telemetry_drops: AtomicU64,
+    /// Recording rows lost to back-pressure.
+    pub record_drops: AtomicU64,
+    /// State samples that could not be published.
+    pub publish_faults: AtomicU64,
+    /// Departures the supervisor could not hand to the loop.
+    pub departure_drops: AtomicU64,
+    /// The tick the plant is at.
+    pub sim_tick: AtomicU64,
+    /// One of `run_state`.
+    pub run_state: AtomicU32,
+}
+
+impl Counters {
+    pub(crate) fn new() -> Self {
+        let c = Self::default();
+        c.run_state.store(run_state::RUNNING, Ordering::Relaxed);
+        c
+    }
+
+    pub(crate) fn get(counter: &AtomicU64) -> u64 {
+        counter.load(Ordering::Relaxed)
+    }
+
+    pub(crate) fn bump(counter: &AtomicU64) {
+        counter.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// What the loop measured in one tick, for the telemetry thread.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct TickSample {
+    pub tick: u64,
+    /// Displacements (tray, frame, armature), m.
+    pub x_m: [f64; 3],
+    pub flags: u32,
+    /// Outside the start-up grace period: the timings below go into the histograms.
+    pub measured: bool,
+    /// Wake − deadline (real-time mode only), ns.
+    pub lateness_ns: Option<u64>,
+    /// Tick start − previous tick start, ns.
+    pub period_ns: Option<u64>,
+    /// Work of the tick: input, step, publish, ns.
+    pub step_ns: u64,
+    /// Tick start − `sent_at_ns` of the applied command, ns.
+    pub input_age_ns: Option<u64>,
+}
+
+/// One row of the recording: the tick's sample and its `PlantState.flags`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct RecordRow {
+    pub tick: Tick,
+    pub flags: u32,
+}
+
+/// A new discretization and input limits, computed off the RT thread. Plain fixed-size
+/// data: moving it into the loop and dropping the old one never allocates.
+#[derive(Debug, Clone)]
+pub(crate) struct Retune {
+    pub stepper: Stepper,
+    pub limits: InputLimits,
+}
+
+impl Retune {
+    /// Discretizes `config` (call off the RT thread).
+    pub(crate) fn new(config: &Config) -> Result<Self, RangeError> {
+        Ok(Self {
+            stepper: Stepper::from_config(&config.physics())?,
+            limits: InputLimits::new(
+                &config.server,
+                config.integration.dt_s,
+                config.excitation.uses_force(),
+            ),
+        })
+    }
+}
+
+/// What the loop does at the next tick boundary.
+#[derive(Debug, Clone)]
+// `Retune` travels by value (no `Box`) so the loop never frees memory.
+#[allow(clippy::large_enum_variant)]
+pub(crate) enum Action {
+    /// Stop stepping; keep publishing the frozen state with `PAUSED`.
+    Pause,
+    Resume,
+    /// Rest at tick 0; clears a fault; the next sample carries `RESET`.
+    Reset,
+    /// New plant or excitation parameters from this tick on.
+    Retune(Retune),
+}
+
+/// One control command to the loop; `id` pairs it with its [`Ack`].
+#[derive(Debug, Clone)]
+pub(crate) struct Command {
+    pub id: u64,
+    pub action: Action,
+}
+
+/// The loop applied command `id` before running `tick`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Ack {
+    pub id: u64,
+    pub tick: u64,
+}
+
+/// The loop's events to the telemetry thread; a full channel is a counted drop.
+#[derive(Debug, Clone)]
+pub(crate) struct EventSink {
+    tx: Sender<LoopEvent>,
+    counters: Arc<Counters>,
+}
+
+impl EventSink {
+    #[inline]
+    pub(crate) fn emit(&self, event: LoopEvent) {
+        if self.tx.try_send(event).is_err() {
+            Counters::bump(&self.counters.telemetry_drops);
+        }
+    }
+}
+
+/// The loop's ends of the channels.
+#[derive(Debug)]
+pub(crate) struct LoopLinks {
+    pub counters: Arc<Counters>,
+    pub events: EventSink,
+    pub ticks: Sender<TickSample>,
+    /// `None` without `--record`.
+    pub rows: Option<Sender<RecordRow>>,
+    /// Force publishers that died or left, from the supervisor.
+    pub departures: Receiver<(Origin, Departure)>,
+    /// Control-plane commands, from the supervisor, and their acknowledgements.
+    pub commands: Receiver<Command>,
+    pub acks: Sender<Ack>,
+}
+
+/// The other threads' ends.
+#[derive(Debug)]
+pub(crate) struct PeerLinks {
+    pub ticks: Receiver<TickSample>,
+    pub events: Receiver<LoopEvent>,
+    pub rows: Option<Receiver<RecordRow>>,
+    pub departures: Sender<(Origin, Departure)>,
+    pub commands: Sender<Command>,
+    pub acks: Receiver<Ack>,
+}
+
+/// Every channel of one server, with the shared counters.
+pub(crate) fn channels(recording: bool) -> (LoopLinks, PeerLinks) {
+    let counters = Arc::new(Counters::new());
+    let (ticks_tx, ticks_rx) = bounded(TICK_CAPACITY);
+    let (events_tx, events_rx) = bounded(EVENT_CAPACITY);
+    let (rows_tx, rows_rx) = if recording {
+        let (tx, rx) = bounded(ROW_CAPACITY);
+        (Some(tx), Some(rx))
+    } else {
+        (None, None)
+    };
+    let (departures_tx, departures_rx) = bounded(DEPARTURE_CAPACITY);
+    let (commands_tx, commands_rx) = bounded(COMMAND_CAPACITY);
+    let (acks_tx, acks_rx) = bounded(COMMAND_CAPACITY);
+    let loop_links = LoopLinks {
+        events: EventSink {
+            tx: events_tx,
+            counters: counters.clone(),
+        },
+        counters,
+        ticks: ticks_tx,
+        rows: rows_tx,
+        departures: departures_rx,
+        commands: commands_rx,
+        acks: acks_tx,
+    };
+    let peers = PeerLinks {
+        ticks: ticks_rx,
+        events: events_rx,
+        rows: rows_rx,
+        departures: departures_tx,
+        commands: commands_tx,
+        acks: acks_rx,
+    };
+    (loop_links, peers)
+}

@@ -1,0 +1,665 @@
+//! [`Server`]: one plant server, built by [`ServerBuilder`] and run to its end.
+//!
+//! ```no_run
+//! use vibroplant_server::config::Config;
+//! use vibroplant_server::serve::Server;
+//!
+//! # fn main() -> Result<(), vibroplant_server::serve::ServeError> {
+//! let report = Server::builder()
+//!     .config(Config::default())
+//!     .prefix("lab/rig2")
+//!     .duration_s(10.0)
+//!     .create()? // checks everything and claims the prefix; nothing runs yet
+//!     .run()?; // until SIGINT/SIGTERM or the duration
+//! println!("{} ticks", report.ticks);
+//! # Ok(())
+//! # }
+//! ```
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use crossbeam_channel::bounded;
+use vibroplant_plant::{MassState, RangeError, Rig};
+use vibroplant_schemas::{DEFAULT_PREFIX, ServiceNames, run_state};
+
+use super::channels::{self, Counters, LoopLinks, PeerLinks};
+use super::control::ControlPlane;
+use super::events::{EventLog, LogContext};
+use super::input::{Input, InputLimits};
+use super::recorder::{RecordError, RecordReport, Recording};
+use super::schedule::{self, ScheduleError, Scheduled};
+use super::signals;
+use super::supervisor;
+use super::telemetry::{self, TelemetryReport, TelemetrySetup};
+use super::tick_loop::{self, LoopEnd, LoopSetup};
+use super::transport::{self, LoopPorts, StatusPorts, SupervisorPorts, TransportError};
+use crate::config::{Config, ConfigError, Mode, ServerConfig, Source, TimingKind};
+use crate::rt::{KnobReport, Knobs, Timing};
+
+/// Why the server did not start or did not end cleanly. One line each.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    #[error("{0}")]
+    Range(#[from] RangeError),
+    #[error("{0}")]
+    Transport(#[from] TransportError),
+    #[error("--duration {0}: must be finite and > 0 (s)")]
+    Duration(f64),
+    #[error("{0}")]
+    Record(#[from] RecordError),
+    #[error("{0}")]
+    Schedule(#[from] ScheduleError),
+    #[error("cannot install the SIGINT/SIGTERM handlers: {0}")]
+    Signals(std::io::Error),
+    #[error("{0}")]
+    Output(String),
+    #[error("the {0} thread failed: {1}")]
+    Thread(&'static str, String),
+    #[error(
+        "lockstep: no ForceCommand for tick {tick} on \"{service}\" within {waited_ms:.0} ms (server.lockstep_timeout_ms = {timeout_ms}); {controllers} controller(s) connected. Send one command per tick with target_tick = k"
+    )]
+    LockstepTimeout {
+        tick: u64,
+        service: String,
+        waited_ms: f64,
+        timeout_ms: f64,
+        controllers: u32,
+    },
+}
+
+impl ServeError {
+    /// 2: the server refused to start (configuration, prefix in use); 1: it failed while
+    /// running.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Config(_)
+            | Self::Range(_)
+            | Self::Duration(_)
+            | Self::Record(_)
+            | Self::Schedule(_) => 2,
+            Self::Transport(
+                TransportError::AlreadyServing { .. } | TransportError::BadPrefix { .. },
+            ) => 2,
+            _ => 1,
+        }
+    }
+}
+
+/// Builds a [`Server`]: every setter is optional; `create` checks the whole setup.
+#[derive(Debug, Clone)]
+pub struct ServerBuilder {
+    config: Config,
+    prefix: String,
+    duration_s: Option<f64>,
+    record: Option<PathBuf>,
+    stats_json: Option<PathBuf>,
+    hgrm_dir: Option<PathBuf>,
+    schedule: Option<PathBuf>,
+    initial_state: Option<MassState>,
+}
+
+impl Default for ServerBuilder {
+    fn default() -> Self {
+        Self {
+            config: Config::default(),
+            prefix: DEFAULT_PREFIX.to_owned(),
+            duration_s: None,
+            record: None,
+            stats_json: None,
+            hgrm_dir: None,
+            schedule: None,
+            initial_state: None,
+        }
+    }
+}
+
+impl ServerBuilder {
+    /// The configuration (default: the paper's plant, real time at 10 kHz).
+    pub fn config(mut self, config: Config) -> Self {
+        self.config = config;
+        self
+    }
+
+    /// The service prefix: `<prefix>/state`, `<prefix>/force`, … (default `vibroplant`).
+    pub fn prefix(mut self, prefix: impl Into<String>) -> Self {
+        self.prefix = prefix.into();
+        self
+    }
+
+    /// Stop cleanly after this much simulated time at the tick rate, s (`--duration`).
+    pub fn duration_s(mut self, seconds: f64) -> Self {
+        self.duration_s = Some(seconds);
+        self
+    }
+
+    /// Record every stepped tick to this CSV, with its `.meta.toml` (`--record`).
+    pub fn record(mut self, path: impl Into<PathBuf>) -> Self {
+        self.record = Some(path.into());
+        self
+    }
+
+    /// Write the pinned statistics document here at exit (`--stats-json`).
+    pub fn stats_json(mut self, path: impl Into<PathBuf>) -> Self {
+        self.stats_json = Some(path.into());
+        self
+    }
+
+    /// Write the timing histograms as `.hgrm` files into this directory (`--hgrm-dir`).
+    pub fn hgrm_dir(mut self, dir: impl Into<PathBuf>) -> Self {
+        self.hgrm_dir = Some(dir.into());
+        self
+    }
+
+    /// Apply `set` changes at simulated times from this TOML file (`--schedule`).
+    pub fn schedule(mut self, path: impl Into<PathBuf>) -> Self {
+        self.schedule = Some(path.into());
+        self
+    }
+
+    /// Start from this state instead of rest (initial conditions; its tick is kept).
+    pub fn initial_state(mut self, state: MassState) -> Self {
+        self.initial_state = Some(state);
+        self
+    }
+
+    /// Checks the configuration, the duration and the prefix, discretizes the plant and
+    /// the schedule, opens the recording, removes the stale iceoryx2 resources of dead
+    /// nodes and refuses a prefix a live server holds. Nothing runs yet.
+    pub fn create(self) -> Result<Server, ServeError> {
+        let config = self.config;
+        config.validate()?;
+        config.server.check_rate(config.integration.dt_s)?;
+        let max_slots = match self.duration_s {
+            Some(s) if !(s.is_finite() && s > 0.0) => return Err(ServeError::Duration(s)),
+            Some(s) => Some((s * config.server.rate_hz).round() as u64),
+            None => None,
+        };
+        transport::check_prefix(&self.prefix)?;
+        let mut plant = Rig::new(&config.physics())?;
+        if let Some(state) = self.initial_state {
+            plant.set_state(state);
+        }
+        let schedule = match &self.schedule {
+            Some(path) => schedule::load(path, &config)?,
+            None => Vec::new(),
+        };
+        // iceoryx2 warns on stderr about things the server reports itself (no config
+        // file, dead nodes cleaned); IOX2_LOG_LEVEL=info brings them back.
+        iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+        claim(&self.prefix)?;
+        let recording = match &self.record {
+            Some(path) => Some(Recording::create(path, &config, &self.prefix)?),
+            None => None,
+        };
+        Ok(Server {
+            config,
+            prefix: self.prefix,
+            max_slots,
+            duration_s: self.duration_s,
+            plant,
+            schedule,
+            recording,
+            stats_json: self.stats_json,
+            hgrm_dir: self.hgrm_dir,
+        })
+    }
+}
+
+/// Removes dead nodes' resources; refuses a prefix a live server holds.
+fn claim(prefix: &str) -> Result<(), ServeError> {
+    let cleanup = transport::cleanup_dead_nodes();
+    if cleanup.cleaned + cleanup.failed > 0 {
+        let failed = match cleanup.failed {
+            0 => String::new(),
+            n => format!(" ({n} could not be cleaned)"),
+        };
+        say!(
+            "vibroplant serve: removed the stale iceoryx2 resources of {} dead node(s){failed}",
+            cleanup.cleaned
+        );
+    }
+    match transport::live_server(prefix) {
+        Some(pid) => Err(TransportError::AlreadyServing {
+            prefix: prefix.to_owned(),
+            pid,
+        }
+        .into()),
+        None => Ok(()),
+    }
+}
+
+/// A checked, discretized server, ready to [`run`](Server::run).
+#[derive(Debug)]
+pub struct Server {
+    config: Config,
+    prefix: String,
+    max_slots: Option<u64>,
+    duration_s: Option<f64>,
+    plant: Rig,
+    schedule: Vec<Scheduled>,
+    recording: Option<Recording>,
+    stats_json: Option<PathBuf>,
+    hgrm_dir: Option<PathBuf>,
+}
+
+/// How a run ended and what it did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Report {
+    /// `stopped by SIGINT`, `--duration 2 s reached`, …
+    pub end: String,
+    /// Ticks stepped (not paused or faulted ones).
+    pub ticks: u64,
+    pub overruns: u64,
+    pub rejected_inputs: u64,
+    pub saturated_inputs: u64,
+    pub input_loss_events: u64,
+    pub telemetry_drops: u64,
+    /// Recording rows written, and lost to back-pressure.
+    pub recorded_rows: Option<u64>,
+    pub record_drops: u64,
+    /// The exit summary, as printed.
+    pub summary: Vec<String>,
+}
+
+impl Server {
+    pub fn builder() -> ServerBuilder {
+        ServerBuilder::default()
+    }
+
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Runs until SIGINT/SIGTERM (handlers installed here), the end of the duration or a
+    /// lockstep timeout: the loop on its own (real-time) thread, telemetry and recorder
+    /// on theirs, the supervisor on this one. Prints the status lines and the exit
+    /// summary on stderr.
+    pub fn run(self) -> Result<Report, ServeError> {
+        signals::reset();
+        signals::install().map_err(ServeError::Signals)?;
+        let Server {
+            config,
+            prefix,
+            max_slots,
+            duration_s,
+            plant,
+            schedule,
+            recording,
+            stats_json,
+            hgrm_dir,
+        } = self;
+        let server = &config.server;
+        let dt_s = config.integration.dt_s;
+        let (loop_links, peers) = channels::channels(recording.is_some());
+        let PeerLinks {
+            ticks,
+            events,
+            rows,
+            departures,
+            commands,
+            acks,
+        } = peers;
+        let counters = loop_links.counters.clone();
+        let schedule_text: Vec<String> = schedule.iter().map(|c| c.text.clone()).collect();
+        let input = Input::new(InputLimits::new(
+            server,
+            dt_s,
+            config.excitation.uses_force(),
+        ));
+        let (loop_thread, knob_reports) = spawn_loop(
+            &prefix,
+            knobs(server),
+            loop_setup(server, max_slots),
+            plant,
+            input,
+            schedule,
+            loop_links,
+        )?;
+
+        // Threads inherit the affinity of their creator: telemetry and recorder too.
+        keep_off_cpu(knobs(server).cpu);
+        banner(&config, &prefix, &knob_reports, timing(server));
+
+        let telemetry_setup = TelemetrySetup {
+            mode: server.mode,
+            dt_s,
+            status_period: Duration::from_secs_f64(server.status_period_ms * 1e-3),
+            grace_ticks: server.grace_ticks,
+            uses_force: config.excitation.uses_force(),
+            stats_json,
+            hgrm_dir,
+        };
+        let log = EventLog::new(LogContext {
+            max_force_n: server.max_force_n,
+            input_timeout_ms: server.input_timeout_ms,
+            on_input_loss: server.on_input_loss,
+            ramp_ms: server.ramp_ms,
+            dt_s,
+            schedule: schedule_text,
+        });
+        let telemetry_thread = spawn_telemetry(&prefix, telemetry_setup, counters.clone(), log, {
+            (ticks, events)
+        });
+        let recorder_thread = match (recording, rows) {
+            (Some(recording), Some(rows)) => {
+                let counters = counters.clone();
+                Some(
+                    std::thread::Builder::new()
+                        .name("vp-recorder".into())
+                        .spawn(move || recording.run(rows, counters))
+                        .map_err(|e| ServeError::Thread("recorder", e.to_string()))?,
+                )
+            }
+            _ => None,
+        };
+
+        let control = ControlPlane::new(config.clone(), commands, acks, recorder_thread.is_some());
+        let watch = supervisor::supervise(
+            &loop_thread,
+            SupervisorPorts::open(&prefix),
+            control,
+            &departures,
+            &counters,
+        );
+        let end = loop_thread
+            .join()
+            .map_err(|_| ServeError::Thread("loop", "panicked".into()))?;
+        counters
+            .run_state
+            .store(run_state::STOPPING, Ordering::Relaxed);
+        let telemetry = telemetry_thread.join();
+        let recorded = recorder_thread.map(|t| t.join());
+        let controllers = watch.as_ref().map_or(0, |w| w.connected_controllers());
+        drop(watch);
+
+        let how = match (end, signals::received()) {
+            (LoopEnd::Stopped, Some(signal)) => format!("stopped by {signal}"),
+            (LoopEnd::Stopped, None) => "stopped".to_owned(),
+            (LoopEnd::DurationReached, _) => {
+                format!("--duration {} s reached", duration_s.unwrap_or(0.0))
+            }
+            (LoopEnd::LockstepTimeout { tick, .. }, _) => {
+                format!("lockstep timeout at tick {tick}")
+            }
+        };
+        say!("vibroplant serve: {how}");
+        let mut failure = None;
+        let mut summary = Vec::new();
+        match telemetry {
+            Ok(Ok(report)) => summary = print_report(&report, &mut failure),
+            Ok(Err(e)) => failure = Some(e),
+            Err(_) => failure = Some(ServeError::Thread("telemetry", "panicked".into())),
+        }
+        let record_drops = Counters::get(&counters.record_drops);
+        let mut recorded_rows = None;
+        match recorded {
+            Some(Ok(Ok(r))) => {
+                print_recorded(&r, record_drops);
+                recorded_rows = Some(r.rows);
+            }
+            Some(Ok(Err(e))) => failure = Some(ServeError::Output(e)),
+            Some(Err(_)) => failure = Some(ServeError::Thread("recorder", "panicked".into())),
+            None => {}
+        }
+        if let LoopEnd::LockstepTimeout { tick, waited_ns } = end {
+            return Err(ServeError::LockstepTimeout {
+                tick,
+                service: ServiceNames::new(&prefix).force,
+                waited_ms: waited_ns as f64 / 1e6,
+                timeout_ms: server.lockstep_timeout_ms,
+                controllers,
+            });
+        }
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        Ok(Report {
+            end: how,
+            ticks: Counters::get(&counters.ticks),
+            overruns: Counters::get(&counters.overruns),
+            rejected_inputs: Counters::get(&counters.rejected_inputs),
+            saturated_inputs: Counters::get(&counters.saturated_inputs),
+            input_loss_events: Counters::get(&counters.input_loss_events),
+            telemetry_drops: Counters::get(&counters.telemetry_drops),
+            recorded_rows,
+            record_drops,
+            summary,
+        })
+    }
+
+    /// The loop's parts, to run [`tick_loop::run_loop`] on a test's own thread.
+    #[cfg(test)]
+    pub(crate) fn into_loop_parts(self) -> (LoopSetup, Rig, Input, LoopLinks, PeerLinks) {
+        let (links, peers) = channels::channels(true);
+        let input = Input::new(InputLimits::new(
+            &self.config.server,
+            self.config.integration.dt_s,
+            self.config.excitation.uses_force(),
+        ));
+        (
+            loop_setup(&self.config.server, self.max_slots),
+            self.plant,
+            input,
+            links,
+            peers,
+        )
+    }
+}
+
+fn loop_setup(server: &ServerConfig, max_slots: Option<u64>) -> LoopSetup {
+    LoopSetup {
+        mode: server.mode,
+        timing: timing(server),
+        rate_hz: server.rate_hz,
+        overrun_policy: server.overrun_policy,
+        max_catch_up_ticks: server.max_catch_up_ticks,
+        grace_ticks: server.grace_ticks,
+        lockstep_timeout_ns: (server.lockstep_timeout_ms * 1e6).round() as u64,
+        max_slots,
+    }
+}
+
+/// With `server.cpu` set, the other threads (supervisor, telemetry, recorder) keep off
+/// the loop's CPU, so their wake-ups never preempt it. Best effort: silent when the CPU
+/// set does not allow it.
+fn keep_off_cpu(cpu: Option<usize>) {
+    let Some(cpu) = cpu else { return };
+    // SAFETY: cpu_set_t is plain bits; the calls only read and write `set`, which is
+    // valid for its size; pid 0 is the calling thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of_val(&set), &mut set) != 0
+            || cpu >= 8 * std::mem::size_of_val(&set)
+        {
+            return;
+        }
+        libc::CPU_CLR(cpu, &mut set);
+        if libc::CPU_COUNT(&set) > 0 {
+            libc::sched_setaffinity(0, std::mem::size_of_val(&set), &set);
+        }
+    }
+}
+
+fn timing(server: &ServerConfig) -> Timing {
+    match server.timing {
+        TimingKind::Hybrid => Timing::Hybrid {
+            margin_ns: (server.hybrid_margin_us * 1e3).round() as u64,
+        },
+        TimingKind::Sleep => Timing::Sleep,
+        TimingKind::Spin => Timing::Spin,
+    }
+}
+
+fn knobs(server: &ServerConfig) -> Knobs {
+    Knobs {
+        cpu: usize::try_from(server.cpu).ok(),
+        fifo_priority: (server.fifo_priority > 0).then_some(server.fifo_priority as i32),
+        mlockall: server.mlockall,
+        cpu_dma_latency: server.cpu_dma_latency,
+        timer_slack_ns: (server.timer_slack_ns > 0).then_some(server.timer_slack_ns),
+    }
+}
+
+/// Starts the loop thread: knobs, iceoryx2 ports, then the loop. Returns once the ports
+/// are open (or failed to open).
+fn spawn_loop(
+    prefix: &str,
+    knobs: Knobs,
+    setup: LoopSetup,
+    mut plant: Rig,
+    mut input: Input,
+    schedule: Vec<Scheduled>,
+    links: LoopLinks,
+) -> Result<(JoinHandle<LoopEnd>, Vec<KnobReport>), ServeError> {
+    let (ready_tx, ready_rx) = bounded(1);
+    let prefix = prefix.to_owned();
+    let thread = std::thread::Builder::new()
+        .name("vp-loop".into())
+        .spawn(move || {
+            let (_guard, reports) = knobs.apply();
+            let ports = match LoopPorts::open(&prefix) {
+                Ok(ports) => ports,
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                    return LoopEnd::Stopped;
+                }
+            };
+            let _ = ready_tx.send(Ok(reports));
+            tick_loop::run_loop(&ports, &mut plant, &mut input, &setup, &schedule, &links)
+            // Ports, node and the knob guard drop here: services released.
+        })
+        .map_err(|e| ServeError::Thread("loop", e.to_string()))?;
+    match ready_rx.recv() {
+        Ok(Ok(reports)) => Ok((thread, reports)),
+        Ok(Err(e)) => {
+            let _ = thread.join();
+            Err(e.into())
+        }
+        Err(_) => Err(ServeError::Thread("loop", "panicked while starting".into())),
+    }
+}
+
+type TelemetryInputs = (
+    crossbeam_channel::Receiver<channels::TickSample>,
+    crossbeam_channel::Receiver<super::events::LoopEvent>,
+);
+
+fn spawn_telemetry(
+    prefix: &str,
+    setup: TelemetrySetup,
+    counters: Arc<Counters>,
+    log: EventLog,
+    (ticks, events): TelemetryInputs,
+) -> JoinHandle<Result<TelemetryReport, ServeError>> {
+    let prefix = prefix.to_owned();
+    std::thread::Builder::new()
+        .name("vp-telemetry".into())
+        .spawn(move || {
+            let ports = StatusPorts::open(&prefix).inspect_err(|_| signals::request_stop())?;
+            Ok(telemetry::run_telemetry(
+                setup, counters, ports, log, ticks, events,
+            ))
+        })
+        .expect("spawn the telemetry thread")
+}
+
+fn banner(config: &Config, prefix: &str, knobs: &[KnobReport], timing: Timing) {
+    let names = ServiceNames::new(prefix);
+    let s = &config.server;
+    let e = &config.excitation;
+    let source = match e.source {
+        Source::Internal => format!(
+            "internal (P = {} N, ω = {} rad/s)",
+            e.amplitude_n, e.omega_rad_s
+        ),
+        Source::External => format!("external (ForceCommand on {})", names.force),
+        Source::Sum => format!(
+            "sum: internal P = {} N, ω = {} rad/s plus ForceCommand on {}",
+            e.amplitude_n, e.omega_rad_s, names.force
+        ),
+    };
+    let mode = match s.mode {
+        Mode::Realtime => format!(
+            "realtime {} Hz, timing {timing}, overrun policy {:?}",
+            s.rate_hz, s.overrun_policy
+        ),
+        Mode::Lockstep => format!(
+            "lockstep (tick k runs when the command with target_tick = k arrives), dt {} s",
+            config.integration.dt_s
+        ),
+        Mode::Fast => format!(
+            "fast (as fast as possible), dt {} s",
+            config.integration.dt_s
+        ),
+    };
+    say!(
+        "vibroplant serve: prefix \"{prefix}\": state on {}, force on {}, status on {}; {mode}; source {source}; status every {} ms; Ctrl-C to stop",
+        names.state,
+        names.force,
+        names.status,
+        s.status_period_ms
+    );
+    for r in knobs {
+        if r.applied {
+            say!("vibroplant serve: knob {}: {}", r.knob, r.detail);
+        } else {
+            say!(
+                "vibroplant serve: knob {} NOT applied: {}",
+                r.knob,
+                r.detail
+            );
+        }
+    }
+    if config.plant.armature_is_free() && e.source != Source::External {
+        say!(
+            "vibroplant serve: warning: {}",
+            vibroplant_plant::analysis::FREE_ARMATURE_WARNING
+        );
+    }
+    if s.timing == TimingKind::Spin
+        && s.fifo_priority > 0
+        && let Some(w) = crate::rt::rt_throttling_warning()
+    {
+        say!("vibroplant serve: warning: {w}");
+    }
+}
+
+fn print_report(report: &TelemetryReport, failure: &mut Option<ServeError>) -> Vec<String> {
+    for line in &report.summary {
+        say!("vibroplant serve: {line}");
+    }
+    for e in &report.errors {
+        say!("vibroplant serve: {e}");
+        *failure = Some(ServeError::Output(e.clone()));
+    }
+    report.summary.clone()
+}
+
+fn print_recorded(r: &RecordReport, lost: u64) {
+    let gaps = if lost > 0 {
+        ": the tick column has gaps"
+    } else {
+        ""
+    };
+    say!(
+        "vibroplant serve: recorded {} rows to {} ({lost} lost{gaps}); replay: vibroplant simulate --force-from {}",
+        r.rows,
+        r.path.display(),
+        r.path.display()
+    );
+}
+
+/// Reads the configuration the way the command line gives it (`--config`, `--set`).
+pub fn load_config(path: Option<&Path>, sets: &[String]) -> Result<Config, ServeError> {
+    Ok(Config::load(path, sets)?)
+}

@@ -1,0 +1,52 @@
+//! The supervisor, on the thread that called [`super::Server::run`]: it answers the
+//! control plane and watches the force publishers while the loop runs.
+//!
+//! The dead-publisher watch scans iceoryx2's node list every [`WATCH_PERIOD`] and hands
+//! each departure to the loop through a bounded channel; one that does not fit is
+//! counted (`departure_drops`), never silently lost.
+
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::Sender;
+
+use super::channels::Counters;
+use super::control::ControlPlane;
+use super::input::Origin;
+use super::tick_loop::LoopEnd;
+use super::transport::{Departure, SupervisorPorts, TransportError};
+
+/// How often the supervisor looks for force publishers that died or left.
+const WATCH_PERIOD: Duration = Duration::from_millis(20);
+/// How often it polls the control service.
+const POLL_PERIOD: Duration = Duration::from_millis(2);
+
+/// Serves `control` and watches publishers until `loop_thread` ends; returns the ports
+/// (their controller count goes into the exit message).
+pub(crate) fn supervise(
+    loop_thread: &JoinHandle<LoopEnd>,
+    mut watch: Result<SupervisorPorts, TransportError>,
+    mut control: ControlPlane,
+    departures: &Sender<(Origin, Departure)>,
+    counters: &Counters,
+) -> Result<SupervisorPorts, TransportError> {
+    if let Err(e) = &watch {
+        say!("vibroplant serve: warning: no control plane and no dead-controller detection: {e}");
+    }
+    let mut next_watch = Instant::now();
+    while !loop_thread.is_finished() {
+        std::thread::sleep(POLL_PERIOD);
+        let Ok(watch) = &mut watch else { continue };
+        let controllers = watch.connected_controllers();
+        watch.serve_control(|request| control.handle(request, counters, controllers));
+        if Instant::now() >= next_watch {
+            next_watch += WATCH_PERIOD;
+            watch.scan(|origin, departure| {
+                if departures.try_send((origin, departure)).is_err() {
+                    Counters::bump(&counters.departure_drops);
+                }
+            });
+        }
+    }
+    watch
+}
