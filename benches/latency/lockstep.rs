@@ -18,8 +18,8 @@ use std::time::Duration;
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::*;
 use vibroplant_client::testing::{TestServer, unique_prefix};
-use vibroplant_client::{PlantClient, WaitMode};
-use vibroplant_schemas::{ForceCommand, PlantState};
+use vibroplant_client::{PlantClient, PlantServices, WaitMode};
+use vibroplant_schemas::ForceCommand;
 use vibroplant_server::rt::now_ns;
 use vibroplant_server::telemetry::{Summary, new_histogram};
 
@@ -269,25 +269,21 @@ fn bare_ports_round_trips(
     warmup: u64,
     round_trips: u64,
 ) -> Result<Histogram<u64>, String> {
-    let names = server.service_names();
-    let service_name = |name: &str| ServiceName::new(name).map_err(|e| fail("service name", e));
+    let services = PlantServices::new(server.prefix()).map_err(|e| fail("service names", e))?;
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| fail("node", e))?;
-    let force = node
-        .service_builder(&service_name(&names.force)?)
-        .publish_subscribe::<ForceCommand>()
+    let force = services
+        .force(&node)
         .open()
         .map_err(|e| fail("open force", e))?;
-    let state = node
-        .service_builder(&service_name(&names.state)?)
-        .publish_subscribe::<PlantState>()
+    let state = services
+        .state(&node)
         .open()
         .map_err(|e| fail("open state", e))?;
-    let force_event = node
-        .service_builder(&service_name(&names.force_event)?)
-        .event()
+    let force_event = services
+        .force_event(&node)
         .open()
         .map_err(|e| fail("open force_event", e))?;
     let publisher = force

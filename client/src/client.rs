@@ -8,16 +8,15 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::event::EventOpenError;
-use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
-use iceoryx2::service::port_factory::{event, publish_subscribe};
-use iceoryx2::service::service_name::ServiceNameError;
+use iceoryx2::service::port_factory::event;
 use vibroplant_schemas::{
     DEFAULT_PREFIX, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, ServiceNames,
+    monotonic_ns,
 };
 
-use crate::clock::monotonic_ns;
 use crate::error::{ClientError, GoneReason};
+use crate::liveness::{Liveness, PubSub, liveness};
+use crate::services::{PlantServices, open_pub_sub};
 
 /// How [`PlantClient::wait_state`] waits for the next state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -45,8 +44,6 @@ const MIN_CHECK_INTERVAL: Duration = Duration::from_millis(5);
 const RECONNECT_INTERVAL: Duration = Duration::from_millis(10);
 /// Pause between two attempts to open an optional service (status, events).
 const OPTIONAL_RETRY_INTERVAL: Duration = Duration::from_millis(100);
-/// Publishers of `<prefix>/state` tracked by one liveness check.
-const MAX_TRACKED_PUBLISHERS: usize = 8;
 
 /// Builds a [`PlantClient`]:
 /// `PlantClient::builder().prefix("lab/rig2").wait(WaitMode::Spin).create()?`.
@@ -117,16 +114,15 @@ impl PlantClientBuilder {
     /// the types (another schema).
     pub fn create(self) -> Result<PlantClient, ClientError> {
         let prefix: Arc<str> = self.prefix.as_str().into();
-        let names = ServiceNames::new(&self.prefix);
-        let invalid = |_| ClientError::InvalidPrefix {
-            prefix: prefix.clone(),
-        };
+        let services =
+            PlantServices::new(&self.prefix).map_err(|_| ClientError::InvalidPrefix {
+                prefix: prefix.clone(),
+            })?;
+        let names = services.names().clone();
         let service_names = Names {
-            force: Named::new(&names.force).map_err(invalid)?,
-            state: Named::new(&names.state).map_err(invalid)?,
-            status: Named::new(&names.status).map_err(invalid)?,
-            state_event: Named::new(&names.state_event).map_err(invalid)?,
-            force_event: Named::new(&names.force_event).map_err(invalid)?,
+            force: names.force.as_str().into(),
+            state: names.state.as_str().into(),
+            services,
         };
         let node_name = NodeName::new(&self.node_name)
             .map_err(|e| ClientError::ipc("naming the client node", e))?;
@@ -161,32 +157,14 @@ impl PlantClientBuilder {
     }
 }
 
-/// A service name in both forms: for iceoryx2 and for error messages.
-#[derive(Debug, Clone)]
-struct Named {
-    service: ServiceName,
-    text: Arc<str>,
-}
-
-impl Named {
-    fn new(name: &str) -> Result<Self, ServiceNameError> {
-        Ok(Self {
-            service: ServiceName::new(name)?,
-            text: name.into(),
-        })
-    }
-}
-
+/// The services, and the names that errors carry (shared, so returning an
+/// error does not allocate).
 #[derive(Debug)]
 struct Names {
-    force: Named,
-    state: Named,
-    status: Named,
-    state_event: Named,
-    force_event: Named,
+    services: PlantServices,
+    force: Arc<str>,
+    state: Arc<str>,
 }
-
-type PubSub<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
 
 /// The open services and ports of one connection. Dropped as a whole when
 /// the server is gone, reopened when it is back.
@@ -205,14 +183,6 @@ struct Ports {
     seen_server: bool,
     /// Last attempt to open a missing optional port.
     optional_retry_at: Instant,
-}
-
-/// What a liveness check found on `<prefix>/state`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Liveness {
-    Alive,
-    NoPublisher,
-    Dead,
 }
 
 /// One controller's connection to a vibroplant server: sends
@@ -511,7 +481,7 @@ impl PlantClient {
             },
             None => ClientError::ServerNotRunning {
                 prefix: self.prefix.clone(),
-                service: self.service_names.state.text.clone(),
+                service: self.service_names.state.clone(),
             },
         })
     }
@@ -532,7 +502,7 @@ impl PlantClient {
             ports.clean_dead_nodes();
             return Err(ClientError::ServerNotRunning {
                 prefix: self.prefix.clone(),
-                service: self.service_names.state.text.clone(),
+                service: self.service_names.state.clone(),
             });
         }
         self.ports = Some(ports);
@@ -550,8 +520,8 @@ impl Ports {
         prefix: &Arc<str>,
         state_buffer: Option<usize>,
     ) -> Result<Self, ClientError> {
-        let state_service = open_pub_sub::<PlantState>(node, &names.state, prefix)?;
-        let force_service = open_pub_sub::<ForceCommand>(node, &names.force, prefix)?;
+        let state_service = open_pub_sub(names.services.state(node), &names.state, prefix)?;
+        let force_service = open_pub_sub(names.services.force(node), &names.force, prefix)?;
         let max_buffer = state_service.static_config().subscriber_max_buffer_size();
         let state = state_service
             .subscriber_builder()
@@ -604,97 +574,25 @@ impl Ports {
         }
         self.optional_retry_at = t;
         if self.status.is_none()
-            && let Ok(service) = node
-                .service_builder(&names.status.service)
-                .publish_subscribe::<ServerStatus>()
-                .open()
+            && let Ok(service) = names.services.status(node).open()
             && let Ok(subscriber) = service.subscriber_builder().create()
         {
             self.status = Some(subscriber);
             self.status_service = Some(service);
         }
         if self.state_event.is_none()
-            && let Ok(service) = open_event(node, &names.state_event)
+            && let Ok(service) = names.services.state_event(node).open()
             && let Ok(listener) = service.listener_builder().create()
         {
             self.state_event = Some(listener);
             self.event_services.push(service);
         }
         if self.force_event.is_none()
-            && let Ok(service) = open_event(node, &names.force_event)
+            && let Ok(service) = names.services.force_event(node).open()
             && let Ok(notifier) = service.notifier_builder().create()
         {
             self.force_event = Some(notifier);
             self.event_services.push(service);
         }
-    }
-}
-
-fn open_event(
-    node: &Node<ipc::Service>,
-    name: &Named,
-) -> Result<event::PortFactory<ipc::Service>, EventOpenError> {
-    node.service_builder(&name.service).event().open()
-}
-
-fn open_pub_sub<T: core::fmt::Debug + ZeroCopySend + 'static>(
-    node: &Node<ipc::Service>,
-    name: &Named,
-    prefix: &Arc<str>,
-) -> Result<PubSub<T>, ClientError> {
-    use PublishSubscribeOpenError as E;
-    node.service_builder(&name.service)
-        .publish_subscribe::<T>()
-        .open()
-        .map_err(|e| match e {
-            E::DoesNotExist | E::IsMarkedForDestruction => ClientError::ServerNotRunning {
-                prefix: prefix.clone(),
-                service: name.text.clone(),
-            },
-            E::IncompatibleTypes => ClientError::IncompatibleService {
-                service: name.text.clone(),
-                detail: "IncompatibleTypes",
-            },
-            E::IncompatibleMessagingPattern => ClientError::IncompatibleService {
-                service: name.text.clone(),
-                detail: "IncompatibleMessagingPattern",
-            },
-            e => ClientError::ipc("opening a service", e),
-        })
-}
-
-/// Whether a live process publishes on `<prefix>/state`.
-fn liveness(state_service: &PubSub<PlantState>) -> Liveness {
-    let mut ids = [None; MAX_TRACKED_PUBLISHERS];
-    let mut count = 0;
-    state_service.dynamic_config().list_publishers(|details| {
-        if count < ids.len() {
-            ids[count] = Some(details.node_id);
-            count += 1;
-        }
-        CallbackProgression::Continue
-    });
-    if count == 0 {
-        return Liveness::NoPublisher;
-    }
-    let ids = &ids[..count];
-    let mut alive = false;
-    let listed = state_service.nodes(|node| {
-        let publishes = ids.contains(&Some(*node.node_id()));
-        match node {
-            NodeState::Alive(_) | NodeState::Inaccessible(_) | NodeState::Undefined(_)
-                if publishes =>
-            {
-                alive = true;
-                CallbackProgression::Stop
-            }
-            _ => CallbackProgression::Continue,
-        }
-    });
-    match (alive, listed) {
-        (true, _) => Liveness::Alive,
-        // The node list could not be read: do not declare anything dead.
-        (false, Err(_)) => Liveness::Alive,
-        (false, Ok(())) => Liveness::Dead,
     }
 }

@@ -66,16 +66,32 @@
 //!   live node uses it).
 
 mod client;
-mod clock;
+mod control;
 mod error;
+mod histogram;
+mod liveness;
+mod monitor;
 mod round_trip;
+mod services;
 #[cfg(feature = "testing")]
 pub mod testing;
 
 pub use client::{
     DEFAULT_NODE_NAME, DEFAULT_SERVER_TIMEOUT, PlantClient, PlantClientBuilder, WaitMode,
 };
-pub use clock::monotonic_ns;
+pub use control::{ControlClient, ControlClientBuilder, ControlError, DEFAULT_CONTROL_TIMEOUT};
 pub use error::{ClientError, GoneReason};
-pub use round_trip::{LatencySummary, RoundTrip};
-pub use vibroplant_schemas::{ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, flags};
+pub use histogram::{
+    HISTOGRAM_HIGHEST_NS, HISTOGRAM_LOWEST_NS, HISTOGRAM_SIGNIFICANT_DIGITS, LatencySummary,
+    new_histogram,
+};
+pub use monitor::{DEFAULT_MONITOR_NODE_NAME, PlantMonitor, PlantMonitorBuilder};
+pub use round_trip::RoundTrip;
+pub use services::{
+    ControlBuilder, EVENT_MAX_PORTS, FORCE_BUFFER, FORCE_MAX_PUBLISHERS, FORCE_MAX_SUBSCRIBERS,
+    InvalidServiceName, PlantServices, PubSubBuilder, STATE_MAX_BUFFER, STATE_MAX_SUBSCRIBERS,
+    STATUS_MAX_BUFFER, STATUS_MAX_SUBSCRIBERS,
+};
+pub use vibroplant_schemas::{
+    ControlResponse, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, flags, monotonic_ns,
+};

@@ -2,35 +2,9 @@
 //! of its command in every [`PlantState`].
 
 use hdrhistogram::Histogram;
-use vibroplant_schemas::PlantState;
+use vibroplant_schemas::{PlantState, monotonic_ns};
 
-use crate::clock::monotonic_ns;
-
-/// Lowest latency [`RoundTrip`] tells apart from 0: 1 ns.
-const LOWEST_NS: u64 = 1;
-/// Highest latency [`RoundTrip`] tracks; longer ones are saturated to it: 10 s.
-const HIGHEST_NS: u64 = 10_000_000_000;
-/// Significant decimal digits: values are exact to 1 part in 1000.
-const SIGNIFICANT_DIGITS: u8 = 3;
-
-/// Percentiles of a [`RoundTrip`], ns. All 0 when nothing was recorded.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct LatencySummary {
-    /// Commands whose first applying state was recorded. Unit: count.
-    pub count: u64,
-    /// Smallest latency. Unit: ns.
-    pub min_ns: u64,
-    /// Median. Unit: ns.
-    pub p50_ns: u64,
-    /// 90th percentile. Unit: ns.
-    pub p90_ns: u64,
-    /// 99th percentile. Unit: ns.
-    pub p99_ns: u64,
-    /// 99.9th percentile. Unit: ns.
-    pub p999_ns: u64,
-    /// Largest latency. Unit: ns.
-    pub max_ns: u64,
-}
+use crate::histogram::{LatencySummary, new_histogram};
 
 /// Records command → state latency: the time from sending a
 /// [`ForceCommand`](vibroplant_schemas::ForceCommand) (its `sent_at_ns`) to
@@ -40,8 +14,8 @@ pub struct LatencySummary {
 /// Feed it every state you receive; states that echo an already recorded
 /// command (zero-order hold: the server applies a command until a newer one
 /// arrives) or no command at all are ignored. Recording never allocates:
-/// the histogram has fixed bounds (1 ns .. 10 s, 3 significant digits,
-/// ~190 KiB allocated once in [`RoundTrip::new`]).
+/// the histogram is [`new_histogram`](crate::new_histogram)'s (1 ns .. 10 s, 3 significant digits,
+/// ~190 KiB allocated once in [`RoundTrip::new`]), the server's own.
 ///
 /// ```
 /// use vibroplant_client::RoundTrip;
@@ -75,8 +49,7 @@ impl RoundTrip {
     /// An empty recorder.
     pub fn new() -> Self {
         Self {
-            histogram: Histogram::new_with_bounds(LOWEST_NS, HIGHEST_NS, SIGNIFICANT_DIGITS)
-                .expect("constant histogram bounds are valid"),
+            histogram: new_histogram(),
             last_seq: 0,
         }
     }
@@ -101,19 +74,7 @@ impl RoundTrip {
 
     /// The percentiles recorded so far.
     pub fn summary(&self) -> LatencySummary {
-        let h = &self.histogram;
-        if h.is_empty() {
-            return LatencySummary::default();
-        }
-        LatencySummary {
-            count: h.len(),
-            min_ns: h.min(),
-            p50_ns: h.value_at_quantile(0.50),
-            p90_ns: h.value_at_quantile(0.90),
-            p99_ns: h.value_at_quantile(0.99),
-            p999_ns: h.value_at_quantile(0.999),
-            max_ns: h.max(),
-        }
+        LatencySummary::from(&self.histogram)
     }
 
     /// The underlying histogram (ns), e.g. to merge or to write a `.hgrm`.

@@ -45,18 +45,22 @@
 //! # }
 //! ```
 //!
+//! Timestamps (`sent_at_ns`, `published_at_ns`, …) are [`monotonic_ns`].
+//!
 //! # Compatibility
 //!
 //! [`SCHEMA_VERSION`] is carried in every sample; receivers drop samples of
 //! another version. Any change to a field's name, type, offset or meaning
 //! bumps it and regenerates LAYOUT.md (see its header).
 
+mod clock;
 mod control;
 mod layout;
 mod markdown;
 mod services;
 mod types;
 
+pub use clock::monotonic_ns;
 pub use control::{ControlRequest, ControlResponse, TextError, op};
 pub use layout::{FieldLayout, SchemaLayout, ServiceLayout, TypeLayout, layout, layout_json};
 pub use markdown::layout_markdown;

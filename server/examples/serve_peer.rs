@@ -11,10 +11,8 @@ use std::time::{Duration, Instant};
 
 use clap::{Parser, Subcommand};
 use iceoryx2::prelude::*;
-use vibroplant_schemas::{
-    ControlRequest, ControlResponse, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus,
-    ServiceNames, flags, op as ops,
-};
+use vibroplant_client::PlantServices;
+use vibroplant_schemas::{ControlRequest, ForceCommand, SCHEMA_VERSION, flags, op as ops};
 use vibroplant_server::rt::{Timing, now_ns};
 
 #[derive(Parser, Debug)]
@@ -104,10 +102,9 @@ fn main() {
             seconds,
         } => {
             let node = node();
-            let names = ServiceNames::new(&prefix);
-            let publisher = node
-                .service_builder(&names.force.as_str().try_into().unwrap())
-                .publish_subscribe::<ForceCommand>()
+            let services = PlantServices::new(&prefix).expect("valid prefix");
+            let publisher = services
+                .force(&node)
                 .open()
                 .expect("open force (is the server running?)")
                 .publisher_builder()
@@ -161,18 +158,16 @@ fn main() {
 
 fn listen(prefix: &str, seconds: f64) {
     let node = node();
-    let names = ServiceNames::new(prefix);
-    let state = node
-        .service_builder(&names.state.as_str().try_into().unwrap())
-        .publish_subscribe::<PlantState>()
+    let services = PlantServices::new(prefix).expect("valid prefix");
+    let state = services
+        .state(&node)
         .open()
         .expect("open state")
         .subscriber_builder()
         .create()
         .unwrap();
-    let status = node
-        .service_builder(&names.status.as_str().try_into().unwrap())
-        .publish_subscribe::<ServerStatus>()
+    let status = services
+        .status(&node)
         .open()
         .expect("open status")
         .subscriber_builder()
@@ -230,34 +225,30 @@ fn lockstep(
     no_notify: bool,
 ) {
     let node = node();
-    let names = ServiceNames::new(prefix);
-    let force = node
-        .service_builder(&names.force.as_str().try_into().unwrap())
-        .publish_subscribe::<ForceCommand>()
+    let services = PlantServices::new(prefix).expect("valid prefix");
+    let force = services
+        .force(&node)
         .open()
         .expect("open force")
         .publisher_builder()
         .create()
         .unwrap();
-    let notifier = node
-        .service_builder(&names.force_event.as_str().try_into().unwrap())
-        .event()
+    let notifier = services
+        .force_event(&node)
         .open()
         .expect("open force_event")
         .notifier_builder()
         .create()
         .unwrap();
-    let state = node
-        .service_builder(&names.state.as_str().try_into().unwrap())
-        .publish_subscribe::<PlantState>()
+    let state = services
+        .state(&node)
         .open()
         .expect("open state")
         .subscriber_builder()
         .create()
         .unwrap();
-    let listener = node
-        .service_builder(&names.state_event.as_str().try_into().unwrap())
-        .event()
+    let listener = services
+        .state_event(&node)
         .open()
         .expect("open state_event")
         .listener_builder()
@@ -318,10 +309,9 @@ fn lockstep(
 
 fn ctl(prefix: &str, op: &str, key: Option<String>, value: Option<String>) {
     let node = node();
-    let names = ServiceNames::new(prefix);
-    let client = node
-        .service_builder(&names.control.as_str().try_into().unwrap())
-        .request_response::<ControlRequest, ControlResponse>()
+    let services = PlantServices::new(prefix).expect("valid prefix");
+    let client = services
+        .control(&node)
         .open()
         .expect("open control")
         .client_builder()

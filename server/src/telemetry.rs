@@ -1,9 +1,12 @@
 //! Histograms and latency summaries.
 //!
-//! Every latency histogram in vibroplant comes from [`new_histogram`] and holds ns. It is
-//! summarized as a [`Summary`] (JSON, status lines) and written for plotting as a `.hgrm`
-//! percentile distribution ([`write_hgrm`]), the text format of HdrHistogram's
-//! `outputPercentileDistribution` that the HdrHistogram plotter reads.
+//! Every latency histogram in vibroplant comes from [`new_histogram`] and holds ns. Its
+//! bounds and percentiles are the client library's ([`new_histogram`], [`LatencySummary`],
+//! re-exported here), so a controller's round trip and the server's lateness are measured
+//! alike. It is summarized as a [`Summary`] (the JSON keys `--stats-json` pins, status
+//! lines) and written for plotting as a `.hgrm` percentile distribution ([`write_hgrm`]),
+//! the text format of HdrHistogram's `outputPercentileDistribution` that the HdrHistogram
+//! plotter reads.
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
@@ -12,34 +15,19 @@ use std::path::Path;
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 
-/// Lowest value [`new_histogram`] tells apart from 0: 1 ns.
-pub const HISTOGRAM_LOWEST_NS: u64 = 1;
-/// Highest value [`new_histogram`] tracks: 10 s.
-pub const HISTOGRAM_HIGHEST_NS: u64 = 10_000_000_000;
-/// Significant decimal digits [`new_histogram`] keeps: values are exact to 1 part in 1000.
-pub const HISTOGRAM_SIGNIFICANT_DIGITS: u8 = 3;
+pub use vibroplant_client::{
+    HISTOGRAM_HIGHEST_NS, HISTOGRAM_LOWEST_NS, HISTOGRAM_SIGNIFICANT_DIGITS, LatencySummary,
+    new_histogram,
+};
 
 /// Quantile ticks per half distance to 100 % in [`write_hgrm`], as in HdrHistogram's tools.
 pub const HGRM_TICKS_PER_HALF_DISTANCE: u32 = 5;
 
-/// A latency histogram in ns: 1 ns .. 10 s at 3 significant digits (~190 KiB), no
-/// auto-resize, so recording never allocates.
+/// The percentiles of one histogram, in the histogram's unit (ns for [`new_histogram`]),
+/// under the keys `--stats-json` pins (`count`, `min`, `p50`, …).
 ///
-/// Record with [`Histogram::saturating_record`]: values beyond 10 s are saturated to the top
-/// of the range instead of being dropped (a stall that long is already fatal to the loop, so
-/// its exact size does not matter, but its count does).
-pub fn new_histogram() -> Histogram<u64> {
-    Histogram::new_with_bounds(
-        HISTOGRAM_LOWEST_NS,
-        HISTOGRAM_HIGHEST_NS,
-        HISTOGRAM_SIGNIFICANT_DIGITS,
-    )
-    .expect("constant histogram bounds are valid")
-}
-
-/// The percentiles of one histogram, in the histogram's unit (ns for [`new_histogram`]).
-///
-/// An empty histogram gives all zeros.
+/// The numbers are [`LatencySummary`]'s (one computation, see `From<&Histogram>`); this
+/// type only names them for JSON. An empty histogram gives all zeros.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct Summary {
     /// Number of samples.
@@ -58,22 +46,23 @@ pub struct Summary {
     pub max: u64,
 }
 
-impl From<&Histogram<u64>> for Summary {
-    /// Values are the histogram's equivalent-value bounds: `min` the lowest, the
-    /// percentiles and `max` the highest value of their bucket.
-    fn from(histogram: &Histogram<u64>) -> Self {
-        if histogram.is_empty() {
-            return Summary::default();
-        }
+impl From<LatencySummary> for Summary {
+    fn from(s: LatencySummary) -> Self {
         Summary {
-            count: histogram.len(),
-            min: histogram.min(),
-            p50: histogram.value_at_quantile(0.5),
-            p90: histogram.value_at_quantile(0.9),
-            p99: histogram.value_at_quantile(0.99),
-            p999: histogram.value_at_quantile(0.999),
-            max: histogram.max(),
+            count: s.count,
+            min: s.min_ns,
+            p50: s.p50_ns,
+            p90: s.p90_ns,
+            p99: s.p99_ns,
+            p999: s.p999_ns,
+            max: s.max_ns,
         }
+    }
+}
+
+impl From<&Histogram<u64>> for Summary {
+    fn from(histogram: &Histogram<u64>) -> Self {
+        LatencySummary::from(histogram).into()
     }
 }
 

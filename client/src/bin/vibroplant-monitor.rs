@@ -26,11 +26,11 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use clap::Parser;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::*;
-use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use iceoryx2::prelude::SignalHandlingMode;
 use serde::Serialize;
-use vibroplant_client::{PlantState, RoundTrip, SCHEMA_VERSION, ServerStatus, flags};
+use vibroplant_client::{
+    ClientError, PlantMonitor, PlantState, RoundTrip, SCHEMA_VERSION, ServerStatus, flags,
+};
 use vibroplant_schemas::{DEFAULT_PREFIX, ServiceNames, run_state};
 
 #[derive(Parser, Debug)]
@@ -104,61 +104,34 @@ impl std::fmt::Display for MonitorError {
     }
 }
 
-fn ipc(operation: &'static str) -> impl FnOnce(&dyn std::fmt::Debug) -> MonitorError {
-    move |e| MonitorError::Ipc {
-        operation,
-        detail: format!("{e:?}"),
-    }
-}
-
-type PubSub<T> =
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
-
-/// The subscriptions of one monitor.
-struct Ports {
-    state: Subscriber<ipc::Service, PlantState, ()>,
-    status: Option<Subscriber<ipc::Service, ServerStatus, ()>>,
-    _state_service: PubSub<PlantState>,
-    _status_service: Option<PubSub<ServerStatus>>,
-}
-
-impl Ports {
-    fn open(node: &Node<ipc::Service>, prefix: &str) -> Result<Self, MonitorError> {
-        let names = ServiceNames::new(prefix);
-        let not_running = |service: &str| MonitorError::NotRunning {
-            prefix: prefix.to_owned(),
-            service: service.to_owned(),
-        };
-        let state_name = ServiceName::new(&names.state).map_err(|_| not_running(&names.state))?;
-        let state_service = node
-            .service_builder(&state_name)
-            .publish_subscribe::<PlantState>()
-            .open()
-            .map_err(|e| match e {
-                PublishSubscribeOpenError::DoesNotExist
-                | PublishSubscribeOpenError::IsMarkedForDestruction => not_running(&names.state),
-                e => ipc("opening the state service")(&e),
-            })?;
-        let buffer = state_service.static_config().subscriber_max_buffer_size();
-        let state = state_service
-            .subscriber_builder()
-            .buffer_size(buffer)
-            .create()
-            .map_err(|e| ipc("creating the state subscriber")(&e))?;
-        let status_service = ServiceName::new(&names.status).ok().and_then(|name| {
-            node.service_builder(&name)
-                .publish_subscribe::<ServerStatus>()
-                .open()
-                .ok()
-        });
-        let status = status_service
-            .as_ref()
-            .and_then(|s| s.subscriber_builder().create().ok());
-        Ok(Self {
-            state,
-            status,
-            _state_service: state_service,
-            _status_service: status_service,
+impl MonitorError {
+    /// The monitor's message for a [`PlantMonitor`] error on `prefix`; `None`
+    /// for a gone server, which the monitor reports only after its own
+    /// timeout (as [`MonitorError::Silent`]).
+    fn from_client(prefix: &str, e: ClientError) -> Option<Self> {
+        Some(match e {
+            ClientError::ServerGone { .. } => return None,
+            ClientError::ServerNotRunning { service, .. } => Self::NotRunning {
+                prefix: prefix.to_owned(),
+                service: service.to_string(),
+            },
+            ClientError::InvalidPrefix { .. } => Self::NotRunning {
+                prefix: prefix.to_owned(),
+                service: ServiceNames::new(prefix).state,
+            },
+            ClientError::SchemaMismatch { server, .. } => Self::SchemaMismatch { server },
+            ClientError::IncompatibleService { detail, .. } => Self::Ipc {
+                operation: "opening the state service",
+                detail: detail.to_owned(),
+            },
+            ClientError::Ipc { operation, detail } => Self::Ipc {
+                operation,
+                detail: detail.to_string(),
+            },
+            e @ ClientError::Timeout(_) => Self::Ipc {
+                operation: "receiving",
+                detail: e.to_string(),
+            },
         })
     }
 }
@@ -464,40 +437,34 @@ impl Window {
     }
 }
 
-/// Drains both subscribers; returns whether anything arrived.
-fn drain(ports: &Ports, window: &mut Window) -> Result<bool, MonitorError> {
+/// Drains the monitor's states and status; returns whether anything
+/// arrived. A gone server counts as nothing arriving.
+fn drain(monitor: &mut PlantMonitor, window: &mut Window) -> Result<bool, MonitorError> {
+    let prefix = monitor.prefix().to_owned();
+    let fail = |e| MonitorError::from_client(&prefix, e);
     let mut any = false;
     loop {
-        match ports.state.receive() {
-            Ok(Some(sample)) => {
-                let state = *sample;
-                if state.schema_version != SCHEMA_VERSION {
-                    return Err(MonitorError::SchemaMismatch {
-                        server: state.schema_version,
-                    });
-                }
+        match monitor.next_state() {
+            Ok(Some(state)) => {
                 window.push(state);
                 any = true;
             }
             Ok(None) => break,
-            Err(e) => return Err(ipc("receiving a state")(&e)),
+            Err(e) => match fail(e) {
+                Some(e) => return Err(e),
+                None => return Ok(any),
+            },
         }
     }
-    if let Some(status) = &ports.status {
-        loop {
-            match status.receive() {
-                Ok(Some(sample)) => {
-                    let s = *sample;
-                    if s.schema_version != SCHEMA_VERSION {
-                        return Err(MonitorError::SchemaMismatch {
-                            server: s.schema_version,
-                        });
-                    }
-                    window.status = Some(s);
-                    any = true;
-                }
-                Ok(None) => break,
-                Err(e) => return Err(ipc("receiving a status")(&e)),
+    match monitor.latest_status() {
+        Ok(Some(status)) => {
+            window.status = Some(status);
+            any = true;
+        }
+        Ok(None) => {}
+        Err(e) => {
+            if let Some(e) = fail(e) {
+                return Err(e);
             }
         }
     }
@@ -657,10 +624,9 @@ fn print_snapshot(s: &Snapshot, json: bool, live: bool) -> Result<(), String> {
         .map_err(|e| format!("writing to stdout: {e}"))
 }
 
-/// One monitor: its node, its subscriptions and the current window.
+/// One monitor: its subscriptions and the current window.
 struct Monitor {
-    node: Node<ipc::Service>,
-    ports: Ports,
+    plant: PlantMonitor,
     window: Window,
     prefix: String,
     timeout: Duration,
@@ -670,15 +636,20 @@ struct Monitor {
 impl Monitor {
     /// Subscribes to the server on `prefix`; fails when it does not exist.
     fn open(prefix: &str, window_s: f64, timeout: Duration) -> Result<Self, MonitorError> {
-        let name = NodeName::new("vibroplant-monitor").map_err(|e| ipc("naming the node")(&e))?;
-        let node = NodeBuilder::new()
-            .name(&name)
-            .create::<ipc::Service>()
-            .map_err(|e| ipc("creating the monitor node")(&e))?;
-        let ports = Ports::open(&node, prefix)?;
+        let plant = PlantMonitor::builder()
+            .prefix(prefix)
+            .server_timeout(timeout)
+            // Ctrl-C ends the live view (see `sleep`).
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create()
+            .map_err(|e| {
+                MonitorError::from_client(prefix, e).unwrap_or(MonitorError::Silent {
+                    prefix: prefix.to_owned(),
+                    timeout,
+                })
+            })?;
         Ok(Self {
-            node,
-            ports,
+            plant,
             window: Window::new(window_s),
             prefix: prefix.to_owned(),
             timeout,
@@ -689,7 +660,7 @@ impl Monitor {
     /// Takes everything that arrived; fails when nothing did for the timeout.
     fn poll(&mut self) -> Result<(), MonitorError> {
         let now = Instant::now();
-        if drain(&self.ports, &mut self.window)? {
+        if drain(&mut self.plant, &mut self.window)? {
             self.last_data = now;
         } else if now - self.last_data > self.timeout {
             return Err(MonitorError::Silent {
@@ -706,7 +677,7 @@ impl Monitor {
 
     /// Sleeps `d`; `false` on SIGINT/SIGTERM.
     fn sleep(&self, d: Duration) -> bool {
-        self.node.wait(d).is_ok()
+        self.plant.node().wait(d).is_ok()
     }
 }
 

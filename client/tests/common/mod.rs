@@ -1,6 +1,6 @@
-//! A hand-built stand-in for `vibroplant serve`: the server's services on a
-//! prefix, driven by the test, so the client can be tested without the
-//! server binary. `fake_server_child` runs one in a child process (the test
+//! A stand-in for `vibroplant serve`: the server's services on a prefix,
+//! created from the server's own [`PlantServices`] definitions and driven by
+//! the test, so the client can be tested without the server binary. `fake_server_child` runs one in a child process (the test
 //! executable re-run in a child mode) for crash tests.
 
 #![allow(dead_code)]
@@ -13,6 +13,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use vibroplant_client::PlantServices;
 use vibroplant_schemas::{ForceCommand, PlantState, ServerStatus, ServiceNames};
 
 pub type TestResult = Result<(), Box<dyn core::error::Error>>;
@@ -35,35 +36,17 @@ pub struct FakeServer {
 
 impl FakeServer {
     pub fn new(prefix: &str) -> Result<Self, Box<dyn core::error::Error>> {
-        let names = ServiceNames::new(prefix);
+        let services = PlantServices::new(prefix)?;
         let node = NodeBuilder::new()
             .name(&NodeName::new("vibroplant-fake-server")?)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()?;
-        let state_service = node
-            .service_builder(&names.state.as_str().try_into()?)
-            .publish_subscribe::<PlantState>()
-            .subscriber_max_buffer_size(64)
-            .max_subscribers(16)
-            .create()?;
-        let force_service = node
-            .service_builder(&names.force.as_str().try_into()?)
-            .publish_subscribe::<ForceCommand>()
-            .max_publishers(16)
-            .create()?;
-        let status_service = node
-            .service_builder(&names.status.as_str().try_into()?)
-            .publish_subscribe::<ServerStatus>()
-            .history_size(1)
-            .create()?;
-        let state_event_service = node
-            .service_builder(&names.state_event.as_str().try_into()?)
-            .event()
-            .create()?;
-        let force_event_service = node
-            .service_builder(&names.force_event.as_str().try_into()?)
-            .event()
-            .create()?;
+        // The server's own definitions: clients open exactly these.
+        let state_service = services.state(&node).create()?;
+        let force_service = services.force(&node).create()?;
+        let status_service = services.status(&node).create()?;
+        let state_event_service = services.state_event(&node).create()?;
+        let force_event_service = services.force_event(&node).create()?;
         let state = state_service.publisher_builder().create()?;
         let status = status_service.publisher_builder().create()?;
         let force = force_service.subscriber_builder().create()?;

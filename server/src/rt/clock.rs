@@ -27,20 +27,9 @@ const NS_PER_S: u64 = 1_000_000_000;
 /// 100 % spin, which RT throttling stalls for ~50 ms a second under `SCHED_FIFO`.
 pub const DEFAULT_HYBRID_MARGIN_NS: u64 = 50_000;
 
-/// Now, in ns on `CLOCK_MONOTONIC`.
-#[inline]
-pub fn now_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux,
-    // so the call cannot fail.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    debug_assert_eq!(rc, 0, "clock_gettime(CLOCK_MONOTONIC) failed");
-    // The monotonic clock never goes negative, so the casts are lossless.
-    ts.tv_sec as u64 * NS_PER_S + ts.tv_nsec as u64
-}
+/// Now, in ns on `CLOCK_MONOTONIC`: the wire's clock, the one every `*_at_ns` field is
+/// stamped with, so the loop's times and the samples' times compare directly.
+pub use vibroplant_schemas::monotonic_ns as now_ns;
 
 /// Sleeps until `deadline_ns` (absolute, `CLOCK_MONOTONIC`) with
 /// `clock_nanosleep(TIMER_ABSTIME)`, retrying when a signal interrupts the sleep.

@@ -1,10 +1,11 @@
 //! iceoryx2: the server's nodes, services and ports, stale-resource cleanup,
 //! duplicate-server detection and dead-publisher detection.
 //!
-//! The server creates every service (`open_or_create`) with the settings below;
-//! controllers and monitors should `open()` them without requirements of their own, so a
-//! missing service means "no server". `ipc` ports are single-threaded, so each thread
-//! has its own node and ports:
+//! The server creates every service (`open_or_create`) with the settings of
+//! [`PlantServices`], the client library's one definition of them; controllers and monitors
+//! `open()` the same definitions, so a missing service means "no server" and a client
+//! connects only to a service with the server's settings. `ipc` ports are single-threaded,
+//! so each thread has its own node and ports:
 //!
 //! | node name | thread | ports |
 //! |-----------|--------|-------|
@@ -25,26 +26,12 @@ use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;
+use vibroplant_client::{FORCE_BUFFER, InvalidServiceName, PlantServices};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, ServiceNames,
 };
 
 use super::input::{CommandSource, Origin};
-
-/// Controllers that may publish forces at once.
-pub const FORCE_MAX_PUBLISHERS: usize = 8;
-/// The server's `force` subscriber buffer, samples: how far ahead a lockstep controller
-/// may send (older samples are overwritten when it runs further ahead).
-pub const FORCE_BUFFER: usize = 64;
-/// Subscribers of `state` (controllers, monitors, recorders).
-pub const STATE_MAX_SUBSCRIBERS: usize = 16;
-/// The largest `state` subscriber buffer, samples (0.1 s at 10 kHz): a subscriber that
-/// reads less often loses the oldest samples.
-pub const STATE_MAX_BUFFER: usize = 1024;
-/// Subscribers of `status`.
-pub const STATUS_MAX_SUBSCRIBERS: usize = 16;
-/// Listeners of `state_event`, notifiers of `force_event`.
-pub const EVENT_MAX_PORTS: usize = 16;
 
 /// Longest prefix whose node name fits iceoryx2's 128 bytes.
 const NODE_NAME_HEAD: &str = "vibroplant serve ";
@@ -170,23 +157,20 @@ fn create_node(name: &str) -> Result<Node<ipc::Service>, TransportError> {
         .map_err(|e| err(format!("{e:?}")))
 }
 
-fn service_name(name: &str) -> Result<ServiceName, TransportError> {
-    ServiceName::new(name).map_err(|e| service_error("use the name", name, e))
+/// The server's services on `prefix` (names already checked by [`check_prefix`]).
+fn services(prefix: &str) -> Result<PlantServices, TransportError> {
+    PlantServices::new(prefix)
+        .map_err(|InvalidServiceName { name, detail }| service_error("use the name", &name, detail))
 }
 
 fn open_force(
     node: &Node<ipc::Service>,
-    names: &ServiceNames,
+    services: &PlantServices,
 ) -> Result<PubSubService<ipc::Service, ForceCommand, ()>, TransportError> {
-    node.service_builder(&service_name(&names.force)?)
-        .publish_subscribe::<ForceCommand>()
-        .max_publishers(FORCE_MAX_PUBLISHERS)
-        .max_subscribers(4)
-        .subscriber_max_buffer_size(FORCE_BUFFER)
-        .history_size(0)
-        .enable_safe_overflow(true)
+    services
+        .force(node)
         .open_or_create()
-        .map_err(|e| service_error("open or create the service", &names.force, e))
+        .map_err(|e| service_error("open or create the service", &services.names().force, e))
 }
 
 /// The ports of the loop thread. Created on that thread (`ipc` ports are not `Send`).
@@ -210,32 +194,24 @@ pub enum PublishFault {
 impl LoopPorts {
     /// Creates the loop's node (the server marker of `prefix`), the services and ports.
     pub fn open(prefix: &str) -> Result<Self, TransportError> {
-        let names = ServiceNames::new(prefix);
+        let services = services(prefix)?;
+        let names = services.names();
         let node = create_node(&server_node_name(prefix))?;
-        let force_service = open_force(&node, &names)?;
+        let force_service = open_force(&node, &services)?;
         let force = force_service
             .subscriber_builder()
             .buffer_size(FORCE_BUFFER)
             .create()
             .map_err(|e| service_error("create the subscriber", &names.force, e))?;
-        let force_event = node
-            .service_builder(&service_name(&names.force_event)?)
-            .event()
-            .max_notifiers(EVENT_MAX_PORTS)
-            .max_listeners(2)
+        let force_event = services
+            .force_event(&node)
             .open_or_create()
             .map_err(|e| service_error("open or create the service", &names.force_event, e))?
             .listener_builder()
             .create()
             .map_err(|e| service_error("create the listener", &names.force_event, e))?;
-        let state_service = node
-            .service_builder(&service_name(&names.state)?)
-            .publish_subscribe::<PlantState>()
-            .max_publishers(1)
-            .max_subscribers(STATE_MAX_SUBSCRIBERS)
-            .subscriber_max_buffer_size(STATE_MAX_BUFFER)
-            .history_size(1)
-            .enable_safe_overflow(true)
+        let state_service = services
+            .state(&node)
             .open_or_create()
             .map_err(|e| service_error("open or create the service", &names.state, e))?;
         let state = state_service
@@ -253,11 +229,8 @@ impl LoopPorts {
                     service_error("create the publisher", &names.state, e)
                 }
             })?;
-        let state_event = node
-            .service_builder(&service_name(&names.state_event)?)
-            .event()
-            .max_notifiers(2)
-            .max_listeners(EVENT_MAX_PORTS)
+        let state_event = services
+            .state_event(&node)
             .open_or_create()
             .map_err(|e| service_error("open or create the service", &names.state_event, e))?
             .notifier_builder()
@@ -321,17 +294,12 @@ pub struct StatusPorts {
 
 impl StatusPorts {
     pub fn open(prefix: &str) -> Result<Self, TransportError> {
-        let names = ServiceNames::new(prefix);
+        let services = services(prefix)?;
+        let names = services.names();
         let node = create_node(&format!("{} (telemetry)", server_node_name(prefix)))?;
-        let force_service = open_force(&node, &names)?;
-        let status = node
-            .service_builder(&service_name(&names.status)?)
-            .publish_subscribe::<ServerStatus>()
-            .max_publishers(1)
-            .max_subscribers(STATUS_MAX_SUBSCRIBERS)
-            .subscriber_max_buffer_size(16)
-            .history_size(1)
-            .enable_safe_overflow(true)
+        let force_service = open_force(&node, &services)?;
+        let status = services
+            .status(&node)
             .open_or_create()
             .map_err(|e| service_error("open or create the service", &names.status, e))?
             .publisher_builder()
@@ -376,13 +344,12 @@ pub struct SupervisorPorts {
 
 impl SupervisorPorts {
     pub fn open(prefix: &str) -> Result<Self, TransportError> {
-        let names = ServiceNames::new(prefix);
+        let services = services(prefix)?;
+        let names = services.names();
         let node = create_node(&format!("{} (supervisor)", server_node_name(prefix)))?;
-        let force_service = open_force(&node, &names)?;
-        let control = node
-            .service_builder(&service_name(&names.control)?)
-            .request_response::<ControlRequest, ControlResponse>()
-            .max_servers(1)
+        let force_service = open_force(&node, &services)?;
+        let control = services
+            .control(&node)
             .open_or_create()
             .map_err(|e| service_error("open or create the service", &names.control, e))?
             .server_builder()

@@ -1,0 +1,56 @@
+//! Is the server of a prefix alive? Asked of the publishers of its
+//! `<prefix>/state` service, by [`PlantClient`](crate::PlantClient) and
+//! [`PlantMonitor`](crate::PlantMonitor) alike.
+
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe;
+use vibroplant_schemas::PlantState;
+
+/// Publishers of `<prefix>/state` tracked by one liveness check.
+const MAX_TRACKED_PUBLISHERS: usize = 8;
+
+/// What a liveness check found on `<prefix>/state`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Liveness {
+    Alive,
+    NoPublisher,
+    Dead,
+}
+
+pub(crate) type PubSub<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
+
+/// Whether a live process publishes on `<prefix>/state`.
+pub(crate) fn liveness(state_service: &PubSub<PlantState>) -> Liveness {
+    let mut ids = [None; MAX_TRACKED_PUBLISHERS];
+    let mut count = 0;
+    state_service.dynamic_config().list_publishers(|details| {
+        if count < ids.len() {
+            ids[count] = Some(details.node_id);
+            count += 1;
+        }
+        CallbackProgression::Continue
+    });
+    if count == 0 {
+        return Liveness::NoPublisher;
+    }
+    let ids = &ids[..count];
+    let mut alive = false;
+    let listed = state_service.nodes(|node| {
+        let publishes = ids.contains(&Some(*node.node_id()));
+        match node {
+            NodeState::Alive(_) | NodeState::Inaccessible(_) | NodeState::Undefined(_)
+                if publishes =>
+            {
+                alive = true;
+                CallbackProgression::Stop
+            }
+            _ => CallbackProgression::Continue,
+        }
+    });
+    match (alive, listed) {
+        (true, _) => Liveness::Alive,
+        // The node list could not be read: do not declare anything dead.
+        (false, Err(_)) => Liveness::Alive,
+        (false, Ok(())) => Liveness::Dead,
+    }
+}

@@ -1,0 +1,367 @@
+//! [`PlantMonitor`]: a listen-only view of one plant server.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use vibroplant_schemas::{DEFAULT_PREFIX, PlantState, SCHEMA_VERSION, ServerStatus};
+
+use crate::client::DEFAULT_SERVER_TIMEOUT;
+use crate::error::{ClientError, GoneReason};
+use crate::liveness::{Liveness, PubSub, liveness};
+use crate::services::{PlantServices, open_pub_sub};
+
+/// Name of the monitor's iceoryx2 node unless [`PlantMonitorBuilder::node_name`] is set.
+pub const DEFAULT_MONITOR_NODE_NAME: &str = "vibroplant-monitor";
+
+/// Longest and shortest pause between two liveness checks of a silent server.
+const MAX_CHECK_INTERVAL: Duration = Duration::from_millis(100);
+const MIN_CHECK_INTERVAL: Duration = Duration::from_millis(5);
+/// Pause between two attempts to reopen the services of a gone server, and
+/// between two polls of [`PlantMonitor::wait_state`].
+const RETRY_INTERVAL: Duration = Duration::from_millis(10);
+const POLL_INTERVAL: Duration = Duration::from_millis(1);
+
+/// Builds a [`PlantMonitor`]: `PlantMonitor::builder().prefix("lab/rig2").create()?`.
+#[derive(Debug, Clone)]
+pub struct PlantMonitorBuilder {
+    prefix: String,
+    server_timeout: Duration,
+    node_name: String,
+    signal_handling: SignalHandlingMode,
+}
+
+impl Default for PlantMonitorBuilder {
+    fn default() -> Self {
+        Self {
+            prefix: DEFAULT_PREFIX.to_owned(),
+            server_timeout: DEFAULT_SERVER_TIMEOUT,
+            node_name: DEFAULT_MONITOR_NODE_NAME.to_owned(),
+            signal_handling: SignalHandlingMode::Disabled,
+        }
+    }
+}
+
+impl PlantMonitorBuilder {
+    /// The server's service prefix (`vibroplant serve --prefix`); default
+    /// [`DEFAULT_PREFIX`].
+    pub fn prefix(mut self, prefix: impl Into<String>) -> Self {
+        self.prefix = prefix.into();
+        self
+    }
+
+    /// How long the server may send no state before calls report
+    /// [`ClientError::ServerGone`]; default 1 s. As for
+    /// [`PlantClientBuilder::server_timeout`](crate::PlantClientBuilder::server_timeout),
+    /// a dead or stopped server is reported sooner.
+    pub fn server_timeout(mut self, timeout: Duration) -> Self {
+        self.server_timeout = timeout;
+        self
+    }
+
+    /// The name of the monitor's iceoryx2 node; default [`DEFAULT_MONITOR_NODE_NAME`].
+    pub fn node_name(mut self, name: impl Into<String>) -> Self {
+        self.node_name = name.into();
+        self
+    }
+
+    /// Whether the node takes SIGINT/SIGTERM (then
+    /// `monitor.node().wait(..)` fails once one arrived); default
+    /// [`SignalHandlingMode::Disabled`]: a library leaves signals to the application.
+    pub fn signal_handling_mode(mut self, mode: SignalHandlingMode) -> Self {
+        self.signal_handling = mode;
+        self
+    }
+
+    /// Subscribes to the server's `state` and (once it exists) `status`.
+    ///
+    /// Fails with [`ClientError::ServerNotRunning`] when `<prefix>/state`
+    /// does not exist or its server is dead, [`ClientError::InvalidPrefix`]
+    /// and [`ClientError::IncompatibleService`] as [`PlantClient`](crate::PlantClient) does.
+    pub fn create(self) -> Result<PlantMonitor, ClientError> {
+        let prefix: Arc<str> = self.prefix.as_str().into();
+        let services =
+            PlantServices::new(&self.prefix).map_err(|_| ClientError::InvalidPrefix {
+                prefix: prefix.clone(),
+            })?;
+        let node_name = NodeName::new(&self.node_name)
+            .map_err(|e| ClientError::ipc("naming the monitor node", e))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .signal_handling_mode(self.signal_handling)
+            .create::<ipc::Service>()
+            .map_err(|e| ClientError::ipc("creating the monitor node", e))?;
+        let now = Instant::now();
+        let mut monitor = PlantMonitor {
+            ports: None,
+            node,
+            state_name: services.names().state.as_str().into(),
+            services,
+            prefix,
+            server_timeout: self.server_timeout,
+            check_interval: (self.server_timeout / 10)
+                .clamp(MIN_CHECK_INTERVAL, MAX_CHECK_INTERVAL),
+            last_state_at: now,
+            last_check_at: now,
+            last_connect_at: now,
+            gone: None,
+        };
+        monitor.connect()?;
+        Ok(monitor)
+    }
+}
+
+/// The subscriptions of one connection; dropped as a whole when the server is gone.
+#[derive(Debug)]
+struct Ports {
+    state: Subscriber<ipc::Service, PlantState, ()>,
+    status: Option<Subscriber<ipc::Service, ServerStatus, ()>>,
+    state_service: PubSub<PlantState>,
+    status_service: Option<PubSub<ServerStatus>>,
+    seen_server: bool,
+}
+
+/// A listen-only view of one vibroplant server: receives every
+/// [`PlantState`] and the newest [`ServerStatus`], never publishes anything,
+/// so the server does not count it as a controller and cannot be disturbed
+/// by it.
+///
+/// Like [`PlantClient`](crate::PlantClient) it notices a server that died
+/// (dead iceoryx2 node), stopped (no state publisher) or fell silent (no
+/// state for the server timeout), reports [`ClientError::ServerGone`] once
+/// and resubscribes by itself when a server serves the prefix again. Its
+/// state subscription queues up to 0.1 s of states (1024 at 10 kHz): poll at
+/// least that often to see every tick. Bound to its thread (`!Send`).
+#[derive(Debug)]
+pub struct PlantMonitor {
+    // Ports first: they are dropped before the node.
+    ports: Option<Ports>,
+    node: Node<ipc::Service>,
+    services: PlantServices,
+    state_name: Arc<str>,
+    prefix: Arc<str>,
+    server_timeout: Duration,
+    check_interval: Duration,
+    last_state_at: Instant,
+    last_check_at: Instant,
+    last_connect_at: Instant,
+    gone: Option<GoneReason>,
+}
+
+impl PlantMonitor {
+    /// A builder with the defaults: prefix [`DEFAULT_PREFIX`], server timeout 1 s.
+    pub fn builder() -> PlantMonitorBuilder {
+        PlantMonitorBuilder::default()
+    }
+
+    /// The prefix this monitor watches.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// Whether the monitor currently holds subscriptions to a server.
+    pub fn is_connected(&self) -> bool {
+        self.ports.is_some()
+    }
+
+    /// The monitor's iceoryx2 node (e.g. `node().wait(d)` to sleep).
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// The oldest queued state, `None` if none is queued. Never blocks;
+    /// checks the server's liveness while it is silent.
+    pub fn next_state(&mut self) -> Result<Option<PlantState>, ClientError> {
+        self.ensure_connected()?;
+        let ports = self.ports.as_mut().expect("connected");
+        match ports.state.receive() {
+            Ok(Some(sample)) => {
+                let state = *sample;
+                drop(sample);
+                self.last_state_at = Instant::now();
+                self.gone = None;
+                ports.seen_server = true;
+                check_schema(state.schema_version)?;
+                Ok(Some(state))
+            }
+            Ok(None) => {
+                self.check_silence()?;
+                Ok(None)
+            }
+            Err(e) => Err(ClientError::ipc("receiving a state sample", e)),
+        }
+    }
+
+    /// The newest state that arrived since the last one returned, `None` if
+    /// none did. Never blocks.
+    pub fn latest_state(&mut self) -> Result<Option<PlantState>, ClientError> {
+        let mut newest = None;
+        while let Some(state) = self.next_state()? {
+            newest = Some(state);
+        }
+        Ok(newest)
+    }
+
+    /// Waits up to `timeout` for the next state (polling every millisecond).
+    ///
+    /// Fails with [`ClientError::Timeout`] when none arrives, and with
+    /// [`ClientError::ServerGone`] as soon as the server is found gone.
+    pub fn wait_state(&mut self, timeout: Duration) -> Result<PlantState, ClientError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(state) = self.next_state()? {
+                return Ok(state);
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(ClientError::Timeout(timeout));
+            }
+            std::thread::sleep((deadline - now).min(POLL_INTERVAL));
+        }
+    }
+
+    /// The newest [`ServerStatus`] that arrived since the last call, `None`
+    /// if none did (the server publishes one per status period). Never blocks.
+    pub fn latest_status(&mut self) -> Result<Option<ServerStatus>, ClientError> {
+        self.ensure_connected()?;
+        let ports = self.ports.as_mut().expect("connected");
+        if ports.status.is_none()
+            && let Ok(service) = self.services.status(&self.node).open()
+            && let Ok(subscriber) = service.subscriber_builder().create()
+        {
+            ports.status = Some(subscriber);
+            ports.status_service = Some(service);
+        }
+        let Some(subscriber) = &ports.status else {
+            return Ok(None);
+        };
+        let mut newest = None;
+        loop {
+            match subscriber.receive() {
+                Ok(Some(sample)) => {
+                    check_schema(sample.schema_version)?;
+                    newest = Some(*sample);
+                }
+                Ok(None) => return Ok(newest),
+                Err(e) => return Err(ClientError::ipc("receiving a status sample", e)),
+            }
+        }
+    }
+
+    /// Every `check_interval` of silence: is the server still there?
+    fn check_silence(&mut self) -> Result<(), ClientError> {
+        let now = Instant::now();
+        let silent_for = now - self.last_state_at;
+        if silent_for < self.check_interval || now - self.last_check_at < self.check_interval {
+            return Ok(());
+        }
+        self.last_check_at = now;
+        let ports = self.ports.as_mut().expect("connected");
+        let reason = match liveness(&ports.state_service) {
+            Liveness::Alive if silent_for < self.server_timeout => {
+                ports.seen_server = true;
+                return Ok(());
+            }
+            Liveness::Alive => GoneReason::Silent,
+            Liveness::Dead => GoneReason::NodeDead,
+            Liveness::NoPublisher if ports.seen_server || silent_for >= self.server_timeout => {
+                GoneReason::Stopped
+            }
+            Liveness::NoPublisher => return Ok(()),
+        };
+        if reason != GoneReason::Silent {
+            self.disconnect(reason == GoneReason::NodeDead);
+        }
+        self.gone = Some(reason);
+        Err(ClientError::ServerGone {
+            prefix: self.prefix.clone(),
+            reason,
+        })
+    }
+
+    fn disconnect(&mut self, clean_dead_nodes: bool) {
+        if let Some(ports) = self.ports.take() {
+            if clean_dead_nodes {
+                ports.state_service.try_cleanup_dead_nodes();
+                if let Some(status) = &ports.status_service {
+                    status.try_cleanup_dead_nodes();
+                }
+            }
+        }
+        self.last_connect_at = Instant::now();
+    }
+
+    fn ensure_connected(&mut self) -> Result<(), ClientError> {
+        if self.ports.is_some() {
+            return Ok(());
+        }
+        if self.last_connect_at.elapsed() >= RETRY_INTERVAL {
+            match self.connect() {
+                Ok(()) => return Ok(()),
+                Err(ClientError::ServerNotRunning { .. }) if self.gone.is_some() => {}
+                Err(e) => return Err(e),
+            }
+        }
+        Err(match self.gone {
+            Some(reason) => ClientError::ServerGone {
+                prefix: self.prefix.clone(),
+                reason,
+            },
+            None => self.not_running(),
+        })
+    }
+
+    fn connect(&mut self) -> Result<(), ClientError> {
+        let now = Instant::now();
+        self.last_connect_at = now;
+        let state_service = open_pub_sub(
+            self.services.state(&self.node),
+            &self.state_name,
+            &self.prefix,
+        )?;
+        if liveness(&state_service) == Liveness::Dead {
+            state_service.try_cleanup_dead_nodes();
+            return Err(self.not_running());
+        }
+        let max_buffer = state_service.static_config().subscriber_max_buffer_size();
+        let state = state_service
+            .subscriber_builder()
+            .buffer_size(max_buffer)
+            .create()
+            .map_err(|e| ClientError::ipc("creating the state subscriber", e))?;
+        let status_service = self.services.status(&self.node).open().ok();
+        let status = status_service
+            .as_ref()
+            .and_then(|s| s.subscriber_builder().create().ok());
+        self.ports = Some(Ports {
+            state,
+            status,
+            state_service,
+            status_service,
+            seen_server: false,
+        });
+        self.last_state_at = now;
+        self.last_check_at = now;
+        self.gone = None;
+        Ok(())
+    }
+
+    fn not_running(&self) -> ClientError {
+        ClientError::ServerNotRunning {
+            prefix: self.prefix.clone(),
+            service: self.state_name.clone(),
+        }
+    }
+}
+
+fn check_schema(server: u32) -> Result<(), ClientError> {
+    if server == SCHEMA_VERSION {
+        Ok(())
+    } else {
+        Err(ClientError::SchemaMismatch {
+            server,
+            client: SCHEMA_VERSION,
+        })
+    }
+}

@@ -1,0 +1,221 @@
+//! [`PlantServices`]: the one definition of every iceoryx2 service of a
+//! plant server: payload types and the settings the server creates them with.
+//!
+//! The server calls `open_or_create()` on these builders; controllers,
+//! monitors and tools call `open()` on the same builders, so they connect
+//! only to services that have at least the server's settings, and a missing
+//! service means "no server". Port settings (buffer sizes of one subscriber,
+//! backpressure of one publisher) stay with the port's owner.
+
+use std::sync::Arc;
+
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use iceoryx2::service::builder::{event, publish_subscribe, request_response};
+use iceoryx2::service::service_name::ServiceNameError;
+use vibroplant_schemas::{
+    ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, ServiceNames,
+};
+
+use crate::error::ClientError;
+use crate::liveness::PubSub;
+
+/// Controllers that may publish forces at once.
+pub const FORCE_MAX_PUBLISHERS: usize = 8;
+/// Subscribers of `force`: the server's three threads and one spare.
+pub const FORCE_MAX_SUBSCRIBERS: usize = 4;
+/// The server's `force` subscriber buffer, samples: how far ahead a lockstep controller
+/// may send (older samples are overwritten when it runs further ahead).
+pub const FORCE_BUFFER: usize = 64;
+/// Subscribers of `state` (controllers, monitors, recorders).
+pub const STATE_MAX_SUBSCRIBERS: usize = 16;
+/// The largest `state` subscriber buffer, samples (0.1 s at 10 kHz): a subscriber that
+/// reads less often loses the oldest samples.
+pub const STATE_MAX_BUFFER: usize = 1024;
+/// Subscribers of `status`.
+pub const STATUS_MAX_SUBSCRIBERS: usize = 16;
+/// The largest `status` subscriber buffer, samples.
+pub const STATUS_MAX_BUFFER: usize = 16;
+/// Listeners of `state_event`, notifiers of `force_event`.
+pub const EVENT_MAX_PORTS: usize = 16;
+
+/// A configured publish–subscribe builder: call `open()` or `open_or_create()`.
+pub type PubSubBuilder<T> = publish_subscribe::Builder<T, (), ipc::Service>;
+/// A configured request–response builder of the `control` service.
+pub type ControlBuilder =
+    request_response::Builder<ControlRequest, (), ControlResponse, (), ipc::Service>;
+
+/// A prefix whose service names iceoryx2 refuses.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("`{name}` is not a valid iceoryx2 service name ({detail:?})")]
+pub struct InvalidServiceName {
+    /// The refused name, e.g. `<prefix>/force`.
+    pub name: String,
+    /// Why iceoryx2 refused it.
+    pub detail: ServiceNameError,
+}
+
+/// The services of the plant server on one prefix, with their names checked.
+///
+/// ```
+/// use iceoryx2::prelude::*;
+/// use vibroplant_client::PlantServices;
+///
+/// # fn main() -> Result<(), Box<dyn core::error::Error>> {
+/// let services = PlantServices::new("doc/services")?;
+/// let node = NodeBuilder::new().create::<ipc::Service>()?;
+/// // Nobody serves this prefix: opening fails, nothing is created.
+/// assert!(services.state(&node).open().is_err());
+/// assert_eq!(services.names().state, "doc/services/state");
+/// # Ok(())
+/// # }
+/// ```
+#[derive(Debug, Clone)]
+pub struct PlantServices {
+    names: ServiceNames,
+    force: ServiceName,
+    state: ServiceName,
+    status: ServiceName,
+    control: ServiceName,
+    state_event: ServiceName,
+    force_event: ServiceName,
+}
+
+impl PlantServices {
+    /// The services under `prefix` (`<prefix>/force`, …); fails when a name
+    /// is not a valid iceoryx2 service name.
+    pub fn new(prefix: &str) -> Result<Self, InvalidServiceName> {
+        let names = ServiceNames::new(prefix);
+        let check = |name: &String| {
+            ServiceName::new(name).map_err(|detail| InvalidServiceName {
+                name: name.clone(),
+                detail,
+            })
+        };
+        Ok(Self {
+            force: check(&names.force)?,
+            state: check(&names.state)?,
+            status: check(&names.status)?,
+            control: check(&names.control)?,
+            state_event: check(&names.state_event)?,
+            force_event: check(&names.force_event)?,
+            names,
+        })
+    }
+
+    /// The names as text (for messages).
+    pub fn names(&self) -> &ServiceNames {
+        &self.names
+    }
+
+    /// `<prefix>/force`: [`ForceCommand`]s, controllers → server. No history
+    /// (a command is for now or for one tick), safe overflow (a lockstep
+    /// controller running ahead overwrites its oldest commands).
+    pub fn force(&self, node: &Node<ipc::Service>) -> PubSubBuilder<ForceCommand> {
+        node.service_builder(&self.force)
+            .publish_subscribe::<ForceCommand>()
+            .max_publishers(FORCE_MAX_PUBLISHERS)
+            .max_subscribers(FORCE_MAX_SUBSCRIBERS)
+            .subscriber_max_buffer_size(FORCE_BUFFER)
+            .history_size(0)
+            .enable_safe_overflow(true)
+    }
+
+    /// `<prefix>/state`: one [`PlantState`] per tick, server → everyone. One
+    /// publisher (the server: a second one marks a duplicate server), history
+    /// 1 so a late subscriber gets the newest state at once.
+    pub fn state(&self, node: &Node<ipc::Service>) -> PubSubBuilder<PlantState> {
+        node.service_builder(&self.state)
+            .publish_subscribe::<PlantState>()
+            .max_publishers(1)
+            .max_subscribers(STATE_MAX_SUBSCRIBERS)
+            .subscriber_max_buffer_size(STATE_MAX_BUFFER)
+            .history_size(1)
+            .enable_safe_overflow(true)
+    }
+
+    /// `<prefix>/status`: one [`ServerStatus`] per status period, server →
+    /// monitors; history 1 like `state`.
+    pub fn status(&self, node: &Node<ipc::Service>) -> PubSubBuilder<ServerStatus> {
+        node.service_builder(&self.status)
+            .publish_subscribe::<ServerStatus>()
+            .max_publishers(1)
+            .max_subscribers(STATUS_MAX_SUBSCRIBERS)
+            .subscriber_max_buffer_size(STATUS_MAX_BUFFER)
+            .history_size(1)
+            .enable_safe_overflow(true)
+    }
+
+    /// `<prefix>/control`: [`ControlRequest`] → [`ControlResponse`], served
+    /// by the server's supervisor alone.
+    pub fn control(&self, node: &Node<ipc::Service>) -> ControlBuilder {
+        node.service_builder(&self.control)
+            .request_response::<ControlRequest, ControlResponse>()
+            .max_servers(1)
+    }
+
+    /// `<prefix>/state_event`: the server notifies after each state, so
+    /// controllers can sleep instead of polling.
+    pub fn state_event(&self, node: &Node<ipc::Service>) -> event::Builder<ipc::Service> {
+        node.service_builder(&self.state_event)
+            .event()
+            .max_notifiers(2)
+            .max_listeners(EVENT_MAX_PORTS)
+    }
+
+    /// `<prefix>/force_event`: controllers notify after each command, so a
+    /// lockstep server wakes on input.
+    pub fn force_event(&self, node: &Node<ipc::Service>) -> event::Builder<ipc::Service> {
+        node.service_builder(&self.force_event)
+            .event()
+            .max_notifiers(EVENT_MAX_PORTS)
+            .max_listeners(2)
+    }
+}
+
+/// Opens a server's publish–subscribe service for a client: a missing one
+/// means no server, one of other types or weaker settings is incompatible.
+pub(crate) fn open_pub_sub<T: core::fmt::Debug + ZeroCopySend + 'static>(
+    builder: PubSubBuilder<T>,
+    service: &Arc<str>,
+    prefix: &Arc<str>,
+) -> Result<PubSub<T>, ClientError> {
+    use PublishSubscribeOpenError as E;
+    let incompatible = |detail| ClientError::IncompatibleService {
+        service: service.clone(),
+        detail,
+    };
+    builder.open().map_err(|e| match e {
+        E::DoesNotExist | E::IsMarkedForDestruction => ClientError::ServerNotRunning {
+            prefix: prefix.clone(),
+            service: service.clone(),
+        },
+        E::IncompatibleTypes => incompatible("IncompatibleTypes"),
+        E::IncompatibleMessagingPattern => incompatible("IncompatibleMessagingPattern"),
+        E::IncompatibleOverflowBehavior => incompatible("IncompatibleOverflowBehavior"),
+        E::DoesNotSupportRequestedMinBufferSize => {
+            incompatible("DoesNotSupportRequestedMinBufferSize")
+        }
+        E::DoesNotSupportRequestedMinHistorySize => {
+            incompatible("DoesNotSupportRequestedMinHistorySize")
+        }
+        E::DoesNotSupportRequestedAmountOfPublishers => {
+            incompatible("DoesNotSupportRequestedAmountOfPublishers")
+        }
+        E::DoesNotSupportRequestedAmountOfSubscribers => {
+            incompatible("DoesNotSupportRequestedAmountOfSubscribers")
+        }
+        e => ClientError::ipc("opening a service", e),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_prefix_with_invalid_characters_names_the_refused_service() {
+        let err = PlantServices::new("bad\0prefix").unwrap_err();
+        assert_eq!(err.name, "bad\0prefix/force");
+    }
+}
