@@ -281,12 +281,12 @@ impl PlantMonitor {
     }
 
     fn disconnect(&mut self, clean_dead_nodes: bool) {
-        if let Some(ports) = self.ports.take() {
-            if clean_dead_nodes {
-                ports.state_service.try_cleanup_dead_nodes();
-                if let Some(status) = &ports.status_service {
-                    status.try_cleanup_dead_nodes();
-                }
+        if let Some(ports) = self.ports.take()
+            && clean_dead_nodes
+        {
+            ports.state_service.try_cleanup_dead_nodes();
+            if let Some(status) = &ports.status_service {
+                status.try_cleanup_dead_nodes();
             }
         }
         self.last_connect_at = Instant::now();

@@ -95,7 +95,8 @@ pub fn layout(prefix: &str) -> SchemaLayout {
     }
 }
 
-/// [`layout`] as pretty-printed JSON.
+/// [`layout`] as pretty-printed JSON (feature `json`, on by default).
+#[cfg(feature = "json")]
 pub fn layout_json(prefix: &str) -> String {
     serde_json::to_string_pretty(&layout(prefix)).expect("a SchemaLayout always serializes")
 }

@@ -47,6 +47,11 @@
 //!
 //! Timestamps (`sent_at_ns`, `published_at_ns`, …) are [`monotonic_ns`].
 //!
+//! # Features
+//!
+//! - `json` (default): [`layout_json`], the layout as JSON (`vibroplant schema --json`);
+//!   it brings `serde_json`, which processes that only exchange samples do not need.
+//!
 //! # Compatibility
 //!
 //! [`SCHEMA_VERSION`] is carried in every sample; receivers drop samples of
@@ -62,7 +67,9 @@ mod types;
 
 pub use clock::monotonic_ns;
 pub use control::{ControlRequest, ControlResponse, TextError, op};
-pub use layout::{FieldLayout, SchemaLayout, ServiceLayout, TypeLayout, layout, layout_json};
+#[cfg(feature = "json")]
+pub use layout::layout_json;
+pub use layout::{FieldLayout, SchemaLayout, ServiceLayout, TypeLayout, layout};
 pub use markdown::layout_markdown;
 pub use services::{DEFAULT_PREFIX, ServiceNames};
 pub use types::{ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, flags, mass, run_state};
