@@ -1,0 +1,122 @@
+//! [`ControlClient`] against a real `vibroplant serve`: every call, a
+//! refusal, and a prefix nobody serves.
+
+use std::time::Duration;
+
+use vibroplant_client::testing::{TestServer, unique_prefix};
+use vibroplant_client::{ControlClient, ControlError, flags};
+
+type TestResult = Result<(), Box<dyn core::error::Error>>;
+
+/// Generous: only bounds a wait that would otherwise hang a broken test.
+const PATIENCE: Duration = Duration::from_secs(30);
+
+fn message(response: &vibroplant_client::ControlResponse) -> String {
+    response.message().expect("UTF-8").to_owned()
+}
+
+#[test]
+fn no_server_names_the_control_service_and_the_command() {
+    let prefix = unique_prefix("control-nobody");
+    let err = ControlClient::builder()
+        .prefix(&prefix)
+        .create()
+        .expect_err("nobody serves the prefix");
+    assert!(
+        matches!(err, ControlError::ServerNotRunning { .. }),
+        "{err:?}"
+    );
+    assert_eq!(
+        err.to_string(),
+        format!(
+            "no vibroplant server on prefix `{prefix}`: service `{prefix}/control` does not \
+             exist; start one with `vibroplant serve --prefix {prefix}`"
+        )
+    );
+}
+
+#[test]
+fn pause_resume_reset_status_and_set_are_answered_and_seen_in_the_states() -> TestResult {
+    let server = TestServer::builder()
+        .set("server.mode", "realtime")
+        .spawn()?;
+    let control = ControlClient::builder()
+        .prefix(server.prefix())
+        .timeout(PATIENCE)
+        .create()?;
+    let mut client = server.client_builder().server_timeout(PATIENCE).create()?;
+    let mut state_where = |what: &str, pred: &dyn Fn(&vibroplant_client::PlantState) -> bool| {
+        for _ in 0..1_000_000 {
+            let state = client.next_state(PATIENCE).expect("a state");
+            if pred(&state) {
+                return state;
+            }
+        }
+        panic!("no state {what}");
+    };
+
+    let status = control.status()?;
+    assert!(status.is_ok());
+    assert!(message(&status).starts_with("running, tick "), "{status:?}");
+
+    let paused = control.pause()?;
+    assert!(
+        message(&paused).starts_with("paused at tick "),
+        "{paused:?}"
+    );
+    state_where("paused", &|s| s.flags & flags::PAUSED != 0);
+    assert!(message(&control.status()?).starts_with("paused, tick "));
+
+    let resumed = control.resume()?;
+    assert!(
+        message(&resumed).starts_with("resumed at tick "),
+        "{resumed:?}"
+    );
+    state_where("running", &|s| s.flags & flags::PAUSED == 0);
+
+    let set = control.set("plant.m_a", "70")?;
+    assert!(
+        message(&set).starts_with("plant.m_a = 70 from tick "),
+        "{set:?}"
+    );
+
+    let reset = control.reset()?;
+    assert_eq!(message(&reset), "reset: the plant is at rest at tick 0");
+    state_where("reset", &|s| s.flags & flags::RESET != 0);
+    Ok(())
+}
+
+#[test]
+fn an_invalid_set_is_refused_with_the_servers_reason() -> TestResult {
+    let server = TestServer::builder()
+        .set("server.mode", "realtime")
+        .spawn()?;
+    let control = ControlClient::builder()
+        .prefix(server.prefix())
+        .timeout(PATIENCE)
+        .create()?;
+    let err = control.set("plant.m_a", "-5").expect_err("a negative mass");
+    let ControlError::Refused { message } = &err else {
+        panic!("{err:?}");
+    };
+    assert!(
+        message.contains("plant.m_a") && message.contains("> 0"),
+        "{message}"
+    );
+    assert_eq!(err.to_string(), format!("refused: {message}"));
+    let err = control
+        .set("server.mode", "fast")
+        .expect_err("needs a restart");
+    assert!(matches!(err, ControlError::Refused { .. }), "{err:?}");
+    // A key that does not fit the request is refused before anything is sent.
+    let long = "k".repeat(65);
+    let err = control.set(&long, "1").expect_err("too long");
+    assert!(matches!(err, ControlError::Text { .. }), "{err:?}");
+    // Nothing changed: the server still runs and answers.
+    assert!(message_of_status(&control)?.starts_with("running, tick "));
+    Ok(())
+}
+
+fn message_of_status(control: &ControlClient) -> Result<String, ControlError> {
+    Ok(message(&control.status()?))
+}
