@@ -3,7 +3,8 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-/// Why a [`PlantClient`](crate::PlantClient) considers its server gone.
+/// Why a [`PlantClient`](crate::PlantClient) or
+/// [`PlantMonitor`](crate::PlantMonitor) considers its server gone.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum GoneReason {
     /// The node of the process publishing `<prefix>/state` died (iceoryx2
@@ -27,7 +28,8 @@ impl core::fmt::Display for GoneReason {
     }
 }
 
-/// Everything a [`PlantClient`](crate::PlantClient) call can fail with.
+/// Everything a [`PlantClient`](crate::PlantClient) or
+/// [`PlantMonitor`](crate::PlantMonitor) call can fail with.
 ///
 /// Strings are shared (`Arc<str>`): returning `ServerGone`,
 /// `SchemaMismatch` or `Timeout` from the send and receive path does not
@@ -39,6 +41,9 @@ impl core::fmt::Display for GoneReason {
 /// | [`send_force`](crate::PlantClient::send_force), [`send_force_for_tick`](crate::PlantClient::send_force_for_tick) | `ServerGone`, `Ipc` |
 /// | [`latest_state`](crate::PlantClient::latest_state), [`status`](crate::PlantClient::status) | `SchemaMismatch`, `ServerGone`, `Ipc` |
 /// | [`wait_state`](crate::PlantClient::wait_state), [`next_state`](crate::PlantClient::next_state) | all of the above, and `Timeout` |
+/// | [`PlantMonitorBuilder::create`](crate::PlantMonitorBuilder::create) | as `PlantClientBuilder::create` |
+/// | [`PlantMonitor`](crate::PlantMonitor)'s `next_state`, `latest_state`, `latest_status` | `SchemaMismatch`, `ServerGone`, `Ipc` |
+/// | [`PlantMonitor::wait_state`](crate::PlantMonitor::wait_state) | all of the above, and `Timeout` |
 ///
 /// No call panics.
 #[derive(Debug, Clone, thiserror::Error)]
@@ -76,7 +81,9 @@ pub enum ClientError {
         client: u32,
     },
     /// iceoryx2 refused to connect: the service's payload type (name, size or
-    /// alignment) or messaging pattern differs from this client's.
+    /// alignment) or messaging pattern differs from this client's, or it has
+    /// weaker settings than [`PlantServices`](crate::PlantServices) defines
+    /// (fewer publishers or subscribers, a smaller buffer or history).
     #[error(
         "service `{service}` is incompatible with this client ({detail}): the server was \
          probably built with another SCHEMA_VERSION; rebuild both from the same \

@@ -48,15 +48,83 @@
 //! // Dropping `server` stops it and removes its iceoryx2 resources.
 //! ```
 //!
+//! Pausing, resetting and retuning a running server (what `vibroplant ctl`
+//! does), with a typed error for each way it can fail:
+//!
+//! ```
+//! use vibroplant_client::{ControlClient, ControlError};
+//!
+//! let err = ControlClient::builder().prefix("doc/nobody-here").create().unwrap_err();
+//! assert!(matches!(err, ControlError::ServerNotRunning { .. }));
+//! assert!(err.to_string().contains("service `doc/nobody-here/control` does not exist"));
+//! ```
+//!
+//! ```no_run
+//! use std::time::Duration;
+//! use vibroplant_client::{ControlClient, ControlError};
+//!
+//! # fn main() -> Result<(), ControlError> {
+//! let control = ControlClient::builder().prefix("lab/rig2").timeout(Duration::from_secs(1)).create()?;
+//! println!("{}", control.pause()?.message().unwrap_or("?")); // "paused at tick 41237"
+//! match control.set("plant.m_a", "-5") {
+//!     Err(ControlError::Refused { message }) => eprintln!("nothing changed: {message}"),
+//!     other => println!("{other:?}"),
+//! }
+//! control.resume()?;
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! Watching a server without touching it (what `vibroplant-monitor` does):
+//! a [`PlantMonitor`] only subscribes, so the server counts no controller
+//! for it and runs exactly as without it.
+//!
+//! ```no_run
+//! use std::time::Duration;
+//! use vibroplant_client::{ClientError, PlantMonitor};
+//!
+//! # fn main() -> Result<(), ClientError> {
+//! let mut monitor = PlantMonitor::builder().prefix("lab/rig2").create()?;
+//! loop {
+//!     // `ClientError::ServerGone` once the server stopped, died or fell silent.
+//!     let state = monitor.wait_state(Duration::from_secs(1))?;
+//!     println!("tick {} tray {:.3} mm", state.tick, state.x_m[0] * 1e3);
+//!     if let Some(status) = monitor.latest_status()? {
+//!         println!("{} controller(s)", status.connected_controllers);
+//!     }
+//! }
+//! # }
+//! ```
+//!
+//! # Wire-side helpers
+//!
+//! Every process of a rig reads the same definitions from here:
+//! [`PlantServices`] (each iceoryx2 service with the settings the server
+//! creates it with; the server itself uses it), [`monotonic_ns`] (the clock
+//! of every `*_at_ns` field), and [`new_histogram`] / [`LatencySummary`]
+//! (the bounds and percentiles of every latency histogram, the server's
+//! telemetry included).
+//!
+//! # Features
+//!
+//! | feature | default | what it adds |
+//! |---|---|---|
+//! | `testing` | on | [`testing`]: a real `vibroplant serve` per test (brings `toml`, `libc`) |
+//! | `cli` | on | the `vibroplant-drive` and `vibroplant-monitor` binaries (brings `clap`, `serde`, `serde_json`, `libc`) |
+//!
+//! A controller that only needs the library depends on it with
+//! `default-features = false`.
+//!
 //! # Failure modes
 //!
-//! Every call returns a [`ClientError`] that says what to do; its docs list
-//! which call fails how. No call panics.
+//! Every call returns a [`ClientError`] (or, for [`ControlClient`], a
+//! [`ControlError`]) that says what to do; their docs list which call fails
+//! how. No call panics.
 //!
 //! # Limitations
 //!
-//! - A [`PlantClient`] is bound to the thread that created it (iceoryx2 `ipc`
-//!   ports are `!Send`).
+//! - A [`PlantClient`], [`PlantMonitor`] or [`ControlClient`] is bound to the
+//!   thread that created it (iceoryx2 `ipc` ports are `!Send`).
 //! - Receiving is allocation-free while connected. Sending makes exactly one
 //!   small allocation: iceoryx2 0.10's `Publisher::loan_uninit` boxes a
 //!   48-byte `Rc` per loaned sample. Reconnecting after a server restart,
@@ -93,5 +161,6 @@ pub use services::{
     STATUS_MAX_BUFFER, STATUS_MAX_SUBSCRIBERS,
 };
 pub use vibroplant_schemas::{
-    ControlResponse, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, flags, monotonic_ns,
+    ControlRequest, ControlResponse, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, flags,
+    monotonic_ns,
 };
