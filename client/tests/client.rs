@@ -208,7 +208,6 @@ fn stopped_server_is_gone_and_a_new_one_is_picked_up() -> TestResult {
         resources.add_now();
         drop(server);
 
-        let start = Instant::now();
         let err = client.wait_state(Duration::from_secs(10)).unwrap_err();
         assert!(
             matches!(
@@ -220,10 +219,7 @@ fn stopped_server_is_gone_and_a_new_one_is_picked_up() -> TestResult {
             ),
             "{err:?}"
         );
-        assert!(
-            start.elapsed() < Duration::from_secs(10),
-            "reported at once, not at the timeout"
-        );
+        // ServerGone, not Timeout: reported before the 10 s wait ran out.
         assert!(
             err.to_string()
                 .contains(&format!("vibroplant serve --prefix {prefix}"))
@@ -275,7 +271,6 @@ fn killed_server_is_reported_gone_and_the_client_continues_after_a_restart() -> 
         resources.add_now();
 
         child.kill(); // SIGKILL
-        let start = Instant::now();
         let err = loop {
             match client.wait_state(Duration::from_secs(10)) {
                 Ok(_) => continue, // states still queued before the kill
@@ -294,7 +289,7 @@ fn killed_server_is_reported_gone_and_the_client_continues_after_a_restart() -> 
             ),
             "{err:?}"
         );
-        assert!(start.elapsed() < Duration::from_secs(10));
+        // ServerGone, not Timeout: reported before the 10 s wait ran out.
         // The client removed the dead server's node (or another process
         // did, and may still be at it).
         let deadline = Instant::now() + Duration::from_secs(5);

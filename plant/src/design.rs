@@ -61,7 +61,7 @@ pub struct DesignInputs {
     pub delta_x_m: f64,
     /// Stress concentration coefficient k_кон.
     pub k_con: f64,
-    /// Admissible normal stress [σ] of the spring steel, Pa.
+    /// Admissible normal stress \[σ\] of the spring steel, Pa.
     pub sigma_allow_pa: f64,
     /// Young's modulus E of the flat springs, Pa (the paper says "shearing modulus").
     pub e_pa: f64,

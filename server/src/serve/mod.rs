@@ -1,6 +1,6 @@
 //! `vibroplant serve`: the real-time plant server.
 //!
-//! Threads and what joins them (the channels: [`channels`]):
+//! Threads and what joins them (the channels: `channels.rs`):
 //!
 //! ```text
 //!  supervisor ──departures, commands──▶ loop (RT) ──TickSample, LoopEvent──▶ telemetry ──▶ status, stderr
@@ -10,10 +10,10 @@
 //! ```
 //!
 //! [`Server::builder`] checks and prepares everything; [`Server::run`] starts the loop
-//! ([`tick_loop`]: the plant, the input state and its iceoryx2 ports), the telemetry and
+//! (`tick_loop.rs`: the plant, the input state and its iceoryx2 ports), the telemetry and
 //! recorder threads, and supervises on the calling thread until the loop ends. Every
 //! channel out of the loop is bounded and written with `try_send`. Each thread has its
-//! own iceoryx2 node ([`transport`]).
+//! own iceoryx2 node (`transport.rs`).
 
 /// `eprintln!` that never panics: a server whose stderr was closed keeps serving.
 macro_rules! say {
