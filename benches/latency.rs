@@ -81,6 +81,11 @@ fn main() -> ExitCode {
         println!("{}", args::USAGE);
         return ExitCode::SUCCESS;
     }
+    // Output directories are made (or refused) before minutes of measuring, not after.
+    if let Err(message) = prepare_outputs(&options) {
+        eprintln!("latency: {message}");
+        return ExitCode::from(2);
+    }
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let started = Instant::now();
     let result = run(&options);
@@ -152,6 +157,24 @@ fn run(options: &Options) -> Result<Report, String> {
         report.extend(realtime::rows(binary, &plan)?);
     }
     Ok(report)
+}
+
+/// Creates the directories `--json`, `--plot` and `--hgrm-dir` write into.
+fn prepare_outputs(options: &Options) -> Result<(), String> {
+    let parents = [("--json", &options.json), ("--plot", &options.plot)]
+        .into_iter()
+        .filter_map(|(flag, path)| {
+            let parent = path.as_deref()?.parent()?;
+            (!parent.as_os_str().is_empty()).then(|| (flag, parent.to_owned()))
+        });
+    let hgrm = options
+        .hgrm_dir
+        .iter()
+        .map(|dir| ("--hgrm-dir", dir.clone()));
+    for (flag, dir) in parents.chain(hgrm) {
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{flag}: {}: {e}", dir.display()))?;
+    }
+    Ok(())
 }
 
 /// Prints and writes the outputs, then checks that every row produced samples.
