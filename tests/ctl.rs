@@ -130,3 +130,45 @@ fn ctl_without_a_server_names_the_service_and_exits_2() {
         "{err}"
     );
 }
+
+#[test]
+fn ctl_set_of_a_subnormal_mass_is_refused_and_the_server_keeps_answering() -> TestResult {
+    let _serial = serial();
+    let server = server().set("server.mode", "realtime").spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    {
+        let mut client = server.client()?;
+        client.wait_state(PATIENCE)?;
+        resources.add_now();
+        for set in ["plant.m_a=1e-310", "plant.m_p=4e-324", "plant.c1=1e308"] {
+            let out = ctl(&prefix, &["set", set]);
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(1), "{set}: {err}");
+            assert!(
+                err.contains("refused") && err.contains("plant"),
+                "{set}: {err}"
+            );
+        }
+        // The supervisor did not hang: the control plane still answers.
+        let out = ctl(&prefix, &["status"]);
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+#[test]
+fn serve_with_a_subnormal_mass_is_refused_at_start() {
+    let out = run(&["serve", "--set", "plant.m_a=1e-310", "--duration", "1"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("plant.m_a"), "{err}");
+}

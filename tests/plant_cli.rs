@@ -379,3 +379,63 @@ fn plots_are_written() {
         assert!(std::fs::read_to_string(&p).unwrap().starts_with("<svg"));
     }
 }
+
+#[test]
+fn simulate_with_a_subnormal_mass_is_refused_not_a_hang() {
+    refused(&["simulate", "--set", "plant.m_a=1e-310"], &["plant.m_a"]);
+    refused(&["simulate", "--set", "plant.m_p=4e-324"], &["plant.m_p"]);
+    refused(
+        &[
+            "simulate",
+            "--set",
+            "plant.m_a=1e-300",
+            "--set",
+            "plant.c1=1e308",
+        ],
+        &["plant", "‖A·dt‖₁"],
+    );
+}
+
+#[test]
+fn simulate_with_huge_stiffness_or_drive_frequency_is_refused_not_nan_rows() {
+    refused(
+        &["simulate", "--set", "plant.c1=1e308", "--json"],
+        &["plant", "‖A·dt‖₁"],
+    );
+    refused(
+        &[
+            "simulate",
+            "--set",
+            "excitation.omega_rad_s=1e308",
+            "--json",
+        ],
+        &["excitation.omega_rad_s"],
+    );
+}
+
+#[test]
+fn simulate_that_overflows_stops_at_the_tick_and_writes_no_non_finite_row() {
+    let csv = tmp("overflow.csv");
+    let out = run(&[
+        "simulate",
+        "--set",
+        "excitation.amplitude_n=1e308",
+        "--set",
+        "plant.m_p=1e-6",
+        "--duration",
+        "1",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "overflow accepted: {err}");
+    assert!(err.contains("finite range"), "{err}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    for line in text.lines().skip(1) {
+        assert!(
+            line.split(',')
+                .all(|v| v.parse::<f64>().is_ok_and(f64::is_finite)),
+            "{line}"
+        );
+    }
+}

@@ -67,16 +67,36 @@ fn mat_mul<const N: usize>(a: &DdMatrix<N>, b: &DdMatrix<N>) -> DdMatrix<N> {
     c
 }
 
+/// The largest `‖a·t‖₁` [`expm_dd`] takes: 23 squarings. Beyond it a step turns the
+/// stiffest mode by more than 10⁶ rad — no plant a fixed step can serve — and the
+/// squarings would overflow long before they ended.
+pub const MAX_NORM: f64 = 1e6;
+
+/// `‖a·t‖₁`, the largest absolute column sum; NaN when an entry is NaN.
+pub fn one_norm<const N: usize>(a: &SMatrix<f64, N, N>, t: f64) -> f64 {
+    let mut norm = 0.0f64;
+    for j in 0..N {
+        let column: f64 = (0..N).map(|i| (a[(i, j)] * t).abs()).sum();
+        if column.is_nan() {
+            return f64::NAN;
+        }
+        norm = norm.max(column);
+    }
+    norm
+}
+
 /// `e^{a·t}` as `(hi, lo)` with `e^{a t} ≈ hi + lo` to about 1e-30 relative.
-/// The product `a·t` is formed exactly.
+/// The product `a·t` is formed exactly. Refuses (returns the norm) when `‖a·t‖₁` is not
+/// finite or exceeds [`MAX_NORM`], so it always ends, in at most 23 squarings.
 pub fn expm_dd<const N: usize>(
     a: &SMatrix<f64, N, N>,
     t: f64,
-) -> (SMatrix<f64, N, N>, SMatrix<f64, N, N>) {
+) -> Result<(SMatrix<f64, N, N>, SMatrix<f64, N, N>), f64> {
     // Scale so ‖a t / 2^s‖₁ ≤ 1/8: 30 Taylor terms then reach 1e-57.
-    let norm = (0..N)
-        .map(|j| (0..N).map(|i| (a[(i, j)] * t).abs()).sum::<f64>())
-        .fold(0.0, f64::max);
+    let norm = one_norm(a, t);
+    if !(norm.is_finite() && norm <= MAX_NORM) {
+        return Err(norm);
+    }
     let s = if norm > 0.125 {
         (norm / 0.125).log2().ceil() as i32
     } else {
@@ -111,10 +131,10 @@ pub fn expm_dd<const N: usize>(
     for _ in 0..s {
         sum = mat_mul(&sum, &sum);
     }
-    (
+    Ok((
         SMatrix::from_fn(|i, j| sum[i][j].hi),
         SMatrix::from_fn(|i, j| sum[i][j].lo),
-    )
+    ))
 }
 
 #[cfg(test)]
@@ -126,7 +146,7 @@ mod tests {
     fn rotation_is_exact_to_double_double() {
         // e^{[[0, w], [−w, 0]] t} = [[cos wt, sin wt], [−sin wt, cos wt]].
         let w = 314.0;
-        let (hi, lo) = expm_dd(&Matrix2::new(0.0, w, -w, 0.0), 1e-4);
+        let (hi, lo) = expm_dd(&Matrix2::new(0.0, w, -w, 0.0), 1e-4).unwrap();
         let (s, c) = (w * 1e-4f64).sin_cos();
         assert!((hi[(0, 0)] - c).abs() <= f64::EPSILON * c);
         assert!((hi[(0, 1)] - s).abs() <= f64::EPSILON * s);
@@ -139,8 +159,21 @@ mod tests {
     #[test]
     fn agrees_with_nalgebra_to_its_accuracy() {
         let a = Matrix2::new(-3.0, 40.0, -50.0, -1.0);
-        let (hi, _) = expm_dd(&a, 0.37);
+        let (hi, _) = expm_dd(&a, 0.37).unwrap();
         let reference = (a * 0.37).exp();
         assert!((hi - reference).norm() <= 1e-12 * reference.norm());
+    }
+
+    #[test]
+    fn infinite_or_absurd_norms_are_refused_instead_of_looping() {
+        // A subnormal mass gives an infinite entry: log2(inf) squarings, before.
+        let inf = Matrix2::new(0.0, 1.0, -f64::INFINITY, 0.0);
+        assert_eq!(expm_dd(&inf, 1e-4).unwrap_err(), f64::INFINITY);
+        let nan = Matrix2::new(0.0, f64::NAN, 0.0, 0.0);
+        assert!(expm_dd(&nan, 1e-4).unwrap_err().is_nan());
+        let huge = Matrix2::new(0.0, 1.0, -1e300, 0.0);
+        assert_eq!(expm_dd(&huge, 1e-4).unwrap_err(), 1e296);
+        let edge = Matrix2::new(0.0, MAX_NORM, 0.0, 0.0);
+        assert!(expm_dd(&edge, 1.0).is_ok());
     }
 }

@@ -13,7 +13,7 @@
 //! identical inputs by tick give bit-identical states.
 
 use crate::config::PlantConfig;
-use crate::expm::expm_dd;
+use crate::expm::{MAX_NORM, expm_dd, one_norm};
 use crate::model::{MassState, Model};
 use crate::params::{PlantParams, RangeError, non_negative, positive};
 use nalgebra::{Complex, Matrix2, Matrix6, Matrix6x2, SMatrix, Vector2, Vector6};
@@ -145,8 +145,9 @@ impl Stepper {
             non_negative("excitation.omega_rad_s", s.omega_rad_s, "rad/s")?;
         }
         let model = Model::new(params);
+        check_discretizable(params, &model, dt_s, sine)?;
         let kernel = match integrator {
-            Integrator::Exact => Kernel::Exact(Exact::new(&model, dt_s, sine)),
+            Integrator::Exact => Kernel::Exact(Exact::new(&model, dt_s, sine)?),
             Integrator::Rk4 => {
                 let a = model.a();
                 let dt_max = rk4_max_dt(&a);
@@ -236,7 +237,7 @@ impl Exact {
         self.osc
     }
 
-    fn new(model: &Model, dt_s: f64, sine: Option<Sine>) -> Self {
+    fn new(model: &Model, dt_s: f64, sine: Option<Sine>) -> Result<Self, RangeError> {
         // Augmented state (z, o, p): ż = A z + B (o₁ + p), ȯ = W o, ṗ = 0.
         let omega = sine.map_or(0.0, |s| s.omega_rad_s);
         let mut f = SMatrix::<f64, 9, 9>::zeros();
@@ -246,7 +247,20 @@ impl Exact {
         f.fixed_view_mut::<6, 1>(0, 8).copy_from(&b);
         f[(6, 7)] = omega;
         f[(7, 6)] = -omega;
-        let (e, lo) = expm_dd(&f, dt_s);
+        let (e, lo) = expm_dd(&f, dt_s).map_err(|norm| {
+            RangeError::new(
+                "plant",
+                format!("‖F·dt‖₁ = {norm:e} (augmented with the sine)"),
+                format!("<= {MAX_NORM:e}"),
+            )
+        })?;
+        if !(e.iter().all(|v| v.is_finite()) && lo.iter().all(|v| v.is_finite())) {
+            return Err(RangeError::new(
+                "plant",
+                "a non-finite Φ or Γ",
+                "a plant whose step matrix e^{A·dt} is finite (reduce stiffness/mass ratios or integration.dt_s)",
+            ));
+        }
         // Φ − I in double-double: (hi − I) by TwoSum, its error folded into lo.
         let hi = e.fixed_view::<6, 6>(0, 0);
         let d = hi - Matrix6::identity();
@@ -255,7 +269,7 @@ impl Exact {
         let d_lo = lo.fixed_view::<6, 6>(0, 0) + d_err;
         let phi_minus_i = d + d_lo;
         let phi_minus_i_lo = d_lo - (phi_minus_i - d);
-        Self {
+        Ok(Self {
             phi_minus_i,
             phi_minus_i_lo,
             phi_osc: e.fixed_view::<6, 2>(0, 6).into_owned(),
@@ -263,7 +277,7 @@ impl Exact {
             rot: e.fixed_view::<2, 2>(6, 6).into_owned(),
             osc: Vector2::zeros(),
             osc_tick: u64::MAX,
-        }
+        })
     }
 
     #[inline]
@@ -319,6 +333,66 @@ impl Rk4 {
         state.z = z + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt_s / 6.0);
         p0
     }
+}
+
+/// Refuses plants no fixed step can discretize, before any matrix exponential runs:
+/// a mass whose inverse overflows (a subnormal), a state matrix with non-finite
+/// entries, or `‖A·dt‖₁` / `ω·dt` beyond [`MAX_NORM`] (the stiffest mode, or the
+/// built-in sine, would turn by more than 10⁶ rad per step). Each refusal names the
+/// key to change.
+fn check_discretizable(
+    params: &PlantParams,
+    model: &Model,
+    dt_s: f64,
+    sine: Option<Sine>,
+) -> Result<(), RangeError> {
+    for (key, m) in [
+        ("plant.m_a", params.m_a),
+        ("plant.m_n", params.m_n),
+        ("plant.m_p", params.m_p),
+    ] {
+        if !(1.0 / m).is_finite() {
+            return Err(RangeError::new(
+                key,
+                m,
+                "finite and > 0 with a finite inverse (kg; a subnormal mass has none)",
+            ));
+        }
+    }
+    let a = model.a();
+    let norm = one_norm(&a, dt_s);
+    let inputs_finite = model.b_input().iter().all(|v| v.is_finite());
+    if !(norm.is_finite() && norm <= MAX_NORM && inputs_finite) {
+        let ratio = |c: f64, m: f64| c / m;
+        let p = params;
+        let stiffest = [
+            ratio(p.c1, p.m_a.min(p.m_n)),
+            ratio(p.c2 + p.c_i3, p.m_n.min(p.m_p)),
+        ]
+        .into_iter()
+        .fold(0.0, f64::max);
+        return Err(RangeError::new(
+            "plant",
+            format!("‖A·dt‖₁ = {norm:.3e} at integration.dt_s = {dt_s}"),
+            format!(
+                "<= {MAX_NORM:e}: a stiffness or damping far too large for its mass \
+                 (largest c/m = {stiffest:.3e} 1/s²) or a step far too long"
+            ),
+        ));
+    }
+    if let Some(s) = sine
+        && !(s.omega_rad_s * dt_s <= MAX_NORM)
+    {
+        return Err(RangeError::new(
+            "excitation.omega_rad_s",
+            s.omega_rad_s,
+            format!(
+                "<= {:e} rad/s at integration.dt_s = {dt_s} (the sine would turn more than {MAX_NORM:e} rad per step)",
+                MAX_NORM / dt_s
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// RK4's stability polynomial `R(h) = 1 + h + h²/2 + h³/6 + h⁴/24`.
