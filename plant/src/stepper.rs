@@ -381,7 +381,8 @@ fn check_discretizable(
         ));
     }
     if let Some(s) = sine
-        && !(s.omega_rad_s * dt_s <= MAX_NORM)
+        && let turn = s.omega_rad_s * dt_s
+        && (turn.is_nan() || turn > MAX_NORM)
     {
         return Err(RangeError::new(
             "excitation.omega_rad_s",
