@@ -140,7 +140,7 @@ fn every_extreme_value_alone_ends_finite_or_refused() {
 
 #[test]
 fn random_extreme_combinations_end_finite_or_refused() {
-    let mut rng = StdRng::seed_from_u64(0x5eed_10);
+    let mut rng = StdRng::seed_from_u64(0x5eed);
     let pick = |rng: &mut StdRng| EXTREMES[rng.random_range(0..EXTREMES.len())];
     let (mut accepted, mut refused) = (0, 0);
     for _ in 0..300 {
