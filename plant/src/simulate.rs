@@ -3,6 +3,7 @@
 
 use crate::config::PlantConfig;
 use crate::rig::{Rig, Tick};
+use crate::stepper::Stepper;
 use std::io::{self, BufRead, Write};
 use std::path::Path;
 
@@ -44,6 +45,23 @@ pub struct Run {
 pub trait ForceSource {
     /// Force held over [t_k, t_{k+1}), N; `None` ends the run early.
     fn force(&mut self, tick: u64) -> Option<f64>;
+
+    /// Checks a produced row against what the source expects (a replay: the recorded
+    /// row of the same tick); an `Err` names what differs and ends the run.
+    fn verify(&mut self, _row: &Tick) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+/// A parameter change at a tick boundary (a `--schedule` entry or a control-plane
+/// `set` of the recorded run), applied before that tick is stepped.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Change {
+    pub tick: u64,
+    /// The whole physics configuration from `tick` on.
+    pub config: PlantConfig,
+    /// What changed, for messages (`plant.m_a=70`).
+    pub text: String,
 }
 
 /// No external force.
@@ -67,6 +85,11 @@ pub enum RunError {
         "tick {tick}: the step would leave the finite range (|x| or |v| overflows); nothing after tick {tick} was written"
     )]
     NonFinite { tick: u64 },
+    #[error(
+        "the replay diverges from the recording at tick {tick}: {detail}; rows before tick {tick} are bit-identical. \
+         The recording's .meta.toml does not hold everything that changed the run (a config edited by hand, or a change it could not record)"
+    )]
+    Diverged { tick: u64, detail: String },
 }
 
 /// Runs `ticks` steps from rest. Rows go to `rows` (tick 0 … ticks) when given;
@@ -76,11 +99,25 @@ pub fn run(
     config: &PlantConfig,
     ticks: u64,
     forces: &mut dyn ForceSource,
+    rows: Option<&mut dyn Write>,
+    history_points: usize,
+) -> Result<Run, RunError> {
+    run_with_changes(config, &[], ticks, forces, rows, history_points)
+}
+
+/// [`run`] with parameter `changes` (in tick order) applied before their ticks, as
+/// the server applies a schedule or a control-plane `set`.
+pub fn run_with_changes(
+    config: &PlantConfig,
+    changes: &[Change],
+    ticks: u64,
+    forces: &mut dyn ForceSource,
     mut rows: Option<&mut dyn Write>,
     history_points: usize,
 ) -> Result<Run, RunError> {
     let dt = config.integration.dt_s;
     let mut rig = Rig::new(config)?;
+    let mut pending = changes.iter().peekable();
     let mut run = Run::default();
     let last_window_from = ticks.saturating_sub((0.1 / dt).round() as u64);
     let every = (ticks / history_points.max(1) as u64).max(1);
@@ -96,6 +133,9 @@ pub fn run(
     let at_rest = rig.hold();
     record(&mut run, at_rest.tick, &at_rest.x_m);
     for _ in 0..ticks {
+        while let Some(change) = pending.next_if(|c| c.tick <= rig.tick()) {
+            rig.retune(Stepper::from_config(&change.config)?);
+        }
         let Some(external) = forces.force(rig.tick()) else {
             break;
         };
@@ -103,6 +143,10 @@ pub fn run(
         if rig.is_faulted() {
             return Err(RunError::NonFinite { tick: rig.tick() });
         }
+        forces.verify(&row).map_err(|detail| RunError::Diverged {
+            tick: row.tick,
+            detail,
+        })?;
         if let Some(out) = rows.as_deref_mut() {
             row.write_csv(out, None)?;
         }
@@ -110,9 +154,17 @@ pub fn run(
         let x = rig.state().x();
         record(&mut run, rig.tick(), &[x[0], x[1], x[2]]);
     }
+    while let Some(change) = pending.next_if(|c| c.tick <= rig.tick()) {
+        rig.retune(Stepper::from_config(&change.config)?);
+    }
+    let external = forces.force(rig.tick()).unwrap_or(0.0);
+    let last = rig.peek(external);
+    forces.verify(&last).map_err(|detail| RunError::Diverged {
+        tick: last.tick,
+        detail,
+    })?;
     if let Some(out) = rows {
-        let external = forces.force(rig.tick()).unwrap_or(0.0);
-        rig.peek(external).write_csv(out, None)?;
+        last.write_csv(out, None)?;
     }
     Ok(run)
 }
@@ -122,16 +174,34 @@ pub fn run(
 #[derive(Debug)]
 pub struct Replay {
     forces: Vec<f64>,
+    /// The recorded state and force of each row, as bits, to check the replay against.
+    recorded: Vec<[u64; 7]>,
+    /// Whether `force_n` is replayed as the external force (`excitation.source =
+    /// external`); otherwise the built-in source is regenerated and only checked.
+    replays_force: bool,
+    /// The line number of a last line without its newline (a recording cut by a
+    /// killed process): left out, the replay ends at the last complete row.
+    pub cut_line: Option<usize>,
 }
 
 impl Replay {
+    /// Reads the file. Every complete line must be a row with the next tick; a damaged
+    /// one is refused with its line number. Only the very last line may be cut off
+    /// (no newline): it is left out and named in [`Replay::cut_line`].
     pub fn read(path: &Path) -> Result<Self, String> {
         let f = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let mut lines = io::BufReader::new(f).lines();
-        let header = lines
-            .next()
-            .ok_or_else(|| format!("{}: empty file", path.display()))?
-            .map_err(|e| e.to_string())?;
+        let mut reader = io::BufReader::new(f);
+        let mut line = String::new();
+        let mut read_line = |line: &mut String| {
+            line.clear();
+            reader
+                .read_line(line)
+                .map_err(|e| format!("{}: {e}", path.display()))
+        };
+        if read_line(&mut line)? == 0 {
+            return Err(format!("{}: empty file", path.display()));
+        }
+        let header = line.trim_end().to_owned();
         let cols: Vec<&str> = header.split(',').collect();
         let (Some(tick_col), Some(force_col)) = (
             cols.iter().position(|c| *c == "tick"),
@@ -142,28 +212,72 @@ impl Replay {
                 path.display()
             ));
         };
+        let state_cols: Option<Vec<usize>> = ["x1_m", "x2_m", "x3_m", "v1_m_s", "v2_m_s", "v3_m_s"]
+            .iter()
+            .map(|name| cols.iter().position(|c| c == name))
+            .collect();
+        let mut recorded = Vec::new();
         let mut forces = Vec::new();
-        for (n, line) in lines.enumerate() {
-            let line = line.map_err(|e| e.to_string())?;
-            let fields: Vec<&str> = line.split(',').collect();
-            let bad = |what: &str| format!("{}: line {}: {what}", path.display(), n + 2);
-            let tick: u64 = fields
-                .get(tick_col)
-                .and_then(|s| s.parse().ok())
-                .ok_or_else(|| bad("bad tick"))?;
+        let mut number = 1;
+        loop {
+            if read_line(&mut line)? == 0 {
+                return Ok(Self {
+                    forces,
+                    recorded,
+                    replays_force: true,
+                    cut_line: None,
+                });
+            }
+            number += 1;
+            if !line.ends_with('\n') {
+                return Ok(Self {
+                    forces,
+                    recorded,
+                    replays_force: true,
+                    cut_line: Some(number),
+                });
+            }
+            let fields: Vec<&str> = line.trim_end().split(',').collect();
+            let bad = |what: &str| format!("{}: line {number}: {what}", path.display());
+            if fields.len() != cols.len() {
+                return Err(bad(&format!(
+                    "{} fields, the header has {}",
+                    fields.len(),
+                    cols.len()
+                )));
+            }
+            let tick: u64 = fields[tick_col].parse().map_err(|_| bad("bad tick"))?;
+            if tick == 0 && !forces.is_empty() {
+                return Err(bad(
+                    "the tick column restarts at 0 (the run was reset): only the rows before this line replay; cut the file there",
+                ));
+            }
             if tick != forces.len() as u64 {
                 return Err(bad(&format!(
                     "tick {tick} out of sequence (expected {})",
                     forces.len()
                 )));
             }
-            let force: f64 = fields
-                .get(force_col)
-                .and_then(|s| s.parse().ok())
-                .ok_or_else(|| bad("bad force_n"))?;
+            let force: f64 = fields[force_col].parse().map_err(|_| bad("bad force_n"))?;
+            if let Some(state_cols) = &state_cols {
+                let mut row = [force.to_bits(); 7];
+                for (bits, &c) in row.iter_mut().zip(state_cols) {
+                    let v: f64 = fields[c]
+                        .parse()
+                        .map_err(|_| bad(&format!("bad {}", cols[c])))?;
+                    *bits = v.to_bits();
+                }
+                recorded.push(row);
+            }
             forces.push(force);
         }
-        Ok(Self { forces })
+    }
+
+    /// `force_n` is the external force (true, the default) or only checked against the
+    /// regenerated built-in source (false: `excitation.source = internal`).
+    pub fn replay_force(mut self, replays_force: bool) -> Self {
+        self.replays_force = replays_force;
+        self
     }
 
     /// Ticks with a force that can be stepped over (the last row has none after it).
@@ -174,7 +288,38 @@ impl Replay {
 
 impl ForceSource for Replay {
     fn force(&mut self, tick: u64) -> Option<f64> {
-        self.forces.get(tick as usize).copied()
+        let force = self.forces.get(tick as usize).copied()?;
+        Some(if self.replays_force { force } else { 0.0 })
+    }
+
+    /// Every replayed row must equal the recorded row of its tick, bit for bit.
+    fn verify(&mut self, row: &Tick) -> Result<(), String> {
+        let Some(recorded) = self.recorded.get(row.tick as usize) else {
+            return Ok(());
+        };
+        let ours = [
+            row.x_m[0],
+            row.x_m[1],
+            row.x_m[2],
+            row.v_m_s[0],
+            row.v_m_s[1],
+            row.v_m_s[2],
+        ];
+        const NAMES: [&str; 6] = ["x1_m", "x2_m", "x3_m", "v1_m_s", "v2_m_s", "v3_m_s"];
+        for ((name, ours), &theirs) in NAMES.iter().zip(ours).zip(recorded) {
+            if ours.to_bits() != theirs {
+                let theirs = f64::from_bits(theirs);
+                return Err(format!("{name} = {ours} replayed, {theirs} recorded"));
+            }
+        }
+        let theirs = f64::from_bits(recorded[6]);
+        if row.force_n.to_bits() != recorded[6] {
+            return Err(format!(
+                "force_n = {} replayed, {theirs} recorded",
+                row.force_n
+            ));
+        }
+        Ok(())
     }
 }
 

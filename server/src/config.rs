@@ -236,6 +236,47 @@ impl Config {
         Ok(config)
     }
 
+    /// This configuration with `KEY=VALUE` overrides applied, checked like `--set`
+    /// (same one-line messages; `origin` names them).
+    pub fn with_sets(&self, origin: &str, sets: &[String]) -> Result<Self, ConfigError> {
+        let text = toml::to_string(self).map_err(|e| ConfigError::Malformed {
+            origin: origin.to_owned(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml(origin, &text, sets)
+    }
+
+    /// Every key a running server can change (`plant.*`, `excitation.*`) as
+    /// `KEY=VALUE`, shortest round-trip floats: [`Config::with_sets`] of these on any
+    /// configuration gives this one's physics.
+    pub fn physics_sets(&self) -> Vec<String> {
+        let p = &self.plant;
+        let e = &self.excitation;
+        let source = match e.source {
+            Source::Internal => "internal",
+            Source::External => "external",
+            Source::Sum => "sum",
+        };
+        let mut sets: Vec<String> = [
+            ("m_a", p.m_a),
+            ("m_n", p.m_n),
+            ("m_p", p.m_p),
+            ("c1", p.c1),
+            ("c2", p.c2),
+            ("c_i3", p.c_i3),
+            ("mu1", p.mu1),
+            ("mu2", p.mu2),
+            ("mu_i3", p.mu_i3),
+        ]
+        .iter()
+        .map(|(k, v)| format!("plant.{k}={v:?}"))
+        .collect();
+        sets.push(format!("excitation.amplitude_n={:?}", e.amplitude_n));
+        sets.push(format!("excitation.omega_rad_s={:?}", e.omega_rad_s));
+        sets.push(format!("excitation.source={source}"));
+        sets
+    }
+
     /// The physics sections and `[server]`, as one configuration.
     pub fn new(physics: PlantConfig, server: ServerConfig) -> Self {
         Self {

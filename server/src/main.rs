@@ -5,6 +5,8 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
+
+mod replay;
 use vibroplant_plant::analysis::{self, FREE_ARMATURE_WARNING};
 use vibroplant_plant::simulate::{self, NoForce, Replay};
 use vibroplant_plant::{CSV_HEADER, Integrator, design};
@@ -105,8 +107,13 @@ struct ServeArgs {
     stats_json: Option<PathBuf>,
     #[arg(long, value_name = "DIR")]
     hgrm_dir: Option<PathBuf>,
+    /// Record every stepped tick (CSV, with FILE.csv.meta.toml for replay).
     #[arg(long, value_name = "FILE.csv")]
     record: Option<PathBuf>,
+    /// Stop the server (exit 1) if the recording cannot be written (e.g. disk full);
+    /// without it the server keeps running and counts the lost rows.
+    #[arg(long, requires = "record")]
+    record_required: bool,
     /// `set` commands at given simulated times (`[[change]] at_s = 2.0, set = ["plant.m_a=70"]`).
     #[arg(long, value_name = "FILE.toml")]
     schedule: Option<PathBuf>,
@@ -151,10 +158,15 @@ struct SimulateArgs {
     plot: Option<PathBuf>,
     #[arg(long)]
     json: bool,
-    /// Replay the `force_n` column of a recording (or simulate CSV) by tick.
-    /// A `FILE.meta.toml` beside it supplies the configuration it was made with.
+    /// Replay the `force_n` column of a recording (or simulate CSV) by tick, checking
+    /// every row against it. `FILE.csv.meta.toml` beside it supplies the configuration
+    /// and the changes it was made with.
     #[arg(long, value_name = "FILE.csv")]
     force_from: Option<PathBuf>,
+    /// With --force-from and no FILE.csv.meta.toml: replay on the default (or --set)
+    /// configuration anyway.
+    #[arg(long, requires = "force_from")]
+    assume_defaults: bool,
 }
 
 fn main() -> ExitCode {
@@ -176,6 +188,7 @@ fn main() -> ExitCode {
                 hgrm_dir: a.hgrm_dir,
                 record: a.record,
                 schedule: a.schedule,
+                record_required: a.record_required,
             };
             return serve::run(opts);
         }
@@ -353,12 +366,25 @@ fn cmd_modes(plant: PlantArgs, json: bool) -> CmdResult {
 }
 
 fn cmd_simulate(a: SimulateArgs) -> CmdResult {
+    let mut changes = Vec::new();
     let mut config = match (&a.force_from, &a.plant.config) {
         (Some(rec), None) => {
-            // A recording carries its configuration beside it.
-            let meta = PathBuf::from(format!("{}.meta.toml", rec.display()));
-            let path = meta.exists().then_some(meta);
-            Config::load(path.as_deref(), &a.plant.sets).map_err(|e| e.to_string())?
+            // A recording carries its configuration, and its changes, beside it.
+            let meta = serve::meta_path(rec);
+            if meta.exists() {
+                let (config, recorded) = replay::load_meta(&meta, &a.plant.sets)?;
+                changes = recorded;
+                config
+            } else if a.assume_defaults {
+                a.plant.load()?
+            } else {
+                return Err(format!(
+                    "--force-from {}: {} is missing, so the run's plant, excitation and changes are unknown; \
+                     replaying on the defaults would not be the recorded run. Give --config FILE, or --assume-defaults",
+                    rec.display(),
+                    meta.display()
+                ));
+            }
         }
         _ => a.plant.load()?,
     };
@@ -372,7 +398,17 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
     }
     let dt = config.integration.dt_s;
     let mut replay = match &a.force_from {
-        Some(path) => Some(Replay::read(path)?),
+        Some(path) => {
+            let replay = Replay::read(path)?;
+            if let Some(line) = replay.cut_line {
+                eprintln!(
+                    "vibroplant: warning: {}: line {line} is cut off (the recording was interrupted); replaying the {} complete rows before it",
+                    path.display(),
+                    line - 2
+                );
+            }
+            Some(replay)
+        }
         None => None,
     };
     if !(a.duration.is_finite() && a.duration >= 0.0) {
@@ -385,13 +421,15 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
         Some(r) => r.steps(),
         None => (a.duration / dt).round() as u64,
     };
+    let physics_changes = replay::physics_changes(&config, &changes)?;
     let mut forces: Box<dyn simulate::ForceSource> = match replay.take() {
-        // The internal source is regenerated exactly; only external force is replayed.
-        Some(r) if config.excitation.source == Source::External => Box::new(r),
+        // The internal source is regenerated exactly (and checked against the
+        // recording); only external force is replayed.
         Some(_) if config.excitation.source == Source::Sum => {
             return Err("excitation.source = sum: a recording holds the total force only, so replay cannot separate the internal part; record with source internal or external".into());
         }
-        _ => Box::new(NoForce),
+        Some(r) => Box::new(r.replay_force(config.excitation.source == Source::External)),
+        None => Box::new(NoForce),
     };
     let mut writer = match &a.csv {
         Some(path) => {
@@ -404,8 +442,9 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
     };
     let history = if a.plot.is_some() { 20_000 } else { 0 };
     let started = Instant::now();
-    let run = simulate::run(
+    let run = simulate::run_with_changes(
         &config.physics(),
+        &physics_changes,
         ticks,
         forces.as_mut(),
         writer.as_mut().map(|w| w as &mut dyn Write),

@@ -7,12 +7,14 @@
 //! loop sees it. The loop receives plain data by value through a bounded channel
 //! (`try_recv` once per tick) and acknowledges with the tick it applied the command at.
 
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use vibroplant_schemas::{ControlRequest, ControlResponse, SCHEMA_VERSION, op, run_state};
 
 use super::channels::{Ack, Action, Command, Counters, Retune};
+use super::recorder::append_change;
 use crate::config::Config;
 
 /// How long a request waits for the loop to apply it.
@@ -25,7 +27,10 @@ pub(crate) struct ControlPlane {
     commands: Sender<Command>,
     acks: Receiver<Ack>,
     next_id: u64,
-    recording: bool,
+    /// The running recording's `.meta.toml`: every applied `set` is appended there.
+    record_meta: Option<PathBuf>,
+    /// Why the recording no longer replays as a whole, if it does not.
+    not_replayable: Option<String>,
 }
 
 impl ControlPlane {
@@ -33,14 +38,15 @@ impl ControlPlane {
         config: Config,
         commands: Sender<Command>,
         acks: Receiver<Ack>,
-        recording: bool,
+        record_meta: Option<PathBuf>,
     ) -> Self {
         Self {
             config,
             commands,
             acks,
             next_id: 1,
-            recording,
+            record_meta,
+            not_replayable: None,
         }
     }
 
@@ -60,9 +66,21 @@ impl ControlPlane {
         match request.op {
             op::PAUSE => self.command(Action::Pause, |tick| format!("paused at tick {tick}")),
             op::RESUME => self.command(Action::Resume, |tick| format!("resumed at tick {tick}")),
-            op::RESET => self.command(Action::Reset, |_| {
-                "reset: the plant is at rest at tick 0".to_owned()
-            }),
+            op::RESET => {
+                let recording = self.record_meta.is_some();
+                let response = self.command(Action::Reset, |tick| {
+                    let note = if recording {
+                        format!(" (the recording's tick column restarts after tick {tick}: only the rows before replay)")
+                    } else {
+                        String::new()
+                    };
+                    format!("reset: the plant is at rest at tick 0{note}")
+                });
+                if recording && response.is_ok() && self.not_replayable.is_none() {
+                    self.not_replayable = Some("the run was reset (ctl reset)".into());
+                }
+                response
+            }
             op::SET => self.set(request),
             op::STATUS => ControlResponse::success(&status_line(
                 counters,
@@ -93,19 +111,34 @@ impl ControlPlane {
             Ok(retune) => retune,
             Err(e) => return ControlResponse::failure(&e.to_string()),
         };
-        let recording = self.recording;
+        let meta = self.record_meta.clone();
+        let physics = config.physics_sets();
         let response = self.command(Action::Retune(retune), |tick| {
-            let note = if recording {
-                " (the recording's .meta.toml holds the start configuration: replay is exact up to this tick)"
-            } else {
-                ""
+            let what = format!("{key}={value}");
+            let note = match meta.map(|m| append_change(&m, tick, &physics, &what)) {
+                None => String::new(),
+                Some(Ok(())) => " (added to the recording's .meta.toml: its replay applies it at this tick)".to_owned(),
+                Some(Err(e)) => format!(
+                    " (could not be added to the recording's .meta.toml: {e}; its replay will stop at this tick and say so)"
+                ),
             };
             format!("{key} = {value} from tick {tick}{note}")
         });
         if response.is_ok() {
+            if self.record_meta.is_some()
+                && config.excitation.source != self.config.excitation.source
+                && self.not_replayable.is_none()
+            {
+                self.not_replayable = Some(format!("excitation.source changed ({key} = {value})"));
+            }
             self.config = config;
         }
         response
+    }
+
+    /// Why the recording does not replay as a whole, if it does not.
+    pub(crate) fn not_replayable(&self) -> Option<&str> {
+        self.not_replayable.as_deref()
     }
 
     /// Sends `action` to the loop and waits for it to be applied.
@@ -137,8 +170,9 @@ impl ControlPlane {
 
 /// `config` with `key = value` applied, checked like `--set` (same messages).
 pub(crate) fn with_set(config: &Config, key: &str, value: &str) -> Result<Config, String> {
-    let text = toml::to_string(config).map_err(|e| e.to_string())?;
-    Config::from_toml("set", &text, &[format!("{key}={value}")]).map_err(|e| e.to_string())
+    config
+        .with_sets("set", &[format!("{key}={value}")])
+        .map_err(|e| e.to_string())
 }
 
 /// `running, tick 12345 (t = 1.2345 s), 1 controller, overruns 0, rejected 0, saturated 0, input losses 0`
@@ -170,7 +204,7 @@ mod tests {
         let (commands, commands_rx) = bounded(super::super::channels::COMMAND_CAPACITY);
         let (acks_tx, acks) = bounded(super::super::channels::COMMAND_CAPACITY);
         (
-            ControlPlane::new(Config::default(), commands, acks, false),
+            ControlPlane::new(Config::default(), commands, acks, None),
             commands_rx,
             acks_tx,
         )

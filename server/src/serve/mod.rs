@@ -59,6 +59,7 @@ pub struct ServeOptions {
     pub hgrm_dir: Option<PathBuf>,
     pub record: Option<PathBuf>,
     pub schedule: Option<PathBuf>,
+    pub record_required: bool,
 }
 
 impl ServeOptions {
@@ -81,7 +82,7 @@ impl ServeOptions {
         if let Some(p) = &self.schedule {
             builder = builder.schedule(p);
         }
-        Ok(builder)
+        Ok(builder.record_required(self.record_required))
     }
 }
 

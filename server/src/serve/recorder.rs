@@ -7,17 +7,22 @@
 //! initial state. `t_s = tick · dt_s`. Floats are printed with Rust's `{}`, the shortest
 //! text that parses back to the same `f64`. The loop never waits for the writer: a row
 //! that does not fit the channel is lost and counted, and the tick column then has a
-//! gap (which replay refuses), so a loss is never silent.
+//! gap (which replay refuses), so a loss is never silent. Rows are written whole at
+//! least every [`FLUSH_PERIOD`], so a killed server leaves a file that ends on a
+//! complete row, at most that much behind.
 
 use std::fs::File;
-use std::io::{self, BufWriter, Write};
+use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, TryRecvError};
 
 use super::channels::{Counters, DRAIN_PERIOD, RecordRow};
+use super::schedule::Scheduled;
+use super::signals;
 use crate::config::Config;
 
 /// The recording's header: `simulate --csv`'s columns (`vibroplant_plant::CSV_HEADER`) plus `flags`.
@@ -32,8 +37,18 @@ pub fn meta_path(csv: &Path) -> PathBuf {
 #[derive(Debug)]
 pub(crate) struct Recording {
     path: PathBuf,
-    out: BufWriter<File>,
+    file: File,
+    /// Whole rows not yet written.
+    pending: Vec<u8>,
+    /// Bytes of the file that end on a complete row.
+    complete_bytes: u64,
 }
+
+/// Rows reach the file at least this often: the most a `kill -9` can lose (plus the
+/// rows the loop had not handed over yet, normally under [`DRAIN_PERIOD`]).
+pub const FLUSH_PERIOD: Duration = Duration::from_millis(50);
+/// Or as soon as this many bytes are buffered (≈ 700 rows).
+const FLUSH_BYTES: usize = 1 << 16;
 
 /// Why a recording could not be started.
 #[derive(Debug, thiserror::Error)]
@@ -42,6 +57,27 @@ pub enum RecordError {
     Io { path: PathBuf, source: io::Error },
     #[error("--record: the configuration does not serialize: {0}")]
     Meta(#[from] toml::ser::Error),
+}
+
+/// One `[[replay.change]]` table of the `.meta.toml`: the whole physics from `tick`
+/// on (absolute, so the replay needs nothing else), and what changed, for people.
+pub(crate) fn change_entry(tick: u64, physics: &[String], what: &str, origin: &str) -> String {
+    let sets: Vec<String> = physics.iter().map(|s| format!("{s:?}")).collect();
+    format!(
+        "\n[[replay.change]]\ntick = {tick}\norigin = \"{origin}\"\nwhat = {what:?}\nset = [{}]\n",
+        sets.join(", ")
+    )
+}
+
+/// Appends a control-plane change to the `.meta.toml` of a running recording.
+pub(crate) fn append_change(
+    meta: &Path,
+    tick: u64,
+    physics: &[String],
+    what: &str,
+) -> io::Result<()> {
+    let mut file = std::fs::OpenOptions::new().append(true).open(meta)?;
+    file.write_all(change_entry(tick, physics, what, "ctl").as_bytes())
 }
 
 /// What the recorder wrote.
@@ -54,67 +90,145 @@ pub(crate) struct RecordReport {
 impl Recording {
     /// Creates the CSV (header written) and its `.meta.toml`. Done before the loop
     /// starts, so a bad path refuses to start the server.
-    pub(crate) fn create(path: &Path, config: &Config, prefix: &str) -> Result<Self, RecordError> {
+    pub(crate) fn create(
+        path: &Path,
+        config: &Config,
+        prefix: &str,
+        schedule: &[Scheduled],
+    ) -> Result<Self, RecordError> {
         let io = |p: &Path| {
             let path = p.to_owned();
             move |source| RecordError::Io { path, source }
         };
         let meta = meta_path(path);
         let toml = toml::to_string(config)?;
-        let text = format!(
+        let mut text = format!(
             "# Effective configuration of `vibroplant serve --prefix {prefix} --record {csv}`.\n\
-             # Replay: vibroplant simulate --force-from {csv}\n\n{toml}",
+             # Replay: vibroplant simulate --force-from {csv}\n\
+             # The replay.change tables below: every parameter change of the run (--schedule,\n\
+             # ctl set), applied before its tick; simulate --force-from applies them the same way.\n\n{toml}",
             csv = path.display()
         );
+        for change in schedule {
+            text.push_str(&change_entry(
+                change.tick,
+                &change.physics,
+                &change.text,
+                "schedule",
+            ));
+        }
         std::fs::write(&meta, text).map_err(io(&meta))?;
-        let file = File::create(path).map_err(io(path))?;
-        let mut out = BufWriter::with_capacity(1 << 20, file);
-        writeln!(out, "{RECORD_HEADER}").map_err(io(path))?;
+        let mut file = File::create(path).map_err(io(path))?;
+        let header = format!("{RECORD_HEADER}\n");
+        file.write_all(header.as_bytes()).map_err(io(path))?;
         Ok(Self {
             path: path.to_owned(),
-            out,
+            file,
+            pending: Vec::with_capacity(2 * FLUSH_BYTES),
+            complete_bytes: header.len() as u64,
         })
     }
 
-    /// Writes rows until the loop hangs up, then flushes. Runs on its own thread.
+    pub(crate) fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Writes rows until the loop hangs up. Runs on its own thread.
+    ///
+    /// Rows are formatted into a buffer and written whole, at least every
+    /// [`FLUSH_PERIOD`]: a `kill -9` loses at most that much (plus what the loop had
+    /// not handed over yet), and never leaves a cut line. A write error (disk full) is
+    /// reported at once, the file is cut back to its last complete row, and the rest of
+    /// the rows are counted as lost; with `required` the server stops.
     pub(crate) fn run(
         mut self,
         rows: Receiver<RecordRow>,
         counters: Arc<Counters>,
+        required: bool,
     ) -> Result<RecordReport, String> {
         let mut written = 0u64;
-        let mut result = Ok(());
+        let mut pending_rows = 0u64;
+        let mut failed: Option<io::Error> = None;
+        let mut last_flush = Instant::now();
+        let mut full = false;
         loop {
-            std::thread::sleep(DRAIN_PERIOD);
+            if !full {
+                std::thread::sleep(DRAIN_PERIOD);
+            }
             let done = loop {
                 match rows.try_recv() {
-                    Ok(row) if result.is_ok() => {
-                        result = self.write(&row);
-                        written += u64::from(result.is_ok());
+                    Ok(row) if failed.is_none() => {
+                        // Writing into a Vec cannot fail.
+                        let _ = row.tick.write_csv(&mut self.pending, Some(row.flags));
+                        pending_rows += 1;
+                        if self.pending.len() >= FLUSH_BYTES {
+                            break false;
+                        }
                     }
                     // After a write error keep draining, so the loop sees no
                     // back-pressure, and count the rows as lost.
-                    Ok(_) => {
-                        counters.record_drops.fetch_add(1, Ordering::Relaxed);
-                    }
+                    Ok(_) => Counters::bump(&counters.record_drops),
                     Err(TryRecvError::Empty) => break false,
                     Err(TryRecvError::Disconnected) => break true,
                 }
             };
+            // A full buffer is written at once and the channel drained again, unslept.
+            full = self.pending.len() >= FLUSH_BYTES;
+            let due = done || full || last_flush.elapsed() >= FLUSH_PERIOD;
+            if due && failed.is_none() && !self.pending.is_empty() {
+                match self.write_pending() {
+                    Ok(()) => written += pending_rows,
+                    Err(e) => {
+                        counters
+                            .record_drops
+                            .fetch_add(pending_rows, Ordering::Relaxed);
+                        say!(
+                            "vibroplant serve: --record {}: write failed after {written} rows: {e}; the file ends at its last complete row, later rows are lost (counted){}",
+                            self.path.display(),
+                            if required {
+                                "; stopping (--record-required)"
+                            } else {
+                                "; the server keeps running (--record-required would stop it)"
+                            }
+                        );
+                        if required {
+                            signals::request_stop();
+                        }
+                        failed = Some(e);
+                    }
+                }
+                self.pending.clear();
+                pending_rows = 0;
+            }
+            if due {
+                last_flush = Instant::now();
+            }
             if done {
                 break;
             }
         }
-        let result = result.and_then(|()| self.out.flush());
-        result.map_err(|e| format!("--record: {}: {e}", self.path.display()))?;
+        if let Some(e) = failed {
+            let lost = Counters::get(&counters.record_drops);
+            return Err(format!(
+                "--record {}: write failed: {e}; {written} rows kept, {lost} lost",
+                self.path.display()
+            ));
+        }
         Ok(RecordReport {
             path: self.path,
             rows: written,
         })
     }
 
-    fn write(&mut self, r: &RecordRow) -> io::Result<()> {
-        r.tick.write_csv(&mut self.out, Some(r.flags))
+    /// Writes the buffered rows; on an error cuts the file back to where they began.
+    fn write_pending(&mut self) -> io::Result<()> {
+        let result = self.file.write_all(&self.pending);
+        if result.is_ok() {
+            self.complete_bytes += self.pending.len() as u64;
+        } else {
+            let _ = self.file.set_len(self.complete_bytes);
+        }
+        result
     }
 }
 

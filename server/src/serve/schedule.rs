@@ -44,6 +44,9 @@ pub(crate) struct Scheduled {
     pub retune: Retune,
     /// `t = 2 s: plant.m_a=70`, for the log.
     pub text: String,
+    /// The whole physics from this change on (`Config::physics_sets`), for the
+    /// recording's `.meta.toml`.
+    pub physics: Vec<String>,
 }
 
 /// A schedule that cannot be used: the file and what is wrong, in one line.
@@ -106,6 +109,7 @@ fn parse(path: &Path, config: &Config) -> Result<Vec<Scheduled>, String> {
             tick: (change.at_s / dt_s).round() as u64,
             retune,
             text: format!("t = {} s: {}", change.at_s, change.set.join(", ")),
+            physics: live.physics_sets(),
         });
     }
     Ok(out)

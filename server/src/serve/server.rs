@@ -30,7 +30,7 @@ use super::channels::{self, Counters, LoopLinks, PeerLinks};
 use super::control::ControlPlane;
 use super::events::{EventLog, LogContext};
 use super::input::{Input, InputLimits};
-use super::recorder::{RecordError, RecordReport, Recording};
+use super::recorder::{self, RecordError, RecordReport, Recording};
 use super::schedule::{self, ScheduleError, Scheduled};
 use super::signals;
 use super::supervisor;
@@ -55,6 +55,12 @@ pub enum ServeError {
     Record(#[from] RecordError),
     #[error("{0}")]
     Schedule(#[from] ScheduleError),
+    #[error("{flag} {}: {source}", path.display())]
+    OutputPath {
+        flag: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("cannot install the SIGINT/SIGTERM handlers: {0}")]
     Signals(std::io::Error),
     #[error("{0}")]
@@ -82,7 +88,8 @@ impl ServeError {
             | Self::Range(_)
             | Self::Duration(_)
             | Self::Record(_)
-            | Self::Schedule(_) => 2,
+            | Self::Schedule(_)
+            | Self::OutputPath { .. } => 2,
             Self::Transport(
                 TransportError::AlreadyServing { .. } | TransportError::BadPrefix { .. },
             ) => 2,
@@ -102,6 +109,7 @@ pub struct ServerBuilder {
     hgrm_dir: Option<PathBuf>,
     schedule: Option<PathBuf>,
     initial_state: Option<MassState>,
+    record_required: bool,
 }
 
 impl Default for ServerBuilder {
@@ -115,6 +123,7 @@ impl Default for ServerBuilder {
             hgrm_dir: None,
             schedule: None,
             initial_state: None,
+            record_required: false,
         }
     }
 }
@@ -141,6 +150,14 @@ impl ServerBuilder {
     /// Record every stepped tick to this CSV, with its `.meta.toml` (`--record`).
     pub fn record(mut self, path: impl Into<PathBuf>) -> Self {
         self.record = Some(path.into());
+        self
+    }
+
+    /// Stop the server (exit 1) when the recording cannot be written, e.g. a full disk
+    /// (`--record-required`). Without it the server keeps serving and counts the lost
+    /// rows: the rig's plant and controllers matter more than the log.
+    pub fn record_required(mut self, required: bool) -> Self {
+        self.record_required = required;
         self
     }
 
@@ -192,9 +209,10 @@ impl ServerBuilder {
         // iceoryx2 warns on stderr about things the server reports itself (no config
         // file, dead nodes cleaned); IOX2_LOG_LEVEL=info brings them back.
         iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+        check_outputs(self.stats_json.as_deref(), self.hgrm_dir.as_deref())?;
         claim(&self.prefix)?;
         let recording = match &self.record {
-            Some(path) => Some(Recording::create(path, &config, &self.prefix)?),
+            Some(path) => Some(Recording::create(path, &config, &self.prefix, &schedule)?),
             None => None,
         };
         Ok(Server {
@@ -207,8 +225,33 @@ impl ServerBuilder {
             recording,
             stats_json: self.stats_json,
             hgrm_dir: self.hgrm_dir,
+            record_required: self.record_required,
         })
     }
+}
+
+/// `--stats-json` and `--hgrm-dir` are written at exit: refuse at start what could not
+/// be written then (a missing directory, no permission), instead of after the run.
+fn check_outputs(stats_json: Option<&Path>, hgrm_dir: Option<&Path>) -> Result<(), ServeError> {
+    let refuse = |flag: &'static str, path: &Path, e: std::io::Error| ServeError::OutputPath {
+        flag,
+        path: path.to_owned(),
+        source: e,
+    };
+    if let Some(path) = stats_json {
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| refuse("--stats-json", path, e))?;
+    }
+    if let Some(dir) = hgrm_dir {
+        std::fs::create_dir_all(dir).map_err(|e| refuse("--hgrm-dir", dir, e))?;
+        let probe = dir.join(".vibroplant-write-check");
+        std::fs::write(&probe, b"").map_err(|e| refuse("--hgrm-dir", dir, e))?;
+        let _ = std::fs::remove_file(&probe);
+    }
+    Ok(())
 }
 
 /// Removes dead nodes' resources; refuses a prefix a live server holds.
@@ -246,6 +289,7 @@ pub struct Server {
     recording: Option<Recording>,
     stats_json: Option<PathBuf>,
     hgrm_dir: Option<PathBuf>,
+    record_required: bool,
 }
 
 /// How a run ended and what it did.
@@ -297,10 +341,12 @@ impl Server {
             recording,
             stats_json,
             hgrm_dir,
+            record_required,
         } = self;
         let server = &config.server;
         let dt_s = config.integration.dt_s;
         let (loop_links, peers) = channels::channels(recording.is_some());
+        let record_meta = recording.as_ref().map(|r| recorder::meta_path(r.path()));
         let PeerLinks {
             ticks,
             events,
@@ -356,18 +402,18 @@ impl Server {
                 Some(
                     std::thread::Builder::new()
                         .name("vp-recorder".into())
-                        .spawn(move || recording.run(rows, counters))
+                        .spawn(move || recording.run(rows, counters, record_required))
                         .map_err(|e| ServeError::Thread("recorder", e.to_string()))?,
                 )
             }
             _ => None,
         };
 
-        let control = ControlPlane::new(config.clone(), commands, acks, recorder_thread.is_some());
+        let mut control = ControlPlane::new(config.clone(), commands, acks, record_meta);
         let watch = supervisor::supervise(
             &loop_thread,
             SupervisorPorts::open(&prefix),
-            control,
+            &mut control,
             &departures,
             &counters,
         );
@@ -404,7 +450,7 @@ impl Server {
         let mut recorded_rows = None;
         match recorded {
             Some(Ok(Ok(r))) => {
-                print_recorded(&r, record_drops);
+                print_recorded(&r, record_drops, control.not_replayable());
                 recorded_rows = Some(r.rows);
             }
             Some(Ok(Err(e))) => failure = Some(ServeError::Output(e)),
@@ -634,29 +680,35 @@ fn banner(config: &Config, prefix: &str, knobs: &[KnobReport], timing: Timing) {
     }
 }
 
+/// Prints the summary; the errors become the run's failure (printed once, by the caller).
 fn print_report(report: &TelemetryReport, failure: &mut Option<ServeError>) -> Vec<String> {
     for line in &report.summary {
         say!("vibroplant serve: {line}");
     }
-    for e in &report.errors {
-        say!("vibroplant serve: {e}");
-        *failure = Some(ServeError::Output(e.clone()));
+    if !report.errors.is_empty() {
+        *failure = Some(ServeError::Output(report.errors.join("; ")));
     }
     report.summary.clone()
 }
 
-fn print_recorded(r: &RecordReport, lost: u64) {
-    let gaps = if lost > 0 {
-        ": the tick column has gaps"
-    } else {
-        ""
+/// The recording's exit line; it offers the replay command only for a run that replays.
+fn print_recorded(r: &RecordReport, lost: u64, not_replayable: Option<&str>) {
+    let path = r.path.display();
+    let why_not = match (lost, not_replayable) {
+        (0, None) => None,
+        (0, Some(why)) => Some(why.to_owned()),
+        (lost, _) => Some(format!("{lost} rows were lost, the tick column has gaps")),
     };
-    say!(
-        "vibroplant serve: recorded {} rows to {} ({lost} lost{gaps}); replay: vibroplant simulate --force-from {}",
-        r.rows,
-        r.path.display(),
-        r.path.display()
-    );
+    match why_not {
+        None => say!(
+            "vibroplant serve: recorded {} rows to {path} (0 lost); replay: vibroplant simulate --force-from {path}",
+            r.rows
+        ),
+        Some(why) => say!(
+            "vibroplant serve: recorded {} rows to {path} ({lost} lost); not replayable as a whole: {why}",
+            r.rows
+        ),
+    }
 }
 
 /// Reads the configuration the way the command line gives it (`--config`, `--set`).

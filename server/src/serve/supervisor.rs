@@ -26,7 +26,7 @@ const POLL_PERIOD: Duration = Duration::from_millis(2);
 pub(crate) fn supervise(
     loop_thread: &JoinHandle<LoopEnd>,
     mut watch: Result<SupervisorPorts, TransportError>,
-    mut control: ControlPlane,
+    control: &mut ControlPlane,
     departures: &Sender<(Origin, Departure)>,
     counters: &Counters,
 ) -> Result<SupervisorPorts, TransportError> {

@@ -1,0 +1,448 @@
+//! Recordings a rig can trust: `kill -9` leaves a file that replays up to its last
+//! complete row; a cut or damaged file is named, never replayed as if whole; a run
+//! with a schedule and control-plane changes replays bit for bit, and one that cannot
+//! be reproduced is refused; a full disk is reported while the server keeps serving
+//! (or stops, with `--record-required`); output paths are checked at start; a doubled
+//! SIGINT (`timeout -s INT`) is one clean stop. Real servers, real files, real signals.
+
+mod support;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+use support::{Csv, PATIENCE, STATE_COLUMNS, assert_no_residue, bin, forces, run, serial, server};
+use vibroplant_client::testing::{Resources, unique_prefix};
+
+type TestResult = Result<(), Box<dyn core::error::Error>>;
+
+/// A directory of the test's own, removed on success.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(tag: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("vp-recording-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Self(dir)
+    }
+
+    fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// `simulate --force-from REC --csv OUT`, its output.
+fn replay(recording: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "simulate",
+        "--force-from",
+        recording.to_str().unwrap(),
+        "--csv",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
+/// Every row of `replayed` equals the row of the same tick in `recorded`.
+fn assert_bit_identical(recorded: &Path, replayed: &Path) {
+    let (a, b) = (Csv::read(recorded), Csv::read(replayed));
+    assert_eq!(a.rows.len(), b.rows.len(), "row counts");
+    for k in 0..a.rows.len() {
+        assert_eq!(a.u64(k, "tick"), b.u64(k, "tick"));
+        for c in STATE_COLUMNS.iter().chain(&["force_n"]) {
+            assert_eq!(a.bits(k, c), b.bits(k, c), "row {k} {c}");
+        }
+    }
+}
+
+#[test]
+fn kill_9_during_record_leaves_a_file_that_replays_up_to_its_last_complete_row() -> TestResult {
+    let _serial = serial();
+    // Three kills at different moments (fixed, so a failure reproduces).
+    for (round, kill_after) in [2_345u64, 4_101, 6_007].into_iter().enumerate() {
+        let server = server()
+            .set("server.mode", "realtime")
+            .set("excitation.source", "external")
+            .record()
+            .spawn()?;
+        let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+        let mut resources = Resources::capture(&prefix);
+        let record_path = server.record_path().expect("recording").to_owned();
+        let mut server = server;
+        let last_seen = {
+            let mut client = server.client()?;
+            let sent = forces(64, 300.0);
+            client.wait_state(PATIENCE)?;
+            resources.add_now();
+            // The controller answers every state, up to the kill.
+            let mut k = 0;
+            let last = loop {
+                let state = client.next_state(PATIENCE)?;
+                client.send_force(sent[k % sent.len()])?;
+                k += 1;
+                if state.tick >= kill_after {
+                    break state.tick;
+                }
+            };
+            server.signal(libc::SIGKILL);
+            last
+        };
+        let exit = server.wait_exit(PATIENCE)?;
+        assert!(
+            !exit.status.success(),
+            "round {round}: SIGKILL was not fatal"
+        );
+        let recording = std::fs::read_to_string(&record_path)?;
+        assert!(
+            recording.ends_with('\n'),
+            "round {round}: the file ends in a cut line"
+        );
+        let rows = Csv::read(&record_path);
+        let last_row = rows.u64(rows.rows.len() - 1, "tick");
+        let lost = last_seen.saturating_sub(last_row);
+        eprintln!(
+            "round {round}: killed after tick {last_seen} seen by the controller; file ends at tick {last_row}: {lost} rows lost"
+        );
+        // Rows reach the file every 50 ms (500 ticks); 250 ms keeps a loaded CI green
+        // and still catches a return of the old 1 MiB buffer (up to ~7000 rows).
+        assert!(lost <= 2_500, "round {round}: {lost} rows lost");
+        let out = exit.work_dir().join("replay.csv");
+        let replayed = replay(&record_path, &out, &[]);
+        assert!(
+            replayed.status.success(),
+            "round {round}: {}",
+            text(&replayed.stderr)
+        );
+        assert_bit_identical(&record_path, &out);
+        assert_no_residue(&resources, &[pid]);
+    }
+    Ok(())
+}
+
+#[test]
+fn replay_of_a_cut_last_line_stops_before_it_and_says_so() {
+    let dir = Scratch::new("cut");
+    let (csv, out) = (dir.path("run.csv"), dir.path("replay.csv"));
+    let made = run(&[
+        "simulate",
+        "--set",
+        "excitation.source=external",
+        "--duration",
+        "0.01",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(made.status.success(), "{}", text(&made.stderr));
+    let whole = std::fs::read_to_string(&csv).unwrap();
+    let rows = whole.lines().count() - 1;
+    // A killed writer's last line: "-43" of a longer number, no newline.
+    std::fs::write(&csv, format!("{whole}{rows},0.0101,0.000001,-43")).unwrap();
+    let replayed = replay(
+        &csv,
+        &out,
+        &["--assume-defaults", "--set", "excitation.source=external"],
+    );
+    let err = text(&replayed.stderr);
+    assert!(replayed.status.success(), "{err}");
+    assert!(
+        err.contains(&format!("line {} is cut off", rows + 2)),
+        "{err}"
+    );
+    assert_eq!(
+        Csv::read(&out).rows.len(),
+        rows,
+        "the cut row is not replayed"
+    );
+}
+
+#[test]
+fn replay_of_a_damaged_row_is_refused_with_its_line_number() {
+    let dir = Scratch::new("damaged");
+    let (csv, out) = (dir.path("run.csv"), dir.path("replay.csv"));
+    let made = run(&[
+        "simulate",
+        "--duration",
+        "0.01",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(made.status.success());
+    let whole = std::fs::read_to_string(&csv).unwrap();
+    let damaged: Vec<String> = whole
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 3 {
+                l.replace(',', ";")
+            } else {
+                l.to_owned()
+            }
+        })
+        .collect();
+    std::fs::write(&csv, damaged.join("\n") + "\n").unwrap();
+    let replayed = replay(&csv, &out, &["--assume-defaults"]);
+    let err = text(&replayed.stderr);
+    assert!(!replayed.status.success());
+    assert!(err.contains("line 4"), "{err}");
+}
+
+#[test]
+fn replay_without_its_meta_toml_is_refused_unless_assume_defaults() {
+    let dir = Scratch::new("nometa");
+    let (csv, out) = (dir.path("run.csv"), dir.path("replay.csv"));
+    let made = run(&[
+        "simulate",
+        "--duration",
+        "0.01",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(made.status.success());
+    let refused = replay(&csv, &out, &[]);
+    let err = text(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("meta.toml is missing") && err.contains("--assume-defaults"),
+        "{err}"
+    );
+    let assumed = replay(&csv, &out, &["--assume-defaults"]);
+    assert!(assumed.status.success(), "{}", text(&assumed.stderr));
+}
+
+#[test]
+fn a_replay_on_the_wrong_plant_is_refused_at_the_tick_it_diverges() {
+    // A recording of a damped plant whose .meta.toml was lost: the defaults are undamped.
+    let dir = Scratch::new("wrongplant");
+    let (csv, out) = (dir.path("run.csv"), dir.path("replay.csv"));
+    let made = run(&[
+        "simulate",
+        "--set",
+        "plant.mu1=290",
+        "--duration",
+        "0.01",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(made.status.success());
+    let replayed = replay(&csv, &out, &["--assume-defaults"]);
+    let err = text(&replayed.stderr);
+    assert!(!replayed.status.success(), "a silent divergence: {err}");
+    assert!(err.contains("diverges from the recording at tick"), "{err}");
+}
+
+#[test]
+fn a_run_with_a_schedule_and_two_ctl_sets_replays_bit_identically() -> TestResult {
+    let _serial = serial();
+    let dir = Scratch::new("changes");
+    let schedule = dir.path("schedule.toml");
+    std::fs::write(
+        &schedule,
+        "[[change]]\nat_s = 0.05\nset = [\"plant.m_a=70\"]\n",
+    )?;
+    let n = 2_000;
+    let sent = forces(n, 400.0);
+    let server = server()
+        .set("excitation.source", "external")
+        .arg("--schedule")
+        .arg(schedule.as_os_str())
+        .record()
+        .spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    {
+        let mut client = server.client()?;
+        for (k, &f) in sent.iter().enumerate() {
+            for (at, set) in [(300, "plant.mu1=150"), (1_200, "plant.c2=1500")] {
+                if k == at {
+                    let out = run(&["ctl", "--prefix", &prefix, "set", set]);
+                    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+                    assert!(
+                        text(&out.stdout).contains(".meta.toml"),
+                        "{}",
+                        text(&out.stdout)
+                    );
+                }
+            }
+            client.send_force_for_tick(k as u64, f)?;
+            let state = client.next_state(PATIENCE)?;
+            if k == 0 {
+                resources.add_now();
+            }
+            assert_eq!(state.tick, k as u64);
+        }
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert!(
+        exit.stderr.contains("replay: vibroplant simulate"),
+        "{}",
+        exit.stderr
+    );
+    let record = exit.record_path.clone().expect("recorded");
+    let meta = std::fs::read_to_string(format!("{}.meta.toml", record.display()))?;
+    assert_eq!(meta.matches("[[replay.change]]").count(), 3, "{meta}");
+    let out = exit.work_dir().join("replay.csv");
+    let replayed = replay(&record, &out, &[]);
+    assert!(replayed.status.success(), "{}", text(&replayed.stderr));
+    assert_bit_identical(&record, &out);
+    // The same forces without the changes: a different run, refused as such.
+    let bare = exit.work_dir().join("bare.csv");
+    std::fs::copy(&record, &bare)?;
+    let config_only: String = meta
+        .split("[[replay.change]]")
+        .next()
+        .unwrap_or("")
+        .to_owned();
+    std::fs::write(format!("{}.meta.toml", bare.display()), config_only)?;
+    let refused = replay(&bare, &exit.work_dir().join("bare-replay.csv"), &[]);
+    let err = text(&refused.stderr);
+    assert!(
+        !refused.status.success(),
+        "replayed without its changes: {err}"
+    );
+    // Row 300 is the state at t_300 (before the change) with the same force: the first
+    // row the change moves is 301.
+    assert!(
+        err.contains("diverges from the recording at tick 301"),
+        "{err}"
+    );
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+#[test]
+fn stats_json_to_a_missing_directory_is_refused_at_start() {
+    let out = run(&[
+        "serve",
+        "--prefix",
+        &unique_prefix("statsdir"),
+        "--duration",
+        "5",
+        "--stats-json",
+        "/nonexistent-vibroplant-dir/stats.json",
+    ]);
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("--stats-json /nonexistent-vibroplant-dir/stats.json"),
+        "{err}"
+    );
+}
+
+/// The file-size limit of the full-disk tests, bytes.
+const LIMIT: u64 = 4_000_000;
+
+/// `vibroplant serve ... --record DIR/run.csv` with the file size limited to
+/// `limit_bytes` (RLIMIT_FSIZE, as a full disk: writes past it fail).
+fn serve_with_file_size_limit(dir: &Path, limit_bytes: u64, extra: &[&str]) -> Output {
+    use std::os::unix::process::CommandExt;
+    let record = dir.join("run.csv");
+    let mut cmd = Command::new(bin());
+    cmd.args(["serve", "--prefix", &unique_prefix("fsize")])
+        .arg("--record")
+        .arg(&record)
+        .args(extra)
+        .stdin(Stdio::null());
+    // SAFETY: setrlimit is async-signal-safe and touches no memory of the parent.
+    unsafe {
+        cmd.pre_exec(move || {
+            let limit = libc::rlimit {
+                rlim_cur: limit_bytes,
+                rlim_max: limit_bytes,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &limit) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    cmd.output().expect("run vibroplant serve")
+}
+
+#[test]
+fn a_full_disk_is_reported_while_the_server_keeps_serving() {
+    let _serial = serial();
+    let dir = Scratch::new("fsize");
+    // The limit covers iceoryx2's shared memory too (its largest segment is ~3 MB);
+    // 50 000 fast ticks write ~8 MB of rows.
+    let out = serve_with_file_size_limit(
+        &dir.0,
+        LIMIT,
+        &["--duration", "5", "--set", "server.mode=fast"],
+    );
+    let err = text(&out.stderr);
+    // Served to the end, then exit 1: the recording is incomplete.
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("write failed after"), "{err}");
+    assert!(err.contains("the server keeps running"), "{err}");
+    assert!(
+        err.contains("--duration 5 s reached"),
+        "served to the end: {err}"
+    );
+    let recording = std::fs::read_to_string(dir.path("run.csv")).unwrap();
+    assert!(recording.ends_with('\n'), "cut back to a complete row");
+    assert!(recording.len() as u64 <= LIMIT);
+    // What it kept replays.
+    let replayed = replay(&dir.path("run.csv"), &dir.path("replay.csv"), &[]);
+    assert!(replayed.status.success(), "{}", text(&replayed.stderr));
+}
+
+#[test]
+fn with_record_required_a_full_disk_stops_the_server() {
+    let _serial = serial();
+    let dir = Scratch::new("fsize-required");
+    // Real time: ~1.7 MB of rows a second reach the limit after ~2.5 s of 10.
+    let out = serve_with_file_size_limit(&dir.0, LIMIT, &["--duration", "10", "--record-required"]);
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("stopping (--record-required)"), "{err}");
+    assert!(!err.contains("--duration 10 s reached"), "{err}");
+}
+
+#[test]
+fn sigint_twice_at_once_like_timeout_is_one_clean_stop() {
+    let _serial = serial();
+    let dir = Scratch::new("timeout");
+    let stats = dir.path("stats.json");
+    let record = dir.path("run.csv");
+    // GNU timeout signals the child and its process group: two SIGINTs at once.
+    let out = Command::new("timeout")
+        .args(["-s", "INT", "1.5"])
+        .arg(bin())
+        .args([
+            "serve",
+            "--prefix",
+            &unique_prefix("timeout"),
+            "--stats-json",
+        ])
+        .arg(&stats)
+        .arg("--record")
+        .arg(&record)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run timeout");
+    let err = text(&out.stderr);
+    // 124: timeout sent its signal; the server itself exited 0 (else 128 + 2).
+    assert_eq!(out.status.code(), Some(124), "{err}");
+    assert!(err.contains("stopped by SIGINT"), "{err}");
+    assert!(err.contains("timing statistics"), "no summary: {err}");
+    let json = std::fs::read_to_string(&stats).expect("stats written");
+    assert!(json.contains("\"ticks\""), "{json}");
+    assert!(std::fs::read_to_string(&record).unwrap().ends_with('\n'));
+    let replayed = replay(&record, &dir.path("replay.csv"), &[]);
+    assert!(replayed.status.success(), "{}", text(&replayed.stderr));
+}
