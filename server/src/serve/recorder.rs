@@ -255,7 +255,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("vp-record-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let csv = dir.join("run.csv");
-        let recording = Recording::create(&csv, &config, "test").unwrap();
+        let recording = Recording::create(&csv, &config, "test", &[]).unwrap();
         drop(recording);
         let loaded = Config::load(Some(&meta_path(&csv)), &[]).unwrap();
         assert_eq!(loaded, config);
