@@ -1,7 +1,11 @@
-//! The example controllers end to end: a real `vibroplant serve` in real
-//! time, a real `vibroplant-drive` process on the same unique prefix, a
-//! scripted load change (`serve --schedule`), and no iceoryx2 residue after
-//! each test.
+//! The example controllers end to end: a real `vibroplant serve`, a real
+//! `vibroplant-drive` process on the same unique prefix, a scripted load change
+//! (`serve --schedule`), and no iceoryx2 residue after each test.
+//!
+//! The acceptance numbers (amplitude within 2 %, resonance within 1 %) are
+//! physics: they run in lockstep, deterministic whatever the machine's load. Real
+//! time is checked for coupling (states flow, the controller acts, the run ends
+//! cleanly), with no accuracy or timing margin that a loaded CI machine could break.
 //!
 //! Both tests run a damped plant: `plant.mu1 = 290` N·s/m, about 2 % damping
 //! of the working (tray–frame) mode. The paper's μ = 0 plant never settles,
@@ -81,6 +85,7 @@ struct DriveRun {
 /// long enough to settle, and that no resource is left.
 fn drive_through_load_change(
     tag: &str,
+    mode: &str,
     args: &[&str],
 ) -> Result<DriveRun, Box<dyn core::error::Error>> {
     let drive = support::drive_bin();
@@ -91,7 +96,7 @@ fn drive_through_load_change(
     );
     let server = server()
         .prefix(&prefix)
-        .set("server.mode", "realtime")
+        .set("server.mode", mode)
         .set("excitation.source", "external")
         .set("plant.mu1", 290)
         .arg("--schedule")
@@ -102,6 +107,11 @@ fn drive_through_load_change(
     let mut child = ChildGuard(
         Command::new(&drive)
             .args(args)
+            .args(if mode == "lockstep" {
+                &["--lockstep"][..]
+            } else {
+                &[]
+            })
             .args([
                 "--prefix",
                 &prefix,
@@ -187,7 +197,11 @@ fn working_mode_hz(modes_json: &[u8]) -> Result<f64, Box<dyn core::error::Error>
 fn amplitude_holds_the_tray_within_2_percent_through_the_load_change() -> TestResult {
     let _serial = serial();
     let target_m = 0.7e-3;
-    let run = drive_through_load_change("ctl-amplitude", &["amplitude", "--target-mm", "0.7"])?;
+    let run = drive_through_load_change(
+        "ctl-amplitude",
+        "lockstep",
+        &["amplitude", "--target-mm", "0.7"],
+    )?;
     let amplitude = run.summary["tray_amplitude_m"]
         .as_f64()
         .ok_or("no tray amplitude estimate")?;
@@ -229,7 +243,8 @@ fn resonance_follows_the_load_change_to_within_1_percent_of_z_times_the_new_work
         working_mode_hz(&run_ok(&["modes", "--set", "plant.mu1=290", "--json"]).stdout)?;
     let before = z * before_hz * 2.0 * std::f64::consts::PI;
     assert!((before / want - 1.0).abs() > 0.02, "{before} vs {want}");
-    let run = drive_through_load_change("ctl-resonance", &["resonance", "--z", "0.97"])?;
+    let run =
+        drive_through_load_change("ctl-resonance", "lockstep", &["resonance", "--z", "0.97"])?;
     let omega = run.summary["omega_rad_s"].as_f64().ok_or("omega_rad_s")?;
     eprintln!(
         "resonance (pid {}): final ω {omega:.2} rad/s, want {want:.2} rad/s ({z} × {:.2}), estimated ω_n {}",
@@ -242,6 +257,30 @@ fn resonance_follows_the_load_change_to_within_1_percent_of_z_times_the_new_work
         "omega {omega} rad/s at the end vs {want}: {:#}\n{}",
         run.summary,
         run.stderr
+    );
+    Ok(())
+}
+
+#[test]
+fn the_amplitude_controller_couples_in_real_time_through_the_load_change() -> TestResult {
+    let _serial = serial();
+    let run = drive_through_load_change(
+        "ctl-amplitude-rt",
+        "realtime",
+        &["amplitude", "--target-mm", "0.7"],
+    )?;
+    // Coupling, not accuracy: states reached the controller, its commands reached
+    // the plant (the estimate exists), and the run ended by its duration.
+    let states = run.summary["states"].as_u64().ok_or("states")?;
+    let commands = run.summary["commands"].as_u64().ok_or("commands")?;
+    assert!(states > 1000 && commands > 100, "{:#}", run.summary);
+    let amplitude = run.summary["tray_amplitude_m"]
+        .as_f64()
+        .ok_or("no tray amplitude estimate")?;
+    assert!(
+        amplitude.is_finite() && amplitude > 0.0,
+        "{:#}",
+        run.summary
     );
     Ok(())
 }

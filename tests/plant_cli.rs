@@ -186,6 +186,7 @@ fn replaying_a_simulate_csv_with_an_external_source_is_bit_identical() {
             "simulate",
             "--set",
             "excitation.source=external",
+            "--assume-defaults",
             "--force-from",
             forces.to_str().unwrap(),
             "--csv",
@@ -205,6 +206,7 @@ fn replaying_a_simulate_csv_with_an_external_source_is_bit_identical() {
         "simulate",
         "--set",
         "excitation.source=external",
+        "--assume-defaults",
         "--force-from",
         a.to_str().unwrap(),
         "--csv",
@@ -438,4 +440,41 @@ fn simulate_that_overflows_stops_at_the_tick_and_writes_no_non_finite_row() {
             "{line}"
         );
     }
+}
+
+#[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    use std::io::Read;
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::Stdio;
+    // Megabytes of JSON on stdout, read by a consumer that stops after one byte
+    // (`| head -c 1`): the writes after that hit a closed pipe.
+    let mut child = Command::new(bin())
+        .args([
+            "response",
+            "--from-hz",
+            "1",
+            "--to-hz",
+            "100",
+            "--points",
+            "200000",
+            "--json",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = child.stdout.take().unwrap();
+    let mut one = [0u8; 1];
+    stdout.read_exact(&mut one).unwrap();
+    drop(stdout);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(
+        out.status.signal(),
+        Some(libc::SIGPIPE),
+        "{:?}: {err}",
+        out.status
+    );
 }

@@ -145,6 +145,7 @@ fn lockstep_states_are_bit_identical_to_simulate_force_from_of_the_same_forces()
         "simulate",
         "--set",
         "excitation.source=external",
+        "--assume-defaults",
         "--force-from",
         forces_csv.to_str().ok_or("path")?,
         "--csv",
@@ -639,4 +640,53 @@ fn a_plant_in_the_loop_test_in_ten_lines() {
     drop(client);
     drop(server); // stops it and removes its iceoryx2 resources
     assert_no_residue(&resources, &[pid]);
+}
+
+#[test]
+fn lockstep_stray_far_future_command_from_a_second_publisher_never_stalls_the_due_tick()
+-> TestResult {
+    let _serial = serial();
+    let server = server()
+        .set("excitation.source", "external")
+        .stats_json()
+        .spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    {
+        // A second publisher's stray command for tick 1e9, sent before the controller
+        // starts, and kept alive (with its publisher) for the whole run.
+        let names = ServiceNames::new(&prefix);
+        let node = NodeBuilder::new()
+            .name(&NodeName::new("stray-peer")?)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()?;
+        let stray = node
+            .service_builder(&names.force.as_str().try_into()?)
+            .publish_subscribe::<ForceCommand>()
+            .open()?
+            .publisher_builder()
+            .create()?;
+        stray.send_copy(ForceCommand::new(1, monotonic_ns(), 999.0).for_tick(1_000_000_000))?;
+        let mut client = server.client()?;
+        for tick in 0..500 {
+            client.send_force_for_tick(tick, 1.5)?;
+            let state = client.next_state(PATIENCE)?;
+            if tick == 0 {
+                resources.add_now();
+            }
+            assert_eq!((state.tick, state.force_applied_n), (tick, 1.5));
+        }
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    let stats = std::fs::read_to_string(exit.stats_json_path.as_deref().ok_or("no stats")?)?;
+    let stats: serde_json::Value = serde_json::from_str(&stats)?;
+    assert_eq!(stats["rejected_inputs"], 1, "{stats}");
+    assert!(
+        exit.stderr.contains("is more than 63 ticks ahead"),
+        "{}",
+        exit.stderr
+    );
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
 }

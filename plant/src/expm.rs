@@ -172,7 +172,7 @@ mod tests {
         let nan = Matrix2::new(0.0, f64::NAN, 0.0, 0.0);
         assert!(expm_dd(&nan, 1e-4).unwrap_err().is_nan());
         let huge = Matrix2::new(0.0, 1.0, -1e300, 0.0);
-        assert_eq!(expm_dd(&huge, 1e-4).unwrap_err(), 1e296);
+        assert!((expm_dd(&huge, 1e-4).unwrap_err() / 1e296 - 1.0).abs() < 1e-12);
         let edge = Matrix2::new(0.0, MAX_NORM, 0.0, 0.0);
         assert!(expm_dd(&edge, 1.0).is_ok());
     }

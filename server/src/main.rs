@@ -171,6 +171,13 @@ struct SimulateArgs {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if !matches!(cli.command, None | Some(Command::Serve(_))) {
+        // `vibroplant schema --json | head`: a closed pipe ends the tool quietly, as it
+        // does every Unix filter. The server keeps Rust's default (SIGPIPE ignored, the
+        // write fails): a closed stderr never takes it down.
+        // SAFETY: restoring a signal's default disposition has no preconditions.
+        unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    }
     let result = match cli.command {
         None => {
             return serve::run(ServeOptions {

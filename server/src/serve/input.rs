@@ -279,7 +279,8 @@ impl Input {
     /// Lockstep: whether the command for `tick` has arrived; if so it becomes the held
     /// command (received "now" for the watchdog: in lockstep every tick has its own
     /// command). A command for `tick` with a non-finite force still runs the tick, with
-    /// the last valid force.
+    /// the last valid force, and still counts as the controller's answer: the watchdog
+    /// never trips in lockstep, whatever the machine's scheduling.
     pub(crate) fn take_due(
         &mut self,
         now_ns: u64,
@@ -291,6 +292,12 @@ impl Input {
             Some((command, origin)) if command.target_tick == tick => {
                 *slot = None;
                 self.offer(&command, origin, now_ns, tick, on_event);
+                // The controller answered this tick, even if its force was rejected:
+                // the link is alive. (In lockstep the wall clock between ticks is the
+                // machine's business, never the plant's: nothing here may depend on it.)
+                if let Some(held) = &mut self.held {
+                    held.received_at_ns = now_ns;
+                }
                 true
             }
             _ => false,
@@ -696,5 +703,22 @@ mod tests {
         receive_all(&mut input, &[command(1, 1.0).for_tick(3)], 0);
         input.clear_pending();
         assert!(!input.take_due(0, 3, &mut |_| {}));
+    }
+
+    #[test]
+    fn lockstep_rejected_force_for_the_due_tick_keeps_the_watchdog_fed() {
+        let mut input = Input::new(limits(InputLossPolicy::Zero));
+        let mut sink = |_| {};
+        receive_all(&mut input, &[command(1, 10.0).for_tick(0)], 0);
+        assert!(input.take_due(0, 0, &mut sink));
+        assert_eq!(input.apply(0, 0, &mut sink).force_n, 10.0);
+        // The NaN for tick 1 arrives a minute later: a slow machine, not a lost link.
+        let later = 60_000 * MS;
+        receive_all(&mut input, &[command(2, f64::NAN).for_tick(1)], 1);
+        assert!(input.take_due(later, 1, &mut sink));
+        let applied = input.apply(later, 1, &mut sink);
+        assert_eq!(applied.force_n, 10.0, "held, not lost");
+        assert_eq!(applied.flags & flags::INPUT_LOST, 0);
+        assert_eq!(input.counts().loss_events, 0);
     }
 }

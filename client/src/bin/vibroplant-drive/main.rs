@@ -29,7 +29,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use vibroplant_client::WaitMode;
+use vibroplant_client::{ClientError, WaitMode};
 
 use amplitude::{AmplitudeConfig, AmplitudeController};
 use resonance::{ResonanceConfig, ResonanceTracker};
@@ -147,11 +147,17 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // iceoryx2 warns on stderr about its missing config file; keep to errors.
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    // Exit codes (README, "Exit codes"): 0 done (duration or SIGINT/SIGTERM), 1 a
+    // runtime error (the server gone, ...), 2 usage or no server at start.
     match drive(cli.controller) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(Ended::Done) => ExitCode::SUCCESS,
+        Ok(Ended::Failed { code, message }) => {
+            eprintln!("vibroplant-drive: {message}");
+            ExitCode::from(code)
+        }
         Err(message) => {
             eprintln!("vibroplant-drive: {message}");
-            ExitCode::FAILURE
+            ExitCode::from(2)
         }
     }
 }
@@ -166,7 +172,14 @@ fn positive(name: &str, value: f64, unit: &str) -> Result<(), String> {
     }
 }
 
-fn drive(command: ControllerCommand) -> Result<(), String> {
+/// How a run ended, after its summary was printed.
+enum Ended {
+    Done,
+    Failed { code: u8, message: String },
+}
+
+/// Runs the controller; `Err` is a usage error (nothing ran).
+fn drive(command: ControllerCommand) -> Result<Ended, String> {
     match command {
         ControllerCommand::Sine {
             amplitude_n,
@@ -259,7 +272,7 @@ fn run_controller(
     name: &'static str,
     common: &Common,
     factory: &run::Factory<'_>,
-) -> Result<(), String> {
+) -> Result<Ended, String> {
     positive("dt-s", common.dt_s, "s")?;
     if let Some(d) = common.duration
         && !(d.is_finite() && d >= 0.0)
@@ -290,10 +303,26 @@ fn run_controller(
         let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
         println!("{text}");
     }
-    match error {
-        Some(e) => Err(e.to_string()),
-        None => Ok(()),
-    }
+    Ok(match error {
+        None => Ended::Done,
+        // The library's message promises a reconnect; this program stops instead.
+        Some(ClientError::ServerGone { prefix, reason }) => Ended::Failed {
+            code: 1,
+            message: format!(
+                "stopping: the vibroplant server on prefix `{prefix}` is gone: {reason}; restart it with `vibroplant serve --prefix {prefix}` and start the controller again"
+            ),
+        },
+        Some(e @ (ClientError::ServerNotRunning { .. } | ClientError::InvalidPrefix { .. })) => {
+            Ended::Failed {
+                code: 2,
+                message: e.to_string(),
+            }
+        }
+        Some(e) => Ended::Failed {
+            code: 1,
+            message: e.to_string(),
+        },
+    })
 }
 
 fn print_summary(s: &Summary) {

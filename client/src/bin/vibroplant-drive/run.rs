@@ -419,6 +419,8 @@ pub fn run(
             };
             Ok(book.summary(reason, None))
         }
+        // A signal interrupts a wait (iceoryx2's `InterruptSignal`): a normal stop.
+        Err(_) if stop_requested() => Ok(book.summary(StopReason::Signal, None)),
         Err(e) => Err((
             Box::new(book.summary(StopReason::Error, Some(e.to_string()))),
             e,
