@@ -172,3 +172,46 @@ fn serve_with_a_subnormal_mass_is_refused_at_start() {
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("plant.m_a"), "{err}");
 }
+
+#[test]
+fn ctl_has_room_while_other_clients_hold_connections_and_says_busy_when_full() -> TestResult {
+    use vibroplant_client::{CONTROL_MAX_CLIENTS, ControlClient};
+    let _serial = serial();
+    let server = server().set("server.mode", "realtime").spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    {
+        let mut client = server.client()?;
+        client.wait_state(PATIENCE)?;
+        resources.add_now();
+        // One process holding 8 control clients (iceoryx2's default limit) locked
+        // `vibroplant ctl` out before.
+        let mut held = Vec::new();
+        for _ in 0..8 {
+            held.push(ControlClient::builder().prefix(&prefix).create()?);
+        }
+        let out = ctl(&prefix, &["status"]);
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        while held.len() < CONTROL_MAX_CLIENTS {
+            held.push(ControlClient::builder().prefix(&prefix).create()?);
+        }
+        resources.add_now();
+        let out = ctl(&prefix, &["status"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert!(err.contains("busy") && err.contains("64 clients"), "{err}");
+        // Every held client is still answered.
+        for c in &mut held {
+            assert!(c.status()?.is_ok());
+        }
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}

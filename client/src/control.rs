@@ -5,6 +5,8 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::port::client::Client;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::request_response::RequestResponseOpenError;
+use iceoryx2::service::port_factory::client::ClientCreateError;
 use vibroplant_schemas::{ControlRequest, ControlResponse, DEFAULT_PREFIX, TextError, op};
 
 use crate::services::PlantServices;
@@ -20,7 +22,7 @@ const POLL_INTERVAL: Duration = Duration::from_millis(1);
 ///
 /// | call | can fail with |
 /// |---|---|
-/// | [`create`](ControlClientBuilder::create) | `ServerNotRunning`, `InvalidPrefix`, `Node`, `Client` |
+/// | [`create`](ControlClientBuilder::create) | `ServerNotRunning`, `InvalidPrefix`, `Node`, `Busy`, `Client` |
 /// | [`pause`](ControlClient::pause) … [`request`](ControlClient::request) | `Refused`, `NoAnswer`, `Lost`, `Send` |
 /// | [`set`](ControlClient::set) | also `Text` |
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -53,6 +55,11 @@ pub enum ControlError {
     /// iceoryx2 could not create the client's node.
     #[error("cannot create an iceoryx2 node: {0}")]
     Node(String),
+    /// Every control-plane client slot of the server is taken.
+    #[error(
+        "busy: the control plane of prefix `{prefix}` already serves {max} clients; close one (a process holding ControlClients) and retry"
+    )]
+    Busy { prefix: String, max: usize },
     /// iceoryx2 could not create the request–response client port.
     #[error("cannot create a control client: {0}")]
     Client(String),
@@ -114,18 +121,23 @@ impl ControlClientBuilder {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| ControlError::Node(format!("{e:?}")))?;
-        let service =
-            services
-                .control(&node)
-                .open()
-                .map_err(|_| ControlError::ServerNotRunning {
-                    prefix: self.prefix.clone(),
-                    service: services.names().control.clone(),
-                })?;
-        let client = service
-            .client_builder()
-            .create()
-            .map_err(|e| ControlError::Client(format!("{e:?}")))?;
+        let service = services.control(&node).open().map_err(|e| match e {
+            RequestResponseOpenError::ExceedsMaxNumberOfNodes => ControlError::Busy {
+                prefix: self.prefix.clone(),
+                max: crate::services::CONTROL_MAX_CLIENTS,
+            },
+            _ => ControlError::ServerNotRunning {
+                prefix: self.prefix.clone(),
+                service: services.names().control.clone(),
+            },
+        })?;
+        let client = service.client_builder().create().map_err(|e| match e {
+            ClientCreateError::ExceedsMaxSupportedClients => ControlError::Busy {
+                prefix: self.prefix.clone(),
+                max: crate::services::CONTROL_MAX_CLIENTS,
+            },
+            e => ControlError::Client(format!("{e:?}")),
+        })?;
         Ok(ControlClient {
             client,
             prefix: self.prefix,

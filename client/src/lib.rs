@@ -156,9 +156,9 @@ pub use histogram::{
 pub use monitor::{DEFAULT_MONITOR_NODE_NAME, PlantMonitor, PlantMonitorBuilder};
 pub use round_trip::RoundTrip;
 pub use services::{
-    ControlBuilder, EVENT_MAX_PORTS, FORCE_BUFFER, FORCE_MAX_PUBLISHERS, FORCE_MAX_SUBSCRIBERS,
-    InvalidServiceName, PlantServices, PubSubBuilder, STATE_MAX_BUFFER, STATE_MAX_SUBSCRIBERS,
-    STATUS_MAX_BUFFER, STATUS_MAX_SUBSCRIBERS,
+    CONTROL_MAX_CLIENTS, ControlBuilder, EVENT_MAX_PORTS, FORCE_BUFFER, FORCE_MAX_PUBLISHERS,
+    FORCE_MAX_SUBSCRIBERS, InvalidServiceName, PlantServices, PubSubBuilder, STATE_MAX_BUFFER,
+    STATE_MAX_SUBSCRIBERS, STATUS_MAX_BUFFER, STATUS_MAX_SUBSCRIBERS,
 };
 pub use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, flags,

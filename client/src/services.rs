@@ -27,6 +27,9 @@ pub const FORCE_MAX_SUBSCRIBERS: usize = 4;
 /// The server's `force` subscriber buffer, samples: how far ahead a lockstep controller
 /// may send (older samples are overwritten when it runs further ahead).
 pub const FORCE_BUFFER: usize = 64;
+/// Control-plane clients connected at once (`vibroplant ctl`, `ControlClient`s, the
+/// Python control helper).
+pub const CONTROL_MAX_CLIENTS: usize = 64;
 /// Subscribers of `state` (controllers, monitors, recorders).
 pub const STATE_MAX_SUBSCRIBERS: usize = 16;
 /// The largest `state` subscriber buffer, samples (0.1 s at 10 kHz): a subscriber that
@@ -147,11 +150,16 @@ impl PlantServices {
     }
 
     /// `<prefix>/control`: [`ControlRequest`] → [`ControlResponse`], served
-    /// by the server's supervisor alone.
+    /// by the server's supervisor alone, with room for [`CONTROL_MAX_CLIENTS`]
+    /// clients at once (iceoryx2's default of 8 let one busy process lock
+    /// `vibroplant ctl` out).
     pub fn control(&self, node: &Node<ipc::Service>) -> ControlBuilder {
         node.service_builder(&self.control)
             .request_response::<ControlRequest, ControlResponse>()
             .max_servers(1)
+            .max_clients(CONTROL_MAX_CLIENTS)
+            // Room for the server's node and a few nodes without a client yet.
+            .max_nodes(CONTROL_MAX_CLIENTS + 8)
     }
 
     /// `<prefix>/state_event`: the server notifies after each state, so

@@ -31,7 +31,7 @@ pub fn run(prefix: &str, command: &Command) -> ExitCode {
     };
     match send_all(prefix, &requests) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e @ ControlError::Refused { .. }) => {
+        Err(e @ (ControlError::Refused { .. } | ControlError::Busy { .. })) => {
             eprintln!("vibroplant ctl: {e}");
             ExitCode::from(1)
         }
