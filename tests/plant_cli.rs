@@ -478,3 +478,63 @@ fn output_into_a_closed_pipe_ends_quietly() {
         out.status
     );
 }
+
+#[test]
+fn a_bad_set_value_names_its_key_and_never_blames_the_default_config() {
+    refused(
+        &["modes", "--set", "plant.m_a=abc"],
+        &["--set plant.m_a=abc", "plant.m_a", "expected a number"],
+    );
+    refused(
+        &["modes", "--set", "excitation.source=bogus"],
+        &["excitation.source", "internal"],
+    );
+    let out = run(&["modes", "--set", "plant.m_a=abc"]);
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("default config"));
+}
+
+#[test]
+fn an_unknown_key_in_a_file_names_the_file_and_line_and_the_nearest_key() {
+    let file = tmp("typo.toml");
+    std::fs::write(&file, "[plant]\nm_a = 50\nc3 = 3\n").unwrap();
+    let path = file.to_str().unwrap();
+    refused(
+        &["modes", "--config", path],
+        &[
+            &format!("{path} line 3"),
+            "plant.c3",
+            "did you mean `plant.c",
+        ],
+    );
+    refused(
+        &["modes", "--set", "plant.mu=1"],
+        &["--set", "did you mean `plant.mu1`"],
+    );
+    let wrong = tmp("wrong_type_line.toml");
+    std::fs::write(&wrong, "# a rig\n[plant]\nm_p = \"heavy\"\n").unwrap();
+    let path = wrong.to_str().unwrap();
+    refused(
+        &["modes", "--config", path],
+        &[&format!("{path} line 3"), "plant.m_p", "expected a number"],
+    );
+}
+
+#[test]
+fn negative_numbers_are_values_that_get_the_range_message() {
+    refused(
+        &["simulate", "--duration", "-1"],
+        &["--duration -1", ">= 0"],
+    );
+    refused(&["serve", "--duration", "-1"], &["--duration -1", "> 0"]);
+    refused(&["response", "--omega", "-5"], &["omega"]);
+}
+
+#[test]
+fn an_empty_or_invalid_prefix_is_refused_with_the_allowed_characters() {
+    for prefix in ["", "a b", "/lead", "trail/", "two//slashes"] {
+        refused(
+            &["serve", "--prefix", prefix, "--duration", "1"],
+            &["--prefix", "letters, digits"],
+        );
+    }
+}

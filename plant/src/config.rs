@@ -104,7 +104,8 @@ impl PlantConfig {
     /// refused as an unknown key); `origin` names the text in errors.
     pub fn from_toml(origin: &str, text: &str, sets: &[String]) -> Result<Self, ConfigError> {
         let mut config = Self::default();
-        for (section, value) in parse_sections(origin, text, sets, &PHYSICS_SECTIONS)? {
+        let defaults = toml::Table::try_from(Self::default()).unwrap_or_default();
+        for (section, value) in parse_sections(origin, text, sets, &PHYSICS_SECTIONS, &defaults)? {
             config.set_section(origin, &section, value)?;
         }
         config.validate()?;
@@ -146,8 +147,15 @@ pub const PHYSICS_SECTIONS: [(&str, &[&str]); 3] = [
 pub enum ConfigError {
     #[error("{0}")]
     Range(#[from] RangeError),
-    #[error("unknown key `{key}`: valid keys are {valid}")]
-    UnknownKey { key: String, valid: String },
+    #[error("{}unknown key `{key}`{}: valid keys are {valid}", where_(.origin), suggestion(.nearest))]
+    UnknownKey {
+        key: String,
+        /// `FILE line N` or `--set`.
+        origin: Option<String>,
+        /// The closest valid key, when one is close.
+        nearest: Option<String>,
+        valid: String,
+    },
     #[error("{origin}: malformed TOML: {message}")]
     Malformed { origin: String, message: String },
     #[error("--set {arg}: expected KEY=VALUE, e.g. plant.c2=1500")]
@@ -165,8 +173,90 @@ pub enum ConfigError {
 /// The sections a configuration file may hold, each with its keys.
 pub type Sections<'a> = &'a [(&'a str, &'a [&'a str])];
 
+fn where_(origin: &Option<String>) -> String {
+    origin
+        .as_ref()
+        .map(|o| format!("{o}: "))
+        .unwrap_or_default()
+}
+
+fn suggestion(nearest: &Option<String>) -> String {
+    nearest
+        .as_ref()
+        .map(|n| format!(" (did you mean `{n}`?)"))
+        .unwrap_or_default()
+}
+
+/// The valid key closest to `key`, if it is close (a typo, not another word).
+fn nearest_key(key: &str, sections: Sections) -> Option<String> {
+    sections
+        .iter()
+        .flat_map(|(s, keys)| keys.iter().map(move |k| format!("{s}.{k}")))
+        .map(|candidate| (strsim::damerau_levenshtein(key, &candidate), candidate))
+        .filter(|(distance, candidate)| *distance <= 2.max(candidate.len() / 4))
+        .min_by_key(|(distance, _)| *distance)
+        .map(|(_, candidate)| candidate)
+}
+
+/// The line of `text` that sets `field` inside `[section]`, 1-based.
+fn line_of(text: &str, section: &str, field: &str) -> Option<usize> {
+    let mut current = String::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if let Some(name) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
+            current = name.trim().to_owned();
+            continue;
+        }
+        let key = line.split('=').next().unwrap_or("").trim();
+        let dotted = format!("{section}.{field}");
+        if (current == section && key == field) || (current.is_empty() && key == dotted) {
+            return Some(n + 1);
+        }
+    }
+    None
+}
+
+/// Where a key's value came from: `FILE line N`, or the `--set` that gave it.
+fn origin_of(origin: &str, text: &str, section: &str, field: &str, set: Option<&str>) -> String {
+    match set {
+        Some(arg) => format!("--set {arg}"),
+        None => match line_of(text, section, field) {
+            Some(line) => format!("{origin} line {line}"),
+            None => origin.to_owned(),
+        },
+    }
+}
+
+/// What TOML type a key's default has, in words, if `value` does not fit it.
+fn type_mismatch(default: &toml::Value, value: &toml::Value) -> Option<&'static str> {
+    use toml::Value::*;
+    let expected = match default {
+        Float(_) => "a number",
+        Integer(_) => "an integer",
+        Boolean(_) => "true or false",
+        String(_) => "a word (e.g. \"exact\")",
+        _ => return None,
+    };
+    let fits = matches!(
+        (default, value),
+        (Float(_), Float(_) | Integer(_))
+            | (Integer(_), Integer(_))
+            | (Boolean(_), Boolean(_))
+            | (String(_), String(_))
+    );
+    (!fits).then_some(expected)
+}
+
 fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// One section's keys, `plant.m_a, plant.m_n, …`.
+fn section_keys(section: &str, keys: &[&str]) -> String {
+    keys.iter()
+        .map(|k| format!("{section}.{k}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 fn valid_keys(sections: Sections) -> String {
@@ -177,26 +267,72 @@ fn valid_keys(sections: Sections) -> String {
         .join(", ")
 }
 
-/// Refuses any key that is not one of `sections`.
-fn check_keys(table: &toml::Table, sections: Sections) -> Result<(), ConfigError> {
+/// Refuses any key that is not one of `sections`, naming where it came from.
+fn check_keys(
+    origin: &str,
+    text: &str,
+    table: &toml::Table,
+    sections: Sections,
+) -> Result<(), ConfigError> {
     for (section, value) in table {
         let Some((_, keys)) = sections.iter().find(|(s, _)| s == section) else {
             return Err(ConfigError::UnknownKey {
                 key: section.clone(),
+                origin: Some(origin.to_owned()),
+                nearest: nearest_key(section, sections),
                 valid: valid_keys(sections),
             });
         };
         let Some(inner) = value.as_table() else {
             return Err(ConfigError::Type {
-                origin: "config".into(),
+                origin: origin.to_owned(),
                 key: section.clone(),
                 message: "must be a table, e.g. [plant]".into(),
             });
         };
         if let Some(key) = inner.keys().find(|k| !keys.contains(&k.as_str())) {
+            let dotted = format!("{section}.{key}");
             return Err(ConfigError::UnknownKey {
-                key: format!("{section}.{key}"),
-                valid: valid_keys(sections),
+                origin: Some(origin_of(origin, text, section, key, None)),
+                nearest: nearest_key(&dotted, sections),
+                key: dotted,
+                valid: section_keys(section, keys),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Refuses a value whose type does not fit its key (a string for a number …),
+/// naming the key and where it came from.
+fn check_types(
+    origin: &str,
+    text: &str,
+    table: &toml::Table,
+    defaults: &toml::Table,
+    sets: &[(String, String)],
+) -> Result<(), ConfigError> {
+    for (section, value) in table {
+        let (Some(inner), Some(default)) = (
+            value.as_table(),
+            defaults.get(section).and_then(|d| d.as_table()),
+        ) else {
+            continue;
+        };
+        for (field, value) in inner {
+            let Some(expected) = default.get(field).and_then(|d| type_mismatch(d, value)) else {
+                continue;
+            };
+            let dotted = format!("{section}.{field}");
+            let set = sets
+                .iter()
+                .rev()
+                .find(|(k, _)| *k == dotted)
+                .map(|(_, a)| a.as_str());
+            return Err(ConfigError::Type {
+                origin: origin_of(origin, text, section, field, set),
+                key: dotted,
+                message: format!("expected {expected}, got {value}"),
             });
         }
     }
@@ -219,6 +355,7 @@ pub fn parse_sections(
     text: &str,
     sets: &[String],
     sections: Sections,
+    defaults: &toml::Table,
 ) -> Result<toml::Table, ConfigError> {
     let mut table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Malformed {
         origin: origin.to_owned(),
@@ -230,7 +367,8 @@ pub fn parse_sections(
             None => one_line(e.message()),
         },
     })?;
-    check_keys(&table, sections)?;
+    check_keys(origin, text, &table, sections)?;
+    let mut applied = Vec::with_capacity(sets.len());
     for arg in sets {
         let (key, raw) = arg
             .split_once('=')
@@ -238,6 +376,8 @@ pub fn parse_sections(
         let key = key.trim();
         let unknown = || ConfigError::UnknownKey {
             key: key.to_owned(),
+            origin: Some("--set".to_owned()),
+            nearest: nearest_key(key, sections),
             valid: valid_keys(sections),
         };
         let (section, field) = key.split_once('.').ok_or_else(unknown)?;
@@ -247,7 +387,12 @@ pub fn parse_sections(
             .map(|(_, k)| *k)
             .ok_or_else(unknown)?;
         if !keys.contains(&field) {
-            return Err(unknown());
+            return Err(ConfigError::UnknownKey {
+                key: key.to_owned(),
+                origin: Some("--set".to_owned()),
+                nearest: nearest_key(key, sections),
+                valid: section_keys(section, keys),
+            });
         }
         let entry = table
             .entry(section.to_owned())
@@ -255,21 +400,36 @@ pub fn parse_sections(
         if let Some(t) = entry.as_table_mut() {
             t.insert(field.to_owned(), parse_value(raw.trim()));
         }
+        applied.push((key.to_owned(), arg.clone()));
     }
+    check_types(origin, text, &table, defaults, &applied)?;
     Ok(table)
 }
 
-/// Deserializes one section's table; a type error names the section.
+/// Deserializes one section's table; an error names the key that caused it (found
+/// by trying the keys one at a time).
 pub fn deserialize_section<T: DeserializeOwned>(
     origin: &str,
     section: &str,
     value: toml::Value,
 ) -> Result<T, ConfigError> {
-    value
-        .try_into()
-        .map_err(|e: toml::de::Error| ConfigError::Type {
-            origin: origin.to_owned(),
-            key: section.to_owned(),
-            message: one_line(e.message()),
+    let error = match value.clone().try_into::<T>() {
+        Ok(parsed) => return Ok(parsed),
+        Err(e) => e,
+    };
+    let culprit = value.as_table().and_then(|table| {
+        table.iter().find_map(|(key, v)| {
+            let alone = toml::Value::Table(toml::Table::from_iter([(key.clone(), v.clone())]));
+            alone
+                .try_into::<T>()
+                .err()
+                .map(|e| (format!("{section}.{key}"), one_line(e.message())))
         })
+    });
+    let (key, message) = culprit.unwrap_or((section.to_owned(), one_line(error.message())));
+    Err(ConfigError::Type {
+        origin: origin.to_owned(),
+        key,
+        message,
+    })
 }

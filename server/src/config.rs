@@ -217,7 +217,8 @@ impl Config {
                     message: e.to_string(),
                 })?,
             ),
-            None => ("default config".to_owned(), String::new()),
+            // Without a file only a `--set` can be wrong: never blame the defaults.
+            None => ("--set".to_owned(), String::new()),
         };
         Self::from_toml(&origin, &text, sets)
     }
@@ -226,7 +227,8 @@ impl Config {
     pub fn from_toml(origin: &str, text: &str, sets: &[String]) -> Result<Self, ConfigError> {
         let mut physics = PlantConfig::default();
         let mut server = ServerConfig::default();
-        for (section, value) in parse_sections(origin, text, sets, &SECTIONS)? {
+        let defaults = toml::Table::try_from(Self::default()).unwrap_or_default();
+        for (section, value) in parse_sections(origin, text, sets, &SECTIONS, &defaults)? {
             if !physics.set_section(origin, &section, value.clone())? {
                 server = deserialize_section(origin, &section, value)?;
             }

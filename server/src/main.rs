@@ -31,6 +31,7 @@ enum Command {
     Serve(ServeArgs),
     /// The paper's design calculator, eq. (12)–(20).
     Design {
+        /// Print JSON (pinned keys) instead of the table.
         #[arg(long)]
         json: bool,
     },
@@ -40,6 +41,7 @@ enum Command {
     Modes {
         #[command(flatten)]
         plant: PlantArgs,
+        /// Print JSON (pinned keys) instead of the table.
         #[arg(long)]
         json: bool,
     },
@@ -47,6 +49,7 @@ enum Command {
     Simulate(SimulateArgs),
     /// Control a running server: pause, resume, reset, status, set KEY=VALUE...
     Ctl {
+        /// Service-name prefix of the server (`vibroplant serve --prefix`).
         #[arg(long, default_value = vibroplant_schemas::DEFAULT_PREFIX)]
         prefix: String,
         #[command(subcommand)]
@@ -54,8 +57,10 @@ enum Command {
     },
     /// The wire contract's byte layout.
     Schema {
+        /// Service-name prefix the JSON's service names use.
         #[arg(long, default_value = vibroplant_schemas::DEFAULT_PREFIX)]
         prefix: String,
+        /// Print the layout as JSON (what `schemas/LAYOUT.md` is generated from).
         #[arg(long)]
         json: bool,
     },
@@ -100,11 +105,13 @@ struct ServeArgs {
     /// Service-name prefix: <prefix>/force, <prefix>/state, ...
     #[arg(long, default_value = vibroplant_schemas::DEFAULT_PREFIX)]
     prefix: String,
-    /// Stop cleanly after this many seconds.
-    #[arg(long, value_name = "S")]
+    /// Stop cleanly after this much simulated time, s (at the tick rate).
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     duration: Option<f64>,
+    /// Write the run's statistics (pinned keys, ns) here at exit.
     #[arg(long, value_name = "FILE")]
     stats_json: Option<PathBuf>,
+    /// Write the lateness, period, step and input-age histograms (.hgrm, µs) here.
     #[arg(long, value_name = "DIR")]
     hgrm_dir: Option<PathBuf>,
     /// Record every stepped tick (CSV, with FILE.csv.meta.toml for replay).
@@ -124,18 +131,24 @@ struct ResponseArgs {
     #[command(flatten)]
     plant: PlantArgs,
     /// A forcing frequency, rad/s (repeatable; one point each, in order).
-    #[arg(long = "omega", value_name = "RAD_S")]
+    #[arg(long = "omega", value_name = "RAD_S", allow_negative_numbers = true)]
     omegas: Vec<f64>,
-    #[arg(long, requires_all = ["to_hz", "points"])]
+    /// AFC sweep: first frequency, Hz (with --to-hz and --points).
+    #[arg(long, value_name = "HZ", requires_all = ["to_hz", "points"], allow_negative_numbers = true)]
     from_hz: Option<f64>,
-    #[arg(long)]
+    /// AFC sweep: last frequency, Hz.
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
     to_hz: Option<f64>,
-    #[arg(long)]
+    /// AFC sweep: number of frequencies.
+    #[arg(long, value_name = "N")]
     points: Option<usize>,
+    /// Print JSON (pinned keys) instead of the table.
     #[arg(long, conflicts_with = "csv")]
     json: bool,
+    /// Write the points as CSV.
     #[arg(long, value_name = "FILE")]
     csv: Option<PathBuf>,
+    /// Plot the AFC (SVG).
     #[arg(long, value_name = "FILE.svg")]
     plot: Option<PathBuf>,
 }
@@ -148,14 +161,23 @@ struct SimulateArgs {
     #[arg(long, value_parser = ["nominal", "a", "b", "c", "d"])]
     case: Option<String>,
     /// Simulated time, s.
-    #[arg(long, default_value_t = 1.6)]
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 1.6,
+        allow_negative_numbers = true
+    )]
     duration: f64,
+    /// Override integration.integrator: exact (ZOH matrix exponential) or rk4.
     #[arg(long)]
     integrator: Option<Integrator>,
+    /// Write every tick as CSV (tick,t_s,x1_m,...,force_n).
     #[arg(long, value_name = "FILE")]
     csv: Option<PathBuf>,
+    /// Plot the displacements (SVG).
     #[arg(long, value_name = "FILE.svg")]
     plot: Option<PathBuf>,
+    /// Print the run's summary as JSON (pinned keys).
     #[arg(long)]
     json: bool,
     /// Replay the `force_n` column of a recording (or simulate CSV) by tick, checking
@@ -260,9 +282,19 @@ fn cmd_response(a: ResponseArgs) -> CmdResult {
     let amp = config.excitation.amplitude_n;
     let mut points = Vec::new();
     for &w in &a.omegas {
+        if !(w.is_finite() && w >= 0.0) {
+            return Err(format!(
+                "--omega {w} is invalid: must be finite and >= 0 (rad/s)"
+            ));
+        }
         points.push(analysis::steady_state(&config.plant, amp, w).map_err(|e| e.to_string())?);
     }
     if let (Some(from), Some(to), Some(n)) = (a.from_hz, a.to_hz, a.points) {
+        if !(from.is_finite() && to.is_finite() && from >= 0.0 && to > from && n >= 2) {
+            return Err(format!(
+                "--from-hz {from} --to-hz {to} --points {n} is invalid: must be 0 <= from < to, finite, and at least 2 points"
+            ));
+        }
         if !(from.is_finite() && to.is_finite() && from >= 0.0 && to > from) || n < 2 {
             return Err(format!(
                 "--from-hz {from} --to-hz {to} --points {n} is invalid: need 0 <= from-hz < to-hz and points >= 2"

@@ -210,6 +210,9 @@ impl ServerBuilder {
         // file, dead nodes cleaned); IOX2_LOG_LEVEL=info brings them back.
         iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
         check_outputs(self.stats_json.as_deref(), self.hgrm_dir.as_deref())?;
+        let rate_warning = (config.server.mode == Mode::Realtime)
+            .then(|| rate_warning(&plant, config.server.rate_hz))
+            .flatten();
         claim(&self.prefix)?;
         let recording = match &self.record {
             Some(path) => Some(Recording::create(path, &config, &self.prefix, &schedule)?),
@@ -226,8 +229,36 @@ impl ServerBuilder {
             stats_json: self.stats_json,
             hgrm_dir: self.hgrm_dir,
             record_required: self.record_required,
+            rate_warning,
         })
     }
+}
+
+/// A tick's fixed cost besides the step — take the input, publish, notify, hand off to
+/// telemetry — measured ≈ 1–3 µs on the project machine (`cargo bench --bench latency`).
+const TICK_OVERHEAD_NS: f64 = 2_000.0;
+
+/// Warns when the rate leaves the loop less than half of each period: the step's cost
+/// is measured here, on this machine, with the configured plant.
+fn rate_warning(plant: &Rig, rate_hz: f64) -> Option<String> {
+    let mut probe = plant.clone();
+    let steps = 2_000;
+    let started = std::time::Instant::now();
+    for _ in 0..steps {
+        std::hint::black_box(probe.step(0.0));
+    }
+    let step_ns = started.elapsed().as_nanos() as f64 / f64::from(steps);
+    let period_ns = 1e9 / rate_hz;
+    let busy_ns = step_ns + TICK_OVERHEAD_NS;
+    (busy_ns > 0.5 * period_ns).then(|| {
+        format!(
+            "server.rate_hz = {rate_hz}: a tick costs about {:.1} µs here (step {:.2} µs measured now, plus ≈ {:.0} µs to publish and hand off) of its {:.1} µs period; expect overruns and telemetry drops. Lower server.rate_hz and raise integration.dt_s together",
+            busy_ns / 1e3,
+            step_ns / 1e3,
+            TICK_OVERHEAD_NS / 1e3,
+            period_ns / 1e3
+        )
+    })
 }
 
 /// `--stats-json` and `--hgrm-dir` are written at exit: refuse at start what could not
@@ -290,6 +321,8 @@ pub struct Server {
     stats_json: Option<PathBuf>,
     hgrm_dir: Option<PathBuf>,
     record_required: bool,
+    /// A tick rate the loop cannot keep up with, measured at `create`.
+    rate_warning: Option<String>,
 }
 
 /// How a run ended and what it did.
@@ -342,6 +375,7 @@ impl Server {
             stats_json,
             hgrm_dir,
             record_required,
+            rate_warning,
         } = self;
         let server = &config.server;
         let dt_s = config.integration.dt_s;
@@ -375,6 +409,9 @@ impl Server {
         // Threads inherit the affinity of their creator: telemetry and recorder too.
         keep_off_cpu(knobs(server).cpu);
         banner(&config, &prefix, &knob_reports, timing(server));
+        if let Some(w) = &rate_warning {
+            say!("vibroplant serve: warning: {w}");
+        }
 
         let telemetry_setup = TelemetrySetup {
             mode: server.mode,

@@ -86,6 +86,19 @@ pub fn check_prefix(prefix: &str) -> Result<(), TransportError> {
         prefix: prefix.to_owned(),
         reason,
     };
+    const ALLOWED: &str = "letters, digits, '_', '-', '.' and '/' between names (e.g. lab/rig2)";
+    let names_ok = !prefix.is_empty()
+        && prefix.split('/').all(|part| {
+            !part.is_empty()
+                && part
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'))
+        });
+    if !names_ok {
+        return Err(bad(format!(
+            "must be one or more names of {ALLOWED}; no empty name, no leading or trailing '/'"
+        )));
+    }
     let longest = format!("{} (supervisor)", server_node_name(prefix));
     if NodeName::new(&longest).is_err() {
         let max = NodeName::max_len() - NODE_NAME_HEAD.len() - " (supervisor)".len();
