@@ -690,3 +690,42 @@ fn lockstep_stray_far_future_command_from_a_second_publisher_never_stalls_the_du
     assert_no_residue(&resources, &[pid]);
     Ok(())
 }
+
+#[test]
+fn the_readme_controller_damps_the_frame_and_holds_the_tray_bounded() -> TestResult {
+    // README's snippet, in lockstep: p = 2000 · v_frame on top of the paper's
+    // 480 N sine (source = sum), answering state k with the force of tick k + 1.
+    let _serial = serial();
+    let server = server().set("excitation.source", "sum").spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    let mut tray_peak_m = 0.0f64;
+    {
+        let mut client = server.client()?;
+        let mut force = 0.0;
+        for tick in 0..50_000u64 {
+            client.send_force_for_tick(tick, force)?;
+            let state = client.next_state(PATIENCE)?;
+            if tick == 0 {
+                resources.add_now();
+            }
+            assert_eq!(state.flags & flags::INPUT_SATURATED, 0, "tick {tick}");
+            force = 2000.0 * state.v_m_s[1];
+            if tick >= 40_000 {
+                tray_peak_m = tray_peak_m.max(state.x_m[0].abs());
+            }
+        }
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    eprintln!(
+        "tray peak over the last second: {:.4} mm",
+        tray_peak_m * 1e3
+    );
+    assert!(
+        (0.3e-3..0.6e-3).contains(&tray_peak_m),
+        "tray peak {tray_peak_m} m"
+    );
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}

@@ -24,7 +24,8 @@
 //! for _ in 0..10_000 {
 //!     let state = client.wait_state(Duration::from_millis(100))?;
 //!     latency.record(&state);
-//!     client.send_force(-2000.0 * state.v_m_s[0])?; // velocity feedback on the tray
+//!     // p acts −p on the frame: p = +c·v_frame damps the frame.
+//!     client.send_force(2000.0 * state.v_m_s[1])?;
 //! }
 //! println!("command → state p99 {} ns", latency.summary().p99_ns);
 //! # Ok(())

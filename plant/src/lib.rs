@@ -1,7 +1,7 @@
-//! The plant core of vibroplant: the three-mass vibratory conveyer of Korendiy,
-//! Kachur, Novitskyi, Mazuryk and Sereda ("Substantiation of parameters and
-//! modelling the operation of three-mass vibratory conveyer with directed
-//! oscillations of the working element", Lviv Polytechnic National University):
+//! The plant core of vibroplant: the three-mass vibratory conveyer of V. M. Korendiy,
+//! O. Yu. Kachur, Yu. Ya. Novitskyi, V. A. Mazuryk and V. A. Sereda ("Substantiation
+//! of parameters and modelling the operation of three-mass vibratory conveyer with
+//! directed oscillations of the working element", Lviv Polytechnic National University):
 //! tray `m_a` (x1), frame `m_n` (x2), reactive armature `m_p` (x3).
 //!
 //! Physics only — no I/O, no transport: the model of eq. (7) ([`model`]), its
