@@ -22,8 +22,22 @@ fn json(args: &[&str]) -> Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
+fn tmp_dir() -> PathBuf {
+    std::env::temp_dir().join(format!("vibroplant-cli-{}", std::process::id()))
+}
+
+/// The test binary removes its scratch directory when it exits.
+extern "C" fn remove_tmp_dir() {
+    let _ = std::fs::remove_dir_all(tmp_dir());
+}
+
 fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("vibroplant-cli-{}", std::process::id()));
+    static REGISTER: std::sync::Once = std::sync::Once::new();
+    // SAFETY: atexit with a plain `extern "C" fn()` that only removes a directory.
+    REGISTER.call_once(|| unsafe {
+        libc::atexit(remove_tmp_dir);
+    });
+    let dir = tmp_dir();
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
 }
