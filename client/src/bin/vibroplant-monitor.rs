@@ -311,6 +311,9 @@ struct Window {
     states: VecDeque<PlantState>,
     missed: VecDeque<(f64, u64)>,
     status: Option<ServerStatus>,
+    /// What the view says instead of the last status's `run_state` when the server
+    /// went quiet (`stale`) or is known to be gone (`gone`).
+    liveness: Option<&'static str>,
 }
 
 impl Window {
@@ -320,6 +323,7 @@ impl Window {
             states: VecDeque::with_capacity((window_s * 10_500.0) as usize + 16),
             missed: VecDeque::new(),
             status: None,
+            liveness: None,
         }
     }
 
@@ -429,10 +433,13 @@ impl Window {
             },
             flags: flag_view,
             current_flags,
-            status: self
-                .status
-                .as_ref()
-                .map(|s| StatusView::new(s, vibroplant_client::monotonic_ns())),
+            status: self.status.as_ref().map(|s| {
+                let mut view = StatusView::new(s, vibroplant_client::monotonic_ns());
+                if let Some(liveness) = self.liveness {
+                    view.run_state = liveness;
+                }
+                view
+            }),
         }
     }
 }
@@ -447,12 +454,17 @@ fn drain(monitor: &mut PlantMonitor, window: &mut Window) -> Result<bool, Monito
         match monitor.next_state() {
             Ok(Some(state)) => {
                 window.push(state);
+                window.liveness = None;
                 any = true;
             }
             Ok(None) => break,
             Err(e) => match fail(e) {
                 Some(e) => return Err(e),
-                None => return Ok(any),
+                None => {
+                    // Gone (dead node or stopped): say so now; the timeout still ends it.
+                    window.liveness = Some("gone");
+                    return Ok(any);
+                }
             },
         }
     }
@@ -667,6 +679,9 @@ impl Monitor {
                 prefix: self.prefix.clone(),
                 timeout: self.timeout,
             });
+        } else if now - self.last_data > STALE_AFTER && self.window.liveness.is_none() {
+            // A server publishes a state every tick: a second of silence is news.
+            self.window.liveness = Some("stale");
         }
         Ok(())
     }
@@ -680,6 +695,9 @@ impl Monitor {
         self.plant.node().wait(d).is_ok()
     }
 }
+
+/// Silence after which the view marks the server `stale` (before `--timeout-ms` ends it).
+const STALE_AFTER: Duration = Duration::from_secs(1);
 
 /// The state queue holds 0.1 s at 10 kHz: drain well within that.
 const POLL: Duration = Duration::from_millis(10);
@@ -848,5 +866,34 @@ mod tests {
             status.connected_controllers, 0,
             "the monitor is no controller"
         );
+    }
+
+    #[test]
+    fn a_killed_server_shows_as_gone_or_stale_within_the_monitors_timeout() {
+        let server = TestServer::builder()
+            .set("server.mode", "realtime")
+            .spawn()
+            .expect("vibroplant serve");
+        let timeout = Duration::from_secs(30);
+        let mut monitor = Monitor::open(server.prefix(), 0.2, timeout).expect("monitor");
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while monitor.snapshot().status.is_none() {
+            monitor.poll().expect("poll");
+            assert!(Instant::now() < deadline, "no status");
+            std::thread::sleep(POLL);
+        }
+        assert_eq!(monitor.snapshot().status.unwrap().run_state, "running");
+        server.kill();
+        // Long before the 30 s timeout, the view stops claiming "running".
+        let deadline = Instant::now() + Duration::from_secs(20);
+        loop {
+            monitor.poll().expect("still within the timeout");
+            let state = monitor.snapshot().status.unwrap().run_state;
+            if state == "gone" || state == "stale" {
+                break;
+            }
+            assert!(Instant::now() < deadline, "still {state}");
+            std::thread::sleep(POLL);
+        }
     }
 }
