@@ -16,9 +16,10 @@
 //! applied_sent_at_ns`, one value per command), the flags, and the newest
 //! [`ServerStatus`].
 //!
-//! Exit status: 0 after `--once` or Ctrl-C; 1 when no server serves the
-//! prefix (its services do not exist, or nothing arrives within
-//! `--timeout-ms`), with a message naming the prefix.
+//! Exit status (README, "Exit codes"): 0 after `--once` or Ctrl-C; 1 when the
+//! server goes silent or away (nothing arrives within `--timeout-ms`); 2 when no
+//! server serves the prefix at start (its services do not exist) or on bad
+//! arguments. Every message names the prefix.
 
 use std::collections::VecDeque;
 use std::io::{IsTerminal, Write};
@@ -726,28 +727,40 @@ fn snapshot_once(prefix: &str, window_s: f64, timeout: Duration) -> Result<Snaps
     Ok(monitor.snapshot())
 }
 
-fn monitor(cli: &Cli) -> Result<(), String> {
+/// A failure and its exit code.
+type Failure = (u8, String);
+
+fn failure(e: MonitorError) -> Failure {
+    let code = match e {
+        MonitorError::NotRunning { .. } => 2,
+        _ => 1,
+    };
+    (code, e.to_string())
+}
+
+fn monitor(cli: &Cli) -> Result<(), Failure> {
     if !(cli.window_s.is_finite() && cli.window_s > 0.0) {
-        return Err(format!(
-            "--window-s {} is invalid: must be finite and > 0 (s)",
-            cli.window_s
+        return Err((
+            2,
+            format!(
+                "--window-s {} is invalid: must be finite and > 0 (s)",
+                cli.window_s
+            ),
         ));
     }
     let timeout = Duration::from_millis(cli.timeout_ms.max(1));
     if cli.once {
-        let snapshot =
-            snapshot_once(&cli.prefix, cli.window_s, timeout).map_err(|e| e.to_string())?;
-        return print_snapshot(&snapshot, cli.json, false);
+        let snapshot = snapshot_once(&cli.prefix, cli.window_s, timeout).map_err(failure)?;
+        return print_snapshot(&snapshot, cli.json, false).map_err(|e| (1, e));
     }
-    let mut monitor =
-        Monitor::open(&cli.prefix, cli.window_s, timeout).map_err(|e| e.to_string())?;
+    let mut monitor = Monitor::open(&cli.prefix, cli.window_s, timeout).map_err(failure)?;
     let started = Instant::now();
     let mut next_refresh = started + Duration::from_secs(1);
     loop {
-        monitor.poll().map_err(|e| e.to_string())?;
+        monitor.poll().map_err(failure)?;
         let now = Instant::now();
         if now >= next_refresh {
-            print_snapshot(&monitor.snapshot(), cli.json, true)?;
+            print_snapshot(&monitor.snapshot(), cli.json, true).map_err(|e| (1, e))?;
             next_refresh += Duration::from_secs(1);
         }
         if cli
@@ -765,9 +778,9 @@ fn main() -> ExitCode {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     match monitor(&cli) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(message) => {
+        Err((code, message)) => {
             eprintln!("vibroplant-monitor: {message}");
-            ExitCode::FAILURE
+            ExitCode::from(code)
         }
     }
 }
