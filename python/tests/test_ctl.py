@@ -106,3 +106,18 @@ def test_real_server_control_plane(serve):
             deadline = time.monotonic() + 5.0
             while client.wait_state(timeout=5.0).tick >= before:
                 assert time.monotonic() < deadline, "reset not seen in the state stream"
+
+
+def test_a_full_control_plane_raises_control_busy_not_a_raw_iceoryx2_error(serve):
+    server = serve(sets={"server.mode": "realtime"})
+    held = []
+    try:
+        for _ in range(64):
+            held.append(vp.Control(server.prefix))
+        with pytest.raises(vp.ControlBusy, match="64 clients"):
+            vp.Control(server.prefix)
+        # The held ones are still answered.
+        assert "tick" in held[0].status()
+    finally:
+        for ctl in held:
+            ctl.close()

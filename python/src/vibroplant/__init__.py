@@ -23,6 +23,7 @@ from ._iox import IOX2_VERSION, Iceoryx2VersionError, check_iceoryx2_version
 from .client import DEFAULT_NODE_NAME, DEFAULT_SERVER_TIMEOUT_S, PlantClient, WaitMode
 from .ctl import Control
 from .errors import (
+    ControlBusy,
     ControlRefused,
     ControlUnavailable,
     GoneReason,
@@ -61,6 +62,7 @@ __version__ = "0.1.0"
 __all__ = [
     "ARMATURE",
     "Control",
+    "ControlBusy",
     "ControlRefused",
     "ControlRequest",
     "ControlResponse",

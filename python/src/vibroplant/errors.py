@@ -139,6 +139,17 @@ class ControlRefused(VibroplantError):
         super().__init__(f"control {op} refused by the server: {message}")
 
 
+class ControlBusy(VibroplantError):
+    """Every control-plane client slot of the server is taken (64, as in Rust)."""
+
+    def __init__(self, prefix: str):
+        self.prefix = prefix
+        super().__init__(
+            f"busy: the control plane of prefix `{prefix}` already serves 64 clients; "
+            "close one (a process holding Control objects) and retry"
+        )
+
+
 class IpcError(VibroplantError):
     """An iceoryx2 operation failed for another reason."""
 

@@ -28,6 +28,7 @@ from typing import Union
 
 from .._iox import iox2
 from ..errors import (
+    ControlBusy,
     ControlRefused,
     ControlUnavailable,
     IncompatibleService,
@@ -87,12 +88,18 @@ class Control:
         self._timeout = float(timeout)
         self._client = None
         self._service = None
-        self._node = (
-            iox2.NodeBuilder.new()
-            .name(iox2.NodeName.new(node_name))
-            .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
-            .create(iox2.ServiceType.Ipc)
-        )
+        try:
+            self._node = (
+                iox2.NodeBuilder.new()
+                .name(iox2.NodeName.new(node_name))
+                .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
+                .create(iox2.ServiceType.Ipc)
+            )
+        except iox2.SemanticStringError as e:
+            raise ValueError(f"node name {node_name!r}: {e}") from None
+        except iox2.NodeCreationFailure as e:
+            # The package's own exception: never a raw iceoryx2 one.
+            raise IpcError("creating the control node", e) from None
         try:
             self._open()
         except BaseException:
@@ -120,6 +127,8 @@ class Control:
         try:
             self._client = self._service.client_builder().create()
         except iox2.ClientCreateError as e:
+            if "ExceedsMaxSupportedClients" in str(e):
+                raise ControlBusy(self._prefix) from None
             raise IpcError("creating the control client", e) from None
 
     def _unavailable(self) -> ServerNotRunning:
