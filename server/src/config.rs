@@ -45,6 +45,46 @@ pub enum OverrunPolicy {
     Skip,
 }
 
+/// What the server does when more than `max_overruns` overruns fall within
+/// `overrun_window_s` (an overload).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OverloadPolicy {
+    /// Log one line per overload and keep running.
+    #[default]
+    Continue,
+    /// Hold the plant's state (flag `PAUSED`, run state `PAUSED`) until the control
+    /// plane's `resume`.
+    Freeze,
+    /// End the run: exit code 3 and one line naming the overruns and the window.
+    Stop,
+}
+
+/// Whether the loop notifies `<prefix>/state_event` after each published sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateNotify {
+    /// One notification per tick (event-driven controllers wake on it).
+    #[default]
+    EveryTick,
+    /// Never: controllers must poll `<prefix>/state` (saves a system call per tick).
+    Off,
+}
+
+/// Whether the server applies the real-time knobs on its own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Realtime {
+    /// Only the knobs set one by one (`cpu`, `fifo_priority`, `mlockall`,
+    /// `cpu_dma_latency`, `timer_slack_ns`).
+    #[default]
+    Off,
+    /// Additionally pin the loop to the last allowed CPU, SCHED_FIFO 80, `mlockall` and
+    /// `/dev/cpu_dma_latency`, each when permitted; one start-up line says what was
+    /// applied and what was refused.
+    Auto,
+}
+
 /// The force applied while the external input is lost.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -94,6 +134,13 @@ pub struct ServerConfig {
     pub cpu_dma_latency: bool,
     /// Loop thread timer slack, ns (`prctl(PR_SET_TIMERSLACK)`; 0 keeps the kernel's 50 µs).
     pub timer_slack_ns: u64,
+    /// Overload: more than this many overruns within `overrun_window_s`.
+    pub max_overruns: u64,
+    /// The sliding window of the overload check, s.
+    pub overrun_window_s: f64,
+    pub on_overload: OverloadPolicy,
+    pub state_notify: StateNotify,
+    pub realtime: Realtime,
 }
 
 impl Default for ServerConfig {
@@ -117,12 +164,17 @@ impl Default for ServerConfig {
             mlockall: false,
             cpu_dma_latency: false,
             timer_slack_ns: 1,
+            max_overruns: 100,
+            overrun_window_s: 1.0,
+            on_overload: OverloadPolicy::Continue,
+            state_notify: StateNotify::EveryTick,
+            realtime: Realtime::Off,
         }
     }
 }
 
 /// The server keys, for one-line "unknown key" errors.
-const SERVER_KEYS: [&str; 18] = [
+const SERVER_KEYS: [&str; 23] = [
     "mode",
     "rate_hz",
     "timing",
@@ -141,6 +193,11 @@ const SERVER_KEYS: [&str; 18] = [
     "mlockall",
     "cpu_dma_latency",
     "timer_slack_ns",
+    "max_overruns",
+    "overrun_window_s",
+    "on_overload",
+    "state_notify",
+    "realtime",
 ];
 
 impl ServerConfig {
@@ -168,6 +225,7 @@ impl ServerConfig {
         positive("server.max_force_n", self.max_force_n, "N")?;
         positive("server.lockstep_timeout_ms", self.lockstep_timeout_ms, "ms")?;
         positive("server.status_period_ms", self.status_period_ms, "ms")?;
+        positive("server.overrun_window_s", self.overrun_window_s, "s")?;
         if self.cpu < -1 {
             return Err(RangeError::new(
                 "server.cpu",

@@ -97,6 +97,44 @@ pub(crate) struct TickSample {
     pub step_ns: u64,
     /// Tick start − `sent_at_ns` of the applied command, ns.
     pub input_age_ns: Option<u64>,
+    /// Where the tick's time went (the execution-time monitor).
+    pub phases: Phases,
+}
+
+/// The execution-time monitor of one tick (Simulink Real-Time's TET, OPAL-RT's
+/// OpMonitor): each phase of the iteration, ns, from a handful of clock reads on the loop.
+/// `u32` keeps the sample small; a phase longer than 4.29 s saturates.
+///
+/// ```text
+///  ... done(k−1) ─idle─▶ wake(k) ─inputs─▶ ─integrate─▶ ─publish─▶ ─notify─▶ ─handoff─▶ done(k)
+///                        └──────────────────────── compute (TET) ─────────────────────┘
+/// ```
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) struct Phases {
+    /// Departures, queued commands, validation, watchdog (`Inbox::take`, `Input::apply`).
+    pub inputs_ns: u32,
+    /// The plant step and the wire sample.
+    pub integrate_ns: u32,
+    /// Loan, write and send of the `PlantState` sample.
+    pub publish_ns: u32,
+    /// The `state_event` notification (0 with `server.state_notify = "off"`).
+    pub notify_ns: u32,
+    /// Recorder row, shared counters, loop events (the telemetry sample's own
+    /// `try_send` falls into the next tick's idle time).
+    pub handoff_ns: u32,
+    /// Wake-up to the end of the hand-off: the computation time of the tick.
+    pub compute_ns: u32,
+    /// End of the previous tick's hand-off to this wake-up: the wait, control commands,
+    /// the previous telemetry hand-off. `None` for the first tick.
+    pub idle_ns: Option<u32>,
+}
+
+impl Phases {
+    /// `later − earlier` in ns, saturated to `u32`.
+    #[inline]
+    pub(crate) fn span(earlier_ns: u64, later_ns: u64) -> u32 {
+        u32::try_from(later_ns.saturating_sub(earlier_ns)).unwrap_or(u32::MAX)
+    }
 }
 
 /// One row of the recording: the tick's sample and its `PlantState.flags`.

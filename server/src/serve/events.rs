@@ -8,8 +8,9 @@
 use vibroplant_schemas::SCHEMA_VERSION;
 
 use super::input::{InputEvent, LossReason, Rejection};
+use super::overload::Overload;
 use super::transport::PublishFault;
-use crate::config::InputLossPolicy;
+use crate::config::{InputLossPolicy, OverloadPolicy};
 
 /// Something the loop wants logged.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,10 +36,15 @@ pub(crate) enum LoopEvent {
         index: usize,
         tick: u64,
     },
+    /// More than `server.max_overruns` overruns within `server.overrun_window_s`.
+    Overload {
+        overload: Overload,
+        policy: OverloadPolicy,
+    },
 }
 
 /// The kinds that are rate-limited separately.
-const KINDS: [&str; 13] = [
+const KINDS: [&str; 14] = [
     "commands rejected (wrong schema_version)",
     "commands rejected (non-finite force_n)",
     "commands rejected (target_tick already run)",
@@ -52,6 +58,7 @@ const KINDS: [&str; 13] = [
     "faults",
     "publish failures",
     "schedule changes",
+    "overloads",
 ];
 
 impl LoopEvent {
@@ -72,6 +79,7 @@ impl LoopEvent {
             Self::Fault { .. } => 10,
             Self::Publish { .. } => 11,
             Self::Scheduled { .. } => 12,
+            Self::Overload { .. } => 13,
         }
     }
 }
@@ -86,6 +94,9 @@ pub(crate) struct LogContext {
     pub dt_s: f64,
     /// The `--schedule` changes, described.
     pub schedule: Vec<String>,
+    /// `server.max_overruns` and `server.overrun_window_s`.
+    pub max_overruns: u64,
+    pub overrun_window_s: f64,
 }
 
 /// The text of one event.
@@ -161,6 +172,19 @@ pub(crate) fn describe(event: &LoopEvent, cx: &LogContext) -> String {
         LoopEvent::Publish { tick, fault } => {
             format!("transport: state of tick {tick} not published ({fault:?} failed)")
         }
+        LoopEvent::Overload { overload, policy } => {
+            let what = match policy {
+                OverloadPolicy::Continue => "continuing (server.on_overload = continue)",
+                OverloadPolicy::Freeze => {
+                    "plant frozen (flag PAUSED) until the control plane's resume (server.on_overload = freeze)"
+                }
+                OverloadPolicy::Stop => "stopping (server.on_overload = stop)",
+            };
+            format!(
+                "OVERLOAD at tick {}: {} overruns within {} s (server.max_overruns = {}); {what}",
+                overload.tick, overload.overruns, cx.overrun_window_s, cx.max_overruns
+            )
+        }
         LoopEvent::Scheduled { index, tick } => format!(
             "schedule: change {} applied before tick {tick} ({})",
             index + 1,
@@ -234,6 +258,8 @@ mod tests {
             ramp_ms: 50.0,
             dt_s: 1e-4,
             schedule: Vec::new(),
+            max_overruns: 100,
+            overrun_window_s: 1.0,
         }
     }
 

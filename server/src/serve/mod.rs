@@ -27,6 +27,7 @@ mod channels;
 mod control;
 mod events;
 mod input;
+mod overload;
 mod pacing;
 mod recorder;
 mod schedule;

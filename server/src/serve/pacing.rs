@@ -27,6 +27,11 @@ pub(crate) struct Wake {
     pub missed: u64,
 }
 
+/// Test hook: extra ns the clock reports at the wake-up of slot `n` (an injected late
+/// tick, without real scheduling). Never in a release build.
+#[cfg(test)]
+pub(crate) type LateSlots = fn(slot: u64) -> u64;
+
 /// The deadline grid and the overrun policy.
 #[derive(Debug, Clone)]
 pub(crate) struct Pacer {
@@ -37,6 +42,8 @@ pub(crate) struct Pacer {
     slot: u64,
     policy: OverrunPolicy,
     max_catch_up_ticks: u64,
+    #[cfg(test)]
+    pub(crate) late_slots: Option<LateSlots>,
 }
 
 impl Pacer {
@@ -56,6 +63,8 @@ impl Pacer {
             slot: 0,
             policy,
             max_catch_up_ticks,
+            #[cfg(test)]
+            late_slots: None,
         }
     }
 
@@ -70,6 +79,8 @@ impl Pacer {
     pub(crate) fn wait(&mut self) -> Wake {
         let deadline_ns = self.deadline_ns(self.slot);
         let wake_ns = self.timing.wait_until(deadline_ns);
+        #[cfg(test)]
+        let wake_ns = wake_ns + self.late_slots.map_or(0, |late| late(self.slot));
         let wake = self.account(deadline_ns, wake_ns);
         self.slot += 1 + wake.missed;
         wake

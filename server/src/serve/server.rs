@@ -30,6 +30,7 @@ use super::channels::{self, Counters, LoopLinks, PeerLinks};
 use super::control::ControlPlane;
 use super::events::{EventLog, LogContext};
 use super::input::{Input, InputLimits};
+use super::overload::OverloadSetup;
 use super::recorder::{RecordError, RecordReport, Recording};
 use super::schedule::{self, ScheduleError, Scheduled};
 use super::signals;
@@ -37,7 +38,7 @@ use super::supervisor;
 use super::telemetry::{self, TelemetryReport, TelemetrySetup};
 use super::tick_loop::{self, LoopEnd, LoopSetup};
 use super::transport::{self, LoopPorts, StatusPorts, SupervisorPorts, TransportError};
-use crate::config::{Config, ConfigError, Mode, ServerConfig, Source, TimingKind};
+use crate::config::{Config, ConfigError, Mode, ServerConfig, Source, StateNotify, TimingKind};
 use crate::rt::{KnobReport, Knobs, Timing};
 
 /// Why the server did not start or did not end cleanly. One line each.
@@ -71,13 +72,23 @@ pub enum ServeError {
         timeout_ms: f64,
         controllers: u32,
     },
+    #[error(
+        "overload: {overruns} overruns within {window_s} s at tick {tick} (server.max_overruns = {max_overruns}, server.on_overload = stop)"
+    )]
+    Overload {
+        tick: u64,
+        overruns: u64,
+        window_s: f64,
+        max_overruns: u64,
+    },
 }
 
 impl ServeError {
-    /// 2: the server refused to start (configuration, prefix in use); 1: it failed while
-    /// running.
+    /// 2: the server refused to start (configuration, prefix in use); 3: it stopped on
+    /// an overload (`server.on_overload = "stop"`); 1: it failed while running.
     pub fn exit_code(&self) -> u8 {
         match self {
+            Self::Overload { .. } => 3,
             Self::Config(_)
             | Self::Range(_)
             | Self::Duration(_)
@@ -346,6 +357,8 @@ impl Server {
             ramp_ms: server.ramp_ms,
             dt_s,
             schedule: schedule_text,
+            max_overruns: server.max_overruns,
+            overrun_window_s: server.overrun_window_s,
         });
         let telemetry_thread = spawn_telemetry(&prefix, telemetry_setup, counters.clone(), log, {
             (ticks, events)
@@ -391,6 +404,7 @@ impl Server {
             (LoopEnd::LockstepTimeout { tick, .. }, _) => {
                 format!("lockstep timeout at tick {tick}")
             }
+            (LoopEnd::Overload(o), _) => format!("stopped on overload at tick {}", o.tick),
         };
         say!("vibroplant serve: {how}");
         let mut failure = None;
@@ -418,6 +432,14 @@ impl Server {
                 waited_ms: waited_ns as f64 / 1e6,
                 timeout_ms: server.lockstep_timeout_ms,
                 controllers,
+            });
+        }
+        if let LoopEnd::Overload(o) = end {
+            return Err(ServeError::Overload {
+                tick: o.tick,
+                overruns: o.overruns,
+                window_s: server.overrun_window_s,
+                max_overruns: server.max_overruns,
             });
         }
         if let Some(e) = failure {
@@ -466,6 +488,14 @@ fn loop_setup(server: &ServerConfig, max_slots: Option<u64>) -> LoopSetup {
         grace_ticks: server.grace_ticks,
         lockstep_timeout_ns: (server.lockstep_timeout_ms * 1e6).round() as u64,
         max_slots,
+        notify_state: server.state_notify == StateNotify::EveryTick,
+        overload: OverloadSetup {
+            max_overruns: server.max_overruns,
+            window_ns: (server.overrun_window_s * 1e9).round() as u64,
+            policy: server.on_overload,
+        },
+        #[cfg(test)]
+        late_slots: None,
     }
 }
 

@@ -23,13 +23,21 @@ use crate::config::Mode;
 use crate::histogram::{Summary, format_summary_line, new_histogram, write_hgrm};
 use crate::rt::now_ns;
 
-/// The four timing histograms, ns.
+/// The timing histograms, ns: the four of `--stats-json`'s first version, then the
+/// execution-time monitor's phases ([`super::channels::Phases`]).
 #[derive(Debug, Clone)]
 struct Histograms {
     lateness: Histogram<u64>,
     period: Histogram<u64>,
     step: Histogram<u64>,
     input_age: Histogram<u64>,
+    compute: Histogram<u64>,
+    idle: Histogram<u64>,
+    inputs: Histogram<u64>,
+    integrate: Histogram<u64>,
+    publish: Histogram<u64>,
+    notify: Histogram<u64>,
+    handoff: Histogram<u64>,
 }
 
 impl Histograms {
@@ -39,7 +47,32 @@ impl Histograms {
             period: new_histogram(),
             step: new_histogram(),
             input_age: new_histogram(),
+            compute: new_histogram(),
+            idle: new_histogram(),
+            inputs: new_histogram(),
+            integrate: new_histogram(),
+            publish: new_histogram(),
+            notify: new_histogram(),
+            handoff: new_histogram(),
         }
+    }
+
+    /// Every histogram with its file and key stem (`compute` → `compute_ns`,
+    /// `compute.hgrm`).
+    fn named(&self) -> [(&'static str, &Histogram<u64>); 11] {
+        [
+            ("lateness", &self.lateness),
+            ("period", &self.period),
+            ("step", &self.step),
+            ("input_age", &self.input_age),
+            ("compute", &self.compute),
+            ("idle", &self.idle),
+            ("inputs", &self.inputs),
+            ("integrate", &self.integrate),
+            ("publish", &self.publish),
+            ("notify", &self.notify),
+            ("handoff", &self.handoff),
+        ]
     }
 
     fn record(&mut self, s: &TickSample) {
@@ -53,6 +86,16 @@ impl Histograms {
         if let Some(ns) = s.input_age_ns {
             self.input_age.saturating_record(ns);
         }
+        let p = &s.phases;
+        self.compute.saturating_record(p.compute_ns.into());
+        if let Some(ns) = p.idle_ns {
+            self.idle.saturating_record(ns.into());
+        }
+        self.inputs.saturating_record(p.inputs_ns.into());
+        self.integrate.saturating_record(p.integrate_ns.into());
+        self.publish.saturating_record(p.publish_ns.into());
+        self.notify.saturating_record(p.notify_ns.into());
+        self.handoff.saturating_record(p.handoff_ns.into());
     }
 
     fn reset(&mut self) {
@@ -60,6 +103,13 @@ impl Histograms {
         self.period.reset();
         self.step.reset();
         self.input_age.reset();
+        self.compute.reset();
+        self.idle.reset();
+        self.inputs.reset();
+        self.integrate.reset();
+        self.publish.reset();
+        self.notify.reset();
+        self.handoff.reset();
     }
 }
 
@@ -113,7 +163,7 @@ pub(crate) struct TelemetrySetup {
     pub hgrm_dir: Option<PathBuf>,
 }
 
-/// The pinned `--stats-json` document.
+/// The pinned `--stats-json` document (keys are only ever added).
 #[derive(Debug, Clone, Copy, Serialize)]
 pub(crate) struct StatsJson {
     pub ticks: u64,
@@ -127,6 +177,16 @@ pub(crate) struct StatsJson {
     pub period_ns: Summary,
     pub step_ns: Summary,
     pub input_age_ns: Summary,
+    /// The execution-time monitor: wake-up to the end of the hand-off (TET).
+    pub compute_ns: Summary,
+    /// End of one tick's hand-off to the next wake-up.
+    pub idle_ns: Summary,
+    /// The phases of `compute_ns`.
+    pub inputs_ns: Summary,
+    pub integrate_ns: Summary,
+    pub publish_ns: Summary,
+    pub notify_ns: Summary,
+    pub handoff_ns: Summary,
 }
 
 /// What the telemetry thread leaves behind.
@@ -300,6 +360,7 @@ impl Telemetry {
                 self.amplitudes.ticks as f64 / self.setup.status_period.as_secs_f64()
             ),
         };
+        let monitor = self.monitor();
         let fresh = if self.setup.uses_force && self.amplitudes.ticks > 0 {
             let fresh = self.amplitudes.ticks - self.amplitudes.stale;
             format!(
@@ -316,13 +377,41 @@ impl Telemetry {
         };
         let controllers = self.ports.connected_controllers();
         format!(
-            "t={t_s:.3} s  {amplitudes} | {timing} | overruns {} | inputs: {controllers} controller{}{fresh}, {} rejected, {} saturated, {} lost{state}",
+            "t={t_s:.3} s  {amplitudes} | {timing}{monitor} | overruns {} | inputs: {controllers} controller{}{fresh}, {} rejected, {} saturated, {} lost{state}",
             Counters::get(&c.overruns),
             if controllers == 1 { "" } else { "s" },
             Counters::get(&c.rejected_inputs),
             Counters::get(&c.saturated_inputs),
             Counters::get(&c.input_loss_events),
         )
+    }
+
+    /// The execution-time monitor's part of the status line, over the period:
+    /// ` | compute p50/p99/max 1.2/3.4/45.0 µs, idle p50 98.1 µs, step size p50/max 100.0/145.2 µs`
+    /// (the step size is the real one: tick start to tick start).
+    fn monitor(&self) -> String {
+        let w = &self.window;
+        if w.compute.is_empty() {
+            return String::new();
+        }
+        let us = |ns: u64| ns as f64 / 1e3;
+        let mut line = format!(
+            " | compute p50/p99/max {:.1}/{:.1}/{:.1} µs",
+            us(w.compute.value_at_quantile(0.5)),
+            us(w.compute.value_at_quantile(0.99)),
+            us(w.compute.max())
+        );
+        if !w.idle.is_empty() {
+            line += &format!(", idle p50 {:.1} µs", us(w.idle.value_at_quantile(0.5)));
+        }
+        if !w.period.is_empty() {
+            line += &format!(
+                ", step size p50/max {:.1}/{:.1} µs",
+                us(w.period.value_at_quantile(0.5)),
+                us(w.period.max())
+            );
+        }
+        line
     }
 
     fn report(&self) -> TelemetryReport {
@@ -339,6 +428,13 @@ impl Telemetry {
             period_ns: Summary::from(&self.total.period),
             step_ns: Summary::from(&self.total.step),
             input_age_ns: Summary::from(&self.total.input_age),
+            compute_ns: Summary::from(&self.total.compute),
+            idle_ns: Summary::from(&self.total.idle),
+            inputs_ns: Summary::from(&self.total.inputs),
+            integrate_ns: Summary::from(&self.total.integrate),
+            publish_ns: Summary::from(&self.total.publish),
+            notify_ns: Summary::from(&self.total.notify),
+            handoff_ns: Summary::from(&self.total.handoff),
         };
         let wall_s = (now_ns() - self.started_ns) as f64 / 1e9;
         let mut summary = vec![format!(
@@ -363,6 +459,13 @@ impl Telemetry {
             ("period", &stats.period_ns),
             ("step", &stats.step_ns),
             ("input age", &stats.input_age_ns),
+            ("compute (TET)", &stats.compute_ns),
+            ("idle", &stats.idle_ns),
+            ("  inputs", &stats.inputs_ns),
+            ("  integrate", &stats.integrate_ns),
+            ("  publish", &stats.publish_ns),
+            ("  notify", &stats.notify_ns),
+            ("  hand-off", &stats.handoff_ns),
         ];
         for (name, s) in rows {
             if s.count > 0 {
@@ -383,15 +486,11 @@ impl Telemetry {
         TelemetryReport { summary, errors }
     }
 
-    /// `lateness.hgrm`, `period.hgrm`, `step.hgrm`, `input_age.hgrm`, values in µs.
+    /// `lateness.hgrm`, `period.hgrm`, `step.hgrm`, `input_age.hgrm`, then the phases
+    /// (`compute.hgrm`, `idle.hgrm`, …), values in µs.
     fn write_hgrms(&self, dir: &Path) -> std::io::Result<()> {
         std::fs::create_dir_all(dir)?;
-        for (name, h) in [
-            ("lateness", &self.total.lateness),
-            ("period", &self.total.period),
-            ("step", &self.total.step),
-            ("input_age", &self.total.input_age),
-        ] {
+        for (name, h) in self.total.named() {
             write_hgrm(dir.join(format!("{name}.hgrm")), h, 1_000.0)?;
         }
         Ok(())
@@ -430,6 +529,13 @@ mod tests {
             period_ns: Summary::default(),
             step_ns: Summary::default(),
             input_age_ns: Summary::default(),
+            compute_ns: Summary::default(),
+            idle_ns: Summary::default(),
+            inputs_ns: Summary::default(),
+            integrate_ns: Summary::default(),
+            publish_ns: Summary::default(),
+            notify_ns: Summary::default(),
+            handoff_ns: Summary::default(),
         };
         let json: serde_json::Value = serde_json::to_value(stats).unwrap();
         let keys: Vec<&str> = json
@@ -450,6 +556,14 @@ mod tests {
             "period_ns",
             "step_ns",
             "input_age_ns",
+            // Added by the execution-time monitor (issue 12); the keys above never change.
+            "compute_ns",
+            "idle_ns",
+            "inputs_ns",
+            "integrate_ns",
+            "publish_ns",
+            "notify_ns",
+            "handoff_ns",
         ];
         let mut keys = keys.clone();
         keys.sort_unstable();
@@ -481,6 +595,7 @@ mod tests {
                 period_ns: None,
                 step_ns: 0,
                 input_age_ns: None,
+                phases: Default::default(),
             });
         }
         assert_eq!(w.amplitude_m(), Some([2.0, 4.0, 0.0]));

@@ -322,3 +322,161 @@ fn a_lockstep_server_from_the_builder_runs_every_tick_it_is_sent_and_reports_the
     assert_eq!(ticks, (0..100).collect::<Vec<_>>());
     assert!(seen.iter().all(|s| s.force_applied_n == s.tick as f64));
 }
+
+/// A 1 kHz real-time server with an external force, no grace, and the overload check
+/// at more than 3 overruns within 1 s; `policy` applies.
+fn overloaded(prefix: &str, policy: crate::config::OverloadPolicy) -> LoopParts {
+    let mut config = Config::default();
+    config.excitation.source = Source::External;
+    config.server.mode = Mode::Realtime;
+    config.server.rate_hz = 1000.0;
+    config.integration.dt_s = 1e-3;
+    config.server.grace_ticks = 0;
+    config.server.max_overruns = 3;
+    config.server.overrun_window_s = 1.0;
+    config.server.on_overload = policy;
+    let (mut setup, plant, input, links, peers) =
+        loop_parts(Server::builder().config(config).prefix(prefix));
+    setup.late_slots = Some(six_late_slots);
+    (setup, plant, input, links, peers)
+}
+
+/// The injected clock: slots 50..=55 wake 2.5 periods late (overruns), the rest on time.
+fn six_late_slots(slot: u64) -> u64 {
+    if (50..56).contains(&slot) {
+        2_500_000
+    } else {
+        0
+    }
+}
+
+fn overload_events(peers: &PeerLinks) -> Vec<super::overload::Overload> {
+    peers
+        .events
+        .try_iter()
+        .filter_map(|e| match e {
+            super::events::LoopEvent::Overload { overload, .. } => Some(overload),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn on_overload_continue_logs_the_overload_and_runs_to_the_end() {
+    let prefix = unique_prefix("overload-continue");
+    let (mut setup, mut plant, mut input, links, peers) =
+        overloaded(&prefix, crate::config::OverloadPolicy::Continue);
+    setup.max_slots = Some(100);
+    let (thread, go) = on_loop_thread(&prefix, move |ports| {
+        let end = run_loop(ports, &mut plant, &mut input, &setup, &[], &links);
+        (end, links.counters.overruns.load(Ordering::Relaxed), links)
+    });
+    go.send(()).unwrap();
+    let (end, overruns, links) = thread.join().unwrap();
+    assert_eq!(end, LoopEnd::DurationReached);
+    assert!(overruns >= 6, "{overruns} overruns");
+    let overloads = overload_events(&peers);
+    assert!(!overloads.is_empty());
+    // The first overload is the fourth injected overrun (slot 53) or earlier (a real one).
+    assert_eq!(overloads[0].overruns, 4);
+    assert!(overloads[0].tick <= 53, "{:?}", overloads[0]);
+    assert_eq!(
+        links.counters.run_state.load(Ordering::Relaxed),
+        run_state::RUNNING
+    );
+    assert!(peers.ticks.try_iter().all(|s| s.flags & flags::PAUSED == 0));
+}
+
+#[test]
+fn on_overload_stop_ends_the_loop_at_the_overload() {
+    let prefix = unique_prefix("overload-stop");
+    let (mut setup, mut plant, mut input, links, peers) =
+        overloaded(&prefix, crate::config::OverloadPolicy::Stop);
+    setup.max_slots = Some(1_000);
+    let (thread, go) = on_loop_thread(&prefix, move |ports| {
+        let end = run_loop(ports, &mut plant, &mut input, &setup, &[], &links);
+        (end, links.counters.ticks.load(Ordering::Relaxed))
+    });
+    go.send(()).unwrap();
+    let (end, ticks) = thread.join().unwrap();
+    let LoopEnd::Overload(overload) = end else {
+        panic!("{end:?}")
+    };
+    assert_eq!(overload.overruns, 4);
+    assert!(overload.tick <= 53, "{overload:?}");
+    assert!(
+        ticks <= 54,
+        "{ticks} ticks: the loop went on after the overload"
+    );
+    assert_eq!(overload_events(&peers), [overload]);
+    let err = ServeError::Overload {
+        tick: overload.tick,
+        overruns: overload.overruns,
+        window_s: 1.0,
+        max_overruns: 3,
+    };
+    assert_eq!(err.exit_code(), 3);
+    assert!(
+        err.to_string()
+            .starts_with("overload: 4 overruns within 1 s"),
+        "{err}"
+    );
+}
+
+#[test]
+fn on_overload_freeze_holds_the_state_flagged_until_resume() {
+    use super::channels::{Action, Command};
+    let prefix = unique_prefix("overload-freeze");
+    let (mut setup, mut plant, mut input, links, peers) =
+        overloaded(&prefix, crate::config::OverloadPolicy::Freeze);
+    setup.max_slots = Some(400);
+    let (thread, go) = on_loop_thread(&prefix, move |ports| {
+        let end = run_loop(ports, &mut plant, &mut input, &setup, &[], &links);
+        (end, links.counters.ticks.load(Ordering::Relaxed))
+    });
+    go.send(()).unwrap();
+    // Wait for the frozen samples, then resume from the "control plane".
+    let mut seen = Vec::new();
+    while !seen
+        .iter()
+        .any(|s: &super::channels::TickSample| s.flags & flags::PAUSED != 0)
+    {
+        seen.extend(peers.ticks.recv_timeout(Duration::from_secs(10)));
+        assert!(!thread.is_finished(), "the loop ended before it froze");
+    }
+    // A few frozen ticks before the resume.
+    while seen.iter().filter(|s| s.flags & flags::PAUSED != 0).count() < 5 {
+        seen.extend(peers.ticks.recv_timeout(Duration::from_secs(10)));
+    }
+    peers
+        .commands
+        .send(Command {
+            id: 7,
+            action: Action::Resume,
+        })
+        .unwrap();
+    let ack = peers.acks.recv_timeout(Duration::from_secs(10)).unwrap();
+    assert_eq!(ack.id, 7);
+    let (end, ticks) = thread.join().unwrap();
+    seen.extend(peers.ticks.try_iter());
+    assert_eq!(end, LoopEnd::DurationReached);
+    assert!(!overload_events(&peers).is_empty());
+    let frozen: Vec<_> = seen
+        .iter()
+        .filter(|s| s.flags & flags::PAUSED != 0)
+        .collect();
+    assert!(frozen.len() >= 5);
+    // Held: the same tick and state in every frozen sample of the first freeze.
+    let first = frozen[0];
+    let held = frozen.iter().take_while(|s| s.tick == first.tick).count();
+    assert!(held >= 5, "{held} samples held tick {}", first.tick);
+    assert!(frozen[..held].iter().all(|s| s.x_m == first.x_m));
+    // Stepping again after the resume.
+    let after = seen
+        .iter()
+        .skip_while(|s| s.flags & flags::PAUSED == 0)
+        .skip_while(|s| s.flags & flags::PAUSED != 0)
+        .count();
+    assert!(after > 0, "no tick stepped after the resume");
+    assert!(ticks < 400, "frozen ticks were not stepped: {ticks}");
+}

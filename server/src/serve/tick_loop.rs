@@ -15,14 +15,15 @@ use std::time::Duration;
 use crossbeam_channel::{Receiver, Sender};
 use vibroplant_schemas::{PlantState, SCHEMA_VERSION, flags, run_state};
 
-use super::channels::{Ack, Action, Counters, EventSink, LoopLinks, RecordRow, TickSample};
+use super::channels::{Ack, Action, Counters, EventSink, LoopLinks, Phases, RecordRow, TickSample};
 use super::events::LoopEvent;
 use super::input::{Applied, Input, InputEvent, LossReason, Origin};
+use super::overload::{Overload, OverloadSetup, OverloadWatch};
 use super::pacing::Pacer;
 use super::schedule::Scheduled;
 use super::signals;
 use super::transport::{Departure, LoopPorts};
-use crate::config::{Mode, OverrunPolicy};
+use crate::config::{Mode, OverloadPolicy, OverrunPolicy};
 use crate::rt::{Timing, now_ns};
 use vibroplant_plant::{Rig, Tick};
 
@@ -47,6 +48,13 @@ pub(crate) struct LoopSetup {
     pub lockstep_timeout_ns: u64,
     /// Stop after this many ticks (`--duration`); in real time dropped slots count.
     pub max_slots: Option<u64>,
+    /// Notify `state_event` after each sample (`server.state_notify = "every_tick"`).
+    pub notify_state: bool,
+    /// `server.max_overruns`, `overrun_window_s`, `on_overload`.
+    pub overload: OverloadSetup,
+    /// Test hook: late wake-ups injected into the real-time clock.
+    #[cfg(test)]
+    pub late_slots: Option<super::pacing::LateSlots>,
 }
 
 /// Why the loop returned.
@@ -58,6 +66,9 @@ pub(crate) enum LoopEnd {
     DurationReached,
     /// Lockstep: no command for `tick` within `server.lockstep_timeout_ms`.
     LockstepTimeout { tick: u64, waited_ns: u64 },
+    /// `server.on_overload = "stop"`: more than `server.max_overruns` overruns within
+    /// `server.overrun_window_s`.
+    Overload(Overload),
 }
 
 /// Runs ticks until a stop request, the end of `--duration`, or a lockstep timeout.
@@ -70,7 +81,7 @@ pub(crate) fn run_loop(
     links: &LoopLinks,
 ) -> LoopEnd {
     let mut clock = Clock::new(setup);
-    let mut book = Book::default();
+    let mut book = Book::new(setup);
     let mut control = Control::default();
     let events = &links.events;
     let inbox = Inbox {
@@ -96,6 +107,7 @@ pub(crate) fn run_loop(
         let mut applied = input.apply(start.wake_ns, tick, &mut |e| {
             events.emit(LoopEvent::Input(e))
         });
+        let inputs_ns = now_ns();
         let frozen = control.paused || plant.is_faulted();
         let state = if frozen {
             applied = Applied::none(applied.flags);
@@ -114,7 +126,7 @@ pub(crate) fn run_loop(
             | bit(control.paused, flags::PAUSED)
             | bit(std::mem::take(&mut control.reset), flags::RESET);
         let sample = wire_sample(&state, &applied, flags);
-        publish(ports, events, &links.counters, sample);
+        let sent_ns = publish(ports, events, &links.counters, sample, setup.notify_state);
         let end_ns = now_ns();
         if stepped && let Some(rows) = &links.rows {
             record(rows, &links.counters, &state, flags);
@@ -125,9 +137,19 @@ pub(crate) fn run_loop(
             age_ns: applied.age_ns,
             flags,
             stepped,
-            end_ns,
+            at: [inputs_ns, sample.published_at_ns, sent_ns, end_ns],
         };
-        book.account(setup, links, input, &done, plant.tick());
+        if let Some(overload) = book.account(setup, links, input, &done, plant.tick()) {
+            links.events.emit(LoopEvent::Overload {
+                overload,
+                policy: setup.overload.policy,
+            });
+            match setup.overload.policy {
+                OverloadPolicy::Continue => {}
+                OverloadPolicy::Freeze => control.freeze(plant, &links.counters),
+                OverloadPolicy::Stop => return LoopEnd::Overload(overload),
+            }
+        }
     }
 }
 
@@ -191,6 +213,12 @@ impl Control {
         }
     }
 
+    /// `on_overload = "freeze"`: hold the state, flagged `PAUSED`, until `resume`.
+    fn freeze(&mut self, plant: &Rig, counters: &Counters) {
+        self.paused = true;
+        self.publish_run_state(plant, counters);
+    }
+
     fn publish_run_state(&self, plant: &Rig, counters: &Counters) {
         let state = if plant.is_faulted() {
             run_state::FAULTED
@@ -246,9 +274,15 @@ struct Clock {
 
 impl Clock {
     fn new(setup: &LoopSetup) -> Self {
+        #[allow(unused_mut)]
+        let mut pacer = Self::pacer(setup, setup.timing);
+        #[cfg(test)]
+        {
+            pacer.late_slots = setup.late_slots;
+        }
         Self {
             setup: *setup,
-            pacer: Self::pacer(setup, setup.timing),
+            pacer,
             frozen: None,
         }
     }
@@ -377,14 +411,28 @@ impl Inbox<'_> {
     }
 }
 
-/// Loan, write, send the sample; a failure is counted and logged, never fatal.
+/// Loan, write, send the sample, then (`notify`) wake the `state_event` listeners; a
+/// failure is counted and logged, never fatal. Returns when the send ended.
 #[inline]
-fn publish(ports: &LoopPorts, events: &EventSink, counters: &Counters, sample: PlantState) {
-    if let Err(fault) = ports.publish(sample) {
+fn publish(
+    ports: &LoopPorts,
+    events: &EventSink,
+    counters: &Counters,
+    sample: PlantState,
+    notify: bool,
+) -> u64 {
+    let sent = ports.send(sample);
+    let sent_ns = now_ns();
+    let notified = match sent {
+        Ok(()) if notify => ports.notify(),
+        other => other,
+    };
+    if let Err(fault) = notified {
         Counters::bump(&counters.publish_faults);
         let tick = sample.tick;
         events.emit(LoopEvent::Publish { tick, fault });
     }
+    sent_ns
 }
 
 /// Hands the row to the recorder; a full channel is a counted loss.
@@ -427,11 +475,13 @@ struct Done {
     age_ns: Option<u64>,
     flags: u32,
     stepped: bool,
-    end_ns: u64,
+    /// When the inputs were taken, the sample built, sent, and notified (the tick's
+    /// end), ns.
+    at: [u64; 4],
 }
 
 /// The loop's own bookkeeping between ticks.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct Book {
     /// Loop iterations so far (the grace period counts these).
     iterations: u64,
@@ -441,10 +491,27 @@ struct Book {
     ticks: u64,
     overruns: u64,
     missed_ticks: u64,
+    /// End of the previous tick's hand-off (the start of the idle time).
+    last_done_ns: Option<u64>,
+    overload: OverloadWatch,
 }
 
 impl Book {
-    /// Counts the tick, updates the shared counters and hands the sample to telemetry.
+    fn new(setup: &LoopSetup) -> Self {
+        Self {
+            iterations: 0,
+            slots: 0,
+            last_start_ns: None,
+            ticks: 0,
+            overruns: 0,
+            missed_ticks: 0,
+            last_done_ns: None,
+            overload: OverloadWatch::new(&setup.overload),
+        }
+    }
+
+    /// Counts the tick, updates the shared counters and hands the sample to telemetry;
+    /// `Some` when this tick's overrun made an overload.
     #[inline]
     fn account(
         &mut self,
@@ -453,14 +520,14 @@ impl Book {
         input: &Input,
         done: &Done,
         sim_tick: u64,
-    ) {
+    ) -> Option<Overload> {
         let Done {
             start,
             state,
             age_ns,
             flags,
             stepped,
-            end_ns,
+            at: [inputs_ns, built_ns, sent_ns, end_ns],
         } = *done;
         let measured = self.iterations >= setup.grace_ticks;
         self.iterations += 1;
@@ -485,13 +552,27 @@ impl Book {
             .store(counts.loss_events, Ordering::Relaxed);
         c.sim_tick.store(sim_tick, Ordering::Relaxed);
 
+        let mut overload = None;
         if start.overrun && measured {
             links.events.emit(LoopEvent::Overrun {
                 tick: state.tick,
                 lateness_ns: start.lateness_ns.unwrap_or(0),
                 missed: start.missed,
             });
+            overload = self.overload.overrun(state.tick, start.wake_ns);
         }
+        let done_ns = now_ns();
+        let phases = Phases {
+            inputs_ns: Phases::span(start.wake_ns, inputs_ns),
+            integrate_ns: Phases::span(inputs_ns, built_ns),
+            publish_ns: Phases::span(built_ns, sent_ns),
+            notify_ns: Phases::span(sent_ns, end_ns),
+            handoff_ns: Phases::span(end_ns, done_ns),
+            compute_ns: Phases::span(start.wake_ns, done_ns),
+            idle_ns: self
+                .last_done_ns
+                .map(|last| Phases::span(last, start.wake_ns)),
+        };
         let sample = TickSample {
             tick: state.tick,
             x_m: state.x_m,
@@ -501,9 +582,12 @@ impl Book {
             period_ns,
             step_ns: end_ns.saturating_sub(start.wake_ns),
             input_age_ns: age_ns,
+            phases,
         };
         if links.ticks.try_send(sample).is_err() {
             Counters::bump(&c.telemetry_drops);
         }
+        self.last_done_ns = Some(done_ns);
+        overload
     }
 }

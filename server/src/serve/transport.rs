@@ -247,13 +247,26 @@ impl LoopPorts {
 
     /// Loan, write, send one state sample (zero-copy) and wake the `state_event`
     /// listeners.
-    #[inline]
+    #[cfg(test)]
     pub fn publish(&self, sample: PlantState) -> Result<(), PublishFault> {
+        self.send(sample)?;
+        self.notify()
+    }
+
+    /// Loan, write, send one state sample (zero-copy), without the notification.
+    #[inline]
+    pub fn send(&self, sample: PlantState) -> Result<(), PublishFault> {
         let uninit = self.state.loan_uninit().map_err(|_| PublishFault::Loan)?;
         uninit
             .write_payload(sample)
             .send()
-            .map_err(|_| PublishFault::Send)?;
+            .map(|_| ())
+            .map_err(|_| PublishFault::Send)
+    }
+
+    /// Wakes the `state_event` listeners (one system call per listener when any waits).
+    #[inline]
+    pub fn notify(&self) -> Result<(), PublishFault> {
         self.state_event
             .notify()
             .map(|_| ())
