@@ -281,6 +281,19 @@ pub fn rt_throttling_warning() -> Option<String> {
     }
 }
 
+/// The nice value of the server's non-real-time threads (telemetry, recorder).
+pub const BACKGROUND_NICE: i32 = 10;
+
+/// Lowers the calling thread to nice [`BACKGROUND_NICE`] (`setpriority` on its tid, which
+/// on Linux is per thread), so that on a shared CPU the scheduler prefers the loop over
+/// it. Unprivileged (raising one's own nice always is); `false` when it failed.
+pub fn background_current_thread() -> bool {
+    // SAFETY: gettid has no preconditions.
+    let tid = unsafe { libc::gettid() };
+    // SAFETY: setpriority takes plain integers.
+    unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, BACKGROUND_NICE) == 0 }
+}
+
 /// The OS knobs for the real-time thread, all opt-in except the timer slack.
 ///
 /// A plain configuration struct; missing keys take the [`Default`] values.

@@ -38,7 +38,9 @@ use super::supervisor;
 use super::telemetry::{self, TelemetryReport, TelemetrySetup};
 use super::tick_loop::{self, LoopEnd, LoopSetup};
 use super::transport::{self, LoopPorts, StatusPorts, SupervisorPorts, TransportError};
-use crate::config::{Config, ConfigError, Mode, ServerConfig, Source, StateNotify, TimingKind};
+use crate::config::{
+    Config, ConfigError, Mode, Realtime, ServerConfig, Source, StateNotify, TimingKind,
+};
 use crate::rt::{KnobReport, Knobs, Timing};
 
 /// Why the server did not start or did not end cleanly. One line each.
@@ -327,9 +329,10 @@ impl Server {
             dt_s,
             config.excitation.uses_force(),
         ));
-        let (loop_thread, knob_reports) = spawn_loop(
+        let (loop_knobs, auto_refused) = loop_knobs(server);
+        let (loop_thread, mut knob_reports) = spawn_loop(
             &prefix,
-            knobs(server),
+            loop_knobs.clone(),
             loop_setup(server, max_slots),
             plant,
             input,
@@ -338,7 +341,8 @@ impl Server {
         )?;
 
         // Threads inherit the affinity of their creator: telemetry and recorder too.
-        keep_off_cpu(knobs(server).cpu);
+        keep_off_cpu(loop_knobs.cpu);
+        knob_reports.extend(auto_refused);
         banner(&config, &prefix, &knob_reports, timing(server));
 
         let telemetry_setup = TelemetrySetup {
@@ -369,7 +373,10 @@ impl Server {
                 Some(
                     std::thread::Builder::new()
                         .name("vp-recorder".into())
-                        .spawn(move || recording.run(rows, counters))
+                        .spawn(move || {
+                            crate::rt::background_current_thread();
+                            recording.run(rows, counters)
+                        })
                         .map_err(|e| ServeError::Thread("recorder", e.to_string()))?,
                 )
             }
@@ -530,6 +537,18 @@ fn timing(server: &ServerConfig) -> Timing {
     }
 }
 
+/// The loop's knobs: `[server]`'s, plus with `server.realtime = "auto"` every other knob
+/// the process is permitted (and the reasons for the ones it is not).
+fn loop_knobs(server: &ServerConfig) -> (Knobs, Vec<KnobReport>) {
+    match server.realtime {
+        Realtime::Off => (knobs(server), Vec::new()),
+        Realtime::Auto => {
+            let plan = crate::rt::plan_auto(&knobs(server), &crate::rt::Privileges::current());
+            (plan.knobs, plan.refused)
+        }
+    }
+}
+
 fn knobs(server: &ServerConfig) -> Knobs {
     Knobs {
         cpu: usize::try_from(server.cpu).ok(),
@@ -595,6 +614,7 @@ fn spawn_telemetry(
     std::thread::Builder::new()
         .name("vp-telemetry".into())
         .spawn(move || {
+            crate::rt::background_current_thread();
             let ports = StatusPorts::open(&prefix).inspect_err(|_| signals::request_stop())?;
             Ok(telemetry::run_telemetry(
                 setup, counters, ports, log, ticks, events,
@@ -639,7 +659,10 @@ fn banner(config: &Config, prefix: &str, knobs: &[KnobReport], timing: Timing) {
         names.status,
         s.status_period_ms
     );
-    for r in knobs {
+    if s.realtime == Realtime::Auto {
+        say!("vibroplant serve: {}", crate::rt::auto_line(knobs));
+    }
+    for r in knobs.iter().filter(|_| s.realtime == Realtime::Off) {
         if r.applied {
             say!("vibroplant serve: knob {}: {}", r.knob, r.detail);
         } else {

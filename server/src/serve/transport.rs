@@ -329,6 +329,14 @@ impl StatusPorts {
     }
 }
 
+/// Whether a process with this pid exists (`kill(pid, 0)`; EPERM: it exists, owned by
+/// another user).
+fn process_exists(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks for existence and permission; nothing is sent.
+    let rc = unsafe { libc::kill(pid, 0) };
+    rc == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
 /// Why a publisher's commands no longer count.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Departure {
@@ -381,6 +389,37 @@ impl SupervisorPorts {
     /// Force publishers connected now.
     pub fn connected_controllers(&self) -> u32 {
         self.force_service.dynamic_config().number_of_publishers() as u32
+    }
+
+    /// The cheap watch: reports the force publishers that left since the last call
+    /// (the service's publisher list, in shared memory) and, only when a publisher's
+    /// process is gone (`kill(pid, 0)`: one system call per publisher) or `full`, runs
+    /// [`scan`](Self::scan) (which parses every node file of the service, ≈ 0.4 ms).
+    /// Returns whether the full scan ran.
+    pub fn watch(&mut self, full: bool, mut report: impl FnMut(Origin, Departure)) -> bool {
+        let mut suspect = false;
+        let mut now = Vec::with_capacity(self.known.len() + 1);
+        self.force_service
+            .dynamic_config()
+            .list_publishers(|details| {
+                now.push(details.publisher_id.value());
+                suspect |= details
+                    .node_id
+                    .pid::<ipc::Service>()
+                    .is_ok_and(|pid| !process_exists(pid.value()));
+                CallbackProgression::Continue
+            });
+        if suspect || full {
+            self.scan(report);
+            return true;
+        }
+        for origin in &self.known {
+            if !now.contains(origin) {
+                report(*origin, Departure::Gone);
+            }
+        }
+        self.known = now;
+        false
     }
 
     /// Reports every force publisher that left or whose node died since the last scan,
