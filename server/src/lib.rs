@@ -4,6 +4,7 @@
 
 pub mod config;
 pub mod ctl;
+pub mod doctor;
 pub mod histogram;
 pub mod plot;
 pub mod rt;

@@ -10,7 +10,7 @@ use vibroplant_plant::simulate::{self, NoForce, Replay};
 use vibroplant_plant::{CSV_HEADER, Integrator, design};
 use vibroplant_server::config::{Config, Source};
 use vibroplant_server::serve::{self, ServeOptions};
-use vibroplant_server::{ctl, plot};
+use vibroplant_server::{ctl, doctor, plot};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -49,6 +49,19 @@ enum Command {
         prefix: String,
         #[command(subcommand)]
         command: CtlCommand,
+    },
+    /// Check this machine for real-time use (kernel, CPU, limits, /dev/shm), then
+    /// measure a bare 10 kHz timer loop; a table with a fix for each warning.
+    Doctor {
+        /// Print the report as JSON (stable keys: README "vibroplant doctor").
+        #[arg(long)]
+        json: bool,
+        /// Length of the timer-loop measurement, s.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// The loop's CPU to check (default: the last allowed one, as server.realtime = "auto" takes).
+        #[arg(long)]
+        cpu: Option<usize>,
     },
     /// The wire contract's byte layout.
     Schema {
@@ -193,6 +206,7 @@ fn main() -> ExitCode {
         Some(Command::Response(a)) => cmd_response(a),
         Some(Command::Modes { plant, json }) => cmd_modes(plant, json),
         Some(Command::Simulate(a)) => cmd_simulate(a),
+        Some(Command::Doctor { json, seconds, cpu }) => cmd_doctor(json, seconds, cpu),
         Some(Command::Schema { prefix, json }) => {
             if json {
                 println!("{}", vibroplant_schemas::layout_json(&prefix));
@@ -212,6 +226,27 @@ fn main() -> ExitCode {
 }
 
 type CmdResult = Result<(), String>;
+
+fn cmd_doctor(json: bool, seconds: f64, cpu: Option<usize>) -> CmdResult {
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(format!("--seconds {seconds}: must be finite and > 0"));
+    }
+    if !json {
+        eprintln!("vibroplant doctor: measuring a bare 10 kHz timer loop for {seconds} s ...");
+    }
+    let report = doctor::run_doctor(&doctor::DoctorOptions {
+        cpu,
+        seconds,
+        ..Default::default()
+    });
+    if json {
+        let text = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
+        println!("{text}");
+    } else {
+        print!("{}", doctor::format_table(&report));
+    }
+    Ok(())
+}
 
 fn json_out(value: &impl serde::Serialize) -> CmdResult {
     let text = serde_json::to_string_pretty(value).map_err(|e| e.to_string())?;
