@@ -640,3 +640,127 @@ fn a_plant_in_the_loop_test_in_ten_lines() {
     drop(server); // stops it and removes its iceoryx2 resources
     assert_no_residue(&resources, &[pid]);
 }
+
+/// The one start-up line of `server.realtime = "auto"` in `stderr`.
+fn auto_line(stderr: &str) -> String {
+    let lines: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("realtime auto:"))
+        .collect();
+    assert_eq!(lines.len(), 1, "one realtime line expected:\n{stderr}");
+    assert!(
+        !stderr.contains("knob "),
+        "auto prints one line, not one per knob:\n{stderr}"
+    );
+    lines[0].to_owned()
+}
+
+#[test]
+fn realtime_auto_says_in_one_line_what_it_applied_and_what_it_refused() -> TestResult {
+    let _serial = serial();
+    let prefix = vibroplant_client::testing::unique_prefix("rt-auto");
+    let out = run(&[
+        "serve",
+        "--prefix",
+        &prefix,
+        "--duration",
+        "0.05",
+        "--set",
+        "server.realtime=auto",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let line = auto_line(&stderr);
+    assert!(
+        line.contains("applied ") && line.contains("; refused "),
+        "{line}"
+    );
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
+    let two_cpus = std::thread::available_parallelism().map_or(1, |n| n.get()) >= 2;
+    if root {
+        assert!(line.contains("SCHED_FIFO priority 80"), "{line}");
+        assert!(line.contains("mlockall"), "{line}");
+        assert!(!line.contains("fifo_priority ("), "{line}");
+        if two_cpus {
+            assert!(line.contains("pinned to cpu"), "{line}");
+        }
+    }
+    Ok(())
+}
+
+/// As root, runs the same server as user `nobody` (`setpriv`), in a directory of its
+/// own whose `config/iceoryx2.toml` gives it an iceoryx2 domain it may write: SCHED_FIFO,
+/// mlockall and cpu_dma_latency are refused, each with its reason.
+#[test]
+fn realtime_auto_as_an_unprivileged_user_refuses_what_it_may_not_and_says_why() -> TestResult {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 || !std::path::Path::new("/usr/bin/setpriv").exists() {
+        eprintln!("skipped: needs root and setpriv to become nobody");
+        return Ok(());
+    }
+    let _serial = serial();
+    let dir = std::env::temp_dir().join(format!("vp-nobody-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("config"))?;
+    std::fs::write(
+        dir.join("config/iceoryx2.toml"),
+        format!(
+            "[global]\nroot-path = \"{}/iox2/\"\nprefix = \"vpnb_\"\n",
+            dir.display()
+        ),
+    )?;
+    let chown = std::process::Command::new("chown")
+        .args(["-R", "nobody:nogroup"])
+        .arg(&dir)
+        .status()?;
+    assert!(chown.success());
+    let out = std::process::Command::new("/usr/bin/setpriv")
+        .args(["--reuid=nobody", "--regid=nogroup", "--clear-groups", "--"])
+        .arg(support::bin())
+        .args([
+            "serve",
+            "--prefix",
+            "rt-auto-nobody",
+            "--duration",
+            "0.05",
+            "--set",
+            "server.realtime=auto",
+        ])
+        .current_dir(&dir)
+        .output()?;
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let _ = std::fs::remove_dir_all(&dir);
+    // iceoryx2's shared memory of this domain is prefixed vpnb_.
+    for entry in std::fs::read_dir("/dev/shm")?.flatten() {
+        if entry.file_name().to_string_lossy().starts_with("vpnb_") {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+    assert!(out.status.success(), "{stderr}");
+    let line = auto_line(&stderr);
+    // nobody keeps root's limits (setpriv changes ids only): what it may do follows them.
+    let soft_limit = |resource| {
+        let mut limit = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        // SAFETY: `limit` is a valid rlimit to write into.
+        unsafe { libc::getrlimit(resource, &mut limit) };
+        limit.rlim_cur
+    };
+    if soft_limit(libc::RLIMIT_RTPRIO) == 0 {
+        assert!(
+            line.contains("fifo_priority (no CAP_SYS_NICE and RLIMIT_RTPRIO = 0"),
+            "{line}"
+        );
+    }
+    if soft_limit(libc::RLIMIT_MEMLOCK) != libc::RLIM_INFINITY {
+        assert!(line.contains("mlockall (no CAP_IPC_LOCK"), "{line}");
+    }
+    assert!(
+        line.contains("cpu_dma_latency (/dev/cpu_dma_latency is not writable"),
+        "{line}"
+    );
+    assert!(!line.contains("SCHED_FIFO priority 80"), "{line}");
+    Ok(())
+}

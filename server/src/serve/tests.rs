@@ -480,3 +480,50 @@ fn on_overload_freeze_holds_the_state_flagged_until_resume() {
     assert!(after > 0, "no tick stepped after the resume");
     assert!(ticks < 400, "frozen ticks were not stepped: {ticks}");
 }
+
+/// Opens a listener on `<prefix>/state_event`.
+fn state_listener(
+    prefix: &str,
+) -> (
+    iceoryx2::port::listener::Listener<ipc::Service>,
+    Node<ipc::Service>,
+) {
+    let names = ServiceNames::new(prefix);
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let listener = node
+        .service_builder(&names.state_event.as_str().try_into().unwrap())
+        .event()
+        .open()
+        .unwrap()
+        .listener_builder()
+        .create()
+        .unwrap();
+    (listener, node)
+}
+
+#[test]
+fn state_notify_off_publishes_every_sample_without_a_notification() {
+    for notify in [true, false] {
+        let prefix = unique_prefix("notify");
+        let (mut setup, mut plant, mut input, links, peers) = loop_parts(fast_external(&prefix));
+        setup.max_slots = Some(200);
+        setup.notify_state = notify;
+        let (thread, go) = on_loop_thread(&prefix, move |ports| {
+            run_loop(ports, &mut plant, &mut input, &setup, &[], &links)
+        });
+        let peer = Peer::open(&prefix);
+        let (listener, _node) = state_listener(&prefix);
+        go.send(()).unwrap();
+        assert_eq!(thread.join().unwrap(), LoopEnd::DurationReached);
+        let mut seen = Vec::new();
+        peer.drain(&mut seen);
+        assert!(!seen.is_empty(), "notify {notify}: no samples");
+        let mut woken = false;
+        listener.try_wait(|_| woken = true).unwrap();
+        assert_eq!(woken, notify, "notify {notify}");
+        assert_eq!(peers.ticks.try_iter().count(), 200);
+    }
+}
