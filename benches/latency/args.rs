@@ -122,6 +122,8 @@ pub struct Plan {
     pub throughput_ticks: u64,
     /// Measured real-time ticks per run (after the grace ticks).
     pub realtime_ticks: u64,
+    /// Bare-loop / server pairs per knob set, run A B A B … (issue 12: ≥ 5 of 10 s).
+    pub realtime_pairs: u64,
     /// Leading real-time ticks left out (the server's `server.grace_ticks` default).
     pub grace_ticks: u64,
 }
@@ -133,6 +135,7 @@ impl Plan {
         warmup_round_trips: 1_000,
         throughput_ticks: 50_000,
         realtime_ticks: 10_000,
+        realtime_pairs: 1,
         grace_ticks: 1_000,
     };
     const FULL: Plan = Plan {
@@ -140,7 +143,8 @@ impl Plan {
         sleep_round_trips: 100_000,
         warmup_round_trips: 5_000,
         throughput_ticks: 1_000_000,
-        realtime_ticks: 200_000,
+        realtime_ticks: 100_000,
+        realtime_pairs: 5,
         grace_ticks: 1_000,
     };
 }

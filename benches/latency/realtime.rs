@@ -1,8 +1,13 @@
 //! Row 4: the server in real time at 10 kHz, next to a bare timer loop.
 //!
 //! For each knob set (off: the defaults, timer slack 1 ns; on: CPU 1, `SCHED_FIFO` 80,
-//! `mlockall`, `/dev/cpu_dma_latency` held at 0), the floor in two halves around the server
-//! runs (so a change of the machine's load reaches both):
+//! `mlockall`, `/dev/cpu_dma_latency` held at 0), `realtime_pairs` pairs of runs, bare loop
+//! then server, A B A B … (so a change of the machine's load reaches both), each
+//! `realtime_ticks` long. Each pair gives a ratio server ÷ bare of the overruns per 100 k
+//! ticks (`(server + 1) / (bare + 1)` on the counts, so a pair without bare overruns stays
+//! finite) and of the lateness p99.9; the rows `realtime[_knobs]_vs_bare_*_ratio` are the
+//! medians over the pairs. The bare rows add up every bare run; the server rows are the
+//! run whose lateness p99.9 is the median of the pairs.
 //!
 //! - **bare timer**: [`run_bare_timer`] on a thread of this process with `hybrid` timing
 //!   (50 µs margin, the server's default) and the same knobs: lateness (wake − deadline),
@@ -75,15 +80,31 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
         let bare_key = |what: &str| format!("bare_timer{}_{what}", set.infix);
         let rt_key = |what: &str| format!("realtime{}_{what}", set.infix);
 
-        // The floor brackets the server runs (half before, half after), so a change of the
-        // machine's load during the server runs reaches both.
-        let first_half = plan.realtime_ticks / 2;
-        let mut bare = bare_timer(&set, plan, first_half);
-        eprintln!(
-            "latency: server in real time, {}: {} ticks at 10 kHz",
-            set.name, plan.realtime_ticks
-        );
-        let server = run_server(binary, &set, plan, true)?;
+        // Pairs, bare loop then server, interleaved.
+        let mut bare: Option<Bare> = None;
+        let mut servers = Vec::new();
+        let mut overrun_ratios = Vec::new();
+        let mut p999_ratios = Vec::new();
+        for pair in 1..=plan.realtime_pairs.max(1) {
+            let run = bare_timer(&set, plan, plan.realtime_ticks);
+            eprintln!(
+                "latency: server in real time, {}, pair {pair}: {} ticks at 10 kHz",
+                set.name, plan.realtime_ticks
+            );
+            let server = run_server(binary, &set, plan, true)?;
+            overrun_ratios.push((server.overruns + 1) as f64 / (run.overruns + 1) as f64);
+            p999_ratios.push(
+                server.lateness.p999 as f64 / run.lateness.value_at_quantile(0.999).max(1) as f64,
+            );
+            match &mut bare {
+                Some(b) => b.add(run),
+                None => bare = Some(run),
+            }
+            servers.push(server);
+        }
+        let bare = bare.expect("at least one pair");
+        servers.sort_by_key(|s| s.lateness.p999);
+        let server = servers.swap_remove(servers.len() / 2);
         let alone = if set.infix.is_empty() {
             eprintln!(
                 "latency: server in real time, {}, no subscriber: {} ticks at 10 kHz",
@@ -93,7 +114,30 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
         } else {
             None
         };
-        bare.add(bare_timer(&set, plan, plan.realtime_ticks - first_half));
+        rows.push(Row::scalar(
+            &rt_key("vs_bare_overruns_ratio"),
+            &format!(
+                "server ÷ bare loop, overruns, median of {} interleaved pairs, {}",
+                overrun_ratios.len(),
+                set.name
+            ),
+            median(&mut overrun_ratios),
+            "×",
+            overrun_ratios.len() as u64,
+            None,
+        ));
+        rows.push(Row::scalar(
+            &rt_key("vs_bare_p999_ratio"),
+            &format!(
+                "server ÷ bare loop, lateness p99.9, median of {} interleaved pairs, {}",
+                p999_ratios.len(),
+                set.name
+            ),
+            median(&mut p999_ratios),
+            "×",
+            p999_ratios.len() as u64,
+            None,
+        ));
 
         rows.push(Row::latency(
             &bare_key("lateness_ns"),
@@ -219,6 +263,19 @@ fn bare_timer(set: &KnobSet, plan: &Plan, ticks: u64) -> Bare {
         lateness: result.lateness,
         period: result.period,
         overruns: result.overruns,
+    }
+}
+
+fn median(values: &mut [f64]) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        (values[n / 2 - 1] + values[n / 2]) / 2.0
     }
 }
 

@@ -351,6 +351,32 @@ impl Report {
                 met,
             });
         }
+        // Issue 12's acceptance, on the interleaved pairs (median of server ÷ bare).
+        for (goal, key) in [
+            (
+                "server ÷ bare overruns ≤ 1.2×, median of interleaved pairs (knobs off)",
+                "realtime_vs_bare_overruns_ratio",
+            ),
+            (
+                "server ÷ bare lateness p99.9 ≤ 1.2×, median of interleaved pairs (knobs off)",
+                "realtime_vs_bare_p999_ratio",
+            ),
+            (
+                "server ÷ bare overruns ≤ 1.2×, median of interleaved pairs (knobs on)",
+                "realtime_knobs_vs_bare_overruns_ratio",
+            ),
+            (
+                "server ÷ bare lateness p99.9 ≤ 1.2×, median of interleaved pairs (knobs on)",
+                "realtime_knobs_vs_bare_p999_ratio",
+            ),
+        ] {
+            let value = self.scalar(key);
+            goals.push(Goal {
+                goal,
+                measured: value.map_or("not measured".to_owned(), |v| format!("{v:.2}×")),
+                met: value.map(|v| v <= 1.2),
+            });
+        }
         goals
     }
 
