@@ -30,6 +30,7 @@ use super::channels::{self, Counters, LoopLinks, PeerLinks};
 use super::control::ControlPlane;
 use super::events::{EventLog, LogContext};
 use super::input::{Input, InputLimits};
+use super::overload::OverloadSetup;
 use super::recorder::{self, RecordError, RecordReport, Recording};
 use super::schedule::{self, ScheduleError, Scheduled};
 use super::signals;
@@ -37,7 +38,9 @@ use super::supervisor;
 use super::telemetry::{self, TelemetryReport, TelemetrySetup};
 use super::tick_loop::{self, LoopEnd, LoopSetup};
 use super::transport::{self, LoopPorts, StatusPorts, SupervisorPorts, TransportError};
-use crate::config::{Config, ConfigError, Mode, ServerConfig, Source, TimingKind};
+use crate::config::{
+    Config, ConfigError, Mode, Realtime, ServerConfig, Source, StateNotify, TimingKind,
+};
 use crate::rt::{KnobReport, Knobs, Timing};
 
 /// Why the server did not start or did not end cleanly. One line each.
@@ -77,13 +80,23 @@ pub enum ServeError {
         timeout_ms: f64,
         controllers: u32,
     },
+    #[error(
+        "overload: {overruns} overruns within {window_s} s at tick {tick} (server.max_overruns = {max_overruns}, server.on_overload = stop)"
+    )]
+    Overload {
+        tick: u64,
+        overruns: u64,
+        window_s: f64,
+        max_overruns: u64,
+    },
 }
 
 impl ServeError {
-    /// 2: the server refused to start (configuration, prefix in use); 1: it failed while
-    /// running.
+    /// 2: the server refused to start (configuration, prefix in use); 3: it stopped on
+    /// an overload (`server.on_overload = "stop"`); 1: it failed while running.
     pub fn exit_code(&self) -> u8 {
         match self {
+            Self::Overload { .. } => 3,
             Self::Config(_)
             | Self::Range(_)
             | Self::Duration(_)
@@ -396,9 +409,10 @@ impl Server {
             dt_s,
             config.excitation.uses_force(),
         ));
-        let (loop_thread, knob_reports) = spawn_loop(
+        let (loop_knobs, auto_refused) = loop_knobs(server);
+        let (loop_thread, mut knob_reports) = spawn_loop(
             &prefix,
-            knobs(server),
+            loop_knobs.clone(),
             loop_setup(server, max_slots),
             plant,
             input,
@@ -407,7 +421,8 @@ impl Server {
         )?;
 
         // Threads inherit the affinity of their creator: telemetry and recorder too.
-        keep_off_cpu(knobs(server).cpu);
+        keep_off_cpu(loop_knobs.cpu);
+        knob_reports.extend(auto_refused);
         banner(&config, &prefix, &knob_reports, timing(server));
         if let Some(w) = &rate_warning {
             say!("vibroplant serve: warning: {w}");
@@ -429,6 +444,8 @@ impl Server {
             ramp_ms: server.ramp_ms,
             dt_s,
             schedule: schedule_text,
+            max_overruns: server.max_overruns,
+            overrun_window_s: server.overrun_window_s,
         });
         let telemetry_thread = spawn_telemetry(&prefix, telemetry_setup, counters.clone(), log, {
             (ticks, events)
@@ -439,7 +456,10 @@ impl Server {
                 Some(
                     std::thread::Builder::new()
                         .name("vp-recorder".into())
-                        .spawn(move || recording.run(rows, counters, record_required))
+                        .spawn(move || {
+                            crate::rt::background_current_thread();
+                            recording.run(rows, counters, record_required)
+                        })
                         .map_err(|e| ServeError::Thread("recorder", e.to_string()))?,
                 )
             }
@@ -474,6 +494,7 @@ impl Server {
             (LoopEnd::LockstepTimeout { tick, .. }, _) => {
                 format!("lockstep timeout at tick {tick}")
             }
+            (LoopEnd::Overload(o), _) => format!("stopped on overload at tick {}", o.tick),
         };
         say!("vibroplant serve: {how}");
         let mut failure = None;
@@ -501,6 +522,14 @@ impl Server {
                 waited_ms: waited_ns as f64 / 1e6,
                 timeout_ms: server.lockstep_timeout_ms,
                 controllers,
+            });
+        }
+        if let LoopEnd::Overload(o) = end {
+            return Err(ServeError::Overload {
+                tick: o.tick,
+                overruns: o.overruns,
+                window_s: server.overrun_window_s,
+                max_overruns: server.max_overruns,
             });
         }
         if let Some(e) = failure {
@@ -549,6 +578,14 @@ fn loop_setup(server: &ServerConfig, max_slots: Option<u64>) -> LoopSetup {
         grace_ticks: server.grace_ticks,
         lockstep_timeout_ns: (server.lockstep_timeout_ms * 1e6).round() as u64,
         max_slots,
+        notify_state: server.state_notify == StateNotify::EveryTick,
+        overload: OverloadSetup {
+            max_overruns: server.max_overruns,
+            window_ns: (server.overrun_window_s * 1e9).round() as u64,
+            policy: server.on_overload,
+        },
+        #[cfg(test)]
+        late_slots: None,
     }
 }
 
@@ -580,6 +617,18 @@ fn timing(server: &ServerConfig) -> Timing {
         },
         TimingKind::Sleep => Timing::Sleep,
         TimingKind::Spin => Timing::Spin,
+    }
+}
+
+/// The loop's knobs: `[server]`'s, plus with `server.realtime = "auto"` every other knob
+/// the process is permitted (and the reasons for the ones it is not).
+fn loop_knobs(server: &ServerConfig) -> (Knobs, Vec<KnobReport>) {
+    match server.realtime {
+        Realtime::Off => (knobs(server), Vec::new()),
+        Realtime::Auto => {
+            let plan = crate::rt::plan_auto(&knobs(server), &crate::rt::Privileges::current());
+            (plan.knobs, plan.refused)
+        }
     }
 }
 
@@ -648,6 +697,7 @@ fn spawn_telemetry(
     std::thread::Builder::new()
         .name("vp-telemetry".into())
         .spawn(move || {
+            crate::rt::background_current_thread();
             let ports = StatusPorts::open(&prefix).inspect_err(|_| signals::request_stop())?;
             Ok(telemetry::run_telemetry(
                 setup, counters, ports, log, ticks, events,
@@ -692,7 +742,10 @@ fn banner(config: &Config, prefix: &str, knobs: &[KnobReport], timing: Timing) {
         names.status,
         s.status_period_ms
     );
-    for r in knobs {
+    if s.realtime == Realtime::Auto {
+        say!("vibroplant serve: {}", crate::rt::auto_line(knobs));
+    }
+    for r in knobs.iter().filter(|_| s.realtime == Realtime::Off) {
         if r.applied {
             say!("vibroplant serve: knob {}: {}", r.knob, r.detail);
         } else {
