@@ -180,6 +180,89 @@ fn write_markdown(md: &mut String, layout: &crate::SchemaLayout) -> core::fmt::R
     ] {
         writeln!(md, "| `{name}` | {pattern} | {payload} |")?;
     }
+    write_zenoh_keys(md, layout, &names)
+}
+
+/// The first chunk of every zenoh key of `vibroplant-bridge`.
+const ZENOH_ROOT: &str = "vibroplant";
+
+/// The zenoh keys of `vibroplant-bridge`: `vibroplant/` + the service name.
+fn write_zenoh_keys(
+    md: &mut String,
+    layout: &crate::SchemaLayout,
+    names: &ServiceNames,
+) -> core::fmt::Result {
+    let ty = |name: &str| {
+        layout
+            .types
+            .iter()
+            .find(|t| t.name == name)
+            .map(|t| format!("`{name}` ({} bytes)", t.size))
+            .unwrap_or_default()
+    };
+    let base = names.state.trim_end_matches("/state");
+    writeln!(md)?;
+    writeln!(
+        md,
+        "### zenoh keys of `vibroplant-bridge` (prefix `{DEFAULT_PREFIX}`)"
+    )?;
+    writeln!(md)?;
+    writeln!(
+        md,
+        "Key = `{ZENOH_ROOT}/` + the service name. Each payload is exactly one sample's bytes \
+         as in the tables above (little-endian), with its `schema_version`; a payload of \
+         another size or version is refused and counted, never forwarded. Encoding \
+         (advisory, not checked): `application/octet-stream;<iceoryx2 type name>;v={}`.",
+        layout.schema_version
+    )?;
+    writeln!(md)?;
+    writeln!(md, "| key | zenoh | direction | payload |")?;
+    writeln!(md, "|---|---|---|---|")?;
+    let rows = [
+        (
+            format!("{ZENOH_ROOT}/{}", names.force),
+            "put",
+            "controllers → expose → server",
+            ty("ForceCommand"),
+        ),
+        (
+            format!("{ZENOH_ROOT}/{}", names.state),
+            "put",
+            "server → expose → controllers",
+            ty("PlantState"),
+        ),
+        (
+            format!("{ZENOH_ROOT}/{}", names.status),
+            "put",
+            "server → expose → monitors",
+            ty("ServerStatus"),
+        ),
+        (
+            format!("{ZENOH_ROOT}/{}", names.control),
+            "queryable (expose)",
+            "query → server → reply",
+            format!(
+                "query {}, reply {}; a request the bridge cannot deliver is answered with `ok` = 0 and a message",
+                ty("ControlRequest"),
+                ty("ControlResponse")
+            ),
+        ),
+        (
+            format!("{ZENOH_ROOT}/{base}/alive/expose"),
+            "liveliness token",
+            "expose",
+            "held while the expose bridge holds a live server".to_owned(),
+        ),
+        (
+            format!("{ZENOH_ROOT}/{base}/alive/controller/<zenoh id>"),
+            "liveliness token",
+            "attach bridges, zenoh controllers",
+            "when the last one goes, expose releases its `force` publisher (the server sees its controller leave)".to_owned(),
+        ),
+    ];
+    for (key, kind, direction, payload) in rows {
+        writeln!(md, "| `{key}` | {kind} | {direction} | {payload} |")?;
+    }
     Ok(())
 }
 

@@ -1,0 +1,411 @@
+//! `vibroplant-bridge attach`, on the controller's host: local iceoryx2
+//! services of the same names as the server's, created with
+//! [`PlantServices`] exactly as the server creates them, mirrored to the
+//! keys of an expose bridge.
+//!
+//! | zenoh | iceoryx2 (created like the server) |
+//! |---|---|
+//! | subscriber `vibroplant/<P>/state` | `<P>/state` publisher + `<P>/state_event` notifier |
+//! | subscriber `vibroplant/<P>/status` | `<P>/status` publisher |
+//! | publisher `vibroplant/<P>/force` | `<P>/force` subscriber, `<P>/force_event` listener |
+//! | `get` on `vibroplant/<P>/control` | `<P>/control` server |
+//! | liveliness subscriber `…/alive/expose` | the services exist while the expose bridge holds a live server |
+//! | liveliness token `…/alive/controller/<zenoh id>` | (the expose bridge releases its force publisher when the last one goes) |
+//!
+//! While the expose side is gone (bridge killed, link cut, server stopped)
+//! the local services are removed, so local clients report
+//! `ClientError::ServerGone` as for a stopped server, and reconnect by
+//! themselves once it is back.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::bounded;
+use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::server::Server;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use vibroplant_client::{FORCE_BUFFER, PlantServices};
+use vibroplant_schemas::{ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus};
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::SampleKind;
+
+use crate::expose::push;
+use crate::keys::BridgeKeys;
+use crate::pump::{
+    CONTROL_QUEUE, CONTROL_TIMEOUT, Pacer, PumpOptions, Reporter, STATE_QUEUE, STATUS_QUEUE,
+    stop_requested,
+};
+use crate::session::SessionOptions;
+use crate::stats::{Counters, TickGaps};
+use crate::wire::{encoding, from_bytes, to_bytes};
+use crate::{BridgeError, create_node};
+
+/// `vibroplant-bridge attach` options.
+#[derive(Debug, Clone)]
+pub struct AttachOptions {
+    /// The server's prefix (the same on both hosts).
+    pub prefix: String,
+    /// Where the expose bridge listens, and `--zenoh-config`.
+    pub session: SessionOptions,
+    /// How long to wait at start for an expose bridge with a live server.
+    pub connect_timeout: Duration,
+    /// Spin, status line, stats file.
+    pub pump: PumpOptions,
+}
+
+type Active = ActiveRequest<ipc::Service, ControlRequest, (), ControlResponse, ()>;
+
+/// The local services, as the server would hold them.
+#[derive(Debug)]
+struct Local {
+    state: Publisher<ipc::Service, PlantState, ()>,
+    state_event: Notifier<ipc::Service>,
+    status: Publisher<ipc::Service, ServerStatus, ()>,
+    force: Subscriber<ipc::Service, ForceCommand, ()>,
+    force_event: Listener<ipc::Service>,
+    control: Server<ipc::Service, ControlRequest, (), ControlResponse, ()>,
+}
+
+impl Local {
+    fn create(node: &Node<ipc::Service>, services: &PlantServices) -> Result<Self, BridgeError> {
+        let names = services.names();
+        let fail = |what: &str, name: &str, e: &dyn core::fmt::Debug| {
+            BridgeError::Runtime(format!("iceoryx2: {what} `{name}`: {e:?}"))
+        };
+        let force = services
+            .force(node)
+            .open_or_create()
+            .map_err(|e| fail("creating the service", &names.force, &e))?
+            .subscriber_builder()
+            .buffer_size(FORCE_BUFFER)
+            .create()
+            .map_err(|e| fail("creating the subscriber of", &names.force, &e))?;
+        let force_event = services
+            .force_event(node)
+            .open_or_create()
+            .map_err(|e| fail("creating the service", &names.force_event, &e))?
+            .listener_builder()
+            .create()
+            .map_err(|e| fail("creating the listener of", &names.force_event, &e))?;
+        let state = services
+            .state(node)
+            .open_or_create()
+            .map_err(|e| fail("creating the service", &names.state, &e))?
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| {
+                if format!("{e:?}").contains("ExceedsMaxSupportedPublishers") {
+                    BridgeError::NoServer(format!(
+                        "`{}` already has a publisher on this host (a local server or another \
+                         attach bridge); attach on a host without one",
+                        names.state
+                    ))
+                } else {
+                    fail("creating the publisher of", &names.state, &e)
+                }
+            })?;
+        let state_event = services
+            .state_event(node)
+            .open_or_create()
+            .map_err(|e| fail("creating the service", &names.state_event, &e))?
+            .notifier_builder()
+            .create()
+            .map_err(|e| fail("creating the notifier of", &names.state_event, &e))?;
+        let status = services
+            .status(node)
+            .open_or_create()
+            .map_err(|e| fail("creating the service", &names.status, &e))?
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| fail("creating the publisher of", &names.status, &e))?;
+        let control = services
+            .control(node)
+            .open_or_create()
+            .map_err(|e| fail("creating the service", &names.control, &e))?
+            .server_builder()
+            .create()
+            .map_err(|e| fail("creating the server of", &names.control, &e))?;
+        Ok(Self {
+            state,
+            state_event,
+            status,
+            force,
+            force_event,
+            control,
+        })
+    }
+}
+
+/// A local control request waiting for its zenoh reply.
+struct InFlight {
+    id: u64,
+    active: Active,
+    deadline: Instant,
+}
+
+/// What a zenoh control reply carried.
+type ReplyResult = Result<ControlResponse, String>;
+
+/// Runs the bridge until SIGINT/SIGTERM.
+pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
+    let prefix = options.prefix.as_str();
+    let services = PlantServices::new(prefix).map_err(|e| BridgeError::Usage(e.to_string()))?;
+    let keys = BridgeKeys::new(prefix);
+    crate::check_keys(&keys)?;
+    let node = create_node("vibroplant-bridge attach")?;
+    let counters = Arc::new(Counters::default());
+    let mut reporter = Reporter::new("attach", prefix, counters.clone(), &options.pump);
+    let session = crate::session::open(&options.session, "client").map_err(|e| match e {
+        crate::session::SessionError::Open(detail) => BridgeError::NoServer(format!(
+            "cannot reach an expose bridge at {:?}: {detail}",
+            options.session.connect
+        )),
+        other => other.into(),
+    })?;
+    let runtime = |e: zenoh::Error| BridgeError::Runtime(format!("zenoh: {e}"));
+
+    let (wake_tx, wake_rx) = bounded::<()>(1);
+    let (state_tx, state_rx) = bounded::<PlantState>(STATE_QUEUE);
+    let (status_tx, status_rx) = bounded::<ServerStatus>(STATUS_QUEUE);
+    let (reply_tx, reply_rx) = bounded::<(u64, ReplyResult)>(CONTROL_QUEUE);
+    let (alive_tx, alive_rx) = bounded::<bool>(64);
+
+    let force_pub = session
+        .declare_publisher(keys.force.clone())
+        .encoding(encoding::<ForceCommand>())
+        .congestion_control(CongestionControl::Block)
+        .priority(Priority::RealTime)
+        .express(true)
+        .wait()
+        .map_err(runtime)?;
+    let _state_sub = {
+        let counters = counters.clone();
+        let wake = wake_tx.clone();
+        session
+            .declare_subscriber(keys.state.clone())
+            .callback(move |sample| {
+                match from_bytes::<PlantState>(&sample.payload().to_bytes()) {
+                    Ok(state) => push(&state_tx, state, &counters),
+                    Err(e) => counters.rejected(e),
+                }
+                let _ = wake.try_send(());
+            })
+            .wait()
+            .map_err(runtime)?
+    };
+    let _status_sub = {
+        let counters = counters.clone();
+        session
+            .declare_subscriber(keys.status.clone())
+            .callback(move |sample| {
+                match from_bytes::<ServerStatus>(&sample.payload().to_bytes()) {
+                    Ok(status) => push(&status_tx, status, &counters),
+                    Err(e) => counters.rejected(e),
+                }
+            })
+            .wait()
+            .map_err(runtime)?
+    };
+    let _expose_watch = {
+        let wake = wake_tx.clone();
+        session
+            .liveliness()
+            .declare_subscriber(keys.expose_alive.clone())
+            .history(true)
+            .callback(move |sample| {
+                let _ = alive_tx.try_send(sample.kind() == SampleKind::Put);
+                let _ = wake.try_send(());
+            })
+            .wait()
+            .map_err(runtime)?
+    };
+    let _token = session
+        .liveliness()
+        .declare_token(keys.controller_token(&session.zid().to_string()))
+        .wait()
+        .map_err(runtime)?;
+
+    // Wait for an expose bridge with a live server.
+    let deadline = Instant::now() + options.connect_timeout;
+    let mut expose_alive = false;
+    while !expose_alive {
+        if stop_requested() {
+            return reporter
+                .finish("SIGINT/SIGTERM")
+                .map_err(|e| BridgeError::Runtime(format!("writing --stats-json: {e}")));
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            return Err(BridgeError::NoServer(format!(
+                "no `vibroplant-bridge expose` with a live server on prefix `{prefix}` reachable \
+                 at {:?} within {:?}",
+                options.session.connect, options.connect_timeout
+            )));
+        }
+        if let Ok(alive) = alive_rx.recv_timeout((deadline - now).min(Duration::from_millis(50)))
+        {
+            expose_alive = alive;
+        }
+    }
+    let mut local = Some(Local::create(&node, &services)?);
+    reporter.say(format!(
+        "prefix `{prefix}`: zenoh {} ⇄ local iceoryx2 {} (state, status, force, control); \
+         connected to {:?}; Ctrl-C to stop",
+        keys.state.trim_end_matches("/state"),
+        services.names().state.trim_end_matches("/state"),
+        options.session.connect,
+    ));
+
+    let mut gaps = TickGaps::default();
+    let mut in_flight: Vec<InFlight> = Vec::new();
+    let mut next_id = 0_u64;
+    let mut pacer = Pacer::new(options.pump.spin);
+    let control_key = keys.control.clone();
+
+    while !stop_requested() {
+        let mut busy = false;
+        while let Ok(alive) = alive_rx.try_recv() {
+            if alive && local.is_none() {
+                local = Some(Local::create(&node, &services)?);
+                gaps.clear();
+                reporter.say("the exposed server is back: local services recreated");
+            } else if !alive && local.is_some() {
+                local = None;
+                while state_rx.try_recv().is_ok() {}
+                Counters::bump(&counters.peer_losses);
+                reporter.say(
+                    "the exposed server is gone (expose bridge, link or server): local services \
+                     removed, waiting for it",
+                );
+            }
+        }
+        if let Some(ports) = local.as_ref() {
+            // Forces: local iceoryx2 → zenoh, the controller's bytes unchanged.
+            while let Ok(Some(sample)) = ports.force.receive() {
+                busy = true;
+                match force_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
+                    Ok(()) => Counters::bump(&counters.forces),
+                    Err(_) => Counters::bump(&counters.send_failures),
+                }
+            }
+            // States: zenoh → local iceoryx2, then one wake-up.
+            let mut published = false;
+            while let Ok(state) = state_rx.try_recv() {
+                busy = true;
+                let missing = gaps.observe(state.tick, state.flags);
+                if missing > 0 {
+                    counters
+                        .missing_ticks
+                        .fetch_add(missing, std::sync::atomic::Ordering::Relaxed);
+                }
+                match ports.state.send_copy(state) {
+                    Ok(_) => {
+                        Counters::bump(&counters.states);
+                        published = true;
+                    }
+                    Err(_) => Counters::bump(&counters.send_failures),
+                }
+            }
+            if published {
+                let _ = ports.state_event.notify();
+            }
+            while let Ok(status) = status_rx.try_recv() {
+                busy = true;
+                match ports.status.send_copy(status) {
+                    Ok(_) => Counters::bump(&counters.statuses),
+                    Err(_) => Counters::bump(&counters.send_failures),
+                }
+            }
+            // Control: local requests → zenoh queries.
+            while let Ok(Some(active)) = ports.control.receive() {
+                busy = true;
+                Counters::bump(&counters.control_requests);
+                next_id += 1;
+                let id = next_id;
+                let tx = reply_tx.clone();
+                let wake = wake_tx.clone();
+                let sent = session
+                    .get(control_key.clone())
+                    .payload(to_bytes(active.payload()).to_vec())
+                    .encoding(encoding::<ControlRequest>())
+                    .timeout(CONTROL_TIMEOUT)
+                    .callback(move |reply| {
+                        let result = match reply.result() {
+                            Ok(sample) => from_bytes::<ControlResponse>(&sample.payload().to_bytes())
+                                .map_err(|e| format!("the bridge refused the reply: {e}")),
+                            Err(e) => Err(format!(
+                                "refused by the expose bridge: {}",
+                                e.payload().try_to_string().unwrap_or_default()
+                            )),
+                        };
+                        let _ = tx.try_send((id, result));
+                        let _ = wake.try_send(());
+                    })
+                    .wait();
+                match sent {
+                    Ok(()) => in_flight.push(InFlight {
+                        id,
+                        active,
+                        deadline: Instant::now() + CONTROL_TIMEOUT,
+                    }),
+                    Err(e) => {
+                        Counters::bump(&counters.control_failures);
+                        let _ = active.send_copy(ControlResponse::failure(&format!(
+                            "zenoh query failed: {e}"
+                        )));
+                    }
+                }
+            }
+        }
+        while let Ok((id, result)) = reply_rx.try_recv() {
+            busy = true;
+            if let Some(i) = in_flight.iter().position(|f| f.id == id) {
+                let flight = in_flight.swap_remove(i);
+                let response = result.unwrap_or_else(|message| {
+                    Counters::bump(&counters.control_failures);
+                    ControlResponse::failure(&message)
+                });
+                let _ = flight.active.send_copy(response);
+            }
+        }
+        let now = Instant::now();
+        in_flight.retain(|flight| {
+            if now < flight.deadline {
+                return true;
+            }
+            Counters::bump(&counters.control_failures);
+            let _ = flight.active.send_copy(ControlResponse::failure(&format!(
+                "no answer through the bridge within {CONTROL_TIMEOUT:?}"
+            )));
+            false
+        });
+        reporter.tick();
+        let sleep = pacer.after_poll(busy);
+        if !sleep.is_zero() {
+            match local.as_ref() {
+                // A local controller's command wakes the listener; zenoh's samples
+                // are picked up within one slice.
+                Some(ports) => {
+                    let _ = ports.force_event.timed_wait(|_| {}, sleep);
+                }
+                None => {
+                    let _ = wake_rx.recv_timeout(sleep);
+                }
+            }
+        }
+    }
+    in_flight.clear();
+    drop(local);
+    let _ = session.close().wait();
+    reporter
+        .finish("SIGINT/SIGTERM")
+        .map_err(|e| BridgeError::Runtime(format!("writing --stats-json: {e}")))
+}

@@ -1,0 +1,468 @@
+//! `vibroplant-bridge expose`, on the plant's host: the server's iceoryx2
+//! services as zenoh keys.
+//!
+//! | iceoryx2 (opened like a client) | zenoh |
+//! |---|---|
+//! | `<P>/state` subscriber | publisher `vibroplant/<P>/state` |
+//! | `<P>/status` subscriber | publisher `vibroplant/<P>/status` |
+//! | `<P>/force` publisher + `<P>/force_event` notifier | subscriber `vibroplant/<P>/force` |
+//! | `<P>/control` client | queryable `vibroplant/<P>/control` |
+//! | (the server is alive) | liveliness token `vibroplant/<P>/alive/expose` |
+//!
+//! Every iceoryx2 port lives on the calling thread; zenoh's callbacks hand
+//! commands and queries over bounded channels (a full one is a counted drop)
+//! and ring a wake-up channel. States go out from the iceoryx2 thread with
+//! the zenoh publisher, which is `Send` and does not wait on the network
+//! for longer than zenoh's own bounded queues allow.
+
+use std::collections::BTreeSet;
+use std::sync::Arc;
+use std::time::Instant;
+
+use crossbeam_channel::{Sender, TrySendError, bounded};
+use iceoryx2::pending_response::PendingResponse;
+use iceoryx2::port::client::Client;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
+use vibroplant_client::{PlantServices, STATE_MAX_BUFFER};
+use vibroplant_schemas::{ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus};
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::query::Query;
+use zenoh::sample::SampleKind;
+
+use crate::keys::BridgeKeys;
+use crate::pump::{
+    CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, Pacer, PumpOptions, Reporter,
+    stop_requested,
+};
+use crate::session::SessionOptions;
+use crate::stats::{Counters, TickGaps};
+use crate::wire::{encoding, from_bytes, to_bytes};
+use crate::{BridgeError, create_node};
+
+/// `vibroplant-bridge expose` options.
+#[derive(Debug, Clone)]
+pub struct ExposeOptions {
+    /// The server's prefix.
+    pub prefix: String,
+    /// Where to listen (default `tcp/127.0.0.1:7447`) and `--zenoh-config`.
+    pub session: SessionOptions,
+    /// Spin, status line, stats file.
+    pub pump: PumpOptions,
+}
+
+type PubSub<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
+type ControlService =
+    request_response::PortFactory<ipc::Service, ControlRequest, (), ControlResponse, ()>;
+type ControlPort = Client<ipc::Service, ControlRequest, (), ControlResponse, ()>;
+type Pending = PendingResponse<ipc::Service, ControlRequest, (), ControlResponse, ()>;
+
+/// The server's services, opened as a client opens them.
+#[derive(Debug)]
+struct Upstream {
+    state: Subscriber<ipc::Service, PlantState, ()>,
+    status: Option<Subscriber<ipc::Service, ServerStatus, ()>>,
+    /// Created at the first command, dropped when the last controller token goes:
+    /// the server then sees its controller leave at once.
+    force: Option<Publisher<ipc::Service, ForceCommand, ()>>,
+    force_event: Option<Notifier<ipc::Service>>,
+    control: Option<ControlPort>,
+    state_service: PubSub<PlantState>,
+    force_service: PubSub<ForceCommand>,
+    status_service: Option<PubSub<ServerStatus>>,
+    control_service: Option<ControlService>,
+    event_service: Option<event::PortFactory<ipc::Service>>,
+}
+
+impl Upstream {
+    /// `None` when the server's `state` or `force` service does not exist.
+    fn open(node: &Node<ipc::Service>, services: &PlantServices) -> Option<Self> {
+        let state_service = services.state(node).open().ok()?;
+        let force_service = services.force(node).open().ok()?;
+        if !server_alive(&state_service) {
+            state_service.try_cleanup_dead_nodes();
+            return None;
+        }
+        let state = state_service
+            .subscriber_builder()
+            .buffer_size(STATE_MAX_BUFFER)
+            .create()
+            .ok()?;
+        let mut upstream = Self {
+            state,
+            status: None,
+            force: None,
+            force_event: None,
+            control: None,
+            state_service,
+            force_service,
+            status_service: None,
+            control_service: None,
+            event_service: None,
+        };
+        upstream.open_optional(node, services);
+        Some(upstream)
+    }
+
+    /// Opens what the server creates after `state` (status, control, events).
+    fn open_optional(&mut self, node: &Node<ipc::Service>, services: &PlantServices) {
+        if self.status.is_none()
+            && let Ok(service) = services.status(node).open()
+            && let Ok(port) = service.subscriber_builder().create()
+        {
+            self.status = Some(port);
+            self.status_service = Some(service);
+        }
+        if self.control.is_none()
+            && let Ok(service) = services.control(node).open()
+            && let Ok(port) = service.client_builder().create()
+        {
+            self.control = Some(port);
+            self.control_service = Some(service);
+        }
+        if self.force_event.is_none()
+            && let Ok(service) = services.force_event(node).open()
+            && let Ok(port) = service.notifier_builder().create()
+        {
+            self.force_event = Some(port);
+            self.event_service = Some(service);
+        }
+    }
+
+    fn complete(&self) -> bool {
+        self.status.is_some() && self.control.is_some() && self.force_event.is_some()
+    }
+}
+
+/// Whether a live process publishes on `<prefix>/state` (the server's loop).
+fn server_alive(service: &PubSub<PlantState>) -> bool {
+    let mut ids = Vec::new();
+    service.dynamic_config().list_publishers(|details| {
+        ids.push(details.node_id);
+        CallbackProgression::Continue
+    });
+    if ids.is_empty() {
+        return false;
+    }
+    let mut alive = false;
+    let listed = service.nodes(|node| {
+        let publishes = ids.contains(node.node_id());
+        match node {
+            NodeState::Alive(_) | NodeState::Inaccessible(_) | NodeState::Undefined(_)
+                if publishes =>
+            {
+                alive = true;
+                CallbackProgression::Stop
+            }
+            _ => CallbackProgression::Continue,
+        }
+    });
+    // A node list that cannot be read declares nothing dead.
+    alive || listed.is_err()
+}
+
+/// A control query waiting for the server's answer.
+struct InFlight {
+    pending: Pending,
+    query: Query,
+    deadline: Instant,
+}
+
+/// Runs the bridge until SIGINT/SIGTERM.
+pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
+    let prefix = options.prefix.as_str();
+    let services = PlantServices::new(prefix).map_err(|e| BridgeError::Usage(e.to_string()))?;
+    let keys = BridgeKeys::new(prefix);
+    crate::check_keys(&keys)?;
+    let node = create_node("vibroplant-bridge expose")?;
+    let upstream = Upstream::open(&node, &services).ok_or_else(|| {
+        BridgeError::NoServer(format!(
+            "no vibroplant server on prefix `{prefix}` on this host (service `{}` missing or \
+             its server dead); start one with `vibroplant serve --prefix {prefix}`",
+            services.names().state
+        ))
+    })?;
+
+    let counters = Arc::new(Counters::default());
+    let mut reporter = Reporter::new("expose", prefix, counters.clone(), &options.pump);
+    let session = crate::session::open(&options.session, "peer")?;
+
+    let (wake_tx, wake_rx) = bounded::<()>(1);
+    let (force_tx, force_rx) = bounded::<ForceCommand>(FORCE_QUEUE);
+    let (query_tx, query_rx) = bounded::<Query>(CONTROL_QUEUE);
+    let (peer_tx, peer_rx) = bounded::<(bool, String)>(64);
+    let runtime = |e: zenoh::Error| BridgeError::Runtime(format!("zenoh: {e}"));
+
+    let state_pub = session
+        .declare_publisher(keys.state.clone())
+        .encoding(encoding::<PlantState>())
+        .congestion_control(CongestionControl::Block)
+        .priority(Priority::RealTime)
+        .express(true)
+        .wait()
+        .map_err(runtime)?;
+    let status_pub = session
+        .declare_publisher(keys.status.clone())
+        .encoding(encoding::<ServerStatus>())
+        .congestion_control(CongestionControl::Drop)
+        .priority(Priority::Data)
+        .wait()
+        .map_err(runtime)?;
+    let _force_sub = {
+        let counters = counters.clone();
+        let wake = wake_tx.clone();
+        session
+            .declare_subscriber(keys.force.clone())
+            .callback(move |sample| {
+                match from_bytes::<ForceCommand>(&sample.payload().to_bytes()) {
+                    Ok(command) => push(&force_tx, command, &counters),
+                    Err(e) => counters.rejected(e),
+                }
+                let _ = wake.try_send(());
+            })
+            .wait()
+            .map_err(runtime)?
+    };
+    let _queryable = {
+        let counters = counters.clone();
+        let wake = wake_tx.clone();
+        session
+            .declare_queryable(keys.control.clone())
+            .callback(move |query| {
+                // A dropped query gets no reply: the querier's timeout reports it.
+                push(&query_tx, query, &counters);
+                let _ = wake.try_send(());
+            })
+            .wait()
+            .map_err(runtime)?
+    };
+    let _controllers = {
+        let wake = wake_tx.clone();
+        session
+            .liveliness()
+            .declare_subscriber(keys.controller_tokens())
+            .history(true)
+            .callback(move |sample| {
+                let alive = sample.kind() == SampleKind::Put;
+                let _ = peer_tx.try_send((alive, sample.key_expr().to_string()));
+                let _ = wake.try_send(());
+            })
+            .wait()
+            .map_err(runtime)?
+    };
+    let mut token = Some(
+        session
+            .liveliness()
+            .declare_token(keys.expose_alive.clone())
+            .wait()
+            .map_err(runtime)?,
+    );
+
+    reporter.say(format!(
+        "prefix `{prefix}`: iceoryx2 {} ⇄ zenoh {} (state, status, force, control); zenoh id {}; \
+         listening on {:?}; Ctrl-C to stop",
+        services.names().state.trim_end_matches("/state"),
+        keys.state.trim_end_matches("/state"),
+        session.zid(),
+        options.session.listen,
+    ));
+
+    let mut controllers = BTreeSet::new();
+    let mut gaps = TickGaps::default();
+    let mut in_flight: Vec<InFlight> = Vec::new();
+    let mut pacer = Pacer::new(options.pump.spin);
+    let mut last_check = Instant::now();
+    let mut upstream_slot = Some(upstream);
+    let mut reopen_tried = Instant::now();
+    let control_key = keys.control.clone();
+
+    while !stop_requested() {
+        let mut busy = false;
+        while let Ok((alive, key)) = peer_rx.try_recv() {
+            if alive {
+                controllers.insert(key);
+            } else {
+                controllers.remove(&key);
+            }
+            if controllers.is_empty()
+                && let Some(up) = upstream_slot.as_mut()
+                && up.force.take().is_some()
+            {
+                reporter.say("the last remote controller left: force publisher released");
+            }
+        }
+        if let Some(up) = upstream_slot.as_mut() {
+            // Forces: zenoh → iceoryx2, then one wake-up for a lockstep server.
+            let mut sent = false;
+            while let Ok(command) = force_rx.try_recv() {
+                if up.force.is_none() {
+                    up.force = up.force_service.publisher_builder().create().ok();
+                }
+                match up.force.as_ref().map(|p| p.send_copy(command)) {
+                    Some(Ok(_)) => {
+                        Counters::bump(&counters.forces);
+                        sent = true;
+                    }
+                    _ => Counters::bump(&counters.send_failures),
+                }
+            }
+            if sent {
+                busy = true;
+                if let Some(notifier) = &up.force_event {
+                    let _ = notifier.notify();
+                }
+            }
+            // States and status: iceoryx2 → zenoh.
+            while let Ok(Some(sample)) = up.state.receive() {
+                busy = true;
+                let state = *sample.payload();
+                drop(sample);
+                let missing = gaps.observe(state.tick, state.flags);
+                if missing > 0 {
+                    counters
+                        .missing_ticks
+                        .fetch_add(missing, std::sync::atomic::Ordering::Relaxed);
+                }
+                match state_pub.put(to_bytes(&state).to_vec()).wait() {
+                    Ok(()) => Counters::bump(&counters.states),
+                    Err(_) => Counters::bump(&counters.send_failures),
+                }
+            }
+            if let Some(status) = &up.status {
+                while let Ok(Some(sample)) = status.receive() {
+                    busy = true;
+                    match status_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
+                        Ok(()) => Counters::bump(&counters.statuses),
+                        Err(_) => Counters::bump(&counters.send_failures),
+                    }
+                }
+            }
+        } else {
+            // No server: drop what arrives (counted), answer queries with a failure.
+            while force_rx.try_recv().is_ok() {
+                Counters::bump(&counters.send_failures);
+            }
+        }
+        // Control: queries → the server's control service → replies.
+        while let Ok(query) = query_rx.try_recv() {
+            busy = true;
+            Counters::bump(&counters.control_requests);
+            let request = match query.payload().map(|p| from_bytes::<ControlRequest>(&p.to_bytes()))
+            {
+                Some(Ok(request)) => request,
+                Some(Err(e)) => {
+                    counters.rejected(e);
+                    Counters::bump(&counters.control_failures);
+                    let _ = query.reply_err(format!("refused by the bridge: {e}")).wait();
+                    continue;
+                }
+                None => {
+                    Counters::bump(&counters.control_failures);
+                    let _ = query.reply_err("a control query carries a ControlRequest").wait();
+                    continue;
+                }
+            };
+            let port = upstream_slot.as_ref().and_then(|up| up.control.as_ref());
+            match port.map(|c| c.send_copy(request)) {
+                Some(Ok(pending)) => in_flight.push(InFlight {
+                    pending,
+                    query,
+                    deadline: Instant::now() + CONTROL_TIMEOUT,
+                }),
+                _ => {
+                    Counters::bump(&counters.control_failures);
+                    let message = format!("no vibroplant server on prefix `{prefix}` behind the bridge");
+                    reply(&query, &control_key, &ControlResponse::failure(&message));
+                }
+            }
+        }
+        let now = Instant::now();
+        in_flight.retain(|flight| match flight.pending.receive() {
+            Ok(Some(response)) => {
+                reply(&flight.query, &control_key, response.payload());
+                false
+            }
+            Ok(None) if now < flight.deadline => true,
+            _ => {
+                Counters::bump(&counters.control_failures);
+                let message = format!("the server on `{prefix}` did not answer within {CONTROL_TIMEOUT:?}");
+                reply(&flight.query, &control_key, &ControlResponse::failure(&message));
+                false
+            }
+        });
+
+        // The server's liveness, and reopening after it stopped.
+        if now - last_check >= CHECK_INTERVAL {
+            last_check = now;
+            match upstream_slot.as_mut() {
+                Some(up) => {
+                    if !server_alive(&up.state_service) {
+                        up.state_service.try_cleanup_dead_nodes();
+                        upstream_slot = None;
+                        token = None;
+                        gaps.clear();
+                        Counters::bump(&counters.peer_losses);
+                        reporter.say(format!("the server on `{prefix}` is gone; waiting for it"));
+                    } else if !up.complete() {
+                        up.open_optional(&node, &services);
+                    }
+                }
+                None if now - reopen_tried >= CHECK_INTERVAL => {
+                    reopen_tried = now;
+                    if let Some(mut up) = Upstream::open(&node, &services) {
+                        if controllers.is_empty() {
+                            up.force = None;
+                        }
+                        upstream_slot = Some(up);
+                        token = session
+                            .liveliness()
+                            .declare_token(keys.expose_alive.clone())
+                            .wait()
+                            .ok();
+                        reporter.say(format!("the server on `{prefix}` is back"));
+                    }
+                }
+                None => {}
+            }
+        }
+        reporter.tick();
+        let sleep = pacer.after_poll(busy);
+        if !sleep.is_zero() {
+            let _ = wake_rx.recv_timeout(sleep);
+        }
+    }
+    drop(token);
+    for flight in in_flight.drain(..) {
+        reply(
+            &flight.query,
+            &control_key,
+            &ControlResponse::failure("the bridge is stopping"),
+        );
+    }
+    let _ = session.close().wait();
+    drop(upstream_slot);
+    reporter
+        .finish("SIGINT/SIGTERM")
+        .map_err(|e| BridgeError::Runtime(format!("writing --stats-json: {e}")))
+}
+
+/// Hands `item` to the iceoryx2 thread; a full queue is a counted drop.
+pub(crate) fn push<T>(tx: &Sender<T>, item: T, counters: &Counters) {
+    match tx.try_send(item) {
+        Ok(()) => {}
+        Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+            Counters::bump(&counters.queue_drops)
+        }
+    }
+}
+
+fn reply(query: &Query, key: &str, response: &ControlResponse) {
+    let _ = query
+        .reply(key.to_owned(), to_bytes(response).to_vec())
+        .encoding(encoding::<ControlResponse>())
+        .wait();
+}

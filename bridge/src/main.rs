@@ -1,0 +1,129 @@
+//! `vibroplant-bridge`: `expose` a plant server's iceoryx2 services on zenoh
+//! (plant host), `attach` them as local iceoryx2 services (controller host).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand};
+use vibroplant_bridge::attach::{self, AttachOptions};
+use vibroplant_bridge::expose::{self, ExposeOptions};
+use vibroplant_bridge::pump::{PumpOptions, install_signal_handlers};
+use vibroplant_bridge::session::SessionOptions;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "vibroplant-bridge",
+    version,
+    about = "A zenoh bridge: controllers on other hosts couple to a vibroplant server"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// On the plant's host: the server's services as zenoh keys vibroplant/<prefix>/….
+    Expose {
+        /// Endpoint to listen on [default: tcp/127.0.0.1:7447, unless --zenoh-config sets it].
+        #[arg(long)]
+        listen: Vec<String>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// On the controller's host: local iceoryx2 services mirrored to an expose bridge.
+    Attach {
+        /// Endpoint of the expose bridge, e.g. tcp/plant-host:7447 [default: --zenoh-config's].
+        #[arg(long)]
+        connect: Vec<String>,
+        /// How long to wait at start for the expose bridge and its server, ms.
+        #[arg(long, default_value_t = 5000)]
+        connect_timeout_ms: u64,
+        #[command(flatten)]
+        common: Common,
+    },
+}
+
+#[derive(Args, Debug)]
+struct Common {
+    /// The server's service prefix (`vibroplant serve --prefix`), the same on both hosts.
+    #[arg(long, default_value = vibroplant_schemas::DEFAULT_PREFIX)]
+    prefix: String,
+    /// A zenoh JSON5 configuration file (TLS, access control, …); --listen/--connect override its endpoints.
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
+    /// Keep polling without sleeping for this long after the last forwarded sample, µs
+    /// (the lockstep round trip's latency; 0 = sleep between polls).
+    #[arg(long, default_value_t = 20_000)]
+    spin_us: u64,
+    /// Write the counters as JSON to FILE at exit.
+    #[arg(long)]
+    stats_json: Option<PathBuf>,
+    /// No status line per second.
+    #[arg(long)]
+    quiet: bool,
+}
+
+impl Common {
+    fn pump(&self) -> PumpOptions {
+        PumpOptions {
+            spin: Duration::from_micros(self.spin_us),
+            quiet: self.quiet,
+            stats_json: self.stats_json.clone(),
+        }
+    }
+}
+
+/// Listen address unless one is given.
+const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    install_signal_handlers();
+    let result = match cli.command {
+        Command::Expose { listen, common } => {
+            let listen = if listen.is_empty() && common.zenoh_config.is_none() {
+                vec![DEFAULT_LISTEN.to_owned()]
+            } else {
+                listen
+            };
+            expose::run(&ExposeOptions {
+                prefix: common.prefix.clone(),
+                session: SessionOptions {
+                    config_file: common.zenoh_config.clone(),
+                    listen,
+                    connect: Vec::new(),
+                },
+                pump: common.pump(),
+            })
+        }
+        Command::Attach {
+            connect,
+            connect_timeout_ms,
+            common,
+        } => {
+            if connect.is_empty() && common.zenoh_config.is_none() {
+                eprintln!("vibroplant-bridge attach: --connect tcp/HOST:PORT (or --zenoh-config FILE) is required");
+                return ExitCode::from(2);
+            }
+            attach::run(&AttachOptions {
+                prefix: common.prefix.clone(),
+                session: SessionOptions {
+                    config_file: common.zenoh_config.clone(),
+                    listen: Vec::new(),
+                    connect,
+                },
+                connect_timeout: Duration::from_millis(connect_timeout_ms),
+                pump: common.pump(),
+            })
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("vibroplant-bridge: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}

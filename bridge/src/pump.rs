@@ -1,0 +1,166 @@
+//! What expose and attach share: stop signals, the wait between two polls,
+//! the once-a-second status line, the exit report.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use crate::stats::{Counters, Snapshot};
+
+/// Bounded queues between zenoh's callbacks and the iceoryx2 thread, samples.
+pub const STATE_QUEUE: usize = 1024;
+/// Status samples queued (attach).
+pub const STATUS_QUEUE: usize = 16;
+/// Force commands queued (expose): the server's own buffer is 64.
+pub const FORCE_QUEUE: usize = 256;
+/// Control requests (expose) or replies (attach) in flight.
+pub const CONTROL_QUEUE: usize = 16;
+/// How long the bridge waits for the answer to one control request.
+pub const CONTROL_TIMEOUT: Duration = Duration::from_secs(3);
+/// How often the other side's liveness is checked and missing ports reopened.
+pub const CHECK_INTERVAL: Duration = Duration::from_millis(20);
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+/// SIGINT and SIGTERM end the bridge after the current iteration.
+pub fn install_signal_handlers() {
+    let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, handler);
+        libc::signal(libc::SIGTERM, handler);
+    }
+}
+
+/// Whether SIGINT or SIGTERM arrived.
+pub fn stop_requested() -> bool {
+    STOP.load(Ordering::Relaxed)
+}
+
+/// Options both directions share.
+#[derive(Debug, Clone)]
+pub struct PumpOptions {
+    /// After the last forwarded sample, poll without sleeping for this long
+    /// (`--spin-us`): the latency of a lockstep round trip, one core busy
+    /// (yielding) while the plant runs. 0: always sleep between polls.
+    pub spin: Duration,
+    /// No status line.
+    pub quiet: bool,
+    /// `--stats-json FILE`, written at exit.
+    pub stats_json: Option<PathBuf>,
+}
+
+/// The pacing of the iceoryx2 thread: spin while samples flow, sleep when idle.
+#[derive(Debug)]
+pub struct Pacer {
+    spin: Duration,
+    last_activity: Instant,
+}
+
+/// Longest sleep of an idle bridge between two polls.
+pub const IDLE_SLICE: Duration = Duration::from_micros(500);
+
+impl Pacer {
+    /// A pacer that spins for `spin` after each activity.
+    pub fn new(spin: Duration) -> Self {
+        Self {
+            spin,
+            last_activity: Instant::now(),
+        }
+    }
+
+    /// Call after each poll: `busy` if it forwarded anything. Returns how
+    /// long the caller may sleep on its wake-up source (zero: poll again now).
+    pub fn after_poll(&mut self, busy: bool) -> Duration {
+        let now = Instant::now();
+        if busy {
+            self.last_activity = now;
+        }
+        if now - self.last_activity < self.spin {
+            std::thread::yield_now();
+            Duration::ZERO
+        } else {
+            IDLE_SLICE
+        }
+    }
+}
+
+/// The status line once a second and the exit report.
+#[derive(Debug)]
+pub struct Reporter {
+    name: String,
+    mode: &'static str,
+    prefix: String,
+    counters: Arc<Counters>,
+    quiet: bool,
+    stats_json: Option<PathBuf>,
+    started: Instant,
+    next_line: Instant,
+    previous: Snapshot,
+    previous_at: Instant,
+}
+
+impl Reporter {
+    /// A reporter for `vibroplant-bridge <mode>` on `prefix`.
+    pub fn new(
+        mode: &'static str,
+        prefix: &str,
+        counters: Arc<Counters>,
+        options: &PumpOptions,
+    ) -> Self {
+        let now = Instant::now();
+        Self {
+            name: format!("vibroplant-bridge {mode}"),
+            mode,
+            prefix: prefix.to_owned(),
+            counters,
+            quiet: options.quiet,
+            stats_json: options.stats_json.clone(),
+            started: now,
+            next_line: now + Duration::from_secs(1),
+            previous: Snapshot::default(),
+            previous_at: now,
+        }
+    }
+
+    /// One line on stderr.
+    pub fn say(&self, text: impl AsRef<str>) {
+        eprintln!("{}: {}", self.name, text.as_ref());
+    }
+
+    /// The status line, if a second passed.
+    pub fn tick(&mut self) {
+        let now = Instant::now();
+        if now < self.next_line {
+            return;
+        }
+        self.next_line = now + Duration::from_secs(1);
+        let snapshot = self.counters.snapshot();
+        if !self.quiet {
+            let elapsed = (now - self.previous_at).as_secs_f64();
+            self.say(snapshot.status_line(&self.previous, elapsed));
+        }
+        self.previous = snapshot;
+        self.previous_at = now;
+    }
+
+    /// The summary line and `--stats-json`; `why` ended the run.
+    pub fn finish(&self, why: &str) -> std::io::Result<()> {
+        let snapshot = self.counters.snapshot();
+        let wall_s = self.started.elapsed().as_secs_f64();
+        self.say(format!(
+            "stopped ({why}) after {wall_s:.1} s: {}",
+            snapshot.status_line(&Snapshot::default(), wall_s)
+        ));
+        if let Some(path) = &self.stats_json {
+            let json = snapshot.to_json(self.mode, &self.prefix, wall_s);
+            std::fs::write(path, format!("{json}\n"))?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,174 @@
+//! [`ZenohPlant`]: a controller's connection to an exposed plant with zenoh
+//! alone (no iceoryx2, no shared memory): for hosts where shared memory is
+//! not an option. Speaks the same keys and bytes as `vibroplant-bridge attach`.
+//!
+//! ```no_run
+//! use std::time::Duration;
+//! use vibroplant_bridge::zenoh_plant::ZenohPlant;
+//!
+//! # fn main() -> Result<(), Box<dyn core::error::Error>> {
+//! let mut plant = ZenohPlant::connect("rig2", &["tcp/plant-host:7447".into()])?;
+//! for tick in 0..1000 {
+//!     plant.send_force_for_tick(tick, 100.0)?;
+//!     let state = plant.state_of_tick(tick, Duration::from_secs(1))?;
+//!     assert_eq!(state.tick, tick);
+//! }
+//! # Ok(())
+//! # }
+//! ```
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, RecvTimeoutError, bounded};
+use vibroplant_schemas::{ForceCommand, PlantState, flags, monotonic_ns};
+use zenoh::Wait;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::{CongestionControl, Priority};
+
+use crate::keys::BridgeKeys;
+use crate::pump::STATE_QUEUE;
+use crate::session::{self, SessionOptions};
+use crate::stats::Counters;
+use crate::wire::{encoding, from_bytes, to_bytes};
+
+/// Why a [`ZenohPlant`] call failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ZenohPlantError {
+    /// Opening the session or declaring on it failed.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    /// No state of the awaited tick within the timeout.
+    #[error("no state of tick {tick} within {timeout:?}")]
+    Timeout {
+        /// The tick waited for.
+        tick: u64,
+        /// The timeout.
+        timeout: Duration,
+    },
+}
+
+/// A lockstep or real-time controller's zenoh connection to `vibroplant-bridge expose`.
+#[derive(Debug)]
+pub struct ZenohPlant {
+    keys: BridgeKeys,
+    force: Publisher<'static>,
+    states: Receiver<PlantState>,
+    counters: Arc<Counters>,
+    seq: u64,
+    _state_sub: Subscriber<()>,
+    _token: LivelinessToken,
+    session: zenoh::Session,
+}
+
+impl ZenohPlant {
+    /// Connects (zenoh client mode) to an expose bridge at `endpoints`.
+    pub fn connect(prefix: &str, endpoints: &[String]) -> Result<Self, ZenohPlantError> {
+        let options = SessionOptions {
+            connect: endpoints.to_vec(),
+            ..SessionOptions::default()
+        };
+        Self::with_session(prefix, session::open(&options, "client").map_err(z)?)
+    }
+
+    /// Uses an open session (e.g. one from a `--zenoh-config` with TLS).
+    pub fn with_session(prefix: &str, session: zenoh::Session) -> Result<Self, ZenohPlantError> {
+        let keys = BridgeKeys::new(prefix);
+        let counters = Arc::new(Counters::default());
+        let (tx, states) = bounded(STATE_QUEUE);
+        let state_sub = {
+            let counters = counters.clone();
+            session
+                .declare_subscriber(keys.state.clone())
+                .callback(move |sample| {
+                    match from_bytes::<PlantState>(&sample.payload().to_bytes()) {
+                        Ok(state) => crate::expose::push(&tx, state, &counters),
+                        Err(e) => counters.rejected(e),
+                    }
+                })
+                .wait()
+                .map_err(z)?
+        };
+        let force = session
+            .declare_publisher(keys.force.clone())
+            .encoding(encoding::<ForceCommand>())
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(z)?;
+        let token = session
+            .liveliness()
+            .declare_token(keys.controller_token(&session.zid().to_string()))
+            .wait()
+            .map_err(z)?;
+        Ok(Self {
+            keys,
+            force,
+            states,
+            counters,
+            seq: 0,
+            _state_sub: state_sub,
+            _token: token,
+            session,
+        })
+    }
+
+    /// The keys in use.
+    pub fn keys(&self) -> &BridgeKeys {
+        &self.keys
+    }
+
+    /// Counters of refused or dropped states.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Sends `force_n` for tick `tick` (lockstep); returns its `seq`.
+    pub fn send_force_for_tick(&mut self, tick: u64, force_n: f64) -> Result<u64, ZenohPlantError> {
+        self.send(ForceCommand::new(self.seq + 1, monotonic_ns(), force_n).for_tick(tick))
+    }
+
+    /// Sends `force_n`, applied as soon as it arrives (real time).
+    pub fn send_force(&mut self, force_n: f64) -> Result<u64, ZenohPlantError> {
+        self.send(ForceCommand::new(self.seq + 1, monotonic_ns(), force_n))
+    }
+
+    fn send(&mut self, command: ForceCommand) -> Result<u64, ZenohPlantError> {
+        self.force.put(to_bytes(&command).to_vec()).wait().map_err(z)?;
+        self.seq = command.seq;
+        Ok(self.seq)
+    }
+
+    /// The next state in arrival order, or `None` after `timeout`.
+    pub fn next_state(&self, timeout: Duration) -> Option<PlantState> {
+        match self.states.recv_timeout(timeout) {
+            Ok(state) => Some(state),
+            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => None,
+        }
+    }
+
+    /// Waits for the state of `tick` (skipping older ones, paused or faulted samples).
+    pub fn state_of_tick(&self, tick: u64, timeout: Duration) -> Result<PlantState, ZenohPlantError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let state = self
+                .next_state(left)
+                .ok_or(ZenohPlantError::Timeout { tick, timeout })?;
+            if state.tick >= tick && state.flags & (flags::PAUSED | flags::FAULTED) == 0 {
+                return Ok(state);
+            }
+        }
+    }
+
+    /// Closes the session.
+    pub fn close(self) {
+        let _ = self.session.close().wait();
+    }
+}
+
+fn z(e: impl core::fmt::Display) -> ZenohPlantError {
+    ZenohPlantError::Zenoh(e.to_string())
+}

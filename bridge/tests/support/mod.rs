@@ -1,0 +1,317 @@
+//! Two hosts on one machine: the plant host is the default iceoryx2 domain,
+//! the "remote" host a second domain (its own iceoryx2 root and file prefix,
+//! from a `config/iceoryx2.toml` in the remote processes' working directory —
+//! iceoryx2's project-local config file), zenoh over 127.0.0.1 between them.
+
+#![allow(dead_code)]
+
+use std::fs::{self, File};
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, MutexGuard, Once};
+use std::time::{Duration, Instant};
+
+/// Generous: waits that only end early when things work.
+pub const PATIENCE: Duration = Duration::from_secs(30);
+
+static COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// Bridge tests run one at a time (real servers, two cores).
+pub fn serial() -> MutexGuard<'static, ()> {
+    static LOCK: Mutex<()> = Mutex::new(());
+    LOCK.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// `target/<profile>/<name>` of another package, built once per test process.
+fn built_bin(once: &Once, package: &str, name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("current exe");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps/<test>")
+        .to_path_buf();
+    once.call_once(|| {
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.args(["build", "-q", "-p", package, "--bin", name]);
+        if dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        assert!(cmd.status().expect("run cargo").success(), "building {name} failed");
+    });
+    dir.join(name)
+}
+
+/// The `vibroplant` server binary.
+pub fn server_bin() -> PathBuf {
+    static BUILT: Once = Once::new();
+    built_bin(&BUILT, "vibroplant-server", "vibroplant")
+}
+
+/// The `vibroplant-drive` controller binary.
+pub fn drive_bin() -> PathBuf {
+    static BUILT: Once = Once::new();
+    built_bin(&BUILT, "vibroplant-client", "vibroplant-drive")
+}
+
+/// This package's binary.
+pub fn bridge_bin() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_vibroplant-bridge"))
+}
+
+/// A free TCP port on 127.0.0.1 (free when asked; the bridge binds it next).
+pub fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("bind 127.0.0.1:0")
+        .port()
+}
+
+/// The "remote host": a working directory whose `config/iceoryx2.toml` puts
+/// every process started in it into its own iceoryx2 domain. Dropping it
+/// removes the directory, the domain's root and its `/dev/shm` files.
+#[derive(Debug)]
+pub struct RemoteDomain {
+    pub dir: PathBuf,
+    pub root: PathBuf,
+    pub file_prefix: String,
+}
+
+impl RemoteDomain {
+    pub fn new() -> Self {
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let tag = format!("{}x{n}", std::process::id());
+        let dir = std::env::temp_dir().join(format!("vibroplant-remote-{tag}"));
+        let root = std::env::temp_dir().join(format!("vibroplant-remote-{tag}-iox2"));
+        let file_prefix = format!("vpr{tag}_");
+        fs::create_dir_all(dir.join("config")).expect("remote dir");
+        fs::create_dir_all(&root).expect("remote root");
+        fs::write(
+            dir.join("config/iceoryx2.toml"),
+            format!(
+                "[global]\nroot-path = \"{}/\"\nprefix = \"{file_prefix}\"\n",
+                root.display()
+            ),
+        )
+        .expect("remote iceoryx2 config");
+        Self {
+            dir,
+            root,
+            file_prefix,
+        }
+    }
+
+    /// `program` with this domain's working directory.
+    pub fn command(&self, program: &Path) -> Command {
+        let mut command = Command::new(program);
+        command.current_dir(&self.dir);
+        command
+    }
+
+    /// Files of this domain in `/dev/shm`.
+    pub fn shm_files(&self) -> Vec<String> {
+        fs::read_dir("/dev/shm")
+            .map(|entries| {
+                entries
+                    .flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|name| name.starts_with(&self.file_prefix))
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+}
+
+impl Drop for RemoteDomain {
+    fn drop(&mut self) {
+        for name in self.shm_files() {
+            let _ = fs::remove_file(Path::new("/dev/shm").join(name));
+        }
+        let _ = fs::remove_dir_all(&self.root);
+        let _ = fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// A child process with its stderr in a file; killed on drop.
+#[derive(Debug)]
+pub struct Proc {
+    pub name: String,
+    child: Option<Child>,
+    pub stderr_path: PathBuf,
+    pub stdout_path: PathBuf,
+    exit: Option<ExitStatus>,
+}
+
+impl Proc {
+    pub fn spawn(name: &str, mut command: Command) -> Self {
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let base = std::env::temp_dir().join(format!(
+            "vibroplant-bridge-test-{}-{n}-{name}",
+            std::process::id()
+        ));
+        let stderr_path = base.with_extension("stderr");
+        let stdout_path = base.with_extension("stdout");
+        let child = command
+            .stdin(Stdio::null())
+            .stdout(File::create(&stdout_path).expect("stdout file"))
+            .stderr(File::create(&stderr_path).expect("stderr file"))
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {name}: {e}"));
+        Self {
+            name: name.to_owned(),
+            child: Some(child),
+            stderr_path,
+            stdout_path,
+            exit: None,
+        }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map_or(0, Child::id)
+    }
+
+    pub fn stderr(&self) -> String {
+        fs::read_to_string(&self.stderr_path).unwrap_or_default()
+    }
+
+    pub fn stdout(&self) -> String {
+        fs::read_to_string(&self.stdout_path).unwrap_or_default()
+    }
+
+    /// Waits until stderr contains `text`; panics (with stderr) if the
+    /// process exits first or [`PATIENCE`] passes.
+    pub fn wait_for_stderr(&mut self, text: &str) {
+        let deadline = Instant::now() + PATIENCE;
+        loop {
+            if self.stderr().contains(text) {
+                return;
+            }
+            if let Some(status) = self.try_exit() {
+                panic!("{} exited with {status} before saying {text:?}:\n{}", self.name, self.stderr());
+            }
+            assert!(Instant::now() < deadline, "{} never said {text:?}:\n{}", self.name, self.stderr());
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    pub fn try_exit(&mut self) -> Option<ExitStatus> {
+        if self.exit.is_none()
+            && let Some(child) = self.child.as_mut()
+        {
+            self.exit = child.try_wait().ok().flatten();
+        }
+        self.exit
+    }
+
+    pub fn is_running(&mut self) -> bool {
+        self.try_exit().is_none()
+    }
+
+    pub fn signal(&self, signal: i32) {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe {
+            libc::kill(self.pid() as i32, signal);
+        }
+    }
+
+    /// Waits for the exit, up to [`PATIENCE`] (then kills and panics).
+    pub fn wait(&mut self) -> ExitStatus {
+        let deadline = Instant::now() + PATIENCE;
+        loop {
+            if let Some(status) = self.try_exit() {
+                return status;
+            }
+            if Instant::now() >= deadline {
+                self.signal(libc::SIGKILL);
+                panic!("{} did not exit within {PATIENCE:?}:\n{}", self.name, self.stderr());
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// SIGTERM and wait.
+    pub fn terminate(&mut self) -> ExitStatus {
+        self.signal(libc::SIGTERM);
+        self.wait()
+    }
+
+    /// SIGKILL and wait.
+    pub fn kill(&mut self) -> ExitStatus {
+        self.signal(libc::SIGKILL);
+        self.wait()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if self.is_running() {
+            self.signal(libc::SIGKILL);
+            let _ = self.wait();
+        }
+        if std::thread::panicking() {
+            eprintln!("--- {} stderr ---\n{}", self.name, self.stderr());
+        }
+        let _ = fs::remove_file(&self.stderr_path);
+        let _ = fs::remove_file(&self.stdout_path);
+    }
+}
+
+/// `vibroplant-bridge expose` on the plant host, listening on `port`.
+pub fn expose(prefix: &str, port: u16, stats: &Path) -> Proc {
+    let mut command = Command::new(bridge_bin());
+    command.args(["expose", "--prefix", prefix, "--listen"]);
+    command.arg(format!("tcp/127.0.0.1:{port}"));
+    command.arg("--stats-json").arg(stats);
+    let mut proc = Proc::spawn("expose", command);
+    proc.wait_for_stderr("Ctrl-C to stop");
+    proc
+}
+
+/// `vibroplant-bridge attach` in the remote domain, connected to `port`.
+pub fn attach(remote: &RemoteDomain, prefix: &str, port: u16, stats: &Path) -> Proc {
+    let mut command = remote.command(&bridge_bin());
+    command.args(["attach", "--prefix", prefix, "--connect"]);
+    command.arg(format!("tcp/127.0.0.1:{port}"));
+    command.arg("--stats-json").arg(stats);
+    let mut proc = Proc::spawn("attach", command);
+    proc.wait_for_stderr("Ctrl-C to stop");
+    proc
+}
+
+/// The JSON in `path`.
+pub fn read_json(path: &Path) -> serde_json::Value {
+    let text = fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}: {text}", path.display()))
+}
+
+/// One CSV file.
+pub struct Csv {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<String>>,
+}
+
+impl Csv {
+    pub fn read(path: &Path) -> Self {
+        let text = fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let mut lines = text.lines();
+        let header = lines.next().expect("header").split(',').map(str::to_owned).collect();
+        let rows = lines.map(|l| l.split(',').map(str::to_owned).collect()).collect();
+        Self { header, rows }
+    }
+
+    fn column(&self, name: &str) -> usize {
+        self.header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no {name}"))
+    }
+
+    pub fn bits(&self, row: usize, name: &str) -> u64 {
+        self.rows[row][self.column(name)].parse::<f64>().expect("f64").to_bits()
+    }
+
+    pub fn u64(&self, row: usize, name: &str) -> u64 {
+        self.rows[row][self.column(name)].parse().expect("integer")
+    }
+}
+
+/// The state columns of `serve --record` and `simulate --csv`.
+pub const STATE_COLUMNS: [&str; 6] = ["x1_m", "x2_m", "x3_m", "v1_m_s", "v2_m_s", "v3_m_s"];

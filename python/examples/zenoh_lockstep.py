@@ -1,0 +1,141 @@
+#!/usr/bin/env python3
+"""A lockstep controller with zenoh alone: no iceoryx2, no shared memory, no
+`vibroplant` package — for a host that reaches the plant only over the network.
+
+    # Plant host
+    vibroplant serve --set server.mode=lockstep --set excitation.source=external --prefix rig2
+    vibroplant-bridge expose --prefix rig2 --listen tcp/0.0.0.0:7447
+    # Controller host (pip install eclipse-zenoh==1.10.*)
+    python python/examples/zenoh_lockstep.py --prefix rig2 --connect tcp/plant-host:7447 --ticks 10000
+
+Sends `ForceCommand` for tick k (p = P·sin(ω k dt)) on `vibroplant/<prefix>/force`,
+waits for the `PlantState` of tick k on `vibroplant/<prefix>/state`: the same
+`#[repr(C)]` bytes as on shared memory (schemas/LAYOUT.md, "zenoh keys"). Prints
+one JSON line: ticks, the last state, the round trip p50/p99 (µs), and the
+forces sent (for bit-identity checks against the server's recording).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import queue
+import struct
+import sys
+import time
+
+import zenoh
+
+SCHEMA_VERSION = 1
+# ForceCommand: schema_version u32, _pad0 u32, seq u64, sent_at_ns u64, force_n f64, target_tick u64.
+FORCE = struct.Struct("<IIQQdQ")
+# PlantState: schema_version u32, flags u32, tick u64, sim_time_s f64, x_m[3], v_m_s[3],
+# a_m_s2[3] f64, force_applied_n f64, applied_seq u64, applied_sent_at_ns u64, published_at_ns u64.
+STATE = struct.Struct("<IIQd3d3d3ddQQQ")
+PAUSED, FAULTED = 1 << 5, 1 << 4
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--prefix", default="vibroplant")
+    parser.add_argument("--connect", default="tcp/127.0.0.1:7447")
+    parser.add_argument("--ticks", type=int, default=10_000)
+    parser.add_argument("--amplitude-n", type=float, default=480.0)
+    parser.add_argument("--omega-rad-s", type=float, default=314.0)
+    parser.add_argument("--dt-s", type=float, default=1e-4)
+    parser.add_argument("--timeout-s", type=float, default=5.0)
+    args = parser.parse_args()
+
+    config = zenoh.Config()
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("connect/endpoints", json.dumps([args.connect]))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    base = f"vibroplant/{args.prefix}"
+    states: queue.Queue[bytes] = queue.Queue(maxsize=1024)
+    rejected = 0
+
+    def on_state(sample: zenoh.Sample) -> None:
+        nonlocal rejected
+        data = sample.payload.to_bytes()
+        if len(data) != STATE.size or struct.unpack_from("<I", data)[0] != SCHEMA_VERSION:
+            rejected += 1
+            return
+        try:
+            states.put_nowait(data)
+        except queue.Full:
+            rejected += 1
+
+    with zenoh.open(config) as session:
+        subscriber = session.declare_subscriber(f"{base}/state", on_state)
+        publisher = session.declare_publisher(
+            f"{base}/force",
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
+        token = session.liveliness().declare_token(f"{base}/alive/controller/{session.zid()}")
+
+        def state_of_tick(tick: int, timeout_s: float):
+            deadline = time.monotonic() + timeout_s
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                try:
+                    fields = STATE.unpack(states.get(timeout=left))
+                except queue.Empty:
+                    return None
+                if fields[2] >= tick and fields[1] & (PAUSED | FAULTED) == 0:
+                    return fields
+
+        def send(seq: int, tick: int, force_n: float) -> None:
+            publisher.put(FORCE.pack(SCHEMA_VERSION, 0, seq, time.monotonic_ns(), force_n, tick))
+
+        forces, rtt_ns = [], []
+        # Until the expose bridge has matched our publisher, tick 0 may be lost: resend it.
+        force0 = 0.0
+        for attempt in range(50):
+            send(attempt + 1, 0, force0)
+            if state_of_tick(0, 0.2) is not None:
+                break
+        else:
+            print("no state of tick 0: is `vibroplant-bridge expose` running?", file=sys.stderr)
+            return 2
+        forces.append(force0)
+        seq = 50
+        last = None
+        for tick in range(1, args.ticks):
+            force_n = args.amplitude_n * math.sin(args.omega_rad_s * tick * args.dt_s)
+            seq += 1
+            start = time.monotonic_ns()
+            send(seq, tick, force_n)
+            last = state_of_tick(tick, args.timeout_s)
+            if last is None:
+                print(f"no state of tick {tick} within {args.timeout_s} s", file=sys.stderr)
+                return 1
+            rtt_ns.append(time.monotonic_ns() - start)
+            forces.append(force_n)
+        token.undeclare()
+        subscriber.undeclare()
+        publisher.undeclare()
+
+    rtt_ns.sort()
+
+    def at(q: float) -> float:
+        return rtt_ns[int((len(rtt_ns) - 1) * q)] / 1e3 if rtt_ns else float("nan")
+
+    print(json.dumps({
+        "ticks": args.ticks,
+        "last_tick": last[2] if last else 0,
+        "tray_x_m": last[4] if last else 0.0,
+        "rtt_p50_us": at(0.5),
+        "rtt_p99_us": at(0.99),
+        "rejected": rejected,
+        "forces": forces,
+    }))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
