@@ -55,8 +55,11 @@ fn lockstep_through_expose_and_attach_replays_bit_identically() -> TestResult {
     // The remote domain does not see the plant host's services.
     let mut blind = drive(&remote, &prefix, &["sine", "--lockstep", "--duration", "0.01"]);
     assert!(!blind.wait().success(), "a remote drive reached the plant without a bridge");
-    assert!(blind.stderr().contains("not running") || blind.stdout().contains("not running"),
-        "{}\n{}", blind.stderr(), blind.stdout());
+    assert!(
+        blind.stderr().contains("does not exist"),
+        "{}",
+        blind.stderr()
+    );
 
     let port = free_port();
     let expose_stats = remote.dir.join("expose.json");
@@ -131,7 +134,7 @@ fn realtime_server(prefix: &str) -> Result<TestServer, Box<dyn core::error::Erro
 fn state_where(monitor: &mut PlantMonitor, what: &str, mut done: impl FnMut(u32) -> bool) {
     let deadline = Instant::now() + PATIENCE;
     loop {
-        let state = monitor.next_state(PATIENCE).expect("the server keeps publishing");
+        let state = monitor.wait_state(PATIENCE).expect("the server keeps publishing");
         if done(state.flags) {
             return;
         }
@@ -165,7 +168,7 @@ fn killing_the_attach_bridge_trips_the_watchdog_and_a_restarted_one_resumes() ->
     assert!(server.is_running(), "{}", server.stderr());
     let deadline = Instant::now() + PATIENCE;
     loop {
-        let _ = monitor.next_state(PATIENCE)?;
+        let _ = monitor.wait_state(PATIENCE)?;
         if let Some(status) = monitor.latest_status()?
             && status.input_loss_events > losses_before
         {
