@@ -39,7 +39,9 @@ fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let rounds: usize = if quick { 2_000 } else { 20_000 };
     let bins = Bins::build();
-    println!("vibroplant-bridge bench: {rounds} lockstep round trips per row (round trip = command sent → its state received)");
+    println!(
+        "vibroplant-bridge bench: {rounds} lockstep round trips per row (round trip = command sent → its state received)"
+    );
 
     let raw = ping_pong(rounds);
     let local = lockstep_drive(&bins, rounds, false);
@@ -229,13 +231,25 @@ fn lockstep_drive(bins: &Bins, rounds: usize, bridged: bool) -> (f64, f64) {
         command.current_dir(&remote.dir);
     }
     let out = command
-        .args(["sine", "--lockstep", "--wait", "spin", "--quiet", "--json", "--prefix"])
+        .args([
+            "sine",
+            "--lockstep",
+            "--wait",
+            "spin",
+            "--quiet",
+            "--json",
+            "--prefix",
+        ])
         .arg(&plant.prefix)
         .arg("--duration")
         .arg(duration_s.to_string())
         .output()
         .expect("run vibroplant-drive");
-    assert!(out.status.success(), "drive: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "drive: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let summary: serde_json::Value =
         serde_json::from_slice(&out.stdout).expect("drive --json summary");
     let latency = &summary["latency"];
@@ -245,11 +259,8 @@ fn lockstep_drive(bins: &Bins, rounds: usize, bridged: bool) -> (f64, f64) {
 
 fn zenoh_controller(bins: &Bins, rounds: usize) -> (f64, f64) {
     let plant = Plant::start(bins, true);
-    let mut client = ZenohPlant::connect(
-        &plant.prefix,
-        &[format!("tcp/127.0.0.1:{}", plant.port)],
-    )
-    .expect("zenoh controller");
+    let mut client = ZenohPlant::connect(&plant.prefix, &[format!("tcp/127.0.0.1:{}", plant.port)])
+        .expect("zenoh controller");
     // Until the expose side matched our publisher, commands may be lost:
     // resend tick 0 until its state comes back.
     loop {
@@ -261,8 +272,12 @@ fn zenoh_controller(bins: &Bins, rounds: usize) -> (f64, f64) {
     let mut rtt = Vec::with_capacity(rounds);
     for tick in 1..=(rounds + rounds / 10) as u64 {
         let start = Instant::now();
-        client.send_force_for_tick(tick, (tick as f64 * 0.0314).sin() * 480.0).expect("send");
-        client.state_of_tick(tick, Duration::from_secs(5)).expect("state");
+        client
+            .send_force_for_tick(tick, (tick as f64 * 0.0314).sin() * 480.0)
+            .expect("send");
+        client
+            .state_of_tick(tick, Duration::from_secs(5))
+            .expect("state");
         rtt.push(start.elapsed().as_nanos() as f64);
     }
     client.close();
@@ -279,9 +294,16 @@ struct Bins {
 impl Bins {
     fn build() -> Self {
         let exe = std::env::current_exe().expect("current exe");
-        let dir = exe.parent().and_then(Path::parent).expect("target/<profile>/deps").to_path_buf();
+        let dir = exe
+            .parent()
+            .and_then(Path::parent)
+            .expect("target/<profile>/deps")
+            .to_path_buf();
         let release = dir.file_name().is_some_and(|n| n == "release");
-        for (package, bin) in [("vibroplant-server", "vibroplant"), ("vibroplant-client", "vibroplant-drive")] {
+        for (package, bin) in [
+            ("vibroplant-server", "vibroplant"),
+            ("vibroplant-client", "vibroplant-drive"),
+        ] {
             let mut cmd = Command::new(env!("CARGO"));
             cmd.args(["build", "-q", "-p", package, "--bin", bin]);
             if release {
@@ -313,7 +335,11 @@ struct RemoteDomain {
 
 impl RemoteDomain {
     fn new() -> Self {
-        let tag = format!("{}b{}", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed));
+        let tag = format!(
+            "{}b{}",
+            std::process::id(),
+            COUNTER.fetch_add(1, Ordering::Relaxed)
+        );
         let dir = std::env::temp_dir().join(format!("vibroplant-bench-remote-{tag}"));
         let root = std::env::temp_dir().join(format!("vibroplant-bench-remote-{tag}-iox2"));
         let file_prefix = format!("vpb{tag}_");
@@ -321,10 +347,17 @@ impl RemoteDomain {
         fs::create_dir_all(&root).expect("remote root");
         fs::write(
             dir.join("config/iceoryx2.toml"),
-            format!("[global]\nroot-path = \"{}/\"\nprefix = \"{file_prefix}\"\n", root.display()),
+            format!(
+                "[global]\nroot-path = \"{}/\"\nprefix = \"{file_prefix}\"\n",
+                root.display()
+            ),
         )
         .expect("remote config");
-        Self { dir, root, file_prefix }
+        Self {
+            dir,
+            root,
+            file_prefix,
+        }
     }
 }
 
@@ -332,7 +365,11 @@ impl Drop for RemoteDomain {
     fn drop(&mut self) {
         if let Ok(entries) = fs::read_dir("/dev/shm") {
             for entry in entries.flatten() {
-                if entry.file_name().to_string_lossy().starts_with(&self.file_prefix) {
+                if entry
+                    .file_name()
+                    .to_string_lossy()
+                    .starts_with(&self.file_prefix)
+                {
                     let _ = fs::remove_file(entry.path());
                 }
             }

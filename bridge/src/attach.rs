@@ -250,8 +250,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                 options.session.connect, options.connect_timeout
             )));
         }
-        if let Ok(alive) = alive_rx.recv_timeout((deadline - now).min(Duration::from_millis(50)))
-        {
+        if let Ok(alive) = alive_rx.recv_timeout((deadline - now).min(Duration::from_millis(50))) {
             expose_alive = alive;
         }
     }
@@ -339,8 +338,10 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                     .timeout(CONTROL_TIMEOUT)
                     .callback(move |reply| {
                         let result = match reply.result() {
-                            Ok(sample) => from_bytes::<ControlResponse>(&sample.payload().to_bytes())
-                                .map_err(|e| format!("the bridge refused the reply: {e}")),
+                            Ok(sample) => {
+                                from_bytes::<ControlResponse>(&sample.payload().to_bytes())
+                                    .map_err(|e| format!("the bridge refused the reply: {e}"))
+                            }
                             Err(e) => Err(format!(
                                 "refused by the expose bridge: {}",
                                 e.payload().try_to_string().unwrap_or_default()

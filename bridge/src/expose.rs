@@ -351,18 +351,24 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
         while let Ok(query) = query_rx.try_recv() {
             busy = true;
             Counters::bump(&counters.control_requests);
-            let request = match query.payload().map(|p| from_bytes::<ControlRequest>(&p.to_bytes()))
+            let request = match query
+                .payload()
+                .map(|p| from_bytes::<ControlRequest>(&p.to_bytes()))
             {
                 Some(Ok(request)) => request,
                 Some(Err(e)) => {
                     counters.rejected(e);
                     Counters::bump(&counters.control_failures);
-                    let _ = query.reply_err(format!("refused by the bridge: {e}")).wait();
+                    let _ = query
+                        .reply_err(format!("refused by the bridge: {e}"))
+                        .wait();
                     continue;
                 }
                 None => {
                     Counters::bump(&counters.control_failures);
-                    let _ = query.reply_err("a control query carries a ControlRequest").wait();
+                    let _ = query
+                        .reply_err("a control query carries a ControlRequest")
+                        .wait();
                     continue;
                 }
             };
@@ -375,7 +381,8 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                 }),
                 _ => {
                     Counters::bump(&counters.control_failures);
-                    let message = format!("no vibroplant server on prefix `{prefix}` behind the bridge");
+                    let message =
+                        format!("no vibroplant server on prefix `{prefix}` behind the bridge");
                     reply(&query, &control_key, &ControlResponse::failure(&message));
                 }
             }
@@ -389,8 +396,13 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             Ok(None) if now < flight.deadline => true,
             _ => {
                 Counters::bump(&counters.control_failures);
-                let message = format!("the server on `{prefix}` did not answer within {CONTROL_TIMEOUT:?}");
-                reply(&flight.query, &control_key, &ControlResponse::failure(&message));
+                let message =
+                    format!("the server on `{prefix}` did not answer within {CONTROL_TIMEOUT:?}");
+                reply(
+                    &flight.query,
+                    &control_key,
+                    &ControlResponse::failure(&message),
+                );
                 false
             }
         });

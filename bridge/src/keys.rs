@@ -65,14 +65,23 @@ mod tests {
         assert_eq!(keys.status, "vibroplant/lab/rig2/status");
         assert_eq!(keys.control, "vibroplant/lab/rig2/control");
         assert_eq!(keys.expose_alive, "vibroplant/lab/rig2/alive/expose");
-        assert_eq!(keys.controller_token("ab12"), "vibroplant/lab/rig2/alive/controller/ab12");
+        assert_eq!(
+            keys.controller_token("ab12"),
+            "vibroplant/lab/rig2/alive/controller/ab12"
+        );
         for key in [&keys.force, &keys.state, &keys.expose_alive] {
-            assert!(zenoh::key_expr::KeyExpr::try_from(key.as_str()).is_ok(), "{key}");
+            assert!(
+                zenoh::key_expr::KeyExpr::try_from(key.as_str()).is_ok(),
+                "{key}"
+            );
         }
     }
 
     #[test]
     fn the_default_prefix_gives_a_doubled_root() {
-        assert_eq!(BridgeKeys::new("vibroplant").state, "vibroplant/vibroplant/state");
+        assert_eq!(
+            BridgeKeys::new("vibroplant").state,
+            "vibroplant/vibroplant/state"
+        );
     }
 }

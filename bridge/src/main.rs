@@ -104,7 +104,9 @@ fn main() -> ExitCode {
             common,
         } => {
             if connect.is_empty() && common.zenoh_config.is_none() {
-                eprintln!("vibroplant-bridge attach: --connect tcp/HOST:PORT (or --zenoh-config FILE) is required");
+                eprintln!(
+                    "vibroplant-bridge attach: --connect tcp/HOST:PORT (or --zenoh-config FILE) is required"
+                );
                 return ExitCode::from(2);
             }
             attach::run(&AttachOptions {

@@ -37,7 +37,9 @@ pub fn config(options: &SessionOptions, mode: &str) -> Result<zenoh::Config, Ses
         Some(path) => load(path)?,
         None => {
             let mut config = zenoh::Config::default();
-            config.insert_json5("mode", &json_string(mode)).map_err(bad)?;
+            config
+                .insert_json5("mode", &json_string(mode))
+                .map_err(bad)?;
             // Only the endpoints given: no discovery of, or by, other sessions.
             config
                 .insert_json5("scouting/multicast/enabled", "false")

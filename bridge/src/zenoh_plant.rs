@@ -136,7 +136,10 @@ impl ZenohPlant {
     }
 
     fn send(&mut self, command: ForceCommand) -> Result<u64, ZenohPlantError> {
-        self.force.put(to_bytes(&command).to_vec()).wait().map_err(z)?;
+        self.force
+            .put(to_bytes(&command).to_vec())
+            .wait()
+            .map_err(z)?;
         self.seq = command.seq;
         Ok(self.seq)
     }
@@ -150,7 +153,11 @@ impl ZenohPlant {
     }
 
     /// Waits for the state of `tick` (skipping older ones, paused or faulted samples).
-    pub fn state_of_tick(&self, tick: u64, timeout: Duration) -> Result<PlantState, ZenohPlantError> {
+    pub fn state_of_tick(
+        &self,
+        tick: u64,
+        timeout: Duration,
+    ) -> Result<PlantState, ZenohPlantError> {
         let deadline = Instant::now() + timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());

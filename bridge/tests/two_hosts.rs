@@ -17,13 +17,16 @@ use support::{
     read_json, serial, server_bin,
 };
 use vibroplant_client::testing::{Resources, TestServer, remove_stale_resources_of, unique_prefix};
-use vibroplant_client::{PlantMonitor, flags};
+use vibroplant_client::{ForceCommand, PlantMonitor, flags};
+use zenoh::Wait;
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;
 
 fn drive(remote: &RemoteDomain, prefix: &str, args: &[&str]) -> Proc {
     let mut command = remote.command(&drive_bin());
-    command.args(args).args(["--prefix", prefix, "--quiet", "--json"]);
+    command
+        .args(args)
+        .args(["--prefix", prefix, "--quiet", "--json"]);
     Proc::spawn("drive", command)
 }
 
@@ -34,7 +37,11 @@ fn assert_no_residue(resources: &Resources, pids: &[u32]) {
     }
     let deadline = Instant::now() + Duration::from_secs(5);
     while !resources.left().is_empty() {
-        assert!(Instant::now() < deadline, "residue: {:#?}", resources.left());
+        assert!(
+            Instant::now() < deadline,
+            "residue: {:#?}",
+            resources.left()
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -53,8 +60,15 @@ fn lockstep_through_expose_and_attach_replays_bit_identically() -> TestResult {
     let mut resources = Resources::capture(&prefix);
 
     // The remote domain does not see the plant host's services.
-    let mut blind = drive(&remote, &prefix, &["sine", "--lockstep", "--duration", "0.01"]);
-    assert!(!blind.wait().success(), "a remote drive reached the plant without a bridge");
+    let mut blind = drive(
+        &remote,
+        &prefix,
+        &["sine", "--lockstep", "--duration", "0.01"],
+    );
+    assert!(
+        !blind.wait().success(),
+        "a remote drive reached the plant without a bridge"
+    );
     assert!(
         blind.stderr().contains("does not exist"),
         "{}",
@@ -69,19 +83,76 @@ fn lockstep_through_expose_and_attach_replays_bit_identically() -> TestResult {
     let mut attacher = attach(&remote, &prefix, port, &attach_stats);
 
     // 2000 ticks = 0.2 s simulated, one command per tick across the bridge.
-    let mut controller = drive(&remote, &prefix, &["sine", "--lockstep", "--duration", "0.2"]);
+    let mut controller = drive(
+        &remote,
+        &prefix,
+        &["sine", "--lockstep", "--duration", "0.2"],
+    );
     let status = controller.wait();
     assert!(status.success(), "drive: {status}\n{}", controller.stderr());
     let summary: serde_json::Value = serde_json::from_str(controller.stdout().trim())?;
     let commands = summary["commands"].as_u64().expect("commands");
     assert!(commands >= 2000, "{summary}");
 
+    // The control plane through the bridge: `vibroplant ctl` on the remote host, unchanged.
+    let ctl = remote
+        .command(&server_bin())
+        .args(["ctl", "--prefix", &prefix, "status"])
+        .output()?;
+    assert!(
+        ctl.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ctl.stderr)
+    );
+    let said = String::from_utf8_lossy(&ctl.stdout);
+    assert!(said.contains("tick"), "ctl status said: {said}");
+
+    // Payloads of the wrong size or schema_version are refused by expose and counted.
+    let garbage = vibroplant_bridge::session::open(
+        &vibroplant_bridge::session::SessionOptions {
+            connect: vec![format!("tcp/127.0.0.1:{port}")],
+            ..Default::default()
+        },
+        "client",
+    )?;
+    let keys = vibroplant_bridge::BridgeKeys::new(&prefix);
+    garbage
+        .put(&keys.force, vec![1_u8, 2, 3])
+        .wait()
+        .expect("put");
+    let mut wrong = ForceCommand::new(1, 0, 1.0).for_tick(commands);
+    wrong.schema_version += 1;
+    garbage
+        .put(
+            &keys.force,
+            vibroplant_bridge::wire::to_bytes(&wrong).to_vec(),
+        )
+        .wait()
+        .expect("put");
+    garbage.close().wait().expect("close");
+    let deadline = Instant::now() + PATIENCE;
+    while !exposer.stderr().contains("rejected 2") {
+        assert!(Instant::now() < deadline, "{}", exposer.stderr());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+
     assert!(attacher.terminate().success(), "{}", attacher.stderr());
     assert!(exposer.terminate().success(), "{}", exposer.stderr());
     let (exposed, attached) = (read_json(&expose_stats), read_json(&attach_stats));
+    assert_eq!(
+        (
+            exposed["rejected_size"].as_u64(),
+            exposed["rejected_version"].as_u64()
+        ),
+        (Some(1), Some(1)),
+        "{exposed}"
+    );
+    assert_eq!(exposed["control_requests"], 1, "{exposed}");
+    assert_eq!(attached["control_requests"], 1, "{attached}");
     for stats in [&exposed, &attached] {
         assert_eq!(stats["forces"], commands, "{stats}");
-        for key in ["rejected_size", "rejected_version", "queue_drops", "send_failures", "missing_ticks"] {
+        assert_eq!(stats["control_failures"], 0, "{stats}");
+        for key in ["queue_drops", "send_failures", "missing_ticks"] {
             assert_eq!(stats[key], 0, "{key}: {stats}");
         }
     }
@@ -92,7 +163,10 @@ fn lockstep_through_expose_and_attach_replays_bit_identically() -> TestResult {
     assert!(exit.status.success(), "{}", exit.stderr);
     let record_path = exit.record_path.as_deref().expect("recorded");
     let rows = assert_replays_bit_identically(record_path, &exit.work_dir().join("replay.csv"));
-    assert_eq!(rows as u64, commands, "one recorded tick per bridged command");
+    assert_eq!(
+        rows as u64, commands,
+        "one recorded tick per bridged command"
+    );
     assert_no_residue(&resources, &[]);
     Ok(())
 }
@@ -106,13 +180,21 @@ fn assert_replays_bit_identically(record_path: &Path, replay_path: &Path) -> usi
         .arg(replay_path)
         .output()
         .expect("run simulate");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let (record, replay) = (Csv::read(record_path), Csv::read(replay_path));
     assert_eq!(record.rows.len(), replay.rows.len());
     for k in 0..record.rows.len() {
         assert_eq!(record.u64(k, "tick"), k as u64, "the recording has no gaps");
         for column in STATE_COLUMNS.iter().chain(&["force_n"]) {
-            assert_eq!(record.bits(k, column), replay.bits(k, column), "tick {k} {column}");
+            assert_eq!(
+                record.bits(k, column),
+                replay.bits(k, column),
+                "tick {k} {column}"
+            );
         }
     }
     record.rows.len()
@@ -134,11 +216,16 @@ fn realtime_server(prefix: &str) -> Result<TestServer, Box<dyn core::error::Erro
 fn state_where(monitor: &mut PlantMonitor, what: &str, mut done: impl FnMut(u32) -> bool) {
     let deadline = Instant::now() + PATIENCE;
     loop {
-        let state = monitor.wait_state(PATIENCE).expect("the server keeps publishing");
+        let state = monitor
+            .wait_state(PATIENCE)
+            .expect("the server keeps publishing");
         if done(state.flags) {
             return;
         }
-        assert!(Instant::now() < deadline, "no state with {what} within {PATIENCE:?}: {state:?}");
+        assert!(
+            Instant::now() < deadline,
+            "no state with {what} within {PATIENCE:?}: {state:?}"
+        );
     }
 }
 
@@ -209,7 +296,11 @@ fn killing_the_expose_bridge_tells_remote_clients_the_server_is_gone() -> TestRe
     resources.add_now();
     let attach_stats = remote.dir.join("attach.json");
     let mut attacher = attach(&remote, &prefix, port, &attach_stats);
-    let mut controller = drive(&remote, &prefix, &["sine", "--duration", "60", "--timeout-ms", "2000"]);
+    let mut controller = drive(
+        &remote,
+        &prefix,
+        &["sine", "--duration", "60", "--timeout-ms", "2000"],
+    );
     let mut monitor = PlantMonitor::builder().prefix(&prefix).create()?;
     state_where(&mut monitor, "a fresh remote command", fresh);
     drop(monitor);
@@ -219,7 +310,10 @@ fn killing_the_expose_bridge_tells_remote_clients_the_server_is_gone() -> TestRe
     let status = controller.wait();
     assert!(!status.success());
     let said = format!("{}{}", controller.stderr(), controller.stdout());
-    assert!(said.contains("is gone"), "the controller did not report ServerGone:\n{said}");
+    assert!(
+        said.contains("is gone"),
+        "the controller did not report ServerGone:\n{said}"
+    );
     assert!(attacher.is_running(), "attach survives a lost expose side");
     assert!(attacher.terminate().success(), "{}", attacher.stderr());
     assert_eq!(read_json(&attach_stats)["peer_losses"], 1);

@@ -38,7 +38,10 @@ fn built_bin(once: &Once, package: &str, name: &str) -> PathBuf {
         if dir.file_name().is_some_and(|n| n == "release") {
             cmd.arg("--release");
         }
-        assert!(cmd.status().expect("run cargo").success(), "building {name} failed");
+        assert!(
+            cmd.status().expect("run cargo").success(),
+            "building {name} failed"
+        );
     });
     dir.join(name)
 }
@@ -188,9 +191,18 @@ impl Proc {
                 return;
             }
             if let Some(status) = self.try_exit() {
-                panic!("{} exited with {status} before saying {text:?}:\n{}", self.name, self.stderr());
+                panic!(
+                    "{} exited with {status} before saying {text:?}:\n{}",
+                    self.name,
+                    self.stderr()
+                );
             }
-            assert!(Instant::now() < deadline, "{} never said {text:?}:\n{}", self.name, self.stderr());
+            assert!(
+                Instant::now() < deadline,
+                "{} never said {text:?}:\n{}",
+                self.name,
+                self.stderr()
+            );
             std::thread::sleep(Duration::from_millis(10));
         }
     }
@@ -224,7 +236,11 @@ impl Proc {
             }
             if Instant::now() >= deadline {
                 self.signal(libc::SIGKILL);
-                panic!("{} did not exit within {PATIENCE:?}:\n{}", self.name, self.stderr());
+                panic!(
+                    "{} did not exit within {PATIENCE:?}:\n{}",
+                    self.name,
+                    self.stderr()
+                );
             }
             std::thread::sleep(Duration::from_millis(10));
         }
@@ -295,17 +311,30 @@ impl Csv {
     pub fn read(path: &Path) -> Self {
         let text = fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let mut lines = text.lines();
-        let header = lines.next().expect("header").split(',').map(str::to_owned).collect();
-        let rows = lines.map(|l| l.split(',').map(str::to_owned).collect()).collect();
+        let header = lines
+            .next()
+            .expect("header")
+            .split(',')
+            .map(str::to_owned)
+            .collect();
+        let rows = lines
+            .map(|l| l.split(',').map(str::to_owned).collect())
+            .collect();
         Self { header, rows }
     }
 
     fn column(&self, name: &str) -> usize {
-        self.header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no {name}"))
+        self.header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no {name}"))
     }
 
     pub fn bits(&self, row: usize, name: &str) -> u64 {
-        self.rows[row][self.column(name)].parse::<f64>().expect("f64").to_bits()
+        self.rows[row][self.column(name)]
+            .parse::<f64>()
+            .expect("f64")
+            .to_bits()
     }
 
     pub fn u64(&self, row: usize, name: &str) -> u64 {
