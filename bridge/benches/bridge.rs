@@ -8,10 +8,10 @@
 //!
 //! | row | path |
 //! |---|---|
-//! | `zenoh ping-pong` | 40 bytes put → a pong process's callback puts them back (two sessions, TCP 127.0.0.1): the floor |
+//! | `zenoh ping-pong` | 40 bytes put → a pong process's callback puts them back (two sessions, TCP 127.0.0.1), polled: the floor |
 //! | `local lockstep` | `vibroplant-drive sine --lockstep --wait spin` on the plant host: iceoryx2 only, no bridge |
 //! | `bridged lockstep` | the same drive on a second iceoryx2 domain, through `attach` → zenoh → `expose` → server and back |
-//! | `zenoh controller` | [`ZenohPlant`] (zenoh only) → `expose` → server and back |
+//! | `zenoh controller` | [`ZenohPlant`] (zenoh only, polling) → `expose` → server and back |
 //!
 //! Round trip = command sent → state of its tick received, by the
 //! controller's clock. The bench is its own pong process (re-executed with
@@ -126,7 +126,11 @@ fn ping_pong(rounds: usize) -> (f64, f64) {
     for _ in 0..rounds + rounds / 10 {
         let start = Instant::now();
         ping.put(payload.clone()).wait().expect("put");
-        rx.recv_timeout(Duration::from_secs(5)).expect("pong");
+        // Polled, as the controllers of the other rows poll (`--wait spin`).
+        while rx.try_recv().is_err() {
+            assert!(start.elapsed() < Duration::from_secs(5), "no pong");
+            core::hint::spin_loop();
+        }
         rtt.push(start.elapsed().as_nanos() as f64);
     }
     let _ = session.close().wait();
@@ -261,6 +265,7 @@ fn zenoh_controller(bins: &Bins, rounds: usize) -> (f64, f64) {
     let plant = Plant::start(bins, true);
     let mut client = ZenohPlant::connect(&plant.prefix, &[format!("tcp/127.0.0.1:{}", plant.port)])
         .expect("zenoh controller");
+    client.set_spin(true);
     // Until the expose side matched our publisher, commands may be lost:
     // resend tick 0 until its state comes back.
     loop {

@@ -20,7 +20,7 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{Receiver, RecvTimeoutError, bounded};
+use crossbeam_channel::{Receiver, bounded};
 use vibroplant_schemas::{ForceCommand, PlantState, flags, monotonic_ns};
 use zenoh::Wait;
 use zenoh::liveliness::LivelinessToken;
@@ -57,6 +57,7 @@ pub struct ZenohPlant {
     states: Receiver<PlantState>,
     counters: Arc<Counters>,
     seq: u64,
+    spin: bool,
     _state_sub: Subscriber<()>,
     _token: LivelinessToken,
     session: zenoh::Session,
@@ -109,6 +110,7 @@ impl ZenohPlant {
             states,
             counters,
             seq: 0,
+            spin: false,
             _state_sub: state_sub,
             _token: token,
             session,
@@ -144,11 +146,26 @@ impl ZenohPlant {
         Ok(self.seq)
     }
 
+    /// Waits by polling (one core busy, the lowest latency) instead of
+    /// sleeping on the channel; default off.
+    pub fn set_spin(&mut self, spin: bool) {
+        self.spin = spin;
+    }
+
     /// The next state in arrival order, or `None` after `timeout`.
     pub fn next_state(&self, timeout: Duration) -> Option<PlantState> {
-        match self.states.recv_timeout(timeout) {
-            Ok(state) => Some(state),
-            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => None,
+        if !self.spin {
+            return self.states.recv_timeout(timeout).ok();
+        }
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Ok(state) = self.states.try_recv() {
+                return Some(state);
+            }
+            if Instant::now() >= deadline {
+                return None;
+            }
+            core::hint::spin_loop();
         }
     }
 
