@@ -11,13 +11,16 @@ cargo build -p vibroplant-server --bin vibroplant
 if [ -d client/src/bin/vibroplant-drive ]; then
   cargo build -p vibroplant-client --bin vibroplant-drive
 fi
+# The zenoh bridge, for tests/test_zenoh_bridge.py.
+cargo build -p vibroplant-bridge --bin vibroplant-bridge
 if [ -f server/examples/serve_peer.rs ]; then
   cargo build -p vibroplant-server --example serve_peer
 fi
 
 venv=${VIBROPLANT_PY_VENV:-$repo/python/.venv}
 python3 -m venv "$venv"
-"$venv/bin/python" -m pip install --quiet -e "$repo/python[test]"
+# eclipse-zenoh: only the pure-zenoh example and its test (tests/test_zenoh_bridge.py) use it.
+"$venv/bin/python" -m pip install --quiet -e "$repo/python[test]" "eclipse-zenoh==1.10.2"
 
 export VIBROPLANT_BIN=$repo/target/debug/vibroplant
 [ -x target/debug/vibroplant-drive ] && export VIBROPLANT_DRIVE_BIN=$repo/target/debug/vibroplant-drive

@@ -1,0 +1,104 @@
+"""The pure-zenoh Python controller (examples/zenoh_lockstep.py: eclipse-zenoh,
+no iceoryx2) through `vibroplant-bridge expose`: every tick carries the force the
+controller sent, and the recording replays bit-identically with
+`vibroplant simulate --force-from`."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import signal
+import socket
+import struct
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import _binary, assert_no_residue, run_example
+
+pytestmark = pytest.mark.skipif(
+    importlib.util.find_spec("zenoh") is None,
+    reason="eclipse-zenoh is not installed (pip install eclipse-zenoh==1.10.2; python/ci.sh installs it)",
+)
+
+STATE_COLUMNS = ["x1_m", "x2_m", "x3_m", "v1_m_s", "v2_m_s", "v3_m_s"]
+TICKS = 1000
+
+
+@pytest.fixture(scope="session")
+def bridge_bin() -> Path:
+    path = _binary("VIBROPLANT_BRIDGE_BIN", "vibroplant-bridge")
+    if path is None or not path.is_file():
+        pytest.fail(
+            "no vibroplant-bridge binary: build it with `cargo build -p vibroplant-bridge` "
+            "or set VIBROPLANT_BRIDGE_BIN (python/ci.sh does both)"
+        )
+    return path
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def bits(value: float) -> bytes:
+    return struct.pack("<d", value)
+
+
+def read_csv(path: Path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_pure_zenoh_lockstep_through_expose_replays_bit_identically(serve, vibroplant_bin, bridge_bin, tmp_path):
+    server = serve(sets={"excitation.source": "external"}, record=True)
+    port = free_port()
+    stats = tmp_path / "expose.json"
+    stderr_path = tmp_path / "expose.stderr"
+    with open(stderr_path, "w") as stderr:
+        expose = subprocess.Popen(
+            [str(bridge_bin), "expose", "--prefix", server.prefix, "--listen",
+             f"tcp/127.0.0.1:{port}", "--stats-json", str(stats)],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=stderr,
+        )
+    try:
+        deadline = time.monotonic() + 30
+        while "Ctrl-C to stop" not in stderr_path.read_text():
+            assert expose.poll() is None, stderr_path.read_text()
+            assert time.monotonic() < deadline, stderr_path.read_text()
+            time.sleep(0.01)
+        done = run_example(
+            "zenoh_lockstep.py", "--prefix", server.prefix,
+            "--connect", f"tcp/127.0.0.1:{port}", "--ticks", str(TICKS),
+        )
+        assert done.returncode == 0, done.stderr
+        out = json.loads(done.stdout)
+        assert out["last_tick"] == TICKS - 1 and out["rejected"] == 0, out
+    finally:
+        expose.send_signal(signal.SIGTERM)
+        code = expose.wait(timeout=30)
+    assert code == 0, stderr_path.read_text()
+    counted = json.loads(stats.read_text())
+    assert counted["rejected_size"] == 0 and counted["rejected_version"] == 0, counted
+    assert counted["queue_drops"] == 0, counted
+
+    exit = server.terminate()
+    assert exit.returncode == 0, exit.stderr
+    recording = read_csv(exit.record_path)
+    assert len(recording) == TICKS
+    for k, row in enumerate(recording):
+        assert int(row["tick"]) == k
+        assert bits(float(row["force_n"])) == bits(out["forces"][k]), f"tick {k}"
+    replay = tmp_path / "replay.csv"
+    subprocess.run(
+        [str(vibroplant_bin), "simulate", "--force-from", str(exit.record_path), "--csv", str(replay)],
+        check=True, capture_output=True,
+    )
+    for k, (a, b) in enumerate(zip(recording, read_csv(replay))):
+        for column in STATE_COLUMNS + ["force_n"]:
+            assert bits(float(a[column])) == bits(float(b[column])), f"tick {k} {column}"
+    assert_no_residue(server.prefix)
