@@ -111,4 +111,20 @@ mod tests {
             Err(SessionError::Config(_))
         ));
     }
+
+    #[test]
+    fn the_example_tls_configs_parse() {
+        for file in ["expose-tls.json5", "attach-tls.json5"] {
+            let options = SessionOptions {
+                config_file: Some(
+                    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                        .join("config")
+                        .join(file),
+                ),
+                ..SessionOptions::default()
+            };
+            let config = config(&options, "peer").unwrap_or_else(|e| panic!("{file}: {e}"));
+            assert!(format!("{config}").contains("tls/"), "{file}");
+        }
+    }
 }
