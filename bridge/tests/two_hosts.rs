@@ -323,3 +323,49 @@ fn killing_the_expose_bridge_tells_remote_clients_the_server_is_gone() -> TestRe
     assert_no_residue(&resources, &[expose_pid]);
     Ok(())
 }
+
+#[test]
+fn a_restarted_server_is_exposed_again_and_remote_controllers_drive_it() -> TestResult {
+    let _serial = serial();
+    let prefix = unique_prefix("bridge-restart");
+    let remote = RemoteDomain::new();
+    let first = realtime_server(&prefix)?;
+    let mut resources = Resources::capture(&prefix);
+    let port = free_port();
+    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"));
+    resources.add_now();
+    let attach_stats = remote.dir.join("attach.json");
+    let mut attacher = attach(&remote, &prefix, port, &attach_stats);
+    let mut controller = drive(&remote, &prefix, &["sine", "--duration", "60"]);
+    let mut monitor = PlantMonitor::builder().prefix(&prefix).create()?;
+    state_where(&mut monitor, "a fresh remote command", fresh);
+    drop(monitor);
+
+    let exit = first.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    // The remote controller learns that its server is gone.
+    assert!(!controller.wait().success());
+    assert!(
+        controller.stderr().contains("is gone"),
+        "{}",
+        controller.stderr()
+    );
+    exposer.wait_for_stderr("is gone; waiting for it");
+
+    let second = realtime_server(&prefix)?;
+    exposer.wait_for_stderr("is back");
+    attacher.wait_for_stderr("local services recreated");
+    let mut controller = drive(&remote, &prefix, &["sine", "--duration", "60"]);
+    let mut monitor = PlantMonitor::builder().prefix(&prefix).create()?;
+    state_where(&mut monitor, "a fresh command on the new server", fresh);
+    drop(monitor);
+
+    controller.terminate();
+    assert!(attacher.terminate().success(), "{}", attacher.stderr());
+    assert_eq!(read_json(&attach_stats)["peer_losses"], 1);
+    assert!(exposer.terminate().success(), "{}", exposer.stderr());
+    let exit = second.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert_no_residue(&resources, &[]);
+    Ok(())
+}
