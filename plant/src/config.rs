@@ -5,7 +5,9 @@
 //! The server adds its `[server]` section on top (`vibroplant_server::Config`);
 //! this crate never reads it.
 
+use crate::exciter::{EXCITER_KEYS, ExciterConfig};
 use crate::params::{PLANT_KEYS, PlantParams, RangeError, non_negative, positive};
+use crate::sensors::{SENSOR_KEYS, SensorConfig};
 use crate::stepper::{Integrator, Sine, Stepper};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -58,6 +60,11 @@ impl Excitation {
         self.source != Source::Internal
     }
 
+    /// True when the built-in source runs (`internal` or `sum`).
+    pub fn uses_builtin(&self) -> bool {
+        self.source != Source::External
+    }
+
     pub fn validate(&self) -> Result<(), RangeError> {
         non_negative("excitation.amplitude_n", self.amplitude_n, "N")?;
         non_negative("excitation.omega_rad_s", self.omega_rad_s, "rad/s")
@@ -90,6 +97,8 @@ pub struct PlantConfig {
     pub plant: PlantParams,
     pub excitation: Excitation,
     pub integration: Integration,
+    pub exciter: ExciterConfig,
+    pub sensors: SensorConfig,
 }
 
 impl PlantConfig {
@@ -97,7 +106,17 @@ impl PlantConfig {
     pub fn validate(&self) -> Result<(), RangeError> {
         self.plant.validate()?;
         self.excitation.validate()?;
-        positive("integration.dt_s", self.integration.dt_s, "s")
+        positive("integration.dt_s", self.integration.dt_s, "s")?;
+        self.exciter.validate()?;
+        self.sensors.validate()?;
+        if self.exciter.is_electromagnet() && self.excitation.source == Source::Sum {
+            return Err(RangeError::new(
+                "excitation.source",
+                "sum",
+                "internal (the built-in supply) or external (a controller's voltages) with exciter.kind = electromagnet",
+            ));
+        }
+        Ok(())
     }
 
     /// Parses TOML text with only the physics sections (a `[server]` section is
@@ -112,7 +131,7 @@ impl PlantConfig {
         Ok(config)
     }
 
-    /// Deserializes one of the three physics sections into `self`; returns
+    /// Deserializes one of the physics sections into `self`; returns
     /// `Ok(false)` for a section that is not one of them.
     pub fn set_section(
         &mut self,
@@ -124,6 +143,8 @@ impl PlantConfig {
             "plant" => self.plant = deserialize_section(origin, section, value)?,
             "excitation" => self.excitation = deserialize_section(origin, section, value)?,
             "integration" => self.integration = deserialize_section(origin, section, value)?,
+            "exciter" => self.exciter = deserialize_section(origin, section, value)?,
+            "sensors" => self.sensors = deserialize_section(origin, section, value)?,
             _ => return Ok(false),
         }
         Ok(true)
@@ -136,10 +157,12 @@ impl PlantConfig {
 }
 
 /// The keys of each physics section, for "unknown key" errors.
-pub const PHYSICS_SECTIONS: [(&str, &[&str]); 3] = [
+pub const PHYSICS_SECTIONS: [(&str, &[&str]); 5] = [
     ("plant", &PLANT_KEYS),
     ("excitation", &["amplitude_n", "omega_rad_s", "source"]),
     ("integration", &["dt_s", "integrator"]),
+    ("exciter", &EXCITER_KEYS),
+    ("sensors", &SENSOR_KEYS),
 ];
 
 /// A configuration that cannot be used. Always one line.

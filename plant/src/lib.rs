@@ -42,18 +42,24 @@
 
 pub mod analysis;
 pub mod config;
+pub mod coupled;
 pub mod design;
+pub mod exciter;
 mod expm;
 pub mod model;
 pub mod params;
 pub mod rig;
+pub mod sensors;
 pub mod simulate;
 pub mod stepper;
 #[cfg(test)]
 mod verification;
 
 pub use config::{ConfigError, Excitation, Integration, PlantConfig, Source};
+pub use coupled::{CoilSample, Strike};
+pub use exciter::{ExciterConfig, ExciterKind, Supply};
 pub use model::{MassState, Model};
 pub use params::{PlantParams, RangeError};
 pub use rig::{CSV_HEADER, Rig, Tick};
+pub use sensors::{Sensed, SensorConfig};
 pub use stepper::{Integrator, Sine, Stepper};

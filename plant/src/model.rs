@@ -89,6 +89,9 @@ pub struct MassState {
     /// The rounding residual of `z`: the exact integrator carries the state as
     /// `z + z_lo` so its rounding errors do not accumulate (see `stepper`).
     pub z_lo: Vector6<f64>,
+    /// Flux linkages of the magnet groups A, B, Wb (an electromagnet plant; zero
+    /// for a force-driven one).
+    pub flux_wb: [f64; 2],
 }
 
 impl Default for MassState {
@@ -98,6 +101,7 @@ impl Default for MassState {
             tick: 0,
             z: Vector6::zeros(),
             z_lo: Vector6::zeros(),
+            flux_wb: [0.0; 2],
         }
     }
 }
@@ -109,6 +113,7 @@ impl MassState {
             tick,
             z,
             z_lo: Vector6::zeros(),
+            flux_wb: [0.0; 2],
         }
     }
 
@@ -123,6 +128,6 @@ impl MassState {
     }
 
     pub fn is_finite(&self) -> bool {
-        self.z.iter().all(|s| s.is_finite())
+        self.z.iter().all(|s| s.is_finite()) && self.flux_wb.iter().all(|f| f.is_finite())
     }
 }

@@ -11,12 +11,28 @@
 use std::io::{self, Write};
 
 use crate::config::PlantConfig;
+use crate::coupled::{CoilSample, Strike};
 use crate::model::MassState;
 use crate::params::RangeError;
+use crate::sensors::{Sensed, SensorConfig};
 use crate::stepper::Stepper;
 
 /// The columns of [`Tick::write_csv`] (`simulate --csv`; a recording adds `flags`).
 pub const CSV_HEADER: &str = "tick,t_s,x1_m,x2_m,x3_m,v1_m_s,v2_m_s,v3_m_s,force_n";
+
+/// The columns an electromagnet plant's rows add after [`CSV_HEADER`]'s: the coil
+/// voltages applied from t_k, currents, flux linkages, gaps, and the sensors.
+pub const COIL_COLUMNS: &str =
+    "u_a_v,u_b_v,i_a_a,i_b_a,psi_a_wb,psi_b_wb,gap_a_m,gap_b_m,accel_v,i_a_sensed_a,i_b_sensed_a";
+
+/// The header of an electromagnet plant's rows: [`CSV_HEADER`] then [`COIL_COLUMNS`].
+pub fn csv_header(electromagnet: bool) -> String {
+    if electromagnet {
+        format!("{CSV_HEADER},{COIL_COLUMNS}")
+    } else {
+        CSV_HEADER.to_owned()
+    }
+}
 
 /// What the sample of tick k carries: the state at t_k and the force over
 /// [t_k, t_{k+1}).
@@ -31,8 +47,13 @@ pub struct Tick {
     pub v_m_s: [f64; 3],
     /// Accelerations at t_k under `force_n`, m/s² (eq. 7).
     pub a_m_s2: [f64; 3],
-    /// Total force p applied from t_k (built-in source plus external), N.
+    /// Total force p applied from t_k (built-in source plus external), N. For an
+    /// electromagnet plant the magnets' net force at t_k (it varies over the tick).
     pub force_n: f64,
+    /// The coils at t_k, for an electromagnet plant.
+    pub coil: Option<CoilSample>,
+    /// The tray accelerometer and current sensors at t_k.
+    pub sensed: Sensed,
 }
 
 impl Tick {
@@ -46,6 +67,24 @@ impl Tick {
             "{},{},{},{},{},{},{},{},{}",
             self.tick, self.t_s, x[0], x[1], x[2], v[0], v[1], v[2], self.force_n
         )?;
+        if let Some(c) = &self.coil {
+            let s = &self.sensed;
+            write!(
+                out,
+                ",{},{},{},{},{},{},{},{},{},{},{}",
+                c.voltage_v[0],
+                c.voltage_v[1],
+                c.current_a[0],
+                c.current_a[1],
+                c.flux_wb[0],
+                c.flux_wb[1],
+                c.gap_m[0],
+                c.gap_m[1],
+                s.accel_v,
+                s.current_a[0],
+                s.current_a[1]
+            )?;
+        }
         match flags {
             Some(flags) => writeln!(out, ",{flags}"),
             None => writeln!(out),
@@ -62,21 +101,38 @@ pub struct Rig {
     stepper: Stepper,
     state: MassState,
     faulted: bool,
+    /// Why it faulted, when the armature struck the core.
+    strike: Option<Strike>,
+    sensors: SensorConfig,
 }
 
 impl Rig {
     /// The configured plant at rest at tick 0 (discretizes: call off any real-time thread).
     pub fn new(config: &PlantConfig) -> Result<Self, RangeError> {
-        Ok(Self::with_stepper(Stepper::from_config(config)?))
+        let mut rig = Self::with_stepper(Stepper::from_config(config)?);
+        rig.sensors = config.sensors;
+        Ok(rig)
     }
 
-    /// A plant at rest at tick 0, stepped by `stepper`.
+    /// A plant at rest at tick 0, stepped by `stepper`, with the default sensors.
     pub fn with_stepper(stepper: Stepper) -> Self {
         Self {
             stepper,
             state: MassState::default(),
             faulted: false,
+            strike: None,
+            sensors: SensorConfig::default(),
         }
+    }
+
+    /// True for an electromagnet plant (its input is [`Rig::step_coil`]'s voltages).
+    pub fn is_electromagnet(&self) -> bool {
+        self.stepper.coupled().is_some()
+    }
+
+    /// The gap and group of the strike that faulted the rig, if one did.
+    pub fn strike(&self) -> Option<Strike> {
+        self.strike
     }
 
     /// The tick the next [`Rig::step`] runs.
@@ -107,6 +163,9 @@ impl Rig {
     /// faulted, stays at tick k and returns the frozen state ([`Rig::hold`]).
     #[inline]
     pub fn step(&mut self, external_force_n: f64) -> Tick {
+        if self.is_electromagnet() {
+            return self.step_coil([0.0; 2]);
+        }
         let before = self.state;
         let mut after = before;
         let force_n = self.stepper.step(&mut after, external_force_n);
@@ -119,15 +178,55 @@ impl Rig {
         }
     }
 
+    /// Runs tick k of an electromagnet plant with the coil voltages `voltage_v`
+    /// (groups A, B) held over it, and returns its sample. A strike of the armature
+    /// on the core (a gap below `exciter.min_gap_m`) or a non-finite step latches
+    /// the fault like [`Rig::step`]; [`Rig::strike`] says which.
+    #[inline]
+    pub fn step_coil(&mut self, voltage_v: [f64; 2]) -> Tick {
+        let before = self.state;
+        let Some(coil) = self.stepper.coil_sample(&before, voltage_v) else {
+            return self.step(0.0);
+        };
+        let mut after = before;
+        match self.stepper.step_coil(&mut after, voltage_v) {
+            Ok(()) if after.is_finite() && coil.force_n.is_finite() => {
+                self.state = after;
+                self.sample_coil(&before, coil)
+            }
+            outcome => {
+                self.strike = outcome.err();
+                self.faulted = true;
+                self.hold()
+            }
+        }
+    }
+
     /// The current state with no force applied: what a paused or faulted plant shows.
     #[inline]
     pub fn hold(&self) -> Tick {
-        self.sample(&self.state, 0.0)
+        match self.stepper.coil_sample(&self.state, [0.0; 2]) {
+            Some(coil) => {
+                let mut tick = self.sample_coil(&self.state, coil);
+                tick.force_n = 0.0;
+                let v = tick.v_m_s;
+                let a = self
+                    .stepper
+                    .model()
+                    .acceleration(&self.state.x(), &v.into(), 0.0);
+                tick.a_m_s2 = [a[0], a[1], a[2]];
+                tick
+            }
+            None => self.sample(&self.state, 0.0),
+        }
     }
 
     /// The current state with the force the next [`Rig::step`] would apply under
     /// `external_force_n`: the last row of a run.
     pub fn peek(&mut self, external_force_n: f64) -> Tick {
+        if let Some(coil) = self.stepper.coil_sample(&self.state, [0.0; 2]) {
+            return self.sample_coil(&self.state, coil);
+        }
         let force_n = self.stepper.internal_force_n(self.state.tick) + external_force_n;
         self.sample(&self.state, force_n)
     }
@@ -136,6 +235,15 @@ impl Rig {
     pub fn reset(&mut self) {
         self.state = MassState::default();
         self.faulted = false;
+        self.strike = None;
+    }
+
+    /// [`Rig::peek`] for an electromagnet plant under the voltages `voltage_v`.
+    pub fn peek_coil(&mut self, voltage_v: [f64; 2]) -> Tick {
+        match self.stepper.coil_sample(&self.state, voltage_v) {
+            Some(coil) => self.sample_coil(&self.state, coil),
+            None => self.peek(0.0),
+        }
     }
 
     /// Takes a new discretization (a parameter change while running), keeping the
@@ -160,7 +268,19 @@ impl Rig {
             v_m_s: [v[0], v[1], v[2]],
             a_m_s2: [a[0], a[1], a[2]],
             force_n,
+            coil: None,
+            sensed: self.sensors.read(state.tick, a[0], [0.0; 2]),
         }
+    }
+
+    #[inline]
+    fn sample_coil(&self, state: &MassState, coil: CoilSample) -> Tick {
+        let mut tick = self.sample(state, coil.force_n);
+        tick.sensed = self
+            .sensors
+            .read(state.tick, tick.a_m_s2[0], coil.current_a);
+        tick.coil = Some(coil);
+        tick
     }
 }
 

@@ -13,6 +13,8 @@
 //! identical inputs by tick give bit-identical states.
 
 use crate::config::PlantConfig;
+use crate::coupled::{CoilSample, Coupled, Strike};
+use crate::exciter::{ExciterConfig, check_stability};
 use crate::expm::{MAX_NORM, expm_dd, one_norm};
 use crate::model::{MassState, Model};
 use crate::params::{PlantParams, RangeError, non_negative, positive};
@@ -102,6 +104,8 @@ pub struct Stepper {
 enum Kernel {
     Exact(Exact),
     Rk4(Rk4),
+    /// The electromagnet plant (`exciter.kind = electromagnet`).
+    Coupled(Coupled),
 }
 
 #[derive(Debug, Clone)]
@@ -176,14 +180,99 @@ impl Stepper {
         })
     }
 
-    /// The configured plant, excitation and integrator, discretized.
+    /// The configured plant, excitation and integrator, discretized. An
+    /// electromagnet plant must be statically stable ([`check_stability`]).
     pub fn from_config(config: &PlantConfig) -> Result<Self, RangeError> {
+        if config.exciter.is_electromagnet() {
+            check_stability(
+                &config.exciter,
+                &config.plant,
+                config.excitation.omega_rad_s,
+            )?;
+            let supply = config
+                .excitation
+                .uses_builtin()
+                .then_some(config.excitation.omega_rad_s);
+            return Self::electromagnet(
+                &config.plant,
+                config.integration.dt_s,
+                config.exciter,
+                supply,
+            );
+        }
         Self::new(
             &config.plant,
             config.integration.dt_s,
             config.integration.integrator,
             config.excitation.sine(),
         )
+    }
+
+    /// The electromagnet plant: `params`' mechanics driven by `exciter`'s magnets,
+    /// fed by its built-in supply at `supply_omega_rad_s` (if any) plus a
+    /// controller's voltages. Integrated by [`Coupled`] (RK4 substeps).
+    pub fn electromagnet(
+        params: &PlantParams,
+        dt_s: f64,
+        exciter: ExciterConfig,
+        supply_omega_rad_s: Option<f64>,
+    ) -> Result<Self, RangeError> {
+        params.validate()?;
+        exciter.validate()?;
+        positive("integration.dt_s", dt_s, "s")?;
+        let model = Model::new(params);
+        check_discretizable(params, &model, dt_s, None)?;
+        if let Some(w) = supply_omega_rad_s {
+            non_negative("excitation.omega_rad_s", w, "rad/s")?;
+        }
+        let coupled = Coupled::new(&model, exciter, supply_omega_rad_s, dt_s);
+        if Coupled::fastest_rate(&model, &exciter) * dt_s / crate::coupled::SUBSTEP_TURN
+            > crate::coupled::MAX_SUBSTEPS as f64
+        {
+            return Err(RangeError::new(
+                "integration.dt_s",
+                dt_s,
+                format!(
+                    "short enough for {} RK4 substeps per tick to resolve the electromagnet plant's fastest rate ({:.3e} 1/s)",
+                    crate::coupled::MAX_SUBSTEPS,
+                    Coupled::fastest_rate(&model, &exciter)
+                ),
+            ));
+        }
+        Ok(Self {
+            dt_s,
+            sine: None,
+            model,
+            kernel: Kernel::Coupled(coupled),
+        })
+    }
+
+    /// The electromagnet's integrator, for an electromagnet plant.
+    pub fn coupled(&self) -> Option<&Coupled> {
+        match &self.kernel {
+            Kernel::Coupled(c) => Some(c),
+            _ => None,
+        }
+    }
+
+    /// What the next [`Stepper::step_coil`] from `state` applies and sees at t_k.
+    pub fn coil_sample(&self, state: &MassState, voltage_v: [f64; 2]) -> Option<CoilSample> {
+        self.coupled().map(|c| c.sample(state, voltage_v))
+    }
+
+    /// Advances an electromagnet plant by one tick with the controller's coil
+    /// voltages `voltage_v` held over it (plus the built-in supply, if any).
+    /// `Err` when the armature struck the core. A force-driven stepper takes no
+    /// voltages: it steps with no external force.
+    #[inline]
+    pub fn step_coil(&mut self, state: &mut MassState, voltage_v: [f64; 2]) -> Result<(), Strike> {
+        if let Kernel::Coupled(c) = &self.kernel {
+            c.step(state, voltage_v)?;
+            state.tick += 1;
+        } else {
+            self.step(state, 0.0);
+        }
+        Ok(())
     }
 
     /// The model this stepper discretizes.
@@ -208,6 +297,7 @@ impl Stepper {
         match &mut self.kernel {
             Kernel::Exact(e) => e.oscillator(tick, sine, self.dt_s)[0],
             Kernel::Rk4(_) => sine.force_at(tick, self.dt_s),
+            Kernel::Coupled(_) => 0.0,
         }
     }
 
@@ -220,6 +310,14 @@ impl Stepper {
         let applied = match &mut self.kernel {
             Kernel::Exact(e) => e.step(state, force_n, self.sine, self.dt_s),
             Kernel::Rk4(r) => r.step(state, force_n, self.sine, self.dt_s),
+            Kernel::Coupled(c) => {
+                // A force into an electromagnet plant: not its input (see `step_coil`).
+                let p = c.sample(state, [0.0; 2]).force_n;
+                if c.step(state, [0.0; 2]).is_err() {
+                    return f64::NAN;
+                }
+                p
+            }
         };
         state.tick = tick + 1;
         applied
