@@ -15,6 +15,7 @@ use iceoryx2::service::builder::{event, publish_subscribe, request_response};
 use iceoryx2::service::service_name::ServiceNameError;
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, ServiceNames,
+    VoltageCommand,
 };
 
 use crate::error::ClientError;
@@ -77,6 +78,7 @@ pub struct InvalidServiceName {
 pub struct PlantServices {
     names: ServiceNames,
     force: ServiceName,
+    voltage: ServiceName,
     state: ServiceName,
     status: ServiceName,
     control: ServiceName,
@@ -97,6 +99,7 @@ impl PlantServices {
         };
         Ok(Self {
             force: check(&names.force)?,
+            voltage: check(&names.voltage)?,
             state: check(&names.state)?,
             status: check(&names.status)?,
             control: check(&names.control)?,
@@ -109,6 +112,18 @@ impl PlantServices {
     /// The names as text (for messages).
     pub fn names(&self) -> &ServiceNames {
         &self.names
+    }
+
+    /// `<prefix>/voltage`: [`VoltageCommand`]s of an electromagnet plant,
+    /// controllers → server; the same properties as [`PlantServices::force`].
+    pub fn voltage(&self, node: &Node<ipc::Service>) -> PubSubBuilder<VoltageCommand> {
+        node.service_builder(&self.voltage)
+            .publish_subscribe::<VoltageCommand>()
+            .max_publishers(FORCE_MAX_PUBLISHERS)
+            .max_subscribers(FORCE_MAX_SUBSCRIBERS)
+            .subscriber_max_buffer_size(FORCE_BUFFER)
+            .history_size(0)
+            .enable_safe_overflow(true)
     }
 
     /// `<prefix>/force`: [`ForceCommand`]s, controllers → server. No history

@@ -8,6 +8,7 @@ use serde::Serialize;
 
 use crate::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus,
+    VoltageCommand,
     ServiceNames,
 };
 
@@ -16,7 +17,7 @@ use crate::{
 /// Serializes to the pinned JSON shape
 /// `{"schema_version", "types": [{"name", "type_name", "size", "align",
 /// "fields": [{"name", "offset", "type", "count", "unit"}]}],
-/// "services": {"force", "state", "status", "control"}}`.
+/// "services": {"force", "state", "voltage", "status", "control"}}`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SchemaLayout {
     /// [`SCHEMA_VERSION`].
@@ -74,6 +75,8 @@ pub struct ServiceLayout {
     pub force: String,
     /// [`ServiceNames::state`].
     pub state: String,
+    /// [`ServiceNames::voltage`].
+    pub voltage: String,
     /// [`ServiceNames::status`].
     pub status: String,
     /// [`ServiceNames::control`].
@@ -89,6 +92,7 @@ pub fn layout(prefix: &str) -> SchemaLayout {
         services: ServiceLayout {
             force: names.force,
             state: names.state,
+            voltage: names.voltage,
             status: names.status,
             control: names.control,
         },
@@ -197,6 +201,20 @@ fn type_layouts() -> Vec<TypeLayout> {
                 }
             },
         ),
+        type_layout::<VoltageCommand>(
+            "VoltageCommand",
+            "Controller → server on the `voltage` service: coil voltages of an electromagnet plant.",
+            fields! {
+                VoltageCommand {
+                    schema_version: "-", VERSION;
+                    _pad0: "-", PAD;
+                    seq: "count", "controller sequence number, from 1; 0 = no command";
+                    sent_at_ns: "ns", "send time, CLOCK_MONOTONIC";
+                    voltage_v: "V", "coil voltages of magnet groups A (+x) and B (−x), held over the tick";
+                    target_tick: "tick", "lockstep tick to apply at; u64::MAX = not lockstep, apply on arrival";
+                }
+            },
+        ),
         type_layout::<PlantState>(
             "PlantState",
             "Server → controllers on the `state` service, once per tick. Arrays are [tray, frame, armature].",
@@ -213,6 +231,12 @@ fn type_layouts() -> Vec<TypeLayout> {
                     applied_seq: "count", "seq of the applied command; 0 = none";
                     applied_sent_at_ns: "ns", "sent_at_ns of the applied command; 0 = none";
                     published_at_ns: "ns", "publish time, CLOCK_MONOTONIC";
+                    coil_voltage_v: "V", "electromagnet: coil voltages applied from this tick (A, B); 0 otherwise";
+                    coil_current_a: "A", "electromagnet: coil currents (A, B)";
+                    flux_linkage_wb: "Wb", "electromagnet: flux linkages (A, B)";
+                    gap_m: "m", "electromagnet: air gaps δ0 ∓ (x3 − x2) (A, B)";
+                    accel_sensor_v: "V", "tray accelerometer output";
+                    coil_current_sensed_a: "A", "electromagnet: coil currents as sensed (A, B)";
                 }
             },
         ),

@@ -72,4 +72,6 @@ pub use layout::layout_json;
 pub use layout::{FieldLayout, SchemaLayout, ServiceLayout, TypeLayout, layout};
 pub use markdown::layout_markdown;
 pub use services::{DEFAULT_PREFIX, ServiceNames};
-pub use types::{ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, flags, mass, run_state};
+pub use types::{
+    ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, VoltageCommand, flags, mass, run_state,
+};

@@ -161,6 +161,11 @@ fn write_markdown(md: &mut String, layout: &crate::SchemaLayout) -> core::fmt::R
     for (name, pattern, payload) in [
         (&names.force, "publish–subscribe", "`ForceCommand`"),
         (&names.state, "publish–subscribe", "`PlantState`"),
+        (
+            &names.voltage,
+            "publish–subscribe",
+            "`VoltageCommand` (electromagnet plant)",
+        ),
         (&names.status, "publish–subscribe", "`ServerStatus`"),
         (
             &names.control,
@@ -175,7 +180,7 @@ fn write_markdown(md: &mut String, layout: &crate::SchemaLayout) -> core::fmt::R
         (
             &names.force_event,
             "event",
-            "notified after each `force` sample",
+            "notified after each `force` or `voltage` sample",
         ),
     ] {
         writeln!(md, "| `{name}` | {pattern} | {payload} |")?;

@@ -12,6 +12,9 @@ pub struct ServiceNames {
     pub force: String,
     /// Publish–subscribe of [`PlantState`](crate::PlantState), server → controllers.
     pub state: String,
+    /// Publish–subscribe of [`VoltageCommand`](crate::VoltageCommand), controllers →
+    /// server (an electromagnet plant's coil voltages).
+    pub voltage: String,
     /// Publish–subscribe of [`ServerStatus`](crate::ServerStatus), server → monitors.
     pub status: String,
     /// Request–response of [`ControlRequest`](crate::ControlRequest) /
@@ -20,7 +23,7 @@ pub struct ServiceNames {
     /// Event service the server notifies after each `state` sample, so
     /// controllers can sleep on a WaitSet instead of polling.
     pub state_event: String,
-    /// Event service controllers notify after each `force` sample, so a
+    /// Event service controllers notify after each `force` (or `voltage`) sample, so a
     /// lockstep server can wake on input.
     pub force_event: String,
 }
@@ -42,6 +45,7 @@ impl ServiceNames {
         Self {
             force: name("force"),
             state: name("state"),
+            voltage: name("voltage"),
             status: name("status"),
             control: name("control"),
             state_event: name("state_event"),
@@ -67,6 +71,7 @@ mod tests {
         let names = ServiceNames::default();
         assert_eq!(names.force, "vibroplant/force");
         assert_eq!(names.state, "vibroplant/state");
+        assert_eq!(names.voltage, "vibroplant/voltage");
         assert_eq!(names.status, "vibroplant/status");
         assert_eq!(names.control, "vibroplant/control");
         assert_eq!(names.state_event, "vibroplant/state_event");
@@ -85,6 +90,7 @@ mod tests {
         for name in [
             &names.force,
             &names.state,
+            &names.voltage,
             &names.status,
             &names.control,
             &names.state_event,

@@ -1,5 +1,5 @@
-//! The three samples of the 10 kHz loop: [`ForceCommand`] in, [`PlantState`]
-//! and [`ServerStatus`] out.
+//! The samples of the 10 kHz loop: [`ForceCommand`] or [`VoltageCommand`] in,
+//! [`PlantState`] and [`ServerStatus`] out.
 //!
 //! Every type is `#[repr(C)]`, built only from fixed-size integers and floats,
 //! and carries explicit `_pad…` fields wherever the C layout would otherwise
@@ -11,7 +11,7 @@ use iceoryx2::prelude::ZeroCopySend;
 ///
 /// Bump it whenever a field is added, removed, moved or changes meaning.
 /// Receivers drop samples whose version differs from theirs.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// Indices of the three masses in the `[f64; 3]` arrays of [`PlantState`],
 /// in the generalized coordinates x1, x2, x3 of eq. (7).
@@ -141,6 +141,58 @@ impl Default for ForceCommand {
     }
 }
 
+/// Coil voltages for an electromagnet plant (`exciter.kind = electromagnet`,
+/// `excitation.source = external`), controller → server, on the `voltage` service.
+///
+/// Applied like a [`ForceCommand`] (same lockstep, watchdog, rejection and
+/// saturation rules, the limit being `exciter.max_voltage_v`), held over the tick.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("vibroplant::VoltageCommand")]
+pub struct VoltageCommand {
+    /// Wire contract version, [`SCHEMA_VERSION`]. Unit: none.
+    pub schema_version: u32,
+    /// Explicit padding, always 0. Unit: none.
+    pub _pad0: u32,
+    /// Sequence number, as [`ForceCommand::seq`]. Unit: count.
+    pub seq: u64,
+    /// When the controller sent the command, `CLOCK_MONOTONIC`. Unit: ns.
+    pub sent_at_ns: u64,
+    /// Coil voltages of magnet groups A (pulls the armature towards +x) and B. Unit: V.
+    pub voltage_v: [f64; 2],
+    /// Lockstep tick, or [`ForceCommand::NOT_LOCKSTEP`]. Unit: tick.
+    pub target_tick: u64,
+}
+
+const _: () = assert!(size_of::<VoltageCommand>() == 48);
+const _: () = assert!(align_of::<VoltageCommand>() == 8);
+
+impl VoltageCommand {
+    /// A free-running (not lockstep) command of `voltage_v` volts.
+    pub const fn new(seq: u64, sent_at_ns: u64, voltage_v: [f64; 2]) -> Self {
+        Self {
+            schema_version: SCHEMA_VERSION,
+            _pad0: 0,
+            seq,
+            sent_at_ns,
+            voltage_v,
+            target_tick: ForceCommand::NOT_LOCKSTEP,
+        }
+    }
+
+    /// The same command, bound to `target_tick` for lockstep operation.
+    pub const fn for_tick(mut self, target_tick: u64) -> Self {
+        self.target_tick = target_tick;
+        self
+    }
+}
+
+impl Default for VoltageCommand {
+    fn default() -> Self {
+        Self::new(0, 0, [0.0; 2])
+    }
+}
+
 /// The plant after one tick, server → controllers, on the `state` service.
 ///
 /// Arrays are indexed by [`mass`]: tray, frame, armature.
@@ -171,9 +223,23 @@ pub struct PlantState {
     pub applied_sent_at_ns: u64,
     /// When the server published this sample, `CLOCK_MONOTONIC`. Unit: ns.
     pub published_at_ns: u64,
+    /// Electromagnet plant (0 otherwise): coil voltages applied from this tick,
+    /// groups A, B. Unit: V.
+    pub coil_voltage_v: [f64; 2],
+    /// Coil currents at this tick, groups A, B. Unit: A.
+    pub coil_current_a: [f64; 2],
+    /// Flux linkages of the magnet groups. Unit: Wb.
+    pub flux_linkage_wb: [f64; 2],
+    /// Air gaps `δ0 ∓ (x3 − x2)`. Unit: m.
+    pub gap_m: [f64; 2],
+    /// Tray accelerometer output (`sensors.accel_v_per_g`, range, noise); sent
+    /// for every plant. Unit: V.
+    pub accel_sensor_v: f64,
+    /// Coil currents as the current sensors read them (with their noise). Unit: A.
+    pub coil_current_sensed_a: [f64; 2],
 }
 
-const _: () = assert!(size_of::<PlantState>() == 128);
+const _: () = assert!(size_of::<PlantState>() == 216);
 const _: () = assert!(align_of::<PlantState>() == 8);
 
 impl Default for PlantState {
@@ -191,6 +257,12 @@ impl Default for PlantState {
             applied_seq: 0,
             applied_sent_at_ns: 0,
             published_at_ns: 0,
+            coil_voltage_v: [0.0; 2],
+            coil_current_a: [0.0; 2],
+            flux_linkage_wb: [0.0; 2],
+            gap_m: [0.0; 2],
+            accel_sensor_v: 0.0,
+            coil_current_sensed_a: [0.0; 2],
         }
     }
 }

@@ -60,7 +60,8 @@ fn sizes_and_type_names_are_pinned() {
         got,
         [
             ("ForceCommand", "vibroplant::ForceCommand", 40, 8),
-            ("PlantState", "vibroplant::PlantState", 128, 8),
+            ("VoltageCommand", "vibroplant::VoltageCommand", 48, 8),
+            ("PlantState", "vibroplant::PlantState", 216, 8),
             ("ServerStatus", "vibroplant::ServerStatus", 176, 8),
             ("ControlRequest", "vibroplant::ControlRequest", 136, 4),
             ("ControlResponse", "vibroplant::ControlResponse", 200, 4),
@@ -86,8 +87,9 @@ fn json_has_the_pinned_shape() {
     assert_eq!(json["schema_version"], SCHEMA_VERSION);
     assert_eq!(
         keys(&json["services"]),
-        ["control", "force", "state", "status"]
+        ["control", "force", "state", "status", "voltage"]
     );
+    assert_eq!(json["services"]["voltage"], "lab/rig2/voltage");
     assert_eq!(json["services"]["force"], "lab/rig2/force");
     assert_eq!(json["services"]["control"], "lab/rig2/control");
     for ty in json["types"].as_array().unwrap() {
@@ -96,7 +98,7 @@ fn json_has_the_pinned_shape() {
             assert_eq!(keys(f), ["count", "name", "offset", "type", "unit"]);
         }
     }
-    let state = &json["types"][1];
+    let state = &json["types"][2];
     assert_eq!(state["name"], "PlantState");
     assert_eq!(
         state["fields"][4],

@@ -8,6 +8,7 @@ use std::path::Path;
 pub use vibroplant_plant::config::{ConfigError, Excitation, Integration, PlantConfig, Source};
 use vibroplant_plant::config::{PHYSICS_SECTIONS, deserialize_section, parse_sections};
 use vibroplant_plant::params::{PlantParams, RangeError, non_negative, positive};
+use vibroplant_plant::{ExciterConfig, SensorConfig};
 
 /// How the server paces its ticks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -252,14 +253,18 @@ pub struct Config {
     pub plant: PlantParams,
     pub excitation: Excitation,
     pub integration: Integration,
+    pub exciter: ExciterConfig,
+    pub sensors: SensorConfig,
     pub server: ServerConfig,
 }
 
 /// Keys of each section, for one-line "unknown key" errors.
-const SECTIONS: [(&str, &[&str]); 4] = [
+const SECTIONS: [(&str, &[&str]); 6] = [
     PHYSICS_SECTIONS[0],
     PHYSICS_SECTIONS[1],
     PHYSICS_SECTIONS[2],
+    PHYSICS_SECTIONS[3],
+    PHYSICS_SECTIONS[4],
     ("server", &SERVER_KEYS),
 ];
 
@@ -343,6 +348,8 @@ impl Config {
             plant: physics.plant,
             excitation: physics.excitation,
             integration: physics.integration,
+            exciter: physics.exciter,
+            sensors: physics.sensors,
             server,
         }
     }
@@ -353,6 +360,8 @@ impl Config {
             plant: self.plant,
             excitation: self.excitation,
             integration: self.integration,
+            exciter: self.exciter,
+            sensors: self.sensors,
         }
     }
 

@@ -157,11 +157,7 @@ impl Retune {
     pub(crate) fn new(config: &Config) -> Result<Self, RangeError> {
         Ok(Self {
             stepper: Stepper::from_config(&config.physics())?,
-            limits: InputLimits::new(
-                &config.server,
-                config.integration.dt_s,
-                config.excitation.uses_force(),
-            ),
+            limits: InputLimits::of(config),
         })
     }
 }

@@ -25,6 +25,8 @@ pub(crate) enum LoopEvent {
     /// The step of `tick` would have left a non-finite state.
     Fault {
         tick: u64,
+        /// The armature struck the core (an electromagnet plant), else a non-finite step.
+        strike: Option<vibroplant_plant::Strike>,
     },
     /// A state sample could not be published.
     Publish {
@@ -44,7 +46,7 @@ pub(crate) enum LoopEvent {
 }
 
 /// The kinds that are rate-limited separately.
-const KINDS: [&str; 14] = [
+const KINDS: [&str; 15] = [
     "commands rejected (wrong schema_version)",
     "commands rejected (non-finite force_n)",
     "commands rejected (target_tick already run)",
@@ -59,6 +61,7 @@ const KINDS: [&str; 14] = [
     "publish failures",
     "schedule changes",
     "overloads",
+    "commands rejected (wrong command type for the plant)",
 ];
 
 impl LoopEvent {
@@ -71,6 +74,7 @@ impl LoopEvent {
                 Rejection::NotLockstep => 3,
                 Rejection::DuplicateTick { .. } => 4,
                 Rejection::TooFarAhead { .. } => 5,
+                Rejection::WrongKind { .. } => 14,
             },
             Self::Input(InputEvent::Saturated { .. }) => 6,
             Self::Input(InputEvent::Lost { .. }) => 7,
@@ -126,6 +130,15 @@ pub(crate) fn describe(event: &LoopEvent, cx: &LogContext) -> String {
             Rejection::DuplicateTick { target_tick } => format!(
                 "input: command rejected at tick {tick}: a command for target_tick {target_tick} is already waiting (the first one counts)"
             ),
+            Rejection::WrongKind { got } => format!(
+                "input: command rejected at tick {tick}: {}",
+                match got {
+                    super::input::InputKind::Force =>
+                        "a ForceCommand, but this plant is an electromagnet (exciter.kind = electromagnet): send VoltageCommands on the `voltage` service",
+                    super::input::InputKind::Voltage =>
+                        "a VoltageCommand, but this plant takes forces (exciter.kind = force): send ForceCommands on the `force` service",
+                }
+            ),
             Rejection::TooFarAhead { target_tick } => format!(
                 "input: command rejected at tick {tick}: target_tick {target_tick} is more than {} ticks ahead",
                 super::input::LOCKSTEP_WINDOW - 1
@@ -166,8 +179,16 @@ pub(crate) fn describe(event: &LoopEvent, cx: &LogContext) -> String {
                 lateness_ns as f64 / 1e3
             )
         }
-        LoopEvent::Fault { tick } => format!(
+        LoopEvent::Fault { tick, strike: None } => format!(
             "FAULT at tick {tick}: the step would leave a non-finite plant state; the plant is frozen (flag FAULTED) until a reset or stop"
+        ),
+        LoopEvent::Fault {
+            tick,
+            strike: Some(strike),
+        } => format!(
+            "FAULT at tick {tick}: the armature struck the core of magnet group {}: gap {:.3e} m < exciter.min_gap_m; the plant is frozen (flag FAULTED) until a reset or stop",
+            ["A", "B"][strike.group],
+            strike.gap_m
         ),
         LoopEvent::Publish { tick, fault } => {
             format!("transport: state of tick {tick} not published ({fault:?} failed)")

@@ -1,9 +1,11 @@
-//! The external force input: validation, zero-order hold, the watchdog and the loss
-//! policy.
+//! The external input — a force, or an electromagnet plant's two coil voltages:
+//! validation, zero-order hold, the watchdog and the loss policy.
 //!
 //! Pure logic, no iceoryx2 and no clock: the tick loop hands every received
-//! [`ForceCommand`] to [`Input::receive`] with the tick's time, in every mode, and
-//! then asks for the force of the tick. In lockstep a command waits in a window
+//! [`ForceCommand`] or [`VoltageCommand`] (as a [`Received`]) to [`Input::receive`]
+//! with the tick's time, in every mode, and then asks for the input of the tick.
+//! A force is the value `[force_n, 0]`; every rule below applies to each component
+//! of the value alike (the limit being `exciter.max_voltage_v` for voltages). In lockstep a command waits in a window
 //! keyed by its `target_tick` ([`LOCKSTEP_WINDOW`] ticks ahead) until its tick is
 //! due, so no command — however far ahead, from whichever publisher — can hide
 //! the one that is due. Nothing here allocates.
@@ -16,9 +18,61 @@
 //! | the last one is older than `input_timeout_ms`, or its publisher's node died | `on_input_loss`: 0, hold, or a ramp to 0 | `INPUT_STALE`, `INPUT_LOST` |
 //! | a command was rejected this tick (wrong `schema_version`, non-finite `force_n`, lockstep `target_tick` missing, past, a second one for the same tick, or `LOCKSTEP_WINDOW` or more ahead) | unchanged (last valid held) | `INPUT_REJECTED` |
 
-use vibroplant_schemas::{ForceCommand, SCHEMA_VERSION, flags};
+use vibroplant_schemas::{ForceCommand, SCHEMA_VERSION, VoltageCommand, flags};
 
-use crate::config::{InputLossPolicy, ServerConfig};
+use crate::config::{Config, InputLossPolicy, ServerConfig};
+
+/// Which command type a plant takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum InputKind {
+    /// [`ForceCommand`]: `value = [force_n, 0]`.
+    Force,
+    /// [`VoltageCommand`]: `value = voltage_v` (groups A, B).
+    Voltage,
+}
+
+/// One received command, of either type.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Received {
+    pub kind: InputKind,
+    pub schema_version: u32,
+    pub seq: u64,
+    pub sent_at_ns: u64,
+    pub target_tick: u64,
+    pub value: [f64; 2],
+}
+
+impl Received {
+    fn is_lockstep(&self) -> bool {
+        self.target_tick != ForceCommand::NOT_LOCKSTEP
+    }
+}
+
+impl From<&ForceCommand> for Received {
+    fn from(c: &ForceCommand) -> Self {
+        Self {
+            kind: InputKind::Force,
+            schema_version: c.schema_version,
+            seq: c.seq,
+            sent_at_ns: c.sent_at_ns,
+            target_tick: c.target_tick,
+            value: [c.force_n, 0.0],
+        }
+    }
+}
+
+impl From<&VoltageCommand> for Received {
+    fn from(c: &VoltageCommand) -> Self {
+        Self {
+            kind: InputKind::Voltage,
+            schema_version: c.schema_version,
+            seq: c.seq,
+            sent_at_ns: c.sent_at_ns,
+            target_tick: c.target_tick,
+            value: c.voltage_v,
+        }
+    }
+}
 
 /// The publisher a command came from (iceoryx2 `UniquePublisherId::value()`).
 pub(crate) type Origin = u128;
@@ -29,10 +83,12 @@ pub(crate) const LOCKSTEP_WINDOW: usize = 64;
 /// The limits and policies of the input, from `[server]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct InputLimits {
-    /// Whether the plant uses the external force at all (`excitation.source` is
+    /// Whether the plant uses the external input at all (`excitation.source` is
     /// `external` or `sum`). Without it commands only pace lockstep ticks.
     pub uses_force: bool,
-    /// |force| above this is clamped, N.
+    /// The command type the plant takes; the other is rejected.
+    pub kind: InputKind,
+    /// |value| above this is clamped, N (forces) or V (voltages).
     pub max_force_n: f64,
     /// A command older than this (since it was received) is lost, ns.
     pub timeout_ns: u64,
@@ -42,9 +98,24 @@ pub(crate) struct InputLimits {
 }
 
 impl InputLimits {
+    /// The limits of `config`'s plant: forces, or an electromagnet's voltages.
+    pub(crate) fn of(config: &Config) -> Self {
+        let mut limits = Self::new(
+            &config.server,
+            config.integration.dt_s,
+            config.excitation.uses_force(),
+        );
+        if config.exciter.is_electromagnet() {
+            limits.kind = InputKind::Voltage;
+            limits.max_force_n = config.exciter.max_voltage_v;
+        }
+        limits
+    }
+
     pub(crate) fn new(server: &ServerConfig, dt_s: f64, uses_force: bool) -> Self {
         Self {
             uses_force,
+            kind: InputKind::Force,
             max_force_n: server.max_force_n,
             timeout_ns: (server.input_timeout_ms * 1e6).round() as u64,
             on_loss: server.on_input_loss,
@@ -58,8 +129,11 @@ impl InputLimits {
 pub(crate) enum Rejection {
     /// `schema_version` is not [`SCHEMA_VERSION`].
     SchemaVersion { got: u32 },
-    /// `force_n` is NaN or ±inf.
+    /// `force_n` (or a voltage) is NaN or ±inf.
     NonFinite { force_n: f64 },
+    /// A command of the type this plant does not take (a force for an electromagnet
+    /// plant, voltages for a force-driven one).
+    WrongKind { got: InputKind },
     /// Lockstep: the command is for a tick that has already run.
     PastTick { target_tick: u64 },
     /// Lockstep: the command has no `target_tick` (`ForceCommand::NOT_LOCKSTEP`).
@@ -93,7 +167,7 @@ pub(crate) enum InputEvent {
 /// The last valid command.
 #[derive(Debug, Clone, Copy)]
 struct Held {
-    force_n: f64,
+    value: [f64; 2],
     saturated: bool,
     seq: u64,
     sent_at_ns: u64,
@@ -110,8 +184,12 @@ struct Loss {
 /// The external force of one tick and what the published sample says about it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Applied {
-    /// External force over this tick, N (0 when the plant does not use it).
+    /// External force over this tick, N (0 when the plant does not use it); for an
+    /// electromagnet plant `voltage_v[0]`.
     pub force_n: f64,
+    /// External coil voltages over this tick (groups A, B), V; `[force_n, 0]` for a
+    /// force-driven plant.
+    pub voltage_v: [f64; 2],
     /// `INPUT_*` bits of [`flags`].
     pub flags: u32,
     /// `seq` of the command the force came from; 0 if none.
@@ -125,12 +203,21 @@ pub(crate) struct Applied {
 impl Applied {
     /// No external force (a paused or faulted plant); keeps the tick's input `flags`.
     pub(crate) fn none(flags: u32) -> Self {
+        Self::zero(flags)
+    }
+
+    fn zero(flags: u32) -> Self {
+        Self::of([0.0; 2], flags, 0, 0, None)
+    }
+
+    fn of(value: [f64; 2], flags: u32, seq: u64, sent_at_ns: u64, age_ns: Option<u64>) -> Self {
         Self {
-            force_n: 0.0,
+            force_n: value[0],
+            voltage_v: value,
             flags,
-            seq: 0,
-            sent_at_ns: 0,
-            age_ns: None,
+            seq,
+            sent_at_ns,
+            age_ns,
         }
     }
 }
@@ -154,7 +241,7 @@ pub(crate) struct Input {
     /// `INPUT_REJECTED` when a command was rejected this tick.
     tick_flags: u32,
     /// Lockstep: commands waiting for their tick, at `target_tick % LOCKSTEP_WINDOW`.
-    window: [Option<(ForceCommand, Origin)>; LOCKSTEP_WINDOW],
+    window: [Option<(Received, Origin)>; LOCKSTEP_WINDOW],
     counts: InputCounts,
 }
 
@@ -184,7 +271,7 @@ impl Input {
     /// offered wins) and ends a loss.
     pub(crate) fn offer(
         &mut self,
-        command: &ForceCommand,
+        command: &Received,
         origin: Origin,
         now_ns: u64,
         tick: u64,
@@ -197,28 +284,32 @@ impl Input {
             self.reject(tick, rejection, on_event);
             return;
         }
-        if !self.limits.uses_force {
-            self.take(command, 0.0, false, origin, now_ns, tick, on_event);
+        if command.kind != self.limits.kind {
+            let rejection = Rejection::WrongKind { got: command.kind };
+            self.reject(tick, rejection, on_event);
             return;
         }
-        if !command.force_n.is_finite() {
-            let rejection = Rejection::NonFinite {
-                force_n: command.force_n,
-            };
+        if !self.limits.uses_force {
+            self.take(command, [0.0; 2], false, origin, now_ns, tick, on_event);
+            return;
+        }
+        if let Some(&bad) = command.value.iter().find(|v| !v.is_finite()) {
+            let rejection = Rejection::NonFinite { force_n: bad };
             self.reject(tick, rejection, on_event);
             return;
         }
         let limit = self.limits.max_force_n;
-        let force_n = command.force_n.clamp(-limit, limit);
-        let saturated = force_n != command.force_n;
+        let value = command.value.map(|v| v.clamp(-limit, limit));
+        let saturated = value != command.value;
         if saturated {
             self.counts.saturated += 1;
+            let over = command.value.iter().find(|v| v.abs() > limit);
             on_event(InputEvent::Saturated {
                 tick,
-                force_n: command.force_n,
+                force_n: over.copied().unwrap_or(command.value[0]),
             });
         }
-        self.take(command, force_n, saturated, origin, now_ns, tick, on_event);
+        self.take(command, value, saturated, origin, now_ns, tick, on_event);
     }
 
     /// Takes one received command: in lockstep it waits in the window for its
@@ -226,7 +317,7 @@ impl Input {
     /// (the newest valid one wins).
     pub(crate) fn receive(
         &mut self,
-        command: &ForceCommand,
+        command: &Received,
         origin: Origin,
         now_ns: u64,
         tick: u64,
@@ -245,7 +336,7 @@ impl Input {
     /// has one, or [`LOCKSTEP_WINDOW`] or more ticks ahead of `tick` are rejected.
     fn queue(
         &mut self,
-        command: &ForceCommand,
+        command: &Received,
         origin: Origin,
         tick: u64,
         on_event: &mut impl FnMut(InputEvent),
@@ -340,22 +431,10 @@ impl Input {
         let mut flags = std::mem::take(&mut self.tick_flags);
         let fresh = std::mem::take(&mut self.fresh);
         if !self.limits.uses_force {
-            return Applied {
-                force_n: 0.0,
-                flags,
-                seq: 0,
-                sent_at_ns: 0,
-                age_ns: None,
-            };
+            return Applied::zero(flags);
         }
         let Some(held) = self.held else {
-            return Applied {
-                force_n: 0.0,
-                flags: flags | flags::INPUT_STALE,
-                seq: 0,
-                sent_at_ns: 0,
-                age_ns: None,
-            };
+            return Applied::zero(flags | flags::INPUT_STALE);
         };
         let silent_ns = now_ns.saturating_sub(held.received_at_ns);
         if self.loss.is_none() && silent_ns > self.limits.timeout_ns {
@@ -370,54 +449,37 @@ impl Input {
             if held.saturated {
                 flags |= flags::INPUT_SATURATED;
             }
-            return Applied {
-                force_n: held.force_n,
-                flags,
-                seq: held.seq,
-                sent_at_ns: held.sent_at_ns,
-                age_ns,
-            };
+            return Applied::of(held.value, flags, held.seq, held.sent_at_ns, age_ns);
         };
         flags |= flags::INPUT_LOST;
-        let force_n = match self.limits.on_loss {
-            InputLossPolicy::Zero => 0.0,
-            InputLossPolicy::Hold => held.force_n,
+        let value = match self.limits.on_loss {
+            InputLossPolicy::Zero => [0.0; 2],
+            InputLossPolicy::Hold => held.value,
             InputLossPolicy::Ramp => {
                 let into = tick.saturating_sub(loss.since_tick);
                 if into >= self.limits.ramp_ticks {
-                    0.0
+                    [0.0; 2]
                 } else {
-                    held.force_n * (1.0 - into as f64 / self.limits.ramp_ticks as f64)
+                    let left = 1.0 - into as f64 / self.limits.ramp_ticks as f64;
+                    held.value.map(|v| v * left)
                 }
             }
         };
-        if force_n == 0.0 {
-            return Applied {
-                force_n,
-                flags,
-                seq: 0,
-                sent_at_ns: 0,
-                age_ns: None,
-            };
+        if value == [0.0; 2] {
+            return Applied::of(value, flags, 0, 0, None);
         }
         if held.saturated {
             flags |= flags::INPUT_SATURATED;
         }
         // A lost input's age is not a measure of the link: kept out of the histogram.
-        Applied {
-            force_n,
-            flags,
-            seq: held.seq,
-            sent_at_ns: held.sent_at_ns,
-            age_ns: None,
-        }
+        Applied::of(value, flags, held.seq, held.sent_at_ns, None)
     }
 
     #[allow(clippy::too_many_arguments)]
     fn take(
         &mut self,
-        command: &ForceCommand,
-        force_n: f64,
+        command: &Received,
+        value: [f64; 2],
         saturated: bool,
         origin: Origin,
         now_ns: u64,
@@ -425,7 +487,7 @@ impl Input {
         on_event: &mut impl FnMut(InputEvent),
     ) {
         self.held = Some(Held {
-            force_n,
+            value,
             saturated,
             seq: command.seq,
             sent_at_ns: command.sent_at_ns,

@@ -404,11 +404,7 @@ impl Server {
         } = peers;
         let counters = loop_links.counters.clone();
         let schedule_text: Vec<String> = schedule.iter().map(|c| c.text.clone()).collect();
-        let input = Input::new(InputLimits::new(
-            server,
-            dt_s,
-            config.excitation.uses_force(),
-        ));
+        let input = Input::new(InputLimits::of(&config));
         let (loop_knobs, auto_refused) = loop_knobs(server);
         let (loop_thread, mut knob_reports) = spawn_loop(
             &prefix,
@@ -553,11 +549,7 @@ impl Server {
     #[cfg(test)]
     pub(crate) fn into_loop_parts(self) -> (LoopSetup, Rig, Input, LoopLinks, PeerLinks) {
         let (links, peers) = channels::channels(true);
-        let input = Input::new(InputLimits::new(
-            &self.config.server,
-            self.config.integration.dt_s,
-            self.config.excitation.uses_force(),
-        ));
+        let input = Input::new(InputLimits::of(&self.config));
         (
             loop_setup(&self.config.server, self.max_slots),
             self.plant,
@@ -659,7 +651,7 @@ fn spawn_loop(
         .name("vp-loop".into())
         .spawn(move || {
             let (_guard, reports) = knobs.apply();
-            let ports = match LoopPorts::open(&prefix) {
+            let ports = match LoopPorts::open(&prefix, plant.is_electromagnet()) {
                 Ok(ports) => ports,
                 Err(e) => {
                     let _ = ready_tx.send(Err(e));

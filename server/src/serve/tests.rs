@@ -147,7 +147,7 @@ fn on_loop_thread<T: Send + 'static>(
     let (go_tx, go_rx) = bounded::<()>(1);
     let prefix = prefix.to_owned();
     let thread = std::thread::spawn(move || {
-        let ports = LoopPorts::open(&prefix).unwrap();
+        let ports = LoopPorts::open(&prefix, false).unwrap();
         ready_tx.send(()).unwrap();
         go_rx.recv().unwrap();
         body(&ports)

@@ -112,12 +112,15 @@ pub(crate) fn run_loop(
         let state = if frozen {
             applied = Applied::none(applied.flags);
             plant.hold()
+        } else if plant.is_electromagnet() {
+            plant.step_coil(applied.voltage_v)
         } else {
             plant.step(applied.force_n)
         };
         let stepped = !frozen && !plant.is_faulted();
         if !frozen && plant.is_faulted() {
-            events.emit(LoopEvent::Fault { tick });
+            let strike = plant.strike();
+            events.emit(LoopEvent::Fault { tick, strike });
             control.publish_run_state(plant, &links.counters);
         }
         let flags = applied.flags
@@ -452,6 +455,7 @@ fn record(rows: &Sender<RecordRow>, counters: &Counters, state: &Tick, flags: u3
 /// The `PlantState` sample of one tick.
 #[inline]
 fn wire_sample(state: &Tick, applied: &Applied, flags: u32) -> PlantState {
+    let coil = state.coil.unwrap_or_default();
     PlantState {
         schema_version: SCHEMA_VERSION,
         flags,
@@ -464,6 +468,12 @@ fn wire_sample(state: &Tick, applied: &Applied, flags: u32) -> PlantState {
         applied_seq: applied.seq,
         applied_sent_at_ns: applied.sent_at_ns,
         published_at_ns: now_ns(),
+        coil_voltage_v: coil.voltage_v,
+        coil_current_a: coil.current_a,
+        flux_linkage_wb: coil.flux_wb,
+        gap_m: coil.gap_m,
+        accel_sensor_v: state.sensed.accel_v,
+        coil_current_sensed_a: state.sensed.current_a,
     }
 }
 

@@ -29,9 +29,10 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubSer
 use vibroplant_client::{FORCE_BUFFER, InvalidServiceName, PlantServices};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, ServiceNames,
+    VoltageCommand,
 };
 
-use super::input::Origin;
+use super::input::{Origin, Received};
 
 /// Longest prefix whose node name fits iceoryx2's 128 bytes.
 const NODE_NAME_HEAD: &str = "vibroplant serve ";
@@ -192,6 +193,8 @@ pub struct LoopPorts {
     state: Publisher<ipc::Service, PlantState, ()>,
     state_event: Notifier<ipc::Service>,
     force: Subscriber<ipc::Service, ForceCommand, ()>,
+    /// An electromagnet plant's `voltage` subscriber.
+    voltage: Option<Subscriber<ipc::Service, VoltageCommand, ()>>,
     force_event: Listener<ipc::Service>,
     _node: Node<ipc::Service>,
 }
@@ -205,8 +208,9 @@ pub enum PublishFault {
 }
 
 impl LoopPorts {
-    /// Creates the loop's node (the server marker of `prefix`), the services and ports.
-    pub fn open(prefix: &str) -> Result<Self, TransportError> {
+    /// Creates the loop's node (the server marker of `prefix`), the services and ports;
+    /// with `voltage`, also the `voltage` subscriber (an electromagnet plant).
+    pub fn open(prefix: &str, voltage: bool) -> Result<Self, TransportError> {
         let services = services(prefix)?;
         let names = services.names();
         let node = create_node(&server_node_name(prefix))?;
@@ -216,6 +220,19 @@ impl LoopPorts {
             .buffer_size(FORCE_BUFFER)
             .create()
             .map_err(|e| service_error("create the subscriber", &names.force, e))?;
+        let voltage = if voltage {
+            let sub = services
+                .voltage(&node)
+                .open_or_create()
+                .map_err(|e| service_error("open or create the service", &names.voltage, e))?
+                .subscriber_builder()
+                .buffer_size(FORCE_BUFFER)
+                .create()
+                .map_err(|e| service_error("create the subscriber", &names.voltage, e))?;
+            Some(sub)
+        } else {
+            None
+        };
         let force_event = services
             .force_event(&node)
             .open_or_create()
@@ -253,6 +270,7 @@ impl LoopPorts {
             state,
             state_event,
             force,
+            voltage,
             force_event,
             _node: node,
         })
@@ -286,13 +304,19 @@ impl LoopPorts {
             .map_err(|_| PublishFault::Notify)
     }
 
-    /// The oldest unread force command and its publisher.
+    /// The oldest unread command — voltages first (an electromagnet plant), then
+    /// forces — and its publisher.
     #[inline]
-    pub fn receive(&self) -> Option<(ForceCommand, Origin)> {
+    pub fn receive(&self) -> Option<(Received, Origin)> {
         // A receive error (a connection to a new publisher could not be set up) only
         // delays that publisher's samples; it is retried on the next call.
+        if let Some(voltage) = &self.voltage
+            && let Ok(Some(sample)) = voltage.receive()
+        {
+            return Some((Received::from(sample.payload()), sample.origin().value()));
+        }
         let sample = self.force.receive().ok()??;
-        Some((*sample.payload(), sample.origin().value()))
+        Some((Received::from(sample.payload()), sample.origin().value()))
     }
 
     /// Blocks until a controller notifies `force_event` or `timeout` passes; consumes
