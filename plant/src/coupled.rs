@@ -281,7 +281,9 @@ impl Coupled {
                 for k in 0..n as u32 {
                     self.substep(&mut y, t0 + from + k as f64 * hp, hp, external);
                     let gaps = self.gaps(&y);
-                    if let Some(group) = (0..2).find(|&g| gaps[g] < self.exciter.min_gap_m || gaps[g].is_nan()) {
+                    if let Some(group) =
+                        (0..2).find(|&g| gaps[g] < self.exciter.min_gap_m || gaps[g].is_nan())
+                    {
                         unpack(&y, state);
                         return Err(Strike {
                             group,
