@@ -28,7 +28,10 @@ const PSI_SCALE: f64 = 0.1;
 const RTOL: f64 = 1e-12;
 const ATOL: f64 = 1e-16;
 
-type Y = SVector<f64, 8>;
+/// The piece's own clock as a ninth state (in units of T_SCALE), see [`Plant`].
+const T_SCALE: f64 = 1e-4;
+
+type Y = SVector<f64, 9>;
 
 /// Where the coil voltages come from over one piece of a tick.
 #[derive(Clone, Copy, Debug)]
@@ -52,8 +55,16 @@ impl Drive {
 }
 
 /// The pinned equations, with the coils in `blocked` held at ψ = 0.
+///
+/// Integrated as an autonomous system: time is the ninth state (`t = t_origin +
+/// T_SCALE·y[8]`, `ẏ[8] = 1/T_SCALE`) and the solver's own time argument is
+/// ignored. ode_solvers 0.6.2's DOP853 tableau has the node `c_12 = 0` instead
+/// of 1 (srenevey/ode-solvers PR #42), which corrupts non-autonomous systems
+/// (here: steps shrinking with atol until `StiffnessDetected`); the `a`
+/// coefficients are right, so an autonomous system is integrated correctly.
 #[derive(Clone, Copy, Debug)]
 struct Plant {
+    t_origin: f64,
     p: PlantParams,
     /// μ0·N²·A_p, H·m.
     k: f64,
@@ -67,6 +78,7 @@ struct Plant {
 impl Plant {
     fn new(p: &PlantParams, e: &ExciterConfig, drive: Drive) -> Self {
         Self {
+            t_origin: 0.0,
             p: *p,
             k: MU0 * e.turns * e.turns * e.pole_area_m2,
             delta0: e.air_gap_m,
@@ -115,7 +127,7 @@ fn scale() -> [f64; 8] {
 
 fn to_scaled(y: &[f64; 8]) -> Y {
     let s = scale();
-    Y::from_fn(|r, _| y[r] / s[r])
+    Y::from_fn(|r, _| if r < 8 { y[r] / s[r] } else { 0.0 })
 }
 
 fn from_scaled(y: &Y) -> [f64; 8] {
@@ -124,21 +136,24 @@ fn from_scaled(y: &Y) -> [f64; 8] {
 }
 
 impl System<f64, Y> for Plant {
-    fn system(&self, t: f64, y: &Y, dy: &mut Y) {
+    fn system(&self, _t: f64, y: &Y, dy: &mut Y) {
+        let t = self.t_origin + T_SCALE * y[8];
         let d = self.derivative(t, &from_scaled(y));
         let s = scale();
         for r in 0..8 {
             dy[r] = d[r] / s[r];
         }
+        dy[8] = 1.0 / T_SCALE;
     }
 }
 
 /// DOP853 from `(t0, y0)` over `h`.
-fn integrate(plant: Plant, t0: f64, y0: &[f64; 8], h: f64) -> [f64; 8] {
+fn integrate(mut plant: Plant, t0: f64, y0: &[f64; 8], h: f64) -> [f64; 8] {
     if h <= 0.0 {
         return *y0;
     }
-    let mut solver = Dop853::new(plant, t0, t0 + h, h, to_scaled(y0), RTOL, ATOL);
+    plant.t_origin = t0;
+    let mut solver = Dop853::new(plant, 0.0, h, h, to_scaled(y0), RTOL, ATOL);
     solver.set_output(ode_solvers::dop_shared::OutputType::Sparse);
     solver.integrate().expect("DOP853");
     from_scaled(solver.y_out().last().expect("an output"))
@@ -402,23 +417,45 @@ fn default_electromagnet_plant_matches_dop853_under_the_half_wave_and_a_bipolar_
     }
 }
 
+/// True when the rig runs `voltages` (or its built-in supply) for `ticks`
+/// without the armature striking the core.
+fn stays_off_the_core(config: &PlantConfig, voltages: Option<&[[f64; 2]]>, ticks: usize) -> bool {
+    let mut rig = Rig::new(config).expect("a valid, stable electromagnet plant");
+    (0..ticks).all(|k| {
+        rig.step_coil(voltages.map_or([0.0; 2], |v| v[k]));
+        !rig.is_faulted()
+    })
+}
+
 #[test]
 fn random_electromagnet_plants_match_dop853_for_both_supplies_damped_and_undamped() {
     let mut rng = Prng(0x5eed_e1ec);
     let mut worst = [0.0f64; 3];
-    for case in 0..3 {
+    let mut struck = 0;
+    for case in 0..4 {
         for damped in [false, true] {
             for source in [Source::Internal, Source::External] {
-                let c = random_config(&mut rng, damped, source);
-                let voltages = (source == Source::External).then(|| {
-                    external_voltages(
-                        &mut rng,
-                        c.exciter.voltage_amplitude_v,
-                        c.excitation.omega_rad_s * rng.uniform(0.8, 1.2),
-                        TICKS,
-                        c.integration.dt_s,
-                    )
-                });
+                // Statically stable (Rig::new accepts it) is not enough for every
+                // drive: a draw whose armature strikes the core within the run (a
+                // bipolar drive near a resonance) is drawn again, and counted.
+                let (c, voltages) = loop {
+                    let c = random_config(&mut rng, damped, source);
+                    let voltages = (source == Source::External).then(|| {
+                        let omega = c.excitation.omega_rad_s * rng.uniform(0.8, 1.2);
+                        external_voltages(
+                            &mut rng,
+                            c.exciter.voltage_amplitude_v,
+                            omega,
+                            TICKS,
+                            c.integration.dt_s,
+                        )
+                    });
+                    if stays_off_the_core(&c, voltages.as_deref(), TICKS) {
+                        break (c, voltages);
+                    }
+                    struck += 1;
+                    assert!(struck < 16, "too many draws strike the core");
+                };
                 let rel = check(
                     &format!("case {case} {source:?} damped={damped}"),
                     &c,
@@ -430,5 +467,9 @@ fn random_electromagnet_plants_match_dop853_for_both_supplies_damped_and_undampe
             }
         }
     }
-    eprintln!("worst over the random cases: {worst:?}");
+    eprintln!(
+        "worst over 16 random cases (positions, velocities, fluxes): {:.2e} {:.2e} {:.2e}; \
+         {struck} draws struck the core and were drawn again",
+        worst[0], worst[1], worst[2]
+    );
 }
