@@ -473,3 +473,87 @@ fn random_electromagnet_plants_match_dop853_for_both_supplies_damped_and_undampe
         worst[0], worst[1], worst[2]
     );
 }
+
+/// Max deviation per group relative to the group's peak of `Coupled` with
+/// `substeps` RK4 substeps per tick against the reference, over `ticks`.
+fn substep_error(
+    config: &PlantConfig,
+    voltages: Option<&[[f64; 2]]>,
+    substeps: u32,
+    ticks: usize,
+) -> f64 {
+    use vibroplant_plant::coupled::Coupled;
+    use vibroplant_plant::{MassState, Model};
+    let dt = config.integration.dt_s;
+    let e = &config.exciter;
+    let omega = voltages.is_none().then_some(config.excitation.omega_rad_s);
+    let coupled = Coupled::with_substeps(&Model::new(&config.plant), *e, omega, dt, substeps);
+    let mut state = MassState::default();
+    let mut y = [0.0; 8];
+    let mut dev = Deviation::default();
+    for k in 0..ticks {
+        let (u, drive) = match voltages {
+            Some(v) => (v[k], Drive::Held(v[k])),
+            None => (
+                [0.0; 2],
+                Drive::HalfWave {
+                    u: e.voltage_amplitude_v,
+                    omega: config.excitation.omega_rad_s,
+                },
+            ),
+        };
+        coupled.step(&mut state, u).expect("no strike");
+        state.tick += 1;
+        tick(
+            Plant::new(&config.plant, e, drive),
+            k as f64 * dt,
+            dt,
+            &mut y,
+        );
+        let sim: [f64; 8] = std::array::from_fn(|r| {
+            if r < 6 {
+                state.z[r]
+            } else {
+                state.flux_wb[r - 6]
+            }
+        });
+        dev.add(&sim, &y);
+    }
+    dev.relative().into_iter().fold(0.0, f64::max)
+}
+
+#[test]
+fn rk4_substeps_converge_to_the_reference_at_fourth_order() {
+    use vibroplant_plant::Model;
+    use vibroplant_plant::coupled::Coupled;
+    let mut c = PlantConfig::default();
+    c.exciter.kind = ExciterKind::Electromagnet;
+    c.plant.c2 = vibroplant_plant::exciter::DEFAULT_C2_N_M;
+    c.plant.mu1 = 290.0;
+    c.plant.mu_i3 = 500.0;
+    let auto = Coupled::auto_substeps(&Model::new(&c.plant), &c.exciter, c.integration.dt_s);
+    let ticks = 2000;
+    let v = external_voltages(&mut Prng(7), 80.0, 314.0, ticks, c.integration.dt_s);
+    for (name, voltages) in [("half-wave", None), ("external bipolar", Some(&v[..]))] {
+        let errors: Vec<(u32, f64)> = [1, 2, 4, 8, auto]
+            .iter()
+            .map(|&n| (n, substep_error(&c, voltages, n, ticks)))
+            .collect();
+        let orders: Vec<f64> = errors
+            .windows(2)
+            .take(3)
+            .map(|w| (w[0].1 / w[1].1).log2())
+            .collect();
+        eprintln!(
+            "{name}: max error / peak after 0.2 s with n substeps per tick: {} (auto = {auto}); observed orders {:.2?}",
+            errors
+                .iter()
+                .map(|(n, e)| format!("n={n}: {e:.2e}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            orders
+        );
+        assert!(orders.iter().all(|&o| o > 3.5), "{name}: {errors:?}");
+        assert!(errors.last().unwrap().1 < TOLERANCE);
+    }
+}
