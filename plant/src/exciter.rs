@@ -194,7 +194,10 @@ pub struct OperatingPoint {
     pub rms_current_a: f64,
     /// Mean attraction of one group, N.
     pub mean_force_n: f64,
-    /// Amplitude of the net force at ω, N (the paper's P).
+    /// Amplitude of the net force at ω with the gap held at δ0, N: 395.5 N at
+    /// the defaults. The gap's swing raises it: the default plant (c2 = 1e6,
+    /// damped) gives 476 N ≈ the paper's P = 480 N in simulation (docs/exciter.md,
+    /// test `exciter_stability`).
     pub force_amplitude_n: f64,
     /// Electrical time constant `L(δ0)/R`, s.
     pub time_constant_s: f64,
@@ -296,8 +299,15 @@ pub fn check_stability(
 }
 
 /// The least `c2 / negative stiffness` an electromagnet plant is accepted with.
-/// The fixed-gap estimate leaves out the gap's own motion, which deepens the
-/// magnets' pull (docs/exciter.md measures ×1.4 at the defaults): 1.5 covers it.
+/// The fixed-gap estimate leaves out the gap's own motion, which changes the
+/// magnets' mean pull: the simulated mean of F_A is ×1.35 the fixed-gap value at
+/// the defaults (193.8 N vs 144.0 N, c2 = 1e6, damped), between ×0.84 and ×1.35
+/// for c2 from 4e5 to 2e6 (test `exciter_stability`): 1.5 covers it.
+///
+/// The check is static: a plant switched on at rest at full voltage overshoots,
+/// and at the defaults (damped) strikes the core for c2 ≤ 8e5 (margin ≤ 2.1),
+/// while with the voltage ramped up over 0.5 s every c2 tested from 4e5
+/// (margin 1.04) up runs (docs/exciter.md, "Stability").
 pub const MIN_STIFFNESS_MARGIN: f64 = 1.5;
 
 /// `plant.c2` of the default electromagnet plant (the textolite springs), N/m.
