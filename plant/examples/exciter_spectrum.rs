@@ -8,7 +8,7 @@
 
 use std::f64::consts::{PI, TAU};
 use std::fmt::Write as _;
-use vibroplant_plant::exciter::{DEFAULT_C2_N_M, ExciterKind, operating_point};
+use vibroplant_plant::exciter::{DEFAULT_C2_N_M, ExciterKind, MU0, operating_point};
 use vibroplant_plant::{ExciterConfig, PlantParams, Rig, Stepper};
 
 const OMEGA: f64 = 314.0;
@@ -17,9 +17,9 @@ const OMEGA: f64 = 314.0;
 const PER_PERIOD: usize = 200;
 const HARMONICS: usize = 8;
 
-/// One period of samples at t_k: u_A, i_A, F_A, F_B, p.
+/// One period of samples at t_k: u_A, i_A, F_A, F_B, p, δ_A.
 struct Period {
-    rows: Vec<[f64; 5]>,
+    rows: Vec<[f64; 6]>,
 }
 
 /// Runs `plant` for `periods` and averages the last `keep` periods sample-wise.
@@ -31,7 +31,7 @@ fn steady_period(plant: &PlantParams, periods: usize, keep: usize) -> Period {
     let dt = TAU / OMEGA / PER_PERIOD as f64;
     let mut rig = Rig::with_stepper(Stepper::electromagnet(plant, dt, e, Some(OMEGA)).unwrap());
     let magnet = e.magnet();
-    let mut rows = vec![[0.0; 5]; PER_PERIOD];
+    let mut rows = vec![[0.0; 6]; PER_PERIOD];
     for period in 0..periods {
         for row in rows.iter_mut() {
             let tick = rig.step_coil([0.0; 2]);
@@ -40,7 +40,14 @@ fn steady_period(plant: &PlantParams, periods: usize, keep: usize) -> Period {
             if period >= periods - keep {
                 let fa = magnet.force_n(c.current_a[0], c.gap_m[0]);
                 let fb = magnet.force_n(c.current_a[1], c.gap_m[1]);
-                let sample = [c.voltage_v[0], c.current_a[0], fa, fb, c.force_n];
+                let sample = [
+                    c.voltage_v[0],
+                    c.current_a[0],
+                    fa,
+                    fb,
+                    c.force_n,
+                    c.gap_m[0],
+                ];
                 for (r, s) in row.iter_mut().zip(sample) {
                     *r += s / keep as f64;
                 }
@@ -123,6 +130,22 @@ fn main() {
         "\noperating_point: mean current {:.4} A, rms {:.4} A, mean F_A {:.2} N, p at ω {:.2} N",
         op.mean_current_a, op.rms_current_a, op.mean_force_n, op.force_amplitude_n
     );
+    // B = μ0·N·i/(2δ) (the flux crosses two gaps), the copper loss R·i_rms².
+    for (name, p) in [("gap held", &fixed), ("gap moving", &moving)] {
+        let b = |row: &[f64; 6]| MU0 * e.turns * row[1] / (2.0 * row[5]);
+        let i_peak = p.rows.iter().map(|r| r[1]).fold(0.0, f64::max);
+        let b_mean = p.rows.iter().map(b).sum::<f64>() / PER_PERIOD as f64;
+        let b_peak = p.rows.iter().map(b).fold(0.0, f64::max);
+        let i_rms = (p.rows.iter().map(|r| r[1] * r[1]).sum::<f64>() / PER_PERIOD as f64).sqrt();
+        let gap_min = p.rows.iter().map(|r| r[5]).fold(f64::INFINITY, f64::min);
+        println!(
+            "{name}: i_A peak {i_peak:.3} A ({:.0} ampere-turns), rms {i_rms:.3} A (copper loss {:.0} W per group); \
+             B mean {b_mean:.3} T, peak {b_peak:.3} T; narrowest δ_A {:.3} mm",
+            e.turns * i_peak,
+            r * i_rms * i_rms,
+            gap_min * 1e3
+        );
+    }
     if let Some(path) = svg_path {
         std::fs::write(&path, svg(&fixed, &moving)).expect("write the SVG");
         eprintln!("wrote {path}");
