@@ -223,7 +223,7 @@ fn tick(template: Plant, t0: f64, dt: f64, y: &mut [f64; 8]) {
         let mut m = (omega * t0 / PI).floor() + 1.0;
         loop {
             let crossing = m * PI / omega;
-            if !(crossing < t1) {
+            if crossing >= t1 {
                 break;
             }
             if crossing > from {
