@@ -421,10 +421,25 @@ fn default_electromagnet_plant_matches_dop853_under_the_half_wave_and_a_bipolar_
 /// without the armature striking the core.
 fn stays_off_the_core(config: &PlantConfig, voltages: Option<&[[f64; 2]]>, ticks: usize) -> bool {
     let mut rig = Rig::new(config).expect("a valid, stable electromagnet plant");
-    (0..ticks).all(|k| {
+    for k in 0..ticks {
         rig.step_coil(voltages.map_or([0.0; 2], |v| v[k]));
-        !rig.is_faulted()
-    })
+        if rig.is_faulted() {
+            let op = operating_point(
+                &config.exciter,
+                &config.plant,
+                config.excitation.omega_rad_s,
+            );
+            eprintln!(
+                "drawn again: {:?}, damped = {}, margin {:.2}: struck at tick {k} ({:?})",
+                config.excitation.source,
+                !config.plant.is_undamped(),
+                op.stiffness_margin,
+                rig.strike()
+            );
+            return false;
+        }
+    }
+    true
 }
 
 #[test]
