@@ -193,12 +193,16 @@ impl Stepper {
                 .excitation
                 .uses_builtin()
                 .then_some(config.excitation.omega_rad_s);
-            return Self::electromagnet(
+            let stepper = Self::electromagnet(
                 &config.plant,
                 config.integration.dt_s,
                 config.exciter,
                 supply,
-            );
+            )?;
+            if supply.is_some() {
+                check_start(&stepper, config)?;
+            }
+            return Ok(stepper);
         }
         Self::new(
             &config.plant,
@@ -431,6 +435,39 @@ impl Rk4 {
         state.z = z + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt_s / 6.0);
         p0
     }
+}
+
+/// How long [`check_start`] runs the built-in supply from rest, s.
+pub const START_CHECK_S: f64 = 0.3;
+
+/// Refuses an electromagnet plant whose armature strikes the core when its built-in
+/// supply switches on at full voltage from rest: the static check
+/// ([`check_stability`]) holds in steady operation, but the start's transient swings
+/// the armature further (docs/exciter.md, "Hard start"). Runs [`START_CHECK_S`] of
+/// the plant (a few ms of work).
+fn check_start(stepper: &Stepper, config: &PlantConfig) -> Result<(), RangeError> {
+    let Some(coupled) = stepper.coupled() else {
+        return Ok(());
+    };
+    let mut state = MassState::default();
+    let ticks = (START_CHECK_S / config.integration.dt_s).ceil() as u64;
+    for _ in 0..ticks {
+        if let Err(strike) = coupled.step(&mut state, [0.0; 2]) {
+            return Err(RangeError::new(
+                "plant.c2",
+                config.plant.c2,
+                format!(
+                    "large enough that the armature does not strike the core when the built-in supply                      (exciter.voltage_amplitude_v = {} V) switches on from rest: it struck magnet group {}                      (gap {:.2e} m) at t = {:.1} ms; raise plant.c2 or damping, or lower the voltage                      (docs/exciter.md)",
+                    config.exciter.voltage_amplitude_v,
+                    ["A", "B"][strike.group],
+                    strike.gap_m,
+                    state.tick as f64 * config.integration.dt_s * 1e3
+                ),
+            ));
+        }
+        state.tick += 1;
+    }
+    Ok(())
 }
 
 /// Refuses plants no fixed step can discretize, before any matrix exponential runs:

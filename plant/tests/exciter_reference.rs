@@ -420,7 +420,13 @@ fn default_electromagnet_plant_matches_dop853_under_the_half_wave_and_a_bipolar_
 /// True when the rig runs `voltages` (or its built-in supply) for `ticks`
 /// without the armature striking the core.
 fn stays_off_the_core(config: &PlantConfig, voltages: Option<&[[f64; 2]]>, ticks: usize) -> bool {
-    let mut rig = Rig::new(config).expect("a valid, stable electromagnet plant");
+    let mut rig = match Rig::new(config) {
+        Ok(rig) => rig,
+        Err(refused) => {
+            eprintln!("drawn again: refused at start: {refused}");
+            return false;
+        }
+    };
     for k in 0..ticks {
         rig.step_coil(voltages.map_or([0.0; 2], |v| v[k]));
         if rig.is_faulted() {

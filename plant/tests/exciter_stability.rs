@@ -295,3 +295,34 @@ fn the_static_margin_holds_in_steady_operation_but_a_hard_start_needs_more() {
         "{hard_threshold}"
     );
 }
+
+#[test]
+fn a_plant_that_strikes_on_a_hard_start_is_refused_at_configuration() {
+    // c2 = 7e5: statically stable (margin ≥ MIN_STIFFNESS_MARGIN) but the built-in
+    // supply switched on at full voltage swings the armature onto the core.
+    let config = PlantConfig {
+        plant: damped(7.0e5),
+        exciter: exciter(),
+        ..Default::default()
+    };
+    let op = check_stability(&config.exciter, &config.plant, OMEGA).unwrap();
+    assert!(op.stiffness_margin >= MIN_STIFFNESS_MARGIN);
+    let err = Rig::new(&config).unwrap_err();
+    assert_eq!(err.field, "plant.c2");
+    assert!(err.to_string().contains("strike the core"), "{err}");
+    // The default c2 passes both checks, damped and undamped.
+    for plant in [
+        damped(DEFAULT_C2_N_M),
+        PlantParams {
+            c2: DEFAULT_C2_N_M,
+            ..Default::default()
+        },
+    ] {
+        let ok = PlantConfig {
+            plant,
+            exciter: exciter(),
+            ..Default::default()
+        };
+        Rig::new(&ok).unwrap();
+    }
+}
