@@ -46,6 +46,13 @@ pub trait ForceSource {
     /// Force held over [t_k, t_{k+1}), N; `None` ends the run early.
     fn force(&mut self, tick: u64) -> Option<f64>;
 
+    /// Coil voltages (groups A, B) held over [t_k, t_{k+1}) for an electromagnet
+    /// plant, V; `None` ends the run early. By default none (zeros), for as long as
+    /// [`ForceSource::force`] goes on.
+    fn voltage(&mut self, tick: u64) -> Option<[f64; 2]> {
+        self.force(tick).map(|_| [0.0; 2])
+    }
+
     /// Checks a produced row against what the source expects (a replay: the recorded
     /// row of the same tick); an `Err` names what differs and ends the run.
     fn verify(&mut self, _row: &Tick) -> Result<(), String> {
@@ -136,10 +143,17 @@ pub fn run_with_changes(
         while let Some(change) = pending.next_if(|c| c.tick <= rig.tick()) {
             rig.retune(Stepper::from_config(&change.config)?);
         }
-        let Some(external) = forces.force(rig.tick()) else {
-            break;
+        let row: Tick = if rig.is_electromagnet() {
+            let Some(voltage) = forces.voltage(rig.tick()) else {
+                break;
+            };
+            rig.step_coil(voltage)
+        } else {
+            let Some(external) = forces.force(rig.tick()) else {
+                break;
+            };
+            rig.step(external)
         };
-        let row: Tick = rig.step(external);
         if rig.is_faulted() {
             return Err(RunError::NonFinite { tick: rig.tick() });
         }
@@ -157,8 +171,13 @@ pub fn run_with_changes(
     while let Some(change) = pending.next_if(|c| c.tick <= rig.tick()) {
         rig.retune(Stepper::from_config(&change.config)?);
     }
-    let external = forces.force(rig.tick()).unwrap_or(0.0);
-    let last = rig.peek(external);
+    let last = if rig.is_electromagnet() {
+        let voltage = forces.voltage(rig.tick()).unwrap_or([0.0; 2]);
+        rig.peek_coil(voltage)
+    } else {
+        let external = forces.force(rig.tick()).unwrap_or(0.0);
+        rig.peek(external)
+    };
     forces.verify(&last).map_err(|detail| RunError::Diverged {
         tick: last.tick,
         detail,
@@ -174,6 +193,8 @@ pub fn run_with_changes(
 #[derive(Debug)]
 pub struct Replay {
     forces: Vec<f64>,
+    /// The `u_a_v,u_b_v` columns of an electromagnet plant's recording.
+    voltages: Vec<[f64; 2]>,
     /// The recorded state and force of each row, as bits, to check the replay against.
     recorded: Vec<[u64; 7]>,
     /// Whether `force_n` is replayed as the external force (`excitation.source =
@@ -212,6 +233,11 @@ impl Replay {
                 path.display()
             ));
         };
+        let voltage_cols = cols
+            .iter()
+            .position(|c| *c == "u_a_v")
+            .zip(cols.iter().position(|c| *c == "u_b_v"));
+        let mut voltages = Vec::new();
         let state_cols: Option<Vec<usize>> = ["x1_m", "x2_m", "x3_m", "v1_m_s", "v2_m_s", "v3_m_s"]
             .iter()
             .map(|name| cols.iter().position(|c| c == name))
@@ -223,6 +249,7 @@ impl Replay {
             if read_line(&mut line)? == 0 {
                 return Ok(Self {
                     forces,
+                    voltages,
                     recorded,
                     replays_force: true,
                     cut_line: None,
@@ -232,6 +259,7 @@ impl Replay {
             if !line.ends_with('\n') {
                 return Ok(Self {
                     forces,
+                    voltages,
                     recorded,
                     replays_force: true,
                     cut_line: Some(number),
@@ -259,6 +287,14 @@ impl Replay {
                 )));
             }
             let force: f64 = fields[force_col].parse().map_err(|_| bad("bad force_n"))?;
+            if let Some((a, b)) = voltage_cols {
+                let volts = |c: usize| {
+                    fields[c]
+                        .parse::<f64>()
+                        .map_err(|_| bad(&format!("bad {}", cols[c])))
+                };
+                voltages.push([volts(a)?, volts(b)?]);
+            }
             if let Some(state_cols) = &state_cols {
                 let mut row = [force.to_bits(); 7];
                 for (bits, &c) in row.iter_mut().zip(state_cols) {
@@ -290,6 +326,18 @@ impl ForceSource for Replay {
     fn force(&mut self, tick: u64) -> Option<f64> {
         let force = self.forces.get(tick as usize).copied()?;
         Some(if self.replays_force { force } else { 0.0 })
+    }
+
+    /// The recorded coil voltages (an electromagnet recording of `excitation.source =
+    /// external`), or zeros when the built-in supply is regenerated.
+    fn voltage(&mut self, tick: u64) -> Option<[f64; 2]> {
+        let volts = self.voltages.get(tick as usize).copied();
+        self.force(tick)?;
+        Some(if self.replays_force {
+            volts.unwrap_or([0.0; 2])
+        } else {
+            [0.0; 2]
+        })
     }
 
     /// Every replayed row must equal the recorded row of its tick, bit for bit.

@@ -8,8 +8,7 @@ use serde::Serialize;
 
 use crate::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus,
-    VoltageCommand,
-    ServiceNames,
+    ServiceNames, VoltageCommand,
 };
 
 /// The whole contract: version, type layouts and service names.

@@ -9,7 +9,7 @@ use std::time::Instant;
 mod replay;
 use vibroplant_plant::analysis::{self, FREE_ARMATURE_WARNING};
 use vibroplant_plant::simulate::{self, NoForce, Replay};
-use vibroplant_plant::{CSV_HEADER, Integrator, design};
+use vibroplant_plant::{Integrator, design};
 use vibroplant_server::config::{Config, Source};
 use vibroplant_server::serve::{self, ServeOptions};
 use vibroplant_server::{ctl, doctor, plot};
@@ -509,7 +509,8 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
         Some(path) => {
             let f = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
             let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
-            writeln!(w, "{CSV_HEADER}").map_err(|e| e.to_string())?;
+            let header = vibroplant_plant::rig::csv_header(config.exciter.is_electromagnet());
+            writeln!(w, "{header}").map_err(|e| e.to_string())?;
             Some(w)
         }
         None => None,

@@ -48,6 +48,12 @@ impl Received {
     }
 }
 
+impl From<&Received> for Received {
+    fn from(c: &Received) -> Self {
+        *c
+    }
+}
+
 impl From<&ForceCommand> for Received {
     fn from(c: &ForceCommand) -> Self {
         Self {
@@ -271,12 +277,13 @@ impl Input {
     /// offered wins) and ends a loss.
     pub(crate) fn offer(
         &mut self,
-        command: &Received,
+        command: impl Into<Received>,
         origin: Origin,
         now_ns: u64,
         tick: u64,
         on_event: &mut impl FnMut(InputEvent),
     ) {
+        let command = &command.into();
         if command.schema_version != SCHEMA_VERSION {
             let rejection = Rejection::SchemaVersion {
                 got: command.schema_version,
@@ -317,13 +324,14 @@ impl Input {
     /// (the newest valid one wins).
     pub(crate) fn receive(
         &mut self,
-        command: &Received,
+        command: impl Into<Received>,
         origin: Origin,
         now_ns: u64,
         tick: u64,
         lockstep: bool,
         on_event: &mut impl FnMut(InputEvent),
     ) {
+        let command = &command.into();
         if lockstep {
             self.queue(command, origin, tick, on_event);
         } else {
@@ -382,7 +390,7 @@ impl Input {
         match *slot {
             Some((command, origin)) if command.target_tick == tick => {
                 *slot = None;
-                self.offer(&command, origin, now_ns, tick, on_event);
+                self.offer(command, origin, now_ns, tick, on_event);
                 // The controller answered this tick, even if its force was rejected:
                 // the link is alive. (In lockstep the wall clock between ticks is the
                 // machine's business, never the plant's: nothing here may depend on it.)
@@ -523,6 +531,7 @@ mod tests {
     fn limits(on_loss: InputLossPolicy) -> InputLimits {
         InputLimits {
             uses_force: true,
+            kind: InputKind::Force,
             max_force_n: 100.0,
             timeout_ns: 10 * MS,
             on_loss,

@@ -119,7 +119,16 @@ impl Recording {
         }
         std::fs::write(&meta, text).map_err(io(&meta))?;
         let mut file = File::create(path).map_err(io(path))?;
-        let header = format!("{RECORD_HEADER}\n");
+        // An electromagnet plant's rows carry its coil columns before `flags`.
+        let header = if config.exciter.is_electromagnet() {
+            format!(
+                "{},{},flags\n",
+                vibroplant_plant::CSV_HEADER,
+                vibroplant_plant::rig::COIL_COLUMNS
+            )
+        } else {
+            format!("{RECORD_HEADER}\n")
+        };
         file.write_all(header.as_bytes()).map_err(io(path))?;
         Ok(Self {
             path: path.to_owned(),

@@ -403,7 +403,7 @@ impl Inbox<'_> {
         }
         while let Some((command, origin)) = self.ports.receive() {
             input.receive(
-                &command,
+                command,
                 origin,
                 now_ns,
                 tick,
