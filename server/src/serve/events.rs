@@ -271,6 +271,24 @@ impl EventLog {
 mod tests {
     use super::*;
 
+    #[test]
+    fn a_strike_names_the_magnet_group_and_its_gap() {
+        let event = LoopEvent::Fault {
+            tick: 30,
+            strike: Some(vibroplant_plant::Strike {
+                group: 1,
+                gap_m: 9.5e-5,
+            }),
+        };
+        let line = describe(&event, &cx());
+        assert!(
+            line.starts_with(
+                "FAULT at tick 30: the armature struck the core of magnet group B: gap 9.500e-5 m"
+            ),
+            "{line}"
+        );
+    }
+
     fn cx() -> LogContext {
         LogContext {
             max_force_n: 5000.0,

@@ -527,3 +527,167 @@ fn state_notify_off_publishes_every_sample_without_a_notification() {
         assert_eq!(peers.ticks.try_iter().count(), 200);
     }
 }
+
+/// An electromagnet plant (stable c2, damped) whose coil voltages come from a
+/// controller, in lockstep.
+fn electromagnet_lockstep(prefix: &str, ticks: u64) -> (Config, ServerBuilder) {
+    let mut config = Config::default();
+    config.exciter.kind = vibroplant_plant::ExciterKind::Electromagnet;
+    config.plant.c2 = vibroplant_plant::exciter::DEFAULT_C2_N_M;
+    config.plant.mu1 = 290.0;
+    config.plant.mu_i3 = 500.0;
+    config.excitation.source = Source::External;
+    config.server.mode = Mode::Lockstep;
+    let builder = Server::builder()
+        .config(config.clone())
+        .prefix(prefix)
+        .duration_s(ticks as f64 * config.integration.dt_s);
+    (config, builder)
+}
+
+/// Runs `builder`'s server and sends `voltage(k)` for every tick k in lockstep;
+/// returns the report and the states seen.
+fn run_voltage_controller(
+    prefix: &str,
+    builder: ServerBuilder,
+    ticks: u64,
+    voltage: impl Fn(u64) -> [f64; 2],
+) -> (super::Report, Vec<PlantState>) {
+    let server = builder.create().unwrap();
+    let runner = std::thread::spawn(move || server.run());
+    let names = ServiceNames::new(prefix);
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let (states, voltages) = loop {
+        let opened = (|| -> Result<_, Box<dyn std::error::Error>> {
+            let states = node
+                .service_builder(&names.state.as_str().try_into()?)
+                .publish_subscribe::<PlantState>()
+                .open()?
+                .subscriber_builder()
+                .create()?;
+            let voltages = vibroplant_client::PlantServices::new(prefix)?
+                .voltage(&node)
+                .open()?
+                .publisher_builder()
+                .create()?;
+            Ok((states, voltages))
+        })();
+        match opened {
+            Ok(ports) => break ports,
+            Err(_) => std::thread::sleep(Duration::from_millis(5)),
+        }
+    };
+    let mut seen = Vec::new();
+    for tick in 0..ticks {
+        let command = vibroplant_schemas::VoltageCommand::new(tick + 1, now_ns(), voltage(tick))
+            .for_tick(tick);
+        voltages.send_copy(command).unwrap();
+        while seen.len() as u64 <= tick {
+            while let Some(s) = states.receive().unwrap() {
+                seen.push(*s);
+            }
+            if runner.is_finished() {
+                break;
+            }
+            std::hint::spin_loop();
+        }
+    }
+    let report = runner.join().unwrap().unwrap();
+    (report, seen)
+}
+
+#[test]
+fn lockstep_coil_voltages_equal_an_offline_rig_bit_for_bit_with_nan_and_over_range_counted() {
+    let prefix = unique_prefix("coil");
+    let ticks = 600;
+    let (config, builder) = electromagnet_lockstep(&prefix, ticks);
+    let sent = |k: u64| {
+        let u = 90.0 * (314.0 * k as f64 * 1e-4).sin();
+        match k {
+            100 => [f64::NAN, 0.0],   // rejected: the last valid voltages are held
+            200 => [1000.0, -1000.0], // saturated to ±exciter.max_voltage_v
+            _ => [u.max(0.0), (-u).max(0.0)],
+        }
+    };
+    let (report, seen) = run_voltage_controller(&prefix, builder, ticks, sent);
+    assert_eq!(report.ticks, ticks);
+    assert_eq!((report.rejected_inputs, report.saturated_inputs), (1, 1));
+    // What the server must have applied, from the rules alone.
+    let max = config.exciter.max_voltage_v;
+    let applied = |k: u64| match k {
+        100 => sent(99),
+        200 => [max, -max],
+        _ => sent(k),
+    };
+    let mut rig = vibroplant_plant::Rig::new(&config.physics()).unwrap();
+    assert_eq!(seen.len() as u64, ticks);
+    for state in &seen {
+        let k = state.tick;
+        let offline = rig.step_coil(applied(k));
+        assert_eq!(state.coil_voltage_v, applied(k), "tick {k}");
+        assert_eq!(
+            state.x_m.map(f64::to_bits),
+            offline.x_m.map(f64::to_bits),
+            "tick {k}"
+        );
+        assert_eq!(
+            state.v_m_s.map(f64::to_bits),
+            offline.v_m_s.map(f64::to_bits)
+        );
+        let coil = offline.coil.unwrap();
+        assert_eq!(state.flux_linkage_wb, coil.flux_wb);
+        assert_eq!(state.coil_current_a, coil.current_a);
+        assert_eq!(state.gap_m, coil.gap_m);
+        assert_eq!(state.force_applied_n.to_bits(), offline.force_n.to_bits());
+        assert_eq!(
+            state.accel_sensor_v.to_bits(),
+            offline.sensed.accel_v.to_bits()
+        );
+        let expect = match k {
+            100 => flags::INPUT_REJECTED,
+            200 => flags::INPUT_SATURATED,
+            _ => 0,
+        };
+        assert_eq!(
+            state.flags & (flags::INPUT_REJECTED | flags::INPUT_SATURATED),
+            expect,
+            "tick {k}"
+        );
+    }
+    assert!(
+        seen.last().unwrap().coil_current_a[0] > 0.0,
+        "the coils carry current"
+    );
+}
+
+#[test]
+fn a_struck_armature_faults_and_freezes_the_plant_at_the_closed_gap() {
+    let prefix = unique_prefix("strike");
+    let ticks = 400;
+    let (_, builder) = electromagnet_lockstep(&prefix, ticks);
+    // 400 V DC on group A pulls the armature onto A's core.
+    let (report, seen) = run_voltage_controller(&prefix, builder, ticks, |_| [400.0, 0.0]);
+    let first = seen
+        .iter()
+        .position(|s| s.flags & flags::FAULTED != 0)
+        .expect("the armature strikes the core within 40 ms at 400 V");
+    let struck = &seen[first];
+    assert!(
+        struck.gap_m[0] < 1e-3,
+        "group A's gap closed: {:?}",
+        struck.gap_m
+    );
+    // Frozen from there on.
+    assert!(
+        seen[first..]
+            .iter()
+            .all(|s| s.x_m == struck.x_m && s.flags & flags::FAULTED != 0)
+    );
+    assert!(
+        report.ticks < ticks,
+        "a faulted lockstep plant stops stepping"
+    );
+}
