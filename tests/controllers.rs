@@ -284,3 +284,122 @@ fn the_amplitude_controller_couples_in_real_time_through_the_load_change() -> Te
     );
     Ok(())
 }
+
+/// Waits (up to `support::PATIENCE`) until `file` contains `text`; panics with the
+/// file's content otherwise, or when `child` exits first.
+fn wait_for_text(child: &mut Child, file: &Path, text: &str) -> String {
+    let deadline = std::time::Instant::now() + support::PATIENCE;
+    loop {
+        let content = std::fs::read_to_string(file).unwrap_or_default();
+        if content.contains(text) {
+            return content;
+        }
+        if let Ok(Some(status)) = child.try_wait() {
+            panic!("the drive exited ({status}) before printing {text:?}:\n{content}");
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no {text:?} within {:?}:\n{content}",
+            support::PATIENCE
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Waits until a state of the server on `prefix` carries a command of the drive
+/// (`applied_seq` > 0): the drive is coupled and acting. A fresh monitor each time,
+/// so no state of an earlier server counts.
+fn wait_for_driven_state(prefix: &str) -> Result<(), vibroplant_client::ClientError> {
+    let mut monitor = vibroplant_client::PlantMonitor::builder()
+        .prefix(prefix)
+        .create()?;
+    let deadline = std::time::Instant::now() + support::PATIENCE;
+    loop {
+        match monitor.wait_state(support::PATIENCE) {
+            Ok(state) if state.applied_seq > 0 => return Ok(()),
+            Ok(_) => {}
+            Err(e) => panic!("monitor: {e}"),
+        }
+        assert!(std::time::Instant::now() < deadline, "no driven state");
+    }
+}
+
+/// `vibroplant-drive --reconnect`: the server is killed (kill -9) while a real-time
+/// drive runs; the drive says it waits, a new server on the same prefix starts, the
+/// drive resumes (its commands reach the new server's states), and Ctrl-C ends it
+/// with exit 0 and a summary that counts one reconnect. Without `--reconnect` the
+/// same loss stops the drive with exit 1 ("stopping").
+#[test]
+fn drive_with_reconnect_resumes_on_a_restarted_server_and_ctrl_c_exits_0() -> TestResult {
+    let _serial = serial();
+    let prefix = unique_prefix("reconnect");
+    let start = || {
+        server()
+            .prefix(&prefix)
+            .set("server.mode", "realtime")
+            .set("excitation.source", "external")
+            .set("plant.mu1", 290)
+            .spawn()
+    };
+    let first = start()?;
+    let first_pid = first.pid();
+    let mut resources = Resources::capture(&prefix);
+    let log = TempFile::new(&format!("{}-drive.stderr", prefix.replace('/', "-")), "");
+    let plain_log = TempFile::new(&format!("{}-plain.stderr", prefix.replace('/', "-")), "");
+    let spawn_drive = |reconnect: bool, log: &Path| -> std::io::Result<Child> {
+        Command::new(support::drive_bin())
+            .args(["sine", "--prefix", &prefix, "--quiet", "--json"])
+            .args(if reconnect { &["--reconnect"][..] } else { &[] })
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(log)?)
+            .spawn()
+    };
+    let mut drive = ChildGuard(spawn_drive(true, log.path())?);
+    let mut plain = ChildGuard(spawn_drive(false, plain_log.path())?);
+    let drive_pid = drive.0.id();
+    let plain_pid = plain.0.id();
+    wait_for_driven_state(&prefix)?;
+    resources.add_now();
+
+    first.kill();
+    wait_for_text(
+        &mut drive.0,
+        log.path(),
+        "--reconnect: waiting for a server on prefix",
+    );
+    // Without --reconnect: stopping, exit 1.
+    let status = plain.0.wait()?;
+    let plain_err = std::fs::read_to_string(plain_log.path())?;
+    assert_eq!(status.code(), Some(1), "{plain_err}");
+    assert!(plain_err.contains("stopping:"), "{plain_err}");
+    assert!(plain_err.contains("--reconnect"), "{plain_err}");
+
+    let second = start()?;
+    let second_pid = second.pid();
+    wait_for_text(&mut drive.0, log.path(), "again: resuming (reconnect 1)");
+    wait_for_driven_state(&prefix)?;
+    resources.add_now();
+
+    // SAFETY: kill(2) on our own child, which has not been reaped.
+    unsafe { libc::kill(drive_pid as libc::pid_t, libc::SIGINT) };
+    let status = drive.0.wait()?;
+    let mut stdout = String::new();
+    drive
+        .0
+        .stdout
+        .take()
+        .ok_or("stdout")?
+        .read_to_string(&mut stdout)?;
+    let stderr = std::fs::read_to_string(log.path())?;
+    assert_eq!(status.code(), Some(0), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_str(&stdout)
+        .map_err(|e| format!("summary JSON: {e}\n{stdout}\n{stderr}"))?;
+    assert_eq!(summary["stop_reason"], "signal", "{summary:#}");
+    assert_eq!(summary["reconnects"], 1, "{summary:#}");
+    assert!(summary["commands"].as_u64().ok_or("commands")? > 0);
+    let exit = second.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert_no_residue(&resources, &[first_pid, second_pid, drive_pid, plain_pid]);
+    Ok(())
+}

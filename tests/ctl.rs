@@ -215,3 +215,55 @@ fn ctl_has_room_while_other_clients_hold_connections_and_says_busy_when_full() -
     assert_no_residue(&resources, &[pid]);
     Ok(())
 }
+
+/// "1 of 1000 rapid requests was dropped unanswered": back-to-back requests on one
+/// client, a fresh client per request (what each `vibroplant ctl` process is), and
+/// `vibroplant ctl status` processes. Every request gets its answer; one that did
+/// not would be listed here with its error (and the server logs every answer it
+/// could not deliver).
+#[test]
+fn a_thousand_rapid_control_requests_are_each_answered() -> TestResult {
+    use vibroplant_client::ControlClient;
+    let _serial = serial();
+    let server = server().spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    let mut unanswered = Vec::new();
+    let mut answered = 0;
+    {
+        let control = ControlClient::builder().prefix(&prefix).create()?;
+        resources.add_now();
+        for i in 0..1000 {
+            match control.status() {
+                Ok(r) if r.message().is_ok_and(|m| m.contains("tick")) => answered += 1,
+                other => unanswered.push(format!("one client, request {i}: {other:?}")),
+            }
+        }
+    }
+    for i in 0..200 {
+        let control = ControlClient::builder().prefix(&prefix).create()?;
+        match control.status() {
+            Ok(_) => answered += 1,
+            Err(e) => unanswered.push(format!("fresh client {i}: {e}")),
+        }
+    }
+    for i in 0..20 {
+        let out = ctl(&prefix, &["status"]);
+        if out.status.success() && String::from_utf8_lossy(&out.stdout).contains("tick") {
+            answered += 1;
+        } else {
+            unanswered.push(format!(
+                "ctl process {i}: {:?} {}",
+                out.status.code(),
+                String::from_utf8_lossy(&out.stderr)
+            ));
+        }
+    }
+    assert!(unanswered.is_empty(), "{unanswered:#?}");
+    assert_eq!(answered, 1220);
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert!(!exit.stderr.contains("could not answer"), "{}", exit.stderr);
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}

@@ -277,7 +277,9 @@ fn a_recorded_real_time_run_with_an_external_controller_replays_bit_identically(
 /// publisher, as a peer built from other schemas would.
 fn send_foreign_schema_command(prefix: &str, target_tick: u64) -> TestResult {
     let names = ServiceNames::new(prefix);
-    let node = NodeBuilder::new()
+    let node = vibroplant_client::Domain::from_env()
+        .unwrap()
+        .node_builder()
         .name(&NodeName::new("foreign-schema-peer")?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()?;
@@ -656,7 +658,9 @@ fn lockstep_stray_far_future_command_from_a_second_publisher_never_stalls_the_du
         // A second publisher's stray command for tick 1e9, sent before the controller
         // starts, and kept alive (with its publisher) for the whole run.
         let names = ServiceNames::new(&prefix);
-        let node = NodeBuilder::new()
+        let node = vibroplant_client::Domain::from_env()
+            .unwrap()
+            .node_builder()
             .name(&NodeName::new("stray-peer")?)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()?;

@@ -270,7 +270,9 @@ fn bare_ports_round_trips(
     round_trips: u64,
 ) -> Result<Histogram<u64>, String> {
     let services = PlantServices::new(server.prefix()).map_err(|e| fail("service names", e))?;
-    let node = NodeBuilder::new()
+    let node = vibroplant::client::Domain::from_env()
+        .unwrap()
+        .node_builder()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| fail("node", e))?;

@@ -50,6 +50,8 @@ use crate::{BridgeError, create_node};
 pub struct AttachOptions {
     /// The server's prefix (the same on both hosts).
     pub prefix: String,
+    /// The iceoryx2 domain of this host's controllers (`--domain`).
+    pub domain: vibroplant_client::Domain,
     /// Where the expose bridge listens, and `--zenoh-config`.
     pub session: SessionOptions,
     /// How long to wait at start for an expose bridge with a live server.
@@ -160,7 +162,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     let services = PlantServices::new(prefix).map_err(|e| BridgeError::Usage(e.to_string()))?;
     let keys = BridgeKeys::new(prefix);
     crate::check_keys(&keys)?;
-    let node = create_node("vibroplant-bridge attach")?;
+    let node = create_node(&options.domain, "vibroplant-bridge attach")?;
     let counters = Arc::new(Counters::default());
     let mut reporter = Reporter::new("attach", prefix, counters.clone(), &options.pump);
     let session = crate::session::open(&options.session, "client").map_err(|e| match e {

@@ -49,6 +49,8 @@ use crate::{BridgeError, create_node};
 pub struct ExposeOptions {
     /// The server's prefix.
     pub prefix: String,
+    /// The iceoryx2 domain of this host's server (`--domain`).
+    pub domain: vibroplant_client::Domain,
     /// Where to listen (default `tcp/127.0.0.1:7447`) and `--zenoh-config`.
     pub session: SessionOptions,
     /// Spin, status line, stats file.
@@ -178,7 +180,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let services = PlantServices::new(prefix).map_err(|e| BridgeError::Usage(e.to_string()))?;
     let keys = BridgeKeys::new(prefix);
     crate::check_keys(&keys)?;
-    let node = create_node("vibroplant-bridge expose")?;
+    let node = create_node(&options.domain, "vibroplant-bridge expose")?;
     let upstream = Upstream::open(&node, &services).ok_or_else(|| {
         BridgeError::NoServer(format!(
             "no vibroplant server on prefix `{prefix}` on this host (service `{}` missing or \

@@ -87,9 +87,12 @@ impl From<session::SessionError> for BridgeError {
 /// removes the stale resources of dead nodes (a killed bridge, server or
 /// controller), as the server does at start, so a restarted bridge finds
 /// clean services.
-pub(crate) fn create_node(name: &str) -> Result<Node<ipc::Service>, BridgeError> {
+pub(crate) fn create_node(
+    domain: &vibroplant_client::Domain,
+    name: &str,
+) -> Result<Node<ipc::Service>, BridgeError> {
     let mut dead = Vec::new();
-    let _ = Node::<ipc::Service>::list(iceoryx2::config::Config::global_config(), |state| {
+    let _ = Node::<ipc::Service>::list(domain.config(), |state| {
         if let NodeState::Dead(view) = state {
             dead.push(view);
         }
@@ -100,11 +103,17 @@ pub(crate) fn create_node(name: &str) -> Result<Node<ipc::Service>, BridgeError>
     }
     let node_name =
         NodeName::new(name).map_err(|e| BridgeError::Runtime(format!("iceoryx2: {e:?}")))?;
-    NodeBuilder::new()
+    domain
+        .node_builder()
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| BridgeError::Runtime(format!("iceoryx2: creating the node: {e:?}")))
+        .map_err(|e| match domain.permission_problem() {
+            Some(problem) => {
+                BridgeError::Runtime(format!("iceoryx2: creating the node: {problem}"))
+            }
+            None => BridgeError::Runtime(format!("iceoryx2: creating the node: {e:?}")),
+        })
 }
 
 /// Refuses a prefix whose keys are no valid zenoh key expressions.

@@ -50,6 +50,10 @@ struct Common {
     /// The server's service prefix (`vibroplant serve --prefix`), the same on both hosts.
     #[arg(long, default_value = vibroplant_schemas::DEFAULT_PREFIX)]
     prefix: String,
+    /// This host's iceoryx2 domain (default: $VIBROPLANT_DOMAIN, else vibroplant; root
+    /// $VIBROPLANT_DOMAIN_ROOT, else /tmp/iceoryx2/NAME/).
+    #[arg(long, value_name = "NAME")]
+    domain: Option<String>,
     /// A zenoh JSON5 configuration file (TLS, access control, …); --listen/--connect override its endpoints.
     #[arg(long)]
     zenoh_config: Option<PathBuf>,
@@ -81,6 +85,16 @@ const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 fn main() -> ExitCode {
     let cli = Cli::parse();
     install_signal_handlers();
+    let common = match &cli.command {
+        Command::Expose { common, .. } | Command::Attach { common, .. } => common,
+    };
+    let domain = match vibroplant_client::Domain::from_arg(common.domain.as_deref()) {
+        Ok(domain) => domain,
+        Err(e) => {
+            eprintln!("vibroplant-bridge: {e}");
+            return ExitCode::from(2);
+        }
+    };
     let result = match cli.command {
         Command::Expose { listen, common } => {
             let listen = if listen.is_empty() && common.zenoh_config.is_none() {
@@ -90,6 +104,7 @@ fn main() -> ExitCode {
             };
             expose::run(&ExposeOptions {
                 prefix: common.prefix.clone(),
+                domain,
                 session: SessionOptions {
                     config_file: common.zenoh_config.clone(),
                     listen,
@@ -111,6 +126,7 @@ fn main() -> ExitCode {
             }
             attach::run(&AttachOptions {
                 prefix: common.prefix.clone(),
+                domain,
                 session: SessionOptions {
                     config_file: common.zenoh_config.clone(),
                     listen: Vec::new(),

@@ -1,6 +1,6 @@
 //! The bridge between two "hosts" on one machine: the plant host (the
 //! default iceoryx2 domain: the server, `vibroplant-bridge expose`) and a
-//! remote host (a second iceoryx2 domain, see `support::RemoteDomain`:
+//! remote host (a second iceoryx2 domain, `VIBROPLANT_DOMAIN`, see `support::RemoteDomain`:
 //! `vibroplant-bridge attach` and an unchanged `vibroplant-drive`), zenoh
 //! over 127.0.0.1 between them.
 //!

@@ -14,6 +14,7 @@ use vibroplant_schemas::{
     monotonic_ns,
 };
 
+use crate::domain::Domain;
 use crate::error::{ClientError, GoneReason};
 use crate::liveness::{Liveness, PubSub, liveness};
 use crate::services::{PlantServices, open_pub_sub};
@@ -54,6 +55,7 @@ pub struct PlantClientBuilder {
     server_timeout: Duration,
     node_name: String,
     state_buffer: Option<usize>,
+    domain: Option<Domain>,
 }
 
 impl Default for PlantClientBuilder {
@@ -64,6 +66,7 @@ impl Default for PlantClientBuilder {
             server_timeout: DEFAULT_SERVER_TIMEOUT,
             node_name: DEFAULT_NODE_NAME.to_owned(),
             state_buffer: None,
+            domain: None,
         }
     }
 }
@@ -97,6 +100,13 @@ impl PlantClientBuilder {
         self
     }
 
+    /// The iceoryx2 domain of the server; default [`Domain::from_env`]
+    /// (`$VIBROPLANT_DOMAIN`, else `vibroplant`).
+    pub fn domain(mut self, domain: Domain) -> Self {
+        self.domain = Some(domain);
+        self
+    }
+
     /// How many states the client queues between two receive calls before
     /// the oldest are overwritten; default: the most the server's state
     /// service allows. Only [`PlantClient::next_state`] sees queued states
@@ -126,12 +136,23 @@ impl PlantClientBuilder {
         };
         let node_name = NodeName::new(&self.node_name)
             .map_err(|e| ClientError::ipc("naming the client node", e))?;
-        let node = NodeBuilder::new()
+        let domain = match self.domain {
+            Some(domain) => domain,
+            None => Domain::from_env().map_err(|problem| ClientError::Ipc {
+                operation: "choosing the iceoryx2 domain",
+                detail: problem.to_string().into(),
+            })?,
+        };
+        let node = domain
+            .node_builder()
             .name(&node_name)
             // A library must not take over the application's SIGINT/SIGTERM.
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| ClientError::ipc("creating the client node", e))?;
+            .map_err(|e| {
+                ClientError::ipc("creating the client node", e)
+                    .or_permission(&domain, "creating the client node")
+            })?;
         let check_interval =
             (self.server_timeout / 10).clamp(MIN_CHECK_INTERVAL, MAX_CHECK_INTERVAL);
         let now = Instant::now();
@@ -152,7 +173,12 @@ impl PlantClientBuilder {
             gone: None,
             status: None,
         };
-        client.connect()?;
+        client.connect().map_err(|e| match e {
+            e @ ClientError::ServerNotRunning { .. } => {
+                e.or_permission(&domain, "opening the server's services")
+            }
+            e => e,
+        })?;
         Ok(client)
     }
 }

@@ -9,6 +9,7 @@ use iceoryx2::service::builder::request_response::RequestResponseOpenError;
 use iceoryx2::service::port_factory::client::ClientCreateError;
 use vibroplant_schemas::{ControlRequest, ControlResponse, DEFAULT_PREFIX, TextError, op};
 
+use crate::domain::Domain;
 use crate::services::PlantServices;
 
 /// Default of [`ControlClientBuilder::timeout`].
@@ -22,7 +23,7 @@ const POLL_INTERVAL: Duration = Duration::from_millis(1);
 ///
 /// | call | can fail with |
 /// |---|---|
-/// | [`create`](ControlClientBuilder::create) | `ServerNotRunning`, `InvalidPrefix`, `Node`, `Busy`, `Client` |
+/// | [`create`](ControlClientBuilder::create) | `ServerNotRunning`, `InvalidPrefix`, `Permission`, `Node`, `Busy`, `Client` |
 /// | [`pause`](ControlClient::pause) … [`request`](ControlClient::request) | `Refused`, `NoAnswer`, `Lost`, `Send` |
 /// | [`set`](ControlClient::set) | also `Text` |
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -52,6 +53,10 @@ pub enum ControlError {
         value: String,
         error: TextError,
     },
+    /// This process may not use a file or directory of the iceoryx2 domain
+    /// (another user's, or refused by the OS); the text names the path.
+    #[error("{0}")]
+    Permission(crate::DomainError),
     /// iceoryx2 could not create the client's node.
     #[error("cannot create an iceoryx2 node: {0}")]
     Node(String),
@@ -83,6 +88,7 @@ fn seconds(d: Duration) -> String {
 pub struct ControlClientBuilder {
     prefix: String,
     timeout: Duration,
+    domain: Option<Domain>,
 }
 
 impl Default for ControlClientBuilder {
@@ -90,6 +96,7 @@ impl Default for ControlClientBuilder {
         Self {
             prefix: DEFAULT_PREFIX.to_owned(),
             timeout: DEFAULT_CONTROL_TIMEOUT,
+            domain: None,
         }
     }
 }
@@ -108,6 +115,12 @@ impl ControlClientBuilder {
         self
     }
 
+    /// The iceoryx2 domain of the server; default [`Domain::from_env`].
+    pub fn domain(mut self, domain: Domain) -> Self {
+        self.domain = Some(domain);
+        self
+    }
+
     /// Opens `<prefix>/control`; fails with [`ControlError::ServerNotRunning`]
     /// when no server serves the prefix.
     pub fn create(self) -> Result<ControlClient, ControlError> {
@@ -116,20 +129,27 @@ impl ControlClientBuilder {
                 prefix: self.prefix.clone(),
                 detail: format!("{:?}", e.detail),
             })?;
-        let node = NodeBuilder::new()
+        let domain = match self.domain {
+            Some(domain) => domain,
+            None => Domain::from_env().map_err(|e| ControlError::Node(e.to_string()))?,
+        };
+        let permission =
+            |domain: &Domain| domain.permission_problem().map(ControlError::Permission);
+        let node = domain
+            .node_builder()
             // A library must not take over the application's SIGINT/SIGTERM.
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| ControlError::Node(format!("{e:?}")))?;
+            .map_err(|e| permission(&domain).unwrap_or(ControlError::Node(format!("{e:?}"))))?;
         let service = services.control(&node).open().map_err(|e| match e {
             RequestResponseOpenError::ExceedsMaxNumberOfNodes => ControlError::Busy {
                 prefix: self.prefix.clone(),
                 max: crate::services::CONTROL_MAX_CLIENTS,
             },
-            _ => ControlError::ServerNotRunning {
+            _ => permission(&domain).unwrap_or(ControlError::ServerNotRunning {
                 prefix: self.prefix.clone(),
                 service: services.names().control.clone(),
-            },
+            }),
         })?;
         let client = service.client_builder().create().map_err(|e| match e {
             ClientCreateError::ExceedsMaxSupportedClients => ControlError::Busy {

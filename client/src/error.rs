@@ -37,7 +37,7 @@ impl core::fmt::Display for GoneReason {
 ///
 /// | call | can fail with |
 /// |---|---|
-/// | [`create`](crate::PlantClientBuilder::create) | `ServerNotRunning`, `IncompatibleService`, `InvalidPrefix`, `Ipc` |
+/// | [`create`](crate::PlantClientBuilder::create) | `ServerNotRunning`, `IncompatibleService`, `InvalidPrefix`, `Permission`, `Ipc` |
 /// | [`send_force`](crate::PlantClient::send_force), [`send_force_for_tick`](crate::PlantClient::send_force_for_tick) | `ServerGone`, `Ipc` |
 /// | [`latest_state`](crate::PlantClient::latest_state), [`status`](crate::PlantClient::status) | `SchemaMismatch`, `ServerGone`, `Ipc` |
 /// | [`wait_state`](crate::PlantClient::wait_state), [`next_state`](crate::PlantClient::next_state) | all of the above, and `Timeout` |
@@ -113,6 +113,16 @@ pub enum ClientError {
         /// How the client noticed.
         reason: GoneReason,
     },
+    /// iceoryx2 failed because this process may not use a file or directory
+    /// of its domain (another user's, or refused by the OS): see
+    /// [`Domain::permission_problem`](crate::Domain::permission_problem).
+    #[error("iceoryx2: {operation} failed: {problem}")]
+    Permission {
+        /// What the client was doing, e.g. `creating the client node`.
+        operation: &'static str,
+        /// The path, its owner and the fix.
+        problem: crate::DomainError,
+    },
     /// An iceoryx2 operation failed for another reason.
     #[error("iceoryx2: {operation} failed: {detail}")]
     Ipc {
@@ -124,6 +134,16 @@ pub enum ClientError {
 }
 
 impl ClientError {
+    /// [`ClientError::Permission`] when the domain has a permission problem
+    /// (the real cause of most iceoryx2 `InternalError`s and of a "does not
+    /// exist" for services another user's files hide), else `self`.
+    pub(crate) fn or_permission(self, domain: &crate::Domain, operation: &'static str) -> Self {
+        match domain.permission_problem() {
+            Some(problem) => Self::Permission { operation, problem },
+            None => self,
+        }
+    }
+
     pub(crate) fn ipc(operation: &'static str, error: impl core::fmt::Debug) -> Self {
         Self::Ipc {
             operation,

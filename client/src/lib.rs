@@ -106,12 +106,21 @@
 //! (the bounds and percentiles of every latency histogram, the server's
 //! telemetry included).
 //!
+//! # The iceoryx2 domain
+//!
+//! Every node of this crate (and of the server, `vibroplant ctl`, the bridge
+//! and the Python peer) is built from one [`Domain`]: iceoryx2 file prefix
+//! `iox2_<name>_`, root directory `/tmp/iceoryx2/<name>/`, name `vibroplant`
+//! unless `$VIBROPLANT_DOMAIN` (or a builder's `domain`) says otherwise.
+//! Processes see each other only within one domain. An error caused by
+//! another user's files says "permission" ([`ClientError::Permission`]).
+//!
 //! # Features
 //!
 //! | feature | default | what it adds |
 //! |---|---|---|
-//! | `testing` | on | [`testing`]: a real `vibroplant serve` per test (brings `toml`, `libc`) |
-//! | `cli` | on | the `vibroplant-drive` and `vibroplant-monitor` binaries (brings `clap`, `serde`, `serde_json`, `libc`) |
+//! | `testing` | on | [`testing`]: a real `vibroplant serve` per test (brings `toml`) |
+//! | `cli` | on | the `vibroplant-drive` and `vibroplant-monitor` binaries (brings `clap`, `serde`, `serde_json`) |
 //!
 //! A controller that only needs the library depends on it with
 //! `default-features = false`.
@@ -136,6 +145,7 @@
 
 mod client;
 mod control;
+mod domain;
 mod error;
 mod histogram;
 mod liveness;
@@ -149,6 +159,10 @@ pub use client::{
     DEFAULT_NODE_NAME, DEFAULT_SERVER_TIMEOUT, PlantClient, PlantClientBuilder, WaitMode,
 };
 pub use control::{ControlClient, ControlClientBuilder, ControlError, DEFAULT_CONTROL_TIMEOUT};
+pub use domain::{
+    DEFAULT_DOMAIN, DEFAULT_ROOT_PARENT, DOMAIN_ENV, DOMAIN_ROOT_ENV, Domain, DomainCheck,
+    DomainError, SHM_DIR, effective_uid,
+};
 pub use error::{ClientError, GoneReason};
 pub use histogram::{
     HISTOGRAM_HIGHEST_NS, HISTOGRAM_LOWEST_NS, HISTOGRAM_SIGNIFICANT_DIGITS, LatencySummary,

@@ -8,6 +8,7 @@ use iceoryx2::prelude::*;
 use vibroplant_schemas::{DEFAULT_PREFIX, PlantState, SCHEMA_VERSION, ServerStatus};
 
 use crate::client::DEFAULT_SERVER_TIMEOUT;
+use crate::domain::Domain;
 use crate::error::{ClientError, GoneReason};
 use crate::liveness::{Liveness, PubSub, liveness};
 use crate::services::{PlantServices, open_pub_sub};
@@ -30,6 +31,7 @@ pub struct PlantMonitorBuilder {
     server_timeout: Duration,
     node_name: String,
     signal_handling: SignalHandlingMode,
+    domain: Option<Domain>,
 }
 
 impl Default for PlantMonitorBuilder {
@@ -39,6 +41,7 @@ impl Default for PlantMonitorBuilder {
             server_timeout: DEFAULT_SERVER_TIMEOUT,
             node_name: DEFAULT_MONITOR_NODE_NAME.to_owned(),
             signal_handling: SignalHandlingMode::Disabled,
+            domain: None,
         }
     }
 }
@@ -57,6 +60,12 @@ impl PlantMonitorBuilder {
     /// a dead or stopped server is reported sooner.
     pub fn server_timeout(mut self, timeout: Duration) -> Self {
         self.server_timeout = timeout;
+        self
+    }
+
+    /// The iceoryx2 domain of the server; default [`Domain::from_env`].
+    pub fn domain(mut self, domain: Domain) -> Self {
+        self.domain = Some(domain);
         self
     }
 
@@ -87,11 +96,22 @@ impl PlantMonitorBuilder {
             })?;
         let node_name = NodeName::new(&self.node_name)
             .map_err(|e| ClientError::ipc("naming the monitor node", e))?;
-        let node = NodeBuilder::new()
+        let domain = match self.domain {
+            Some(domain) => domain,
+            None => Domain::from_env().map_err(|problem| ClientError::Ipc {
+                operation: "choosing the iceoryx2 domain",
+                detail: problem.to_string().into(),
+            })?,
+        };
+        let node = domain
+            .node_builder()
             .name(&node_name)
             .signal_handling_mode(self.signal_handling)
             .create::<ipc::Service>()
-            .map_err(|e| ClientError::ipc("creating the monitor node", e))?;
+            .map_err(|e| {
+                ClientError::ipc("creating the monitor node", e)
+                    .or_permission(&domain, "creating the monitor node")
+            })?;
         let now = Instant::now();
         let mut monitor = PlantMonitor {
             ports: None,
@@ -107,7 +127,12 @@ impl PlantMonitorBuilder {
             last_connect_at: now,
             gone: None,
         };
-        monitor.connect()?;
+        monitor.connect().map_err(|e| match e {
+            e @ ClientError::ServerNotRunning { .. } => {
+                e.or_permission(&domain, "opening the server's services")
+            }
+            e => e,
+        })?;
         Ok(monitor)
     }
 }

@@ -58,13 +58,12 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use iceoryx2::config::Config;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use iceoryx2::service::service_hash::ServiceHash;
 use vibroplant_schemas::ServiceNames;
 
-use crate::{ClientError, PlantClient, PlantClientBuilder};
+use crate::{ClientError, DOMAIN_ROOT_ENV, Domain, PlantClient, PlantClientBuilder};
 
 /// Env variable naming the `vibroplant` binary for [`TestServer`].
 pub const BINARY_ENV: &str = "VIBROPLANT_BIN";
@@ -139,6 +138,7 @@ pub struct TestServerBuilder {
     stats_json: bool,
     startup_timeout: Duration,
     stop_timeout: Duration,
+    domain: Option<Domain>,
 }
 
 impl Default for TestServerBuilder {
@@ -153,6 +153,7 @@ impl Default for TestServerBuilder {
             stats_json: false,
             startup_timeout: DEFAULT_STARTUP_TIMEOUT,
             stop_timeout: DEFAULT_STOP_TIMEOUT,
+            domain: None,
         }
     }
 }
@@ -190,6 +191,13 @@ impl TestServerBuilder {
         self
     }
 
+    /// Serve in this iceoryx2 domain (`--domain NAME`, and its root in
+    /// `VIBROPLANT_DOMAIN_ROOT`) instead of [`Domain::from_env`].
+    pub fn domain(mut self, domain: Domain) -> Self {
+        self.domain = Some(domain);
+        self
+    }
+
     /// Pass `--record <work dir>/record.csv`; see [`TestServer::record_path`].
     pub fn record(mut self) -> Self {
         self.record = true;
@@ -222,6 +230,10 @@ impl TestServerBuilder {
             None => find_binary()?,
         };
         let prefix = self.prefix.unwrap_or_else(|| unique_prefix("server"));
+        let domain = match self.domain {
+            Some(domain) => domain,
+            None => env_domain(),
+        };
         // Removed on every early return below, and with the server.
         let work = WorkDir(unique_work_dir()?);
         let work_dir = work.0.clone();
@@ -241,7 +253,10 @@ impl TestServerBuilder {
             .arg("--config")
             .arg(&config_path)
             .arg("--prefix")
-            .arg(&prefix);
+            .arg(&prefix)
+            .arg("--domain")
+            .arg(domain.name())
+            .env(DOMAIN_ROOT_ENV, domain.root());
         for (key, value) in &self.sets {
             command.arg("--set").arg(format!("{key}={value}"));
         }
@@ -281,6 +296,7 @@ impl TestServerBuilder {
             stop_timeout: self.stop_timeout,
             exit: None,
             leave_stale_resources: false,
+            domain,
         };
         server.pid = server.child.as_ref().map_or(0, Child::id);
         server.wait_ready(self.startup_timeout)?;
@@ -348,6 +364,7 @@ pub struct TestServer {
     exit: Option<ExitStatus>,
     /// Set by [`TestServer::kill`]: a crash leaves its resources behind.
     leave_stale_resources: bool,
+    domain: Domain,
 }
 
 impl fmt::Debug for TestServer {
@@ -370,6 +387,11 @@ impl TestServer {
     /// The prefix the server serves.
     pub fn prefix(&self) -> &str {
         &self.prefix
+    }
+
+    /// The iceoryx2 domain it serves in.
+    pub fn domain(&self) -> &Domain {
+        &self.domain
     }
 
     /// Its service names.
@@ -416,7 +438,9 @@ impl TestServer {
 
     /// A client builder for this server's prefix.
     pub fn client_builder(&self) -> PlantClientBuilder {
-        PlantClient::builder().prefix(self.prefix.clone())
+        PlantClient::builder()
+            .prefix(self.prefix.clone())
+            .domain(self.domain.clone())
     }
 
     /// A client with the default settings on this server's prefix.
@@ -531,7 +555,7 @@ impl TestServer {
             let ready = wanted.iter().all(|name| {
                 ipc::Service::does_exist(
                     name,
-                    Config::global_config(),
+                    self.domain.config(),
                     MessagingPattern::PublishSubscribe,
                 )
                 .unwrap_or(false)
@@ -561,7 +585,7 @@ impl Drop for TestServer {
             }
         }
         if !self.leave_stale_resources {
-            remove_stale_resources_of(self.pid);
+            remove_stale_resources_in(&self.domain, self.pid);
         }
         if std::thread::panicking() {
             eprintln!(
@@ -663,8 +687,13 @@ fn unique_work_dir() -> Result<PathBuf, TestServerError> {
 /// server or controller that was killed). Returns how many nodes were
 /// removed; live nodes are left alone.
 pub fn remove_stale_resources_of(pid: u32) -> usize {
+    remove_stale_resources_in(&env_domain(), pid)
+}
+
+/// [`remove_stale_resources_of`] in `domain`.
+pub fn remove_stale_resources_in(domain: &Domain, pid: u32) -> usize {
     let mut removed = 0;
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let _ = Node::<ipc::Service>::list(domain.config(), |state| {
         if let NodeState::Dead(view) = state
             && node_pid(view.id(), view.details()) == Some(pid)
             && view.try_remove_stale_resources().is_ok()
@@ -689,8 +718,13 @@ fn node_pid(
 /// The iceoryx2 nodes (alive or dead) that process `pid` registered and
 /// that still exist, as `"<id> alive|dead|…"`.
 pub fn nodes_of_process(pid: u32) -> Vec<String> {
+    nodes_of_process_in(&env_domain(), pid)
+}
+
+/// [`nodes_of_process`] in `domain`.
+pub fn nodes_of_process_in(domain: &Domain, pid: u32) -> Vec<String> {
     let mut found = Vec::new();
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let _ = Node::<ipc::Service>::list(domain.config(), |state| {
         let (kind, id, pid_of) = match &state {
             NodeState::Alive(v) => ("alive", *v.id(), node_pid(v.id(), v.details())),
             NodeState::Dead(v) => ("dead", *v.id(), node_pid(v.id(), v.details())),
@@ -729,6 +763,7 @@ impl Residue {
 pub fn residue(prefix: &str) -> Residue {
     Resources {
         prefix: prefix.to_owned(),
+        domain: env_domain(),
         ..Resources::default()
     }
     .with_hashes()
@@ -754,6 +789,7 @@ pub fn residue(prefix: &str) -> Residue {
 #[derive(Debug, Clone, Default)]
 pub struct Resources {
     prefix: String,
+    domain: Domain,
     /// Service hashes: matched as substrings of file names.
     hashes: BTreeSet<String>,
     /// Node, port and service ids: matched as whole `_`/`.`-separated tokens.
@@ -761,10 +797,17 @@ pub struct Resources {
 }
 
 impl Resources {
-    /// The resources of `prefix` that exist now.
+    /// The resources of `prefix` that exist now, in the domain of
+    /// [`Domain::from_env`].
     pub fn capture(prefix: &str) -> Self {
+        Self::capture_in(&env_domain(), prefix)
+    }
+
+    /// The resources of `prefix` in `domain` that exist now.
+    pub fn capture_in(domain: &Domain, prefix: &str) -> Self {
         let mut resources = Self {
             prefix: prefix.to_owned(),
+            domain: domain.clone(),
             ..Self::default()
         };
         resources.add_now();
@@ -779,9 +822,7 @@ impl Resources {
             let hash =
                 ServiceHash::new::<<ipc::Service as Service>::ServiceNameHasher>(&name, pattern);
             self.hashes.insert(hash.as_str().to_owned());
-            if let Ok(Some(details)) =
-                ipc::Service::details(&name, Config::global_config(), pattern)
-            {
+            if let Ok(Some(details)) = ipc::Service::details(&name, self.domain.config(), pattern) {
                 let id = details.static_details.unique_service_id().value();
                 self.ids.insert(id.to_string());
                 for node in details.dynamic_details.iter().flat_map(|d| &d.nodes) {
@@ -791,7 +832,7 @@ impl Resources {
         }
         // A node's directory lists the services it uses (`<hash>.service_tag`)
         // and its ports (`<port id>.port_tag`).
-        let nodes_dir = iceoryx2_root().join("nodes");
+        let nodes_dir = self.domain.root().join("nodes");
         for entry in fs::read_dir(&nodes_dir).into_iter().flatten().flatten() {
             let node_id = entry.file_name().to_string_lossy().into_owned();
             let Ok(tags) = fs::read_dir(entry.path()) else {
@@ -822,7 +863,7 @@ impl Resources {
     pub fn left(&self) -> Residue {
         let mut residue = Residue::default();
         for (name, pattern) in service_names_and_patterns(&self.prefix) {
-            if ipc::Service::does_exist(&name, Config::global_config(), pattern).unwrap_or(false) {
+            if ipc::Service::does_exist(&name, self.domain.config(), pattern).unwrap_or(false) {
                 residue
                     .services
                     .push(format!("{} ({pattern:?})", name.as_str()));
@@ -834,7 +875,7 @@ impl Resources {
                     .split(['_', '.'])
                     .any(|token| self.ids.contains(token))
         };
-        for dir in iceoryx2_dirs() {
+        for dir in self.domain.dirs() {
             scan_with(&dir, &matches, &mut residue.files);
         }
         residue
@@ -874,8 +915,10 @@ fn service_names_and_patterns(prefix: &str) -> Vec<(ServiceName, MessagingPatter
     .collect()
 }
 
-fn iceoryx2_root() -> PathBuf {
-    PathBuf::from(Config::global_config().global.root_path().to_string())
+/// The domain of [`Domain::from_env`], or the default one when the env names
+/// an invalid domain (the server then refuses to start and says why).
+fn env_domain() -> Domain {
+    Domain::from_env().unwrap_or_default()
 }
 
 fn scan_with(dir: &Path, matches: &impl Fn(&str) -> bool, found: &mut Vec<PathBuf>) {
@@ -893,9 +936,10 @@ fn scan_with(dir: &Path, matches: &impl Fn(&str) -> bool, found: &mut Vec<PathBu
     }
 }
 
-/// The directories iceoryx2 keeps `ipc` resources in.
+/// The directories iceoryx2 keeps `ipc` resources in: `/dev/shm` and the
+/// root of the domain of [`Domain::from_env`].
 pub fn iceoryx2_dirs() -> Vec<PathBuf> {
-    vec![PathBuf::from("/dev/shm"), iceoryx2_root()]
+    env_domain().dirs()
 }
 
 #[cfg(test)]

@@ -11,7 +11,7 @@ import time
 import pytest
 
 import vibroplant as vp
-from vibroplant._iox import iox2
+from vibroplant._iox import domain_config, iox2
 
 
 def wait_for_flag(client: vp.PlantClient, flag: vp.Flags, present: bool, timeout: float = 5.0) -> vp.PlantState:
@@ -72,7 +72,7 @@ def test_cli_without_server_exits_2(tmp_path):
 def control_exists(prefix: str) -> bool:
     return iox2.Service.does_exist(
         iox2.ServiceName.new(vp.ServiceNames.for_prefix(prefix).control),
-        iox2.config.global_config(),
+        domain_config(),
         iox2.MessagingPattern.RequestResponse,
         iox2.ServiceType.Ipc,
     )

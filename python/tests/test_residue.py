@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import os
 
-from vibroplant._iox import iox2
+from vibroplant._iox import domain_config, iox2
 from vibroplant.testing import MESSAGING_PATTERNS, nodes_of_process, residue, service_hash
 
 
 def services_under(prefix: str):
-    for details in iox2.Service.list(iox2.config.global_config(), iox2.ServiceType.Ipc):
+    for details in iox2.Service.list(domain_config(), iox2.ServiceType.Ipc):
         name = details.name().to_string()
         if name.startswith(prefix + "/"):
             yield name, details

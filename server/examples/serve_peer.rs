@@ -80,7 +80,9 @@ enum Cmd {
 }
 
 fn node() -> Node<ipc::Service> {
-    NodeBuilder::new()
+    vibroplant_client::Domain::from_env()
+        .unwrap()
+        .node_builder()
         .name(&NodeName::new("serve_peer").unwrap())
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()

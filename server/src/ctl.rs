@@ -3,7 +3,7 @@
 
 use iceoryx2::prelude::*;
 use std::process::ExitCode;
-use vibroplant_client::{ControlClient, ControlError};
+use vibroplant_client::{ControlClient, ControlError, Domain};
 use vibroplant_schemas::{ControlRequest, op};
 
 /// One control command, as parsed from the command line.
@@ -19,7 +19,7 @@ pub enum Command {
 
 /// Sends `command` to the server on `prefix` and prints its answers. Exit code 0:
 /// done; 1: refused by the server (nothing changed); 2: no server answered, or usage.
-pub fn run(prefix: &str, command: &Command) -> ExitCode {
+pub fn run(prefix: &str, domain: Option<&str>, command: &Command) -> ExitCode {
     set_log_level_from_env_or(LogLevel::Error);
     // Every pair is checked before anything is sent.
     let requests = match requests(command) {
@@ -29,7 +29,14 @@ pub fn run(prefix: &str, command: &Command) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match send_all(prefix, &requests) {
+    let domain = match Domain::from_arg(domain) {
+        Ok(domain) => domain,
+        Err(e) => {
+            eprintln!("vibroplant ctl: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    match send_all(&domain, prefix, &requests) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e @ (ControlError::Refused { .. } | ControlError::Busy { .. })) => {
             eprintln!("vibroplant ctl: {e}");
@@ -63,8 +70,15 @@ fn requests(command: &Command) -> Result<Vec<ControlRequest>, String> {
 }
 
 /// Sends each request and prints each answer; stops at the first refusal.
-fn send_all(prefix: &str, requests: &[ControlRequest]) -> Result<(), ControlError> {
-    let client = ControlClient::builder().prefix(prefix).create()?;
+fn send_all(
+    domain: &Domain,
+    prefix: &str,
+    requests: &[ControlRequest],
+) -> Result<(), ControlError> {
+    let client = ControlClient::builder()
+        .prefix(prefix)
+        .domain(domain.clone())
+        .create()?;
     for request in requests {
         let response = client.request(*request)?;
         println!("{}", response.message().unwrap_or("(message not UTF-8)"));

@@ -52,6 +52,10 @@ enum Command {
         /// Service-name prefix of the server (`vibroplant serve --prefix`).
         #[arg(long, default_value = vibroplant_schemas::DEFAULT_PREFIX)]
         prefix: String,
+        /// iceoryx2 domain of the server (default: $VIBROPLANT_DOMAIN, else vibroplant; root
+        /// $VIBROPLANT_DOMAIN_ROOT, else /tmp/iceoryx2/NAME/).
+        #[arg(long, value_name = "NAME")]
+        domain: Option<String>,
         #[command(subcommand)]
         command: CtlCommand,
     },
@@ -118,6 +122,10 @@ struct ServeArgs {
     /// Service-name prefix: <prefix>/force, <prefix>/state, ...
     #[arg(long, default_value = vibroplant_schemas::DEFAULT_PREFIX)]
     prefix: String,
+    /// iceoryx2 domain to serve in (default: $VIBROPLANT_DOMAIN, else vibroplant; root
+    /// $VIBROPLANT_DOMAIN_ROOT, else /tmp/iceoryx2/NAME/); checked at start.
+    #[arg(long, value_name = "NAME")]
+    domain: Option<String>,
     /// Stop cleanly after this much simulated time, s (at the tick rate).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     duration: Option<f64>,
@@ -231,10 +239,15 @@ fn main() -> ExitCode {
                 record: a.record,
                 schedule: a.schedule,
                 record_required: a.record_required,
+                domain: a.domain,
             };
             return serve::run(opts);
         }
-        Some(Command::Ctl { prefix, command }) => {
+        Some(Command::Ctl {
+            prefix,
+            domain,
+            command,
+        }) => {
             let command = match command {
                 CtlCommand::Pause => ctl::Command::Pause,
                 CtlCommand::Resume => ctl::Command::Resume,
@@ -242,7 +255,7 @@ fn main() -> ExitCode {
                 CtlCommand::Status => ctl::Command::Status,
                 CtlCommand::Set { pairs } => ctl::Command::Set(pairs),
             };
-            return ctl::run(&prefix, &command);
+            return ctl::run(&prefix, domain.as_deref(), &command);
         }
         Some(Command::Design { json }) => cmd_design(json),
         Some(Command::Response(a)) => cmd_response(a),

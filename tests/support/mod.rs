@@ -9,9 +9,9 @@ use std::sync::{Mutex, MutexGuard, Once};
 use std::time::{Duration, Instant};
 
 use vibroplant_client::testing::{
-    Resources, TestServerBuilder, nodes_of_process, remove_stale_resources_of,
+    Resources, TestServerBuilder, nodes_of_process_in, remove_stale_resources_in,
 };
-use vibroplant_client::{ClientError, PlantClient, PlantState};
+use vibroplant_client::{ClientError, Domain, PlantClient, PlantState};
 
 /// The `vibroplant` binary of this build profile, built on demand: it belongs
 /// to the `vibroplant-server` package, which cargo does not build for the
@@ -91,14 +91,22 @@ pub fn serial() -> MutexGuard<'static, ()> {
 /// stale nodes of `pids` first: processes the test killed on purpose, whose
 /// resources the next server or client would otherwise clean.
 pub fn assert_no_residue(resources: &Resources, pids: &[u32]) {
+    assert_no_residue_in(&Domain::from_env().unwrap_or_default(), resources, pids);
+}
+
+/// [`assert_no_residue`] for processes of `domain` (`resources` captured in it).
+pub fn assert_no_residue_in(domain: &Domain, resources: &Resources, pids: &[u32]) {
     for &pid in pids {
-        remove_stale_resources_of(pid);
+        remove_stale_resources_in(domain, pid);
     }
     // A process that just exited may still be releasing; give it a moment.
     let deadline = Instant::now() + Duration::from_secs(5);
     loop {
         let left = resources.left();
-        let nodes: Vec<String> = pids.iter().flat_map(|&p| nodes_of_process(p)).collect();
+        let nodes: Vec<String> = pids
+            .iter()
+            .flat_map(|&p| nodes_of_process_in(domain, p))
+            .collect();
         if left.is_empty() && nodes.is_empty() {
             return;
         }

@@ -71,44 +71,39 @@ pub fn free_port() -> u16 {
         .port()
 }
 
-/// The "remote host": a working directory whose `config/iceoryx2.toml` puts
-/// every process started in it into its own iceoryx2 domain. Dropping it
+/// The "remote host": its own iceoryx2 domain (`VIBROPLANT_DOMAIN`) and working
+/// directory for every process started with [`RemoteDomain::command`]. Dropping it
 /// removes the directory, the domain's root and its `/dev/shm` files.
 #[derive(Debug)]
 pub struct RemoteDomain {
     pub dir: PathBuf,
-    pub root: PathBuf,
-    pub file_prefix: String,
+    pub domain: vibroplant_client::Domain,
 }
 
 impl RemoteDomain {
     pub fn new() -> Self {
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let tag = format!("{}x{n}", std::process::id());
-        let dir = std::env::temp_dir().join(format!("vibroplant-remote-{tag}"));
-        let root = std::env::temp_dir().join(format!("vibroplant-remote-{tag}-iox2"));
-        let file_prefix = format!("vpr{tag}_");
-        fs::create_dir_all(dir.join("config")).expect("remote dir");
-        fs::create_dir_all(&root).expect("remote root");
-        fs::write(
-            dir.join("config/iceoryx2.toml"),
-            format!(
-                "[global]\nroot-path = \"{}/\"\nprefix = \"{file_prefix}\"\n",
-                root.display()
-            ),
+        let name = format!("vpr{}x{n}", std::process::id());
+        let dir = std::env::temp_dir().join(format!("vibroplant-remote-{name}"));
+        fs::create_dir_all(&dir).expect("remote dir");
+        // The remote host's own iceoryx2 domain: `--domain` through the env, as a
+        // deployment would set it; the root at its default (/tmp/iceoryx2/<name>/).
+        let domain = vibroplant_client::Domain::with(
+            &name,
+            format!("{}/{name}/", vibroplant_client::DEFAULT_ROOT_PARENT),
         )
-        .expect("remote iceoryx2 config");
-        Self {
-            dir,
-            root,
-            file_prefix,
-        }
+        .expect("remote domain");
+        Self { dir, domain }
     }
 
-    /// `program` with this domain's working directory.
+    /// `program` in this domain (`VIBROPLANT_DOMAIN`, `VIBROPLANT_DOMAIN_ROOT`), with
+    /// its own working directory.
     pub fn command(&self, program: &Path) -> Command {
         let mut command = Command::new(program);
-        command.current_dir(&self.dir);
+        command
+            .current_dir(&self.dir)
+            .env(vibroplant_client::DOMAIN_ENV, self.domain.name())
+            .env(vibroplant_client::DOMAIN_ROOT_ENV, self.domain.root());
         command
     }
 
@@ -119,7 +114,7 @@ impl RemoteDomain {
                 entries
                     .flatten()
                     .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .filter(|name| name.starts_with(&self.file_prefix))
+                    .filter(|name| name.starts_with(&self.domain.file_prefix()))
                     .collect()
             })
             .unwrap_or_default()
@@ -131,7 +126,7 @@ impl Drop for RemoteDomain {
         for name in self.shm_files() {
             let _ = fs::remove_file(Path::new("/dev/shm").join(name));
         }
-        let _ = fs::remove_dir_all(&self.root);
+        let _ = fs::remove_dir_all(self.domain.root());
         let _ = fs::remove_dir_all(&self.dir);
     }
 }

@@ -30,7 +30,7 @@ use clap::Parser;
 use iceoryx2::prelude::SignalHandlingMode;
 use serde::Serialize;
 use vibroplant_client::{
-    ClientError, PlantMonitor, PlantState, RoundTrip, SCHEMA_VERSION, ServerStatus, flags,
+    ClientError, Domain, PlantMonitor, PlantState, RoundTrip, SCHEMA_VERSION, ServerStatus, flags,
 };
 use vibroplant_schemas::{DEFAULT_PREFIX, ServiceNames, run_state};
 
@@ -44,6 +44,9 @@ struct Cli {
     /// The server's service prefix (`vibroplant serve --prefix`).
     #[arg(long, default_value = DEFAULT_PREFIX)]
     prefix: String,
+    /// The server's iceoryx2 domain [default: $VIBROPLANT_DOMAIN, else vibroplant].
+    #[arg(long, value_name = "NAME")]
+    domain: Option<String>,
     /// Print one snapshot (after one window) and exit.
     #[arg(long)]
     once: bool,
@@ -128,6 +131,10 @@ impl MonitorError {
             ClientError::Ipc { operation, detail } => Self::Ipc {
                 operation,
                 detail: detail.to_string(),
+            },
+            ClientError::Permission { operation, problem } => Self::Ipc {
+                operation,
+                detail: problem.to_string(),
             },
             e @ ClientError::Timeout(_) => Self::Ipc {
                 operation: "receiving",
@@ -648,9 +655,15 @@ struct Monitor {
 
 impl Monitor {
     /// Subscribes to the server on `prefix`; fails when it does not exist.
-    fn open(prefix: &str, window_s: f64, timeout: Duration) -> Result<Self, MonitorError> {
+    fn open(
+        domain: &Domain,
+        prefix: &str,
+        window_s: f64,
+        timeout: Duration,
+    ) -> Result<Self, MonitorError> {
         let plant = PlantMonitor::builder()
             .prefix(prefix)
+            .domain(domain.clone())
             .server_timeout(timeout)
             // Ctrl-C ends the live view (see `sleep`).
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
@@ -705,8 +718,13 @@ const POLL: Duration = Duration::from_millis(10);
 
 /// One window's snapshot of the server on `prefix`, with a status (waited
 /// for up to `timeout` after the window).
-fn snapshot_once(prefix: &str, window_s: f64, timeout: Duration) -> Result<Snapshot, MonitorError> {
-    let mut monitor = Monitor::open(prefix, window_s, timeout)?;
+fn snapshot_once(
+    domain: &Domain,
+    prefix: &str,
+    window_s: f64,
+    timeout: Duration,
+) -> Result<Snapshot, MonitorError> {
+    let mut monitor = Monitor::open(domain, prefix, window_s, timeout)?;
     let started = Instant::now();
     while started.elapsed() < Duration::from_secs_f64(window_s) {
         monitor.poll()?;
@@ -749,11 +767,14 @@ fn monitor(cli: &Cli) -> Result<(), Failure> {
         ));
     }
     let timeout = Duration::from_millis(cli.timeout_ms.max(1));
+    let domain = Domain::from_arg(cli.domain.as_deref()).map_err(|e| (2, e.to_string()))?;
     if cli.once {
-        let snapshot = snapshot_once(&cli.prefix, cli.window_s, timeout).map_err(failure)?;
+        let snapshot =
+            snapshot_once(&domain, &cli.prefix, cli.window_s, timeout).map_err(failure)?;
         return print_snapshot(&snapshot, cli.json, false).map_err(|e| (1, e));
     }
-    let mut monitor = Monitor::open(&cli.prefix, cli.window_s, timeout).map_err(failure)?;
+    let mut monitor =
+        Monitor::open(&domain, &cli.prefix, cli.window_s, timeout).map_err(failure)?;
     let started = Instant::now();
     let mut next_refresh = started + Duration::from_secs(1);
     loop {
@@ -844,7 +865,8 @@ mod tests {
     #[test]
     fn no_server_is_a_clear_error() {
         let prefix = unique_prefix("monitor-nobody");
-        let err = snapshot_once(&prefix, 0.1, Duration::from_millis(200)).expect_err("no server");
+        let err = snapshot_once(&Domain::default(), &prefix, 0.1, Duration::from_millis(200))
+            .expect_err("no server");
         let message = err.to_string();
         assert!(
             message.contains(&format!("`{prefix}/state` does not exist")),
@@ -863,7 +885,13 @@ mod tests {
             .set("server.mode", "realtime")
             .spawn()
             .expect("vibroplant serve");
-        let s = snapshot_once(server.prefix(), 0.5, Duration::from_secs(5)).expect("snapshot");
+        let s = snapshot_once(
+            server.domain(),
+            server.prefix(),
+            0.5,
+            Duration::from_secs(5),
+        )
+        .expect("snapshot");
         assert!(s.states > 1000, "{s:?}");
         let force = s.force.expect("force");
         let hz = force.frequency_hz.expect("frequency");
@@ -888,7 +916,8 @@ mod tests {
             .spawn()
             .expect("vibroplant serve");
         let timeout = Duration::from_secs(30);
-        let mut monitor = Monitor::open(server.prefix(), 0.2, timeout).expect("monitor");
+        let mut monitor =
+            Monitor::open(server.domain(), server.prefix(), 0.2, timeout).expect("monitor");
         let deadline = Instant::now() + Duration::from_secs(20);
         while monitor.snapshot().status.is_none() {
             monitor.poll().expect("poll");

@@ -54,4 +54,98 @@ import iceoryx2 as iox2  # noqa: E402  (only after the version check)
 if "IOX2_LOG_LEVEL" not in os.environ:
     iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
 
-__all__ = ["IOX2_VERSION", "Iceoryx2VersionError", "check_iceoryx2_version", "iox2"]
+#: Env variable naming the vibroplant iceoryx2 domain (the Rust side's
+#: ``--domain`` / ``VIBROPLANT_DOMAIN``; ``vibroplant_client::Domain``).
+DOMAIN_ENV = "VIBROPLANT_DOMAIN"
+#: Env variable overriding the domain's root directory.
+DOMAIN_ROOT_ENV = "VIBROPLANT_DOMAIN_ROOT"
+#: The domain unless ``VIBROPLANT_DOMAIN`` names another.
+DEFAULT_DOMAIN = "vibroplant"
+_MAX_DOMAIN_LEN = 32
+
+
+class DomainError(ValueError):
+    """``VIBROPLANT_DOMAIN`` or ``VIBROPLANT_DOMAIN_ROOT`` is not usable."""
+
+
+def domain_name() -> str:
+    """``$VIBROPLANT_DOMAIN``, else :data:`DEFAULT_DOMAIN`; checked as the server checks it."""
+    name = os.environ.get(DOMAIN_ENV) or DEFAULT_DOMAIN
+    ok = 0 < len(name) <= _MAX_DOMAIN_LEN and all(c.isascii() and (c.isalnum() or c == "-") for c in name)
+    if not ok:
+        raise DomainError(
+            f"invalid iceoryx2 domain name {name!r}: use 1 to {_MAX_DOMAIN_LEN} letters, digits or "
+            f"`-` ({DOMAIN_ENV})"
+        )
+    return name
+
+
+def domain_root() -> str:
+    """The domain's root directory, with a trailing ``/``: ``$VIBROPLANT_DOMAIN_ROOT``,
+    else ``/tmp/iceoryx2/<name>/``."""
+    root = os.environ.get(DOMAIN_ROOT_ENV) or f"/tmp/iceoryx2/{domain_name()}/"
+    if not root.startswith("/"):
+        raise DomainError(f"invalid iceoryx2 domain root {root!r} ({DOMAIN_ROOT_ENV}): not an absolute path")
+    return root if root.endswith("/") else root + "/"
+
+
+def domain_config():
+    """The iceoryx2 config of the vibroplant domain: iceoryx2's defaults with file
+    prefix ``iox2_<name>_`` and the domain's root, exactly as the Rust processes build
+    it (no ``iceoryx2.toml`` is read). Every node and listing of this package uses it."""
+    config = iox2.config.default()
+    config.global_cfg.prefix = iox2.FileName.new(f"iox2_{domain_name()}_")
+    config.global_cfg.root_path = iox2.Path.new(domain_root())
+    return config
+
+
+def permission_problem():
+    """Why this process cannot use the domain, if the cause is a permission (the
+    text names the path, its owner and the fix), else ``None``: what iceoryx2's
+    ``InternalError`` or "does not exist" really meant, as on the Rust side."""
+    try:
+        name, root = domain_name(), domain_root()
+    except DomainError as e:
+        return str(e)
+    uid = os.geteuid()
+    paths = [root, root + "nodes", root + "services"]
+    try:
+        prefix = f"iox2_{name}_"
+        paths += [f"/dev/shm/{f}" for f in os.listdir("/dev/shm") if f.startswith(prefix) and f.endswith(".global_mgmt")]
+    except OSError:
+        pass
+    for path in paths:
+        try:
+            st = os.stat(path)
+        except OSError:
+            continue
+        mode = os.R_OK | os.X_OK if os.path.isdir(path) else os.R_OK | os.W_OK
+        if not os.access(path, mode) or (uid != 0 and st.st_uid != uid):
+            return (
+                f"permission denied on {path} in the iceoryx2 domain `{name}`: it belongs to uid "
+                f"{st.st_uid}, this process runs as uid {uid}; run the rig's processes as one user, "
+                f"or choose another domain ({DOMAIN_ENV})"
+            )
+    return None
+
+
+def node_builder():
+    """A node builder in the vibroplant domain."""
+    return iox2.NodeBuilder.new().config(domain_config())
+
+
+__all__ = [
+    "DEFAULT_DOMAIN",
+    "DOMAIN_ENV",
+    "DOMAIN_ROOT_ENV",
+    "DomainError",
+    "IOX2_VERSION",
+    "Iceoryx2VersionError",
+    "check_iceoryx2_version",
+    "domain_config",
+    "domain_name",
+    "domain_root",
+    "iox2",
+    "node_builder",
+    "permission_problem",
+]

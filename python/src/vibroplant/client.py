@@ -12,12 +12,13 @@ import os
 import time
 from typing import List, Optional
 
-from ._iox import iox2
+from ._iox import iox2, node_builder, permission_problem
 from .errors import (
     GoneReason,
     IncompatibleService,
     InvalidPrefix,
     IpcError,
+    PermissionProblem,
     SchemaMismatch,
     ServerGone,
     ServerNotRunning,
@@ -264,13 +265,16 @@ class PlantClient:
             raise IpcError("naming the client node", e) from None
         try:
             self._node = (
-                iox2.NodeBuilder.new()
+                node_builder()
                 .name(name)
                 # A library must not take over the application's SIGINT/SIGTERM.
                 .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
                 .create(iox2.ServiceType.Ipc)
             )
         except iox2.NodeCreationFailure as e:
+            problem = permission_problem()
+            if problem:
+                raise PermissionProblem("creating the client node", problem) from None
             raise IpcError("creating the client node", e) from None
         try:
             self._connect()

@@ -157,3 +157,13 @@ class IpcError(VibroplantError):
         self.operation = operation
         self.detail = str(detail)
         super().__init__(f"iceoryx2: {operation} failed: {detail!r}")
+
+
+class PermissionProblem(IpcError):
+    """iceoryx2 failed because this process may not use a file or directory of its
+    domain (another user's): the message names the path and says "permission"."""
+
+    def __init__(self, operation: str, problem: str):
+        self.operation = operation
+        self.detail = problem
+        VibroplantError.__init__(self, f"iceoryx2: {operation} failed: {problem}")

@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
 
-from ._iox import iox2
+from ._iox import domain_config, iox2
 from .client import PlantClient
 from .schemas import ServiceNames
 
@@ -128,7 +128,7 @@ def service_hash(name: str, pattern_index: int) -> str:
 
 def iceoryx2_dirs() -> List[Path]:
     """The directories iceoryx2 keeps ``ipc`` resources in."""
-    root = iox2.config.global_config().global_cfg.root_path.to_string()
+    root = domain_config().global_cfg.root_path.to_string()
     return [Path("/dev/shm"), Path(root)]
 
 
@@ -150,7 +150,7 @@ def residue(prefix: str, extra_names: Iterable[str] = ()) -> Residue:
     """The iceoryx2 resources under ``prefix`` that still exist: every name of
     :class:`~vibroplant.ServiceNames` (and ``extra_names``) under every messaging
     pattern, and files in :func:`iceoryx2_dirs` named after them."""
-    config = iox2.config.global_config()
+    config = domain_config()
     found = Residue()
     # A file named after the prefix itself (its last component) counts too.
     needles: List[str] = [prefix.rstrip("/").rsplit("/", 1)[-1]] if prefix.strip("/") else []
@@ -198,7 +198,7 @@ def remove_stale_resources_of(pid: int) -> int:
     or controller that was killed). Returns how many nodes were removed."""
     removed = 0
     try:
-        states = iox2.Node.list(iox2.ServiceType.Ipc, iox2.config.global_config())
+        states = iox2.Node.list(iox2.ServiceType.Ipc, domain_config())
     except Exception:
         return 0
     for state in states:
@@ -215,7 +215,7 @@ def nodes_of_process(pid: int) -> List[str]:
     """The iceoryx2 nodes (alive or dead) of process ``pid`` that still exist."""
     found = []
     try:
-        states = iox2.Node.list(iox2.ServiceType.Ipc, iox2.config.global_config())
+        states = iox2.Node.list(iox2.ServiceType.Ipc, domain_config())
     except Exception:
         return found
     for state in states:
@@ -315,7 +315,7 @@ class TestServer:
             self.process = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=err)
         names = self.service_names
         wanted = [iox2.ServiceName.new(n) for n in (names.force, names.state, names.status)]
-        config = iox2.config.global_config()
+        config = domain_config()
         deadline = time.monotonic() + self.startup_timeout
         while True:
             if self.process.poll() is not None:

@@ -16,7 +16,7 @@ import sys
 import time
 
 import vibroplant as vp
-from vibroplant._iox import iox2
+from vibroplant._iox import iox2, node_builder
 
 stop = False
 
@@ -37,7 +37,7 @@ def main():
     signal.signal(signal.SIGTERM, on_term)
     names = vp.ServiceNames.for_prefix(args.prefix)
     node = (
-        iox2.NodeBuilder.new()
+        node_builder()
         .name(iox2.NodeName.new(f"vibroplant fake-server {args.prefix}"))
         .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
         .create(iox2.ServiceType.Ipc)

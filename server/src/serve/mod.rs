@@ -61,13 +61,20 @@ pub struct ServeOptions {
     pub record: Option<PathBuf>,
     pub schedule: Option<PathBuf>,
     pub record_required: bool,
+    /// `--domain NAME`: the iceoryx2 domain (else `$VIBROPLANT_DOMAIN`, else `vibroplant`).
+    pub domain: Option<String>,
 }
 
 impl ServeOptions {
     /// The server these options describe.
     pub fn builder(&self) -> Result<ServerBuilder, ServeError> {
         let config = server::load_config(self.config.as_deref(), &self.sets)?;
-        let mut builder = Server::builder().config(config).prefix(&self.prefix);
+        let domain = vibroplant_client::Domain::from_arg(self.domain.as_deref())
+            .map_err(TransportError::Domain)?;
+        let mut builder = Server::builder()
+            .config(config)
+            .prefix(&self.prefix)
+            .domain(domain);
         if let Some(s) = self.duration_s {
             builder = builder.duration_s(s);
         }

@@ -23,6 +23,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crossbeam_channel::bounded;
+use vibroplant_client::Domain;
 use vibroplant_plant::{MassState, RangeError, Rig};
 use vibroplant_schemas::{DEFAULT_PREFIX, ServiceNames, run_state};
 
@@ -104,7 +105,9 @@ impl ServeError {
             | Self::Schedule(_)
             | Self::OutputPath { .. } => 2,
             Self::Transport(
-                TransportError::AlreadyServing { .. } | TransportError::BadPrefix { .. },
+                TransportError::AlreadyServing { .. }
+                | TransportError::BadPrefix { .. }
+                | TransportError::Domain(_),
             ) => 2,
             _ => 1,
         }
@@ -123,6 +126,7 @@ pub struct ServerBuilder {
     schedule: Option<PathBuf>,
     initial_state: Option<MassState>,
     record_required: bool,
+    domain: Option<Domain>,
 }
 
 impl Default for ServerBuilder {
@@ -137,6 +141,7 @@ impl Default for ServerBuilder {
             schedule: None,
             initial_state: None,
             record_required: false,
+            domain: None,
         }
     }
 }
@@ -151,6 +156,13 @@ impl ServerBuilder {
     /// The service prefix: `<prefix>/state`, `<prefix>/force`, … (default `vibroplant`).
     pub fn prefix(mut self, prefix: impl Into<String>) -> Self {
         self.prefix = prefix.into();
+        self
+    }
+
+    /// The iceoryx2 domain to serve in (`--domain`; default [`Domain::from_env`]:
+    /// `$VIBROPLANT_DOMAIN`, else `vibroplant`). `create` checks who owns it.
+    pub fn domain(mut self, domain: Domain) -> Self {
+        self.domain = Some(domain);
         self
     }
 
@@ -223,10 +235,16 @@ impl ServerBuilder {
         // file, dead nodes cleaned); IOX2_LOG_LEVEL=info brings them back.
         iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
         check_outputs(self.stats_json.as_deref(), self.hgrm_dir.as_deref())?;
+        let domain = match self.domain {
+            Some(domain) => domain,
+            None => Domain::from_env().map_err(TransportError::Domain)?,
+        };
+        // Before any node: a domain another user could tamper with is refused.
+        domain.check().map_err(TransportError::Domain)?;
         let rate_warning = (config.server.mode == Mode::Realtime)
             .then(|| rate_warning(&plant, config.server.rate_hz))
             .flatten();
-        claim(&self.prefix)?;
+        claim(&domain, &self.prefix)?;
         let recording = match &self.record {
             Some(path) => Some(Recording::create(path, &config, &self.prefix, &schedule)?),
             None => None,
@@ -243,6 +261,7 @@ impl ServerBuilder {
             hgrm_dir: self.hgrm_dir,
             record_required: self.record_required,
             rate_warning,
+            domain,
         })
     }
 }
@@ -299,8 +318,8 @@ fn check_outputs(stats_json: Option<&Path>, hgrm_dir: Option<&Path>) -> Result<(
 }
 
 /// Removes dead nodes' resources; refuses a prefix a live server holds.
-fn claim(prefix: &str) -> Result<(), ServeError> {
-    let cleanup = transport::cleanup_dead_nodes();
+fn claim(domain: &Domain, prefix: &str) -> Result<(), ServeError> {
+    let cleanup = transport::cleanup_dead_nodes(domain);
     if cleanup.cleaned + cleanup.failed > 0 {
         let failed = match cleanup.failed {
             0 => String::new(),
@@ -311,7 +330,7 @@ fn claim(prefix: &str) -> Result<(), ServeError> {
             cleanup.cleaned
         );
     }
-    match transport::live_server(prefix) {
+    match transport::live_server(domain, prefix) {
         Some(pid) => Err(TransportError::AlreadyServing {
             prefix: prefix.to_owned(),
             pid,
@@ -336,6 +355,7 @@ pub struct Server {
     record_required: bool,
     /// A tick rate the loop cannot keep up with, measured at `create`.
     rate_warning: Option<String>,
+    domain: Domain,
 }
 
 /// How a run ended and what it did.
@@ -389,6 +409,7 @@ impl Server {
             hgrm_dir,
             record_required,
             rate_warning,
+            domain,
         } = self;
         let server = &config.server;
         let dt_s = config.integration.dt_s;
@@ -411,6 +432,7 @@ impl Server {
         ));
         let (loop_knobs, auto_refused) = loop_knobs(server);
         let (loop_thread, mut knob_reports) = spawn_loop(
+            &domain,
             &prefix,
             loop_knobs.clone(),
             loop_setup(server, max_slots),
@@ -424,6 +446,7 @@ impl Server {
         keep_off_cpu(loop_knobs.cpu);
         knob_reports.extend(auto_refused);
         banner(&config, &prefix, &knob_reports, timing(server));
+        domain_line(&domain);
         if let Some(w) = &rate_warning {
             say!("vibroplant serve: warning: {w}");
         }
@@ -447,9 +470,10 @@ impl Server {
             max_overruns: server.max_overruns,
             overrun_window_s: server.overrun_window_s,
         });
-        let telemetry_thread = spawn_telemetry(&prefix, telemetry_setup, counters.clone(), log, {
-            (ticks, events)
-        });
+        let telemetry_thread =
+            spawn_telemetry(&domain, &prefix, telemetry_setup, counters.clone(), log, {
+                (ticks, events)
+            });
         let recorder_thread = match (recording, rows) {
             (Some(recording), Some(rows)) => {
                 let counters = counters.clone();
@@ -469,7 +493,7 @@ impl Server {
         let mut control = ControlPlane::new(config.clone(), commands, acks, record_meta);
         let watch = supervisor::supervise(
             &loop_thread,
-            SupervisorPorts::open(&prefix),
+            SupervisorPorts::open(&domain, &prefix),
             &mut control,
             &departures,
             &counters,
@@ -645,6 +669,7 @@ fn knobs(server: &ServerConfig) -> Knobs {
 /// Starts the loop thread: knobs, iceoryx2 ports, then the loop. Returns once the ports
 /// are open (or failed to open).
 fn spawn_loop(
+    domain: &Domain,
     prefix: &str,
     knobs: Knobs,
     setup: LoopSetup,
@@ -655,11 +680,12 @@ fn spawn_loop(
 ) -> Result<(JoinHandle<LoopEnd>, Vec<KnobReport>), ServeError> {
     let (ready_tx, ready_rx) = bounded(1);
     let prefix = prefix.to_owned();
+    let domain = domain.clone();
     let thread = std::thread::Builder::new()
         .name("vp-loop".into())
         .spawn(move || {
             let (_guard, reports) = knobs.apply();
-            let ports = match LoopPorts::open(&prefix) {
+            let ports = match LoopPorts::open(&domain, &prefix) {
                 Ok(ports) => ports,
                 Err(e) => {
                     let _ = ready_tx.send(Err(e));
@@ -687,6 +713,7 @@ type TelemetryInputs = (
 );
 
 fn spawn_telemetry(
+    domain: &Domain,
     prefix: &str,
     setup: TelemetrySetup,
     counters: Arc<Counters>,
@@ -694,16 +721,46 @@ fn spawn_telemetry(
     (ticks, events): TelemetryInputs,
 ) -> JoinHandle<Result<TelemetryReport, ServeError>> {
     let prefix = prefix.to_owned();
+    let domain = domain.clone();
     std::thread::Builder::new()
         .name("vp-telemetry".into())
         .spawn(move || {
             crate::rt::background_current_thread();
-            let ports = StatusPorts::open(&prefix).inspect_err(|_| signals::request_stop())?;
+            let ports =
+                StatusPorts::open(&domain, &prefix).inspect_err(|_| signals::request_stop())?;
             Ok(telemetry::run_telemetry(
                 setup, counters, ports, log, ticks, events,
             ))
         })
         .expect("spawn the telemetry thread")
+}
+
+/// The domain line: which iceoryx2 domain, and the result of its ownership check now
+/// that the nodes exist (iceoryx2 creates its node registry mode 0666; ours is
+/// tightened to 0600 here).
+fn domain_line(domain: &Domain) {
+    let root = domain.root().display();
+    let files = format!("/dev/shm/{}*", domain.file_prefix());
+    match domain.check() {
+        Ok(check) => {
+            let tightened = if check.tightened.is_empty() {
+                String::new()
+            } else {
+                let paths: Vec<String> = check
+                    .tightened
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect();
+                format!("; set to mode 0600: {}", paths.join(", "))
+            };
+            say!(
+                "vibroplant serve: iceoryx2 domain \"{}\" (root {root}, files {files}): owned by uid {}, not writable by group or others{tightened}",
+                domain.name(),
+                vibroplant_client::effective_uid()
+            );
+        }
+        Err(e) => say!("vibroplant serve: WARNING: {e}"),
+    }
 }
 
 fn banner(config: &Config, prefix: &str, knobs: &[KnobReport], timing: Timing) {

@@ -45,7 +45,11 @@ pub(crate) fn supervise(
         std::thread::sleep(POLL_PERIOD);
         let Ok(watch) = &mut watch else { continue };
         let controllers = watch.connected_controllers();
-        watch.serve_control(|request| control.handle(request, counters, controllers));
+        if let Some(detail) =
+            watch.serve_control(|request| control.handle(request, counters, controllers))
+        {
+            say!("vibroplant serve: control: could not answer a request ({detail})");
+        }
         if Instant::now() >= next_watch {
             next_watch += WATCH_PERIOD;
             let full = Instant::now() >= next_full_scan;

@@ -108,7 +108,9 @@ impl Peer {
 
     fn try_open(prefix: &str) -> Result<Self, Box<dyn std::error::Error>> {
         let names = ServiceNames::new(prefix);
-        let node = NodeBuilder::new()
+        let node = vibroplant_client::Domain::from_env()
+            .unwrap()
+            .node_builder()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()?;
         let states = node
@@ -147,7 +149,8 @@ fn on_loop_thread<T: Send + 'static>(
     let (go_tx, go_rx) = bounded::<()>(1);
     let prefix = prefix.to_owned();
     let thread = std::thread::spawn(move || {
-        let ports = LoopPorts::open(&prefix).unwrap();
+        let ports =
+            LoopPorts::open(&vibroplant_client::Domain::from_env().unwrap(), &prefix).unwrap();
         ready_tx.send(()).unwrap();
         go_rx.recv().unwrap();
         body(&ports)
@@ -489,7 +492,9 @@ fn state_listener(
     Node<ipc::Service>,
 ) {
     let names = ServiceNames::new(prefix);
-    let node = NodeBuilder::new()
+    let node = vibroplant_client::Domain::from_env()
+        .unwrap()
+        .node_builder()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();

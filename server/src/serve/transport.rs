@@ -26,7 +26,7 @@ use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;
-use vibroplant_client::{FORCE_BUFFER, InvalidServiceName, PlantServices};
+use vibroplant_client::{Domain, DomainError, FORCE_BUFFER, InvalidServiceName, PlantServices};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, ServiceNames,
 };
@@ -45,6 +45,10 @@ pub enum TransportError {
     AlreadyServing { prefix: String, pid: i32 },
     #[error("--prefix {prefix:?}: {reason}")]
     BadPrefix { prefix: String, reason: String },
+    /// The iceoryx2 domain cannot be used safely (another user's files, open modes) or
+    /// at all (an invalid name or root).
+    #[error("{0}")]
+    Domain(#[from] DomainError),
     #[error("iceoryx2: cannot create the node {name:?}: {detail}")]
     Node { name: String, detail: String },
     #[error(
@@ -121,9 +125,9 @@ pub struct Cleanup {
 
 /// Removes the stale iceoryx2 resources of every dead node (processes that died
 /// without cleaning up: `kill -9`, crashes).
-pub fn cleanup_dead_nodes() -> Cleanup {
+pub fn cleanup_dead_nodes(domain: &Domain) -> Cleanup {
     let mut dead = Vec::new();
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let _ = Node::<ipc::Service>::list(domain.config(), |state| {
         if let NodeState::Dead(view) = state {
             dead.push(view);
         }
@@ -140,10 +144,10 @@ pub fn cleanup_dead_nodes() -> Cleanup {
 }
 
 /// The pid of a live server of `prefix`, if there is one.
-pub fn live_server(prefix: &str) -> Option<i32> {
+pub fn live_server(domain: &Domain, prefix: &str) -> Option<i32> {
     let name = server_node_name(prefix);
     let mut pid = None;
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let _ = Node::<ipc::Service>::list(domain.config(), |state| {
         if let NodeState::Alive(view) = &state
             && let Some(details) = view.details()
             && details.name().as_str() == name
@@ -156,18 +160,23 @@ pub fn live_server(prefix: &str) -> Option<i32> {
     pid
 }
 
-fn create_node(name: &str) -> Result<Node<ipc::Service>, TransportError> {
+fn create_node(domain: &Domain, name: &str) -> Result<Node<ipc::Service>, TransportError> {
     let err = |detail: String| TransportError::Node {
         name: name.to_owned(),
         detail,
     };
     let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
-    NodeBuilder::new()
+    domain
+        .node_builder()
         .name(&node_name)
         // SIGINT/SIGTERM belong to the server (see `signals`).
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| err(format!("{e:?}")))
+        .map_err(|e| match domain.permission_problem() {
+            // iceoryx2 says `InternalError`: name the real cause.
+            Some(problem) => TransportError::Domain(problem),
+            None => err(format!("{e:?}")),
+        })
 }
 
 /// The server's services on `prefix` (names already checked by [`check_prefix`]).
@@ -206,10 +215,10 @@ pub enum PublishFault {
 
 impl LoopPorts {
     /// Creates the loop's node (the server marker of `prefix`), the services and ports.
-    pub fn open(prefix: &str) -> Result<Self, TransportError> {
+    pub fn open(domain: &Domain, prefix: &str) -> Result<Self, TransportError> {
         let services = services(prefix)?;
         let names = services.names();
-        let node = create_node(&server_node_name(prefix))?;
+        let node = create_node(domain, &server_node_name(prefix))?;
         let force_service = open_force(&node, &services)?;
         let force = force_service
             .subscriber_builder()
@@ -236,7 +245,7 @@ impl LoopPorts {
                 if format!("{e:?}").contains("ExceedsMaxSupportedPublishers") {
                     TransportError::AlreadyServing {
                         prefix: prefix.to_owned(),
-                        pid: live_server(prefix).unwrap_or(0),
+                        pid: live_server(domain, prefix).unwrap_or(0),
                     }
                 } else {
                     service_error("create the publisher", &names.state, e)
@@ -312,10 +321,10 @@ pub struct StatusPorts {
 }
 
 impl StatusPorts {
-    pub fn open(prefix: &str) -> Result<Self, TransportError> {
+    pub fn open(domain: &Domain, prefix: &str) -> Result<Self, TransportError> {
         let services = services(prefix)?;
         let names = services.names();
-        let node = create_node(&format!("{} (telemetry)", server_node_name(prefix)))?;
+        let node = create_node(domain, &format!("{} (telemetry)", server_node_name(prefix)))?;
         let force_service = open_force(&node, &services)?;
         let status = services
             .status(&node)
@@ -370,10 +379,13 @@ pub struct SupervisorPorts {
 }
 
 impl SupervisorPorts {
-    pub fn open(prefix: &str) -> Result<Self, TransportError> {
+    pub fn open(domain: &Domain, prefix: &str) -> Result<Self, TransportError> {
         let services = services(prefix)?;
         let names = services.names();
-        let node = create_node(&format!("{} (supervisor)", server_node_name(prefix)))?;
+        let node = create_node(
+            domain,
+            &format!("{} (supervisor)", server_node_name(prefix)),
+        )?;
         let force_service = open_force(&node, &services)?;
         let control = services
             .control(&node)
@@ -390,12 +402,25 @@ impl SupervisorPorts {
         })
     }
 
-    /// Answers every pending control request with `answer`.
-    pub fn serve_control(&self, mut answer: impl FnMut(&ControlRequest) -> ControlResponse) {
-        while let Ok(Some(request)) = self.control.receive() {
-            let response = answer(request.payload());
-            // A client that gave up meanwhile just misses its answer.
-            let _ = request.send_copy(response);
+    /// Answers every pending control request with `answer`. Returns what could not be
+    /// answered (a client that left before its answer, or an iceoryx2 error), so the
+    /// caller reports every drop.
+    pub fn serve_control(
+        &self,
+        mut answer: impl FnMut(&ControlRequest) -> ControlResponse,
+    ) -> Option<String> {
+        let mut dropped = None;
+        loop {
+            match self.control.receive() {
+                Ok(Some(request)) => {
+                    let response = answer(request.payload());
+                    if let Err(e) = request.send_copy(response) {
+                        dropped = Some(format!("sending the answer: {e:?}"));
+                    }
+                }
+                Ok(None) => return dropped,
+                Err(e) => return Some(format!("receiving a request: {e:?}")),
+            }
         }
     }
 

@@ -113,6 +113,13 @@ struct Common {
     /// The server's service prefix (`vibroplant serve --prefix`).
     #[arg(long, default_value = vibroplant_schemas::DEFAULT_PREFIX)]
     prefix: String,
+    /// The server's iceoryx2 domain [default: $VIBROPLANT_DOMAIN, else vibroplant].
+    #[arg(long, value_name = "NAME")]
+    domain: Option<String>,
+    /// When the server goes away, wait for a server on the same prefix and
+    /// resume (without it: stop, exit 1).
+    #[arg(long)]
+    reconnect: bool,
     /// Stop after driving this much simulated time, s [default: until Ctrl-C].
     #[arg(long)]
     duration: Option<f64>,
@@ -281,8 +288,12 @@ fn run_controller(
             "--duration {d} is invalid: must be finite and >= 0 (s)"
         ));
     }
+    let domain =
+        vibroplant_client::Domain::from_arg(common.domain.as_deref()).map_err(|e| e.to_string())?;
     let options = RunOptions {
         prefix: common.prefix.clone(),
+        domain,
+        reconnect: common.reconnect,
         duration_s: common.duration,
         lockstep: common.lockstep,
         wait: match common.wait {
@@ -309,7 +320,7 @@ fn run_controller(
         Some(ClientError::ServerGone { prefix, reason }) => Ended::Failed {
             code: 1,
             message: format!(
-                "stopping: the vibroplant server on prefix `{prefix}` is gone: {reason}; restart it with `vibroplant serve --prefix {prefix}` and start the controller again"
+                "stopping: the vibroplant server on prefix `{prefix}` is gone: {reason}; restart it with `vibroplant serve --prefix {prefix}` and start the controller again (or run it with --reconnect)"
             ),
         },
         Some(e @ (ClientError::ServerNotRunning { .. } | ClientError::InvalidPrefix { .. })) => {

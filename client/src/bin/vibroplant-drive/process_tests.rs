@@ -18,6 +18,8 @@ fn options(prefix: &str, lockstep: bool, duration_s: f64) -> RunOptions {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     RunOptions {
         prefix: prefix.to_owned(),
+        domain: vibroplant_client::Domain::from_env().unwrap(),
+        reconnect: false,
         duration_s: Some(duration_s),
         lockstep,
         wait: WaitMode::Event,

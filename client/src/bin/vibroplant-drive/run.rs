@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use vibroplant_client::{
-    ClientError, LatencySummary, PlantClient, PlantState, RoundTrip, WaitMode, flags,
+    ClientError, Domain, LatencySummary, PlantClient, PlantState, RoundTrip, WaitMode, flags,
 };
 
 use crate::controller::{Controller, Report};
@@ -17,6 +17,11 @@ use crate::impulse::ImpulseBalance;
 #[derive(Debug, Clone)]
 pub struct RunOptions {
     pub prefix: String,
+    /// The server's iceoryx2 domain.
+    pub domain: Domain,
+    /// When the server goes away, wait for a server on the same prefix and
+    /// resume, instead of stopping.
+    pub reconnect: bool,
     /// Stop after driving the plant this long (simulated time); `None`: until
     /// SIGINT/SIGTERM. Unit: s.
     pub duration_s: Option<f64>,
@@ -137,6 +142,9 @@ pub struct Summary {
     pub states: u64,
     /// Commands sent. Unit: count.
     pub commands: u64,
+    /// Times a gone server was replaced by a new one and the run resumed
+    /// (`--reconnect`). Unit: count.
+    pub reconnects: u64,
     /// First and last tick seen. Unit: tick.
     pub first_tick: Option<u64>,
     pub last_tick: Option<u64>,
@@ -209,6 +217,9 @@ struct Book<'a> {
     commands: u64,
     first_tick: Option<u64>,
     last_tick: Option<u64>,
+    /// Ticks driven on servers before the last reconnect.
+    ticks_before: u64,
+    reconnects: u64,
     last_force_n: f64,
     worst_impulse_error_n_s: f64,
     next_status: Instant,
@@ -235,6 +246,8 @@ impl<'a> Book<'a> {
             commands: 0,
             first_tick: None,
             last_tick: None,
+            ticks_before: 0,
+            reconnects: 0,
             last_force_n: 0.0,
             worst_impulse_error_n_s: 0.0,
             next_status: now + Duration::from_secs(1),
@@ -311,10 +324,27 @@ impl<'a> Book<'a> {
         if stop_requested() {
             return true;
         }
-        match (self.options.duration_s, self.first_tick, self.last_tick) {
-            (Some(d), Some(first), Some(last)) => (last - first.min(last)) as f64 * self.dt_s >= d,
-            _ => false,
+        match self.options.duration_s {
+            Some(d) => self.driven_ticks() as f64 * self.dt_s >= d,
+            None => false,
         }
+    }
+
+    /// Ticks driven: on earlier servers, and from the first to the last tick of this one.
+    fn driven_ticks(&self) -> u64 {
+        let now = match (self.first_tick, self.last_tick) {
+            (Some(a), Some(b)) => b.saturating_sub(a),
+            _ => 0,
+        };
+        self.ticks_before + now
+    }
+
+    /// A new server took over: its ticks count from its first state on.
+    fn reconnected(&mut self) {
+        self.ticks_before = self.driven_ticks();
+        self.first_tick = None;
+        self.last_tick = None;
+        self.reconnects += 1;
     }
 
     fn summary(&self, stop_reason: StopReason, error: Option<String>) -> Summary {
@@ -326,10 +356,7 @@ impl<'a> Book<'a> {
             natural_omega_rad_s,
             saturated,
         } = self.controller.report();
-        let sim_ticks = match (self.first_tick, self.last_tick) {
-            (Some(a), Some(b)) => b.saturating_sub(a),
-            _ => 0,
-        };
+        let sim_ticks = self.driven_ticks();
         Summary {
             controller: self.name,
             prefix: self.options.prefix.clone(),
@@ -342,6 +369,7 @@ impl<'a> Book<'a> {
             error,
             states: self.states,
             commands: self.commands,
+            reconnects: self.reconnects,
             first_tick: self.first_tick,
             last_tick: self.last_tick,
             sim_time_s: sim_ticks as f64 * self.dt_s,
@@ -392,6 +420,7 @@ pub fn run(
     let mut book = Book::new(name, options, factory);
     let mut client = match PlantClient::builder()
         .prefix(&options.prefix)
+        .domain(options.domain.clone())
         .wait(options.wait)
         .server_timeout(options.timeout)
         .node_name("vibroplant-drive")
@@ -405,10 +434,33 @@ pub fn run(
             ));
         }
     };
-    let result = if options.lockstep {
-        lockstep(&mut client, &mut book)
-    } else {
-        realtime(&mut client, &mut book)
+    let result = loop {
+        let result = if options.lockstep {
+            lockstep(&mut client, &mut book)
+        } else {
+            realtime(&mut client, &mut book)
+        };
+        match result {
+            Err(ClientError::ServerGone { prefix, reason })
+                if options.reconnect && !stop_requested() =>
+            {
+                eprintln!(
+                    "vibroplant-drive: the vibroplant server on prefix `{prefix}` is gone: {reason}; --reconnect: waiting for a server on prefix `{prefix}` (Ctrl-C to stop)"
+                );
+                match wait_for_server(&mut client) {
+                    Ok(true) => {
+                        book.reconnected();
+                        eprintln!(
+                            "vibroplant-drive: a server serves prefix `{prefix}` again: resuming (reconnect {})",
+                            book.reconnects
+                        );
+                    }
+                    Ok(false) => break Ok(()), // Ctrl-C while waiting
+                    Err(e) => break Err(e),
+                }
+            }
+            other => break other,
+        }
     };
     match result {
         Ok(()) => {
@@ -425,6 +477,26 @@ pub fn run(
             Box::new(book.summary(StopReason::Error, Some(e.to_string()))),
             e,
         )),
+    }
+}
+
+/// Pause between two looks for a new server (`--reconnect`).
+const RECONNECT_POLL: Duration = Duration::from_millis(20);
+
+/// Waits until the client is connected to a server again (`true`), or a
+/// signal asks to stop (`false`). The client reopens the services by itself.
+fn wait_for_server(client: &mut PlantClient) -> Result<bool, ClientError> {
+    loop {
+        if stop_requested() {
+            return Ok(false);
+        }
+        match client.latest_state() {
+            Ok(_) if client.is_connected() => return Ok(true),
+            Ok(_) | Err(ClientError::ServerGone { .. } | ClientError::ServerNotRunning { .. }) => {
+                std::thread::sleep(RECONNECT_POLL)
+            }
+            Err(e) => return Err(e),
+        }
     }
 }
 

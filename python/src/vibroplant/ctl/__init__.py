@@ -26,7 +26,7 @@ from __future__ import annotations
 import time
 from typing import Union
 
-from .._iox import iox2
+from .._iox import domain_config, iox2, node_builder, permission_problem
 from ..errors import (
     ControlBusy,
     ControlRefused,
@@ -34,6 +34,7 @@ from ..errors import (
     IncompatibleService,
     InvalidPrefix,
     IpcError,
+    PermissionProblem,
     SchemaMismatch,
     ServerNotRunning,
     Timeout,
@@ -90,7 +91,7 @@ class Control:
         self._service = None
         try:
             self._node = (
-                iox2.NodeBuilder.new()
+                node_builder()
                 .name(iox2.NodeName.new(node_name))
                 .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
                 .create(iox2.ServiceType.Ipc)
@@ -99,6 +100,9 @@ class Control:
             raise ValueError(f"node name {node_name!r}: {e}") from None
         except iox2.NodeCreationFailure as e:
             # The package's own exception: never a raw iceoryx2 one.
+            problem = permission_problem()
+            if problem:
+                raise PermissionProblem("creating the control node", problem) from None
             raise IpcError("creating the control node", e) from None
         try:
             self._open()
@@ -134,7 +138,7 @@ class Control:
     def _unavailable(self) -> ServerNotRunning:
         state_exists = iox2.Service.does_exist(
             iox2.ServiceName.new(self._names.state),
-            iox2.config.global_config(),
+            domain_config(),
             iox2.MessagingPattern.PublishSubscribe,
             iox2.ServiceType.Ipc,
         )
