@@ -225,7 +225,8 @@ fn ctl_has_room_while_other_clients_hold_connections_and_says_busy_when_full() -
 fn a_thousand_rapid_control_requests_are_each_answered() -> TestResult {
     use vibroplant_client::ControlClient;
     let _serial = serial();
-    let server = server().spawn()?;
+    // Real time: the loop competes with the supervisor for the CPUs.
+    let server = server().set("server.mode", "realtime").spawn()?;
     let (prefix, pid) = (server.prefix().to_owned(), server.pid());
     let mut resources = Resources::capture(&prefix);
     let mut unanswered = Vec::new();

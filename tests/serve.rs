@@ -794,19 +794,15 @@ fn realtime_auto_as_an_unprivileged_user_refuses_what_it_may_not_and_says_why() 
     }
     let _serial = serial();
     let dir = std::env::temp_dir().join(format!("vp-nobody-{}", std::process::id()));
-    std::fs::create_dir_all(dir.join("config"))?;
-    std::fs::write(
-        dir.join("config/iceoryx2.toml"),
-        format!(
-            "[global]\nroot-path = \"{}/iox2/\"\nprefix = \"vpnb_\"\n",
-            dir.display()
-        ),
-    )?;
+    std::fs::create_dir_all(&dir)?;
     let chown = std::process::Command::new("chown")
         .args(["-R", "nobody:nogroup"])
         .arg(&dir)
         .status()?;
     assert!(chown.success());
+    // nobody's own iceoryx2 domain, with its root in a directory nobody owns.
+    let domain =
+        vibroplant_client::Domain::with(&format!("vpnb{}", std::process::id()), dir.join("iox2"))?;
     let out = std::process::Command::new("/usr/bin/setpriv")
         .args(["--reuid=nobody", "--regid=nogroup", "--clear-groups", "--"])
         .arg(support::bin())
@@ -819,15 +815,14 @@ fn realtime_auto_as_an_unprivileged_user_refuses_what_it_may_not_and_says_why() 
             "--set",
             "server.realtime=auto",
         ])
+        .env(vibroplant_client::DOMAIN_ENV, domain.name())
+        .env(vibroplant_client::DOMAIN_ROOT_ENV, domain.root())
         .current_dir(&dir)
         .output()?;
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
     let _ = std::fs::remove_dir_all(&dir);
-    // iceoryx2's shared memory of this domain is prefixed vpnb_.
-    for entry in std::fs::read_dir("/dev/shm")?.flatten() {
-        if entry.file_name().to_string_lossy().starts_with("vpnb_") {
-            let _ = std::fs::remove_file(entry.path());
-        }
+    for file in domain.shm_files() {
+        let _ = std::fs::remove_file(file);
     }
     assert!(out.status.success(), "{stderr}");
     let line = auto_line(&stderr);

@@ -13,7 +13,7 @@ use iceoryx2::prelude::*;
 
 /// The private config of the run measured by process `owner_pid`.
 pub fn config_of(owner_pid: u32) -> Config {
-    let mut config = Config::global_config().clone();
+    let mut config = Config::default();
     config.global.prefix = FileName::new(file_prefix(owner_pid).as_bytes())
         .expect("iox2_vpbench<pid>_ is a valid file name");
     let root = root_dir(owner_pid);

@@ -62,11 +62,11 @@ pub struct InvalidServiceName {
 ///
 /// ```
 /// use iceoryx2::prelude::*;
-/// use vibroplant_client::PlantServices;
+/// use vibroplant_client::{Domain, PlantServices};
 ///
 /// # fn main() -> Result<(), Box<dyn core::error::Error>> {
 /// let services = PlantServices::new("doc/services")?;
-/// let node = NodeBuilder::new().create::<ipc::Service>()?;
+/// let node = Domain::from_env()?.node_builder().create::<ipc::Service>()?;
 /// // Nobody serves this prefix: opening fails, nothing is created.
 /// assert!(services.state(&node).open().is_err());
 /// assert_eq!(services.names().state, "doc/services/state");

@@ -833,6 +833,7 @@ impl Resources {
         // A node's directory lists the services it uses (`<hash>.service_tag`)
         // and its ports (`<port id>.port_tag`).
         let nodes_dir = self.domain.root().join("nodes");
+        let file_prefix = self.domain.file_prefix();
         for entry in fs::read_dir(&nodes_dir).into_iter().flatten().flatten() {
             let node_id = entry.file_name().to_string_lossy().into_owned();
             let Ok(tags) = fs::read_dir(entry.path()) else {
@@ -848,7 +849,7 @@ impl Resources {
             if uses_prefix || node_ids.contains(&node_id) {
                 for tag in &tags {
                     if let Some(port) = tag.strip_suffix(".port_tag") {
-                        let port = port.trim_start_matches("iox2_");
+                        let port = port.trim_start_matches(file_prefix.as_str());
                         self.ids.insert(port.to_owned());
                     }
                 }

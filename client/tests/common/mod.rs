@@ -37,7 +37,9 @@ pub struct FakeServer {
 impl FakeServer {
     pub fn new(prefix: &str) -> Result<Self, Box<dyn core::error::Error>> {
         let services = PlantServices::new(prefix)?;
-        let node = NodeBuilder::new()
+        let node = vibroplant_client::Domain::from_env()
+            .unwrap()
+            .node_builder()
             .name(&NodeName::new("vibroplant-fake-server")?)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()?;
@@ -159,7 +161,7 @@ pub fn spawn_fake_server_child(prefix: &str, entry_test: &str) -> ChildGuard {
     for _ in 0..2000 {
         if ipc::Service::does_exist(
             &name,
-            iceoryx2::config::Config::global_config(),
+            vibroplant_client::Domain::from_env().unwrap().config(),
             MessagingPattern::PublishSubscribe,
         )
         .unwrap_or(false)
