@@ -44,6 +44,10 @@ const MIN_CHECK_INTERVAL: Duration = Duration::from_millis(5);
 const RECONNECT_INTERVAL: Duration = Duration::from_millis(10);
 /// Pause between two attempts to open an optional service (status, events).
 const OPTIONAL_RETRY_INTERVAL: Duration = Duration::from_millis(100);
+/// [`WaitMode::Spin`]: empty polls of the state subscriber between two clock reads (the
+/// timeout and the liveness check). One poll is ≈ 30–60 ns, so the clock is read about
+/// every 50 µs instead of twice per poll.
+const SPINS_PER_CLOCK_READ: u32 = 1024;
 
 /// Builds a [`PlantClient`]:
 /// `PlantClient::builder().prefix("lab/rig2").wait(WaitMode::Spin).create()?`.
@@ -146,7 +150,9 @@ impl PlantClientBuilder {
             check_interval,
             state_buffer: self.state_buffer,
             seq: 0,
+            lockstep_tick: None,
             last_state_at: now,
+            state_arrived: false,
             last_check_at: now,
             last_connect_at: now,
             gone: None,
@@ -183,6 +189,9 @@ struct Ports {
     seen_server: bool,
     /// Last attempt to open a missing optional port.
     optional_retry_at: Instant,
+    /// [`WaitMode::Event`]: a `state_event` listener is opened. A spinning client has
+    /// none, so the server's notification finds no listener of it to wake.
+    wants_state_event: bool,
 }
 
 /// One controller's connection to a vibroplant server: sends
@@ -210,8 +219,13 @@ pub struct PlantClient {
     check_interval: Duration,
     state_buffer: Option<usize>,
     seq: u64,
-    /// When the last state arrived (or the connection opened).
+    /// `target_tick` of the last command sent, if it was a lockstep one.
+    lockstep_tick: Option<u64>,
+    /// When the last state arrived (or the connection opened), to the next clock read
+    /// after it: receiving a state reads no clock, it only sets `state_arrived`.
     last_state_at: Instant,
+    /// A state arrived since `last_state_at` was last set.
+    state_arrived: bool,
     /// When the server's liveness was last checked.
     last_check_at: Instant,
     /// When the services were last (re)opened or tried.
@@ -280,6 +294,7 @@ impl PlantClient {
             .send()
             .map_err(|e| ClientError::ipc("sending a force sample", e))?;
         self.seq = seq;
+        self.lockstep_tick = (target_tick != ForceCommand::NOT_LOCKSTEP).then_some(target_tick);
         ports.retry_optional(&self.node, &self.service_names, false);
         if let Some(notifier) = &ports.force_event {
             // A wake-up for a lockstep server; a failure only costs latency.
@@ -298,6 +313,16 @@ impl PlantClient {
         Ok(newest)
     }
 
+    /// The newest of the states queued now, after `state` (which is returned when none
+    /// is newer). No clock read, no liveness check: a state just arrived.
+    #[inline]
+    fn newest_after(&mut self, mut state: PlantState) -> Result<PlantState, ClientError> {
+        while let Some(newer) = self.receive_state()? {
+            state = newer;
+        }
+        Ok(state)
+    }
+
     /// Waits up to `timeout` for a state newer than the last one returned
     /// and returns the newest available (older queued states are skipped).
     ///
@@ -307,10 +332,20 @@ impl PlantClient {
     /// for it to come back, up to `timeout`.
     pub fn wait_state(&mut self, timeout: Duration) -> Result<PlantState, ClientError> {
         let state = self.wait_for_state(timeout)?;
-        Ok(match self.latest_state()? {
-            Some(newer) => newer,
-            None => state,
-        })
+        if self.answers_last_command(&state) {
+            return Ok(state);
+        }
+        self.newest_after(state)
+    }
+
+    /// Lockstep: `state` is the tick of the last command sent and applied it, so no
+    /// newer state can exist yet (the server runs the next tick only on the next
+    /// command; a frozen state has `applied_seq` 0). Saves an empty receive per tick,
+    /// the largest part of the client's own cost in lockstep (≈ 1100 instructions of
+    /// iceoryx2's ≈ 1900 per wait: `cargo bench --bench lockstep_cost` under callgrind).
+    #[inline]
+    fn answers_last_command(&self, state: &PlantState) -> bool {
+        self.lockstep_tick == Some(state.tick) && state.applied_seq == self.seq && self.seq != 0
     }
 
     /// Like [`PlantClient::wait_state`], but returns queued states one by
@@ -348,7 +383,14 @@ impl PlantClient {
     }
 
     fn wait_for_state(&mut self, timeout: Duration) -> Result<PlantState, ClientError> {
+        // A state already queued: no clock read (the lockstep hot path).
+        if self.ports.is_some()
+            && let Some(state) = self.receive_state()?
+        {
+            return Ok(state);
+        }
         let start = Instant::now();
+        self.stamp_arrival(start);
         let deadline = start + timeout;
         let was_gone = self.gone.is_some();
         loop {
@@ -379,22 +421,42 @@ impl PlantClient {
                             .timed_wait(|_| {}, slice)
                             .map_err(|e| ClientError::ipc("waiting on the state event", e))?;
                     }
-                    _ => core::hint::spin_loop(),
+                    _ => {
+                        // Spin on the subscriber alone; the clock (timeout, liveness)
+                        // is read again after the burst.
+                        for _ in 0..SPINS_PER_CLOCK_READ {
+                            if let Some(state) = self.receive_state()? {
+                                return Ok(state);
+                            }
+                            core::hint::spin_loop();
+                        }
+                    }
                 },
             }
         }
     }
 
-    /// One state in arrival order, `None` if none is queued; checks the
-    /// server's liveness while it is silent.
-    fn poll_state(&mut self) -> Result<Option<PlantState>, ClientError> {
-        self.ensure_connected()?;
-        let ports = self.ports.as_mut().expect("connected");
+    /// Sets `last_state_at` to `now` if a state arrived since it was last set.
+    #[inline]
+    fn stamp_arrival(&mut self, now: Instant) {
+        if self.state_arrived {
+            self.state_arrived = false;
+            self.last_state_at = now;
+        }
+    }
+
+    /// One state in arrival order from the open ports, `None` if none is queued (or
+    /// not connected). No clock read and no liveness check.
+    #[inline]
+    fn receive_state(&mut self) -> Result<Option<PlantState>, ClientError> {
+        let Some(ports) = self.ports.as_mut() else {
+            return Ok(None);
+        };
         match ports.state.receive() {
             Ok(Some(sample)) => {
                 let state = *sample;
                 drop(sample);
-                self.last_state_at = Instant::now();
+                self.state_arrived = true;
                 self.gone = None;
                 ports.seen_server = true;
                 if state.schema_version != SCHEMA_VERSION {
@@ -405,11 +467,21 @@ impl PlantClient {
                 }
                 Ok(Some(state))
             }
-            Ok(None) => {
+            Ok(None) => Ok(None),
+            Err(e) => Err(ClientError::ipc("receiving a state sample", e)),
+        }
+    }
+
+    /// One state in arrival order, `None` if none is queued; checks the
+    /// server's liveness while it is silent.
+    fn poll_state(&mut self) -> Result<Option<PlantState>, ClientError> {
+        self.ensure_connected()?;
+        match self.receive_state()? {
+            Some(state) => Ok(Some(state)),
+            None => {
                 self.check_silence()?;
                 Ok(None)
             }
-            Err(e) => Err(ClientError::ipc("receiving a state sample", e)),
         }
     }
 
@@ -417,6 +489,7 @@ impl PlantClient {
     /// still alive? Drops the ports when it is dead or gone.
     fn check_silence(&mut self) -> Result<(), ClientError> {
         let now = Instant::now();
+        self.stamp_arrival(now);
         let silent_for = now - self.last_state_at;
         if silent_for < self.check_interval || now - self.last_check_at < self.check_interval {
             return Ok(());
@@ -495,6 +568,7 @@ impl PlantClient {
             &self.service_names,
             &self.prefix,
             self.state_buffer,
+            self.wait,
         )?;
         // A dead server's services still exist: clean them and report it as
         // not running instead of waiting for states that never come.
@@ -507,6 +581,7 @@ impl PlantClient {
         }
         self.ports = Some(ports);
         self.last_state_at = now;
+        self.state_arrived = false;
         self.last_check_at = now;
         self.gone = None;
         Ok(())
@@ -519,6 +594,7 @@ impl Ports {
         names: &Names,
         prefix: &Arc<str>,
         state_buffer: Option<usize>,
+        wait: WaitMode,
     ) -> Result<Self, ClientError> {
         let state_service = open_pub_sub(names.services.state(node), &names.state, prefix)?;
         let force_service = open_pub_sub(names.services.force(node), &names.force, prefix)?;
@@ -544,6 +620,7 @@ impl Ports {
             event_services: Vec::new(),
             seen_server: false,
             optional_retry_at: Instant::now(),
+            wants_state_event: wait == WaitMode::Event,
         };
         ports.retry_optional(node, names, true);
         Ok(ports)
@@ -565,7 +642,10 @@ impl Ports {
     /// Opens the optional ports that are still missing (status, events);
     /// unless `now`, at most every [`OPTIONAL_RETRY_INTERVAL`].
     fn retry_optional(&mut self, node: &Node<ipc::Service>, names: &Names, now: bool) {
-        if self.status.is_some() && self.state_event.is_some() && self.force_event.is_some() {
+        if self.status.is_some()
+            && (self.state_event.is_some() || !self.wants_state_event)
+            && self.force_event.is_some()
+        {
             return;
         }
         let t = Instant::now();
@@ -581,6 +661,7 @@ impl Ports {
             self.status_service = Some(service);
         }
         if self.state_event.is_none()
+            && self.wants_state_event
             && let Ok(service) = names.services.state_event(node).open()
             && let Ok(listener) = service.listener_builder().create()
         {

@@ -27,7 +27,7 @@ import time
 
 import zenoh
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 # ForceCommand: schema_version u32, _pad0 u32, seq u64, sent_at_ns u64, force_n f64, target_tick u64.
 FORCE = struct.Struct("<IIQQdQ")
 # PlantState: schema_version u32, flags u32, tick u64, sim_time_s f64, x_m[3], v_m_s[3],

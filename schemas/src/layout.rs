@@ -245,6 +245,14 @@ fn type_layouts() -> Vec<TypeLayout> {
                     input_age_p99_ns: "ns", "age of the applied command, 99th percentile";
                     published_at_ns: "ns", "publish time, CLOCK_MONOTONIC";
                     sim_time_s: "s", "simulated time at publication";
+                    compute_p50_ns: "ns", "computation time per tick (TET: wake-up to hand-off, notification included), median";
+                    compute_p99_ns: "ns", "computation time per tick, 99th percentile";
+                    compute_max_ns: "ns", "computation time per tick, maximum";
+                    notify_p50_ns: "ns", "the state_event notification's part of it, median";
+                    notify_p99_ns: "ns", "the state_event notification's part of it, 99th percentile";
+                    idle_p50_ns: "ns", "idle time per tick (hand-off to next wake-up), median";
+                    idle_min_ns: "ns", "idle time per tick, minimum";
+                    period_max_ns: "ns", "interval between tick starts (real step size), maximum";
                 }
             },
         ),

@@ -11,7 +11,7 @@ use iceoryx2::prelude::ZeroCopySend;
 ///
 /// Bump it whenever a field is added, removed, moved or changes meaning.
 /// Receivers drop samples whose version differs from theirs.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// Indices of the three masses in the `[f64; 3]` arrays of [`PlantState`],
 /// in the generalized coordinates x1, x2, x3 of eq. (7).
@@ -252,9 +252,31 @@ pub struct ServerStatus {
     pub published_at_ns: u64,
     /// Simulated time at publication. Unit: s.
     pub sim_time_s: f64,
+    /// Execution-time monitor (TET): one tick's computation time, wake-up to
+    /// the end of the hand-off (the `state_event` notification included),
+    /// median. Unit: ns.
+    pub compute_p50_ns: u64,
+    /// Computation time per tick, 99th percentile. Unit: ns.
+    pub compute_p99_ns: u64,
+    /// Computation time per tick, maximum. Unit: ns.
+    pub compute_max_ns: u64,
+    /// The `state_event` notification's part of the computation time
+    /// (a system call when a listener waits), median. Unit: ns.
+    pub notify_p50_ns: u64,
+    /// The notification's part of the computation time, 99th percentile.
+    /// Unit: ns.
+    pub notify_p99_ns: u64,
+    /// Idle time per tick (end of one tick's hand-off to the next wake-up),
+    /// median. Unit: ns.
+    pub idle_p50_ns: u64,
+    /// Idle time per tick, minimum (the tightest headroom). Unit: ns.
+    pub idle_min_ns: u64,
+    /// Real step size (interval between tick starts), maximum; its median
+    /// and 99th percentile are `period_p50_ns` and `period_p99_ns`. Unit: ns.
+    pub period_max_ns: u64,
 }
 
-const _: () = assert!(size_of::<ServerStatus>() == 176);
+const _: () = assert!(size_of::<ServerStatus>() == 240);
 const _: () = assert!(align_of::<ServerStatus>() == 8);
 
 impl Default for ServerStatus {
@@ -285,6 +307,14 @@ impl Default for ServerStatus {
             input_age_p99_ns: 0,
             published_at_ns: 0,
             sim_time_s: 0.0,
+            compute_p50_ns: 0,
+            compute_p99_ns: 0,
+            compute_max_ns: 0,
+            notify_p50_ns: 0,
+            notify_p99_ns: 0,
+            idle_p50_ns: 0,
+            idle_min_ns: 0,
+            period_max_ns: 0,
         }
     }
 }

@@ -238,6 +238,16 @@ struct StatusView {
     period_p99_ns: u64,
     input_age_p50_ns: u64,
     input_age_p99_ns: u64,
+    /// The execution-time monitor: computation time per tick (TET), with the
+    /// `state_event` notification's part of it, idle time, real step size.
+    compute_p50_ns: u64,
+    compute_p99_ns: u64,
+    compute_max_ns: u64,
+    notify_p50_ns: u64,
+    notify_p99_ns: u64,
+    idle_p50_ns: u64,
+    idle_min_ns: u64,
+    period_max_ns: u64,
     /// Age of this status when the snapshot was taken. Unit: ns.
     age_ns: u64,
 }
@@ -276,6 +286,14 @@ impl StatusView {
             period_p99_ns: s.period_p99_ns,
             input_age_p50_ns: s.input_age_p50_ns,
             input_age_p99_ns: s.input_age_p99_ns,
+            compute_p50_ns: s.compute_p50_ns,
+            compute_p99_ns: s.compute_p99_ns,
+            compute_max_ns: s.compute_max_ns,
+            notify_p50_ns: s.notify_p50_ns,
+            notify_p99_ns: s.notify_p99_ns,
+            idle_p50_ns: s.idle_p50_ns,
+            idle_min_ns: s.idle_min_ns,
+            period_max_ns: s.period_max_ns,
             age_ns: now_ns.saturating_sub(s.published_at_ns),
         }
     }
@@ -608,6 +626,20 @@ fn render(s: &Snapshot) -> String {
                     us(st.input_age_p50_ns),
                     us(st.input_age_p99_ns),
                     st.age_ns as f64 / 1e6
+                ),
+            );
+            line(
+                &mut out,
+                format!(
+                    "  compute p50 {} p99 {} max {} (notify p50 {} p99 {})  idle p50 {} min {}  step size max {}",
+                    us(st.compute_p50_ns),
+                    us(st.compute_p99_ns),
+                    us(st.compute_max_ns),
+                    us(st.notify_p50_ns),
+                    us(st.notify_p99_ns),
+                    us(st.idle_p50_ns),
+                    us(st.idle_min_ns),
+                    us(st.period_max_ns)
                 ),
             );
         }

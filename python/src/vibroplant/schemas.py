@@ -19,7 +19,7 @@ from typing import Any, ClassVar, Dict, List, Tuple
 
 #: Version of the wire contract; every sample carries it in ``schema_version``.
 #: Receivers drop (the client: raise on) samples of another version.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 #: The prefix ``vibroplant serve`` uses unless ``--prefix`` is given.
 DEFAULT_PREFIX = "vibroplant"
@@ -252,6 +252,14 @@ class ServerStatus(_Wire):
         ("input_age_p99_ns", u64, "ns"),
         ("published_at_ns", u64, "ns"),
         ("sim_time_s", f64, "s"),
+        ("compute_p50_ns", u64, "ns"),
+        ("compute_p99_ns", u64, "ns"),
+        ("compute_max_ns", u64, "ns"),
+        ("notify_p50_ns", u64, "ns"),
+        ("notify_p99_ns", u64, "ns"),
+        ("idle_p50_ns", u64, "ns"),
+        ("idle_min_ns", u64, "ns"),
+        ("period_max_ns", u64, "ns"),
     )
     _fields_ = _ctypes_fields(_layout_)
 

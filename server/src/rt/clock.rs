@@ -95,22 +95,39 @@ impl Timing {
     /// The wake time is never before the deadline. A deadline in the past returns at once.
     #[inline]
     pub fn wait_until(&self, deadline_ns: u64) -> u64 {
+        self.wait_until_with(deadline_ns, || {})
+    }
+
+    /// [`wait_until`](Self::wait_until), with `idle` run once inside the wait, as late
+    /// as the wait can afford it: `Hybrid` after the sleep, before the spin phase
+    /// (so work that appeared while sleeping is done in the margin, not in the tick);
+    /// `Sleep` and `Spin` at the start of the wait. The loop connects new iceoryx2 peers
+    /// there ([`crate::serve`]'s `LoopPorts::update_connections`).
+    #[inline]
+    pub fn wait_until_with(&self, deadline_ns: u64, idle: impl FnOnce()) -> u64 {
         match *self {
             Timing::Hybrid { margin_ns } => {
                 let sleep_until = deadline_ns.saturating_sub(margin_ns);
                 if now_ns() < sleep_until {
                     sleep_until_ns(sleep_until);
                 }
+                idle();
                 spin_until(deadline_ns)
             }
-            Timing::Sleep => loop {
-                sleep_until_ns(deadline_ns);
-                let wake_ns = now_ns();
-                if wake_ns >= deadline_ns {
-                    return wake_ns;
+            Timing::Sleep => {
+                idle();
+                loop {
+                    sleep_until_ns(deadline_ns);
+                    let wake_ns = now_ns();
+                    if wake_ns >= deadline_ns {
+                        return wake_ns;
+                    }
                 }
-            },
-            Timing::Spin => spin_until(deadline_ns),
+            }
+            Timing::Spin => {
+                idle();
+                spin_until(deadline_ns)
+            }
         }
     }
 

@@ -74,11 +74,12 @@ impl Pacer {
         self.start_ns + (slot as f64 * 1e9 / self.rate_hz).round() as u64
     }
 
-    /// Waits for the next slot's deadline and applies the overrun policy.
+    /// Waits for the next slot's deadline (running `idle` once inside the wait, see
+    /// [`Timing::wait_until_with`]) and applies the overrun policy.
     #[inline]
-    pub(crate) fn wait(&mut self) -> Wake {
+    pub(crate) fn wait(&mut self, idle: impl FnOnce()) -> Wake {
         let deadline_ns = self.deadline_ns(self.slot);
-        let wake_ns = self.timing.wait_until(deadline_ns);
+        let wake_ns = self.timing.wait_until_with(deadline_ns, idle);
         #[cfg(test)]
         let wake_ns = wake_ns + self.late_slots.map_or(0, |late| late(self.slot));
         let wake = self.account(deadline_ns, wake_ns);

@@ -32,6 +32,8 @@ struct Histograms {
     step: Histogram<u64>,
     input_age: Histogram<u64>,
     compute: Histogram<u64>,
+    /// `compute` less `notify` of the same tick: the loop's own work.
+    compute_without_notify: Histogram<u64>,
     idle: Histogram<u64>,
     inputs: Histogram<u64>,
     integrate: Histogram<u64>,
@@ -48,6 +50,7 @@ impl Histograms {
             step: new_histogram(),
             input_age: new_histogram(),
             compute: new_histogram(),
+            compute_without_notify: new_histogram(),
             idle: new_histogram(),
             inputs: new_histogram(),
             integrate: new_histogram(),
@@ -59,7 +62,7 @@ impl Histograms {
 
     /// Every histogram with its file and key stem (`compute` → `compute_ns`,
     /// `compute.hgrm`).
-    fn named(&self) -> [(&'static str, &Histogram<u64>); 11] {
+    fn named(&self) -> [(&'static str, &Histogram<u64>); 12] {
         [
             ("lateness", &self.lateness),
             ("period", &self.period),
@@ -72,6 +75,7 @@ impl Histograms {
             ("publish", &self.publish),
             ("notify", &self.notify),
             ("handoff", &self.handoff),
+            ("compute_without_notify", &self.compute_without_notify),
         ]
     }
 
@@ -88,6 +92,8 @@ impl Histograms {
         }
         let p = &s.phases;
         self.compute.saturating_record(p.compute_ns.into());
+        self.compute_without_notify
+            .saturating_record(p.compute_ns.saturating_sub(p.notify_ns).into());
         if let Some(ns) = p.idle_ns {
             self.idle.saturating_record(ns.into());
         }
@@ -104,6 +110,7 @@ impl Histograms {
         self.step.reset();
         self.input_age.reset();
         self.compute.reset();
+        self.compute_without_notify.reset();
         self.idle.reset();
         self.inputs.reset();
         self.integrate.reset();
@@ -187,6 +194,9 @@ pub(crate) struct StatsJson {
     pub publish_ns: Summary,
     pub notify_ns: Summary,
     pub handoff_ns: Summary,
+    /// `compute_ns` less `notify_ns`, tick by tick: the loop's own work without the
+    /// `state_event` system call (both are reported; the TET is `compute_ns`).
+    pub compute_without_notify_ns: Summary,
 }
 
 /// What the telemetry thread leaves behind.
@@ -306,6 +316,9 @@ impl Telemetry {
         let step = Summary::from(&self.window.step);
         let period = Summary::from(&self.window.period);
         let age = Summary::from(&self.window.input_age);
+        let compute = Summary::from(&self.window.compute);
+        let notify = Summary::from(&self.window.notify);
+        let idle = Summary::from(&self.window.idle);
         let status = ServerStatus {
             schema_version: SCHEMA_VERSION,
             run_state: state,
@@ -331,6 +344,14 @@ impl Telemetry {
             input_age_p99_ns: age.p99,
             published_at_ns: now_ns(),
             sim_time_s: Counters::get(&c.sim_tick) as f64 * self.setup.dt_s,
+            compute_p50_ns: compute.p50,
+            compute_p99_ns: compute.p99,
+            compute_max_ns: compute.max,
+            notify_p50_ns: notify.p50,
+            notify_p99_ns: notify.p99,
+            idle_p50_ns: idle.p50,
+            idle_min_ns: idle.min,
+            period_max_ns: period.max,
         };
         self.ports.publish(status);
     }
@@ -387,7 +408,8 @@ impl Telemetry {
     }
 
     /// The execution-time monitor's part of the status line, over the period:
-    /// ` | compute p50/p99/max 1.2/3.4/45.0 µs, idle p50 98.1 µs, step size p50/max 100.0/145.2 µs`
+    /// ` | compute p50/p99/max 5.2/30.4/45.0 µs (notify p50 3.9, without notify p50 1.3), idle
+    /// p50 94.1 µs, step size p50/max 100.0/145.2 µs`
     /// (the step size is the real one: tick start to tick start).
     fn monitor(&self) -> String {
         let w = &self.window;
@@ -401,6 +423,13 @@ impl Telemetry {
             us(w.compute.value_at_quantile(0.99)),
             us(w.compute.max())
         );
+        if !w.notify.is_empty() && w.notify.max() > 0 {
+            line += &format!(
+                " (notify p50 {:.1}, without notify p50 {:.1})",
+                us(w.notify.value_at_quantile(0.5)),
+                us(w.compute_without_notify.value_at_quantile(0.5))
+            );
+        }
         if !w.idle.is_empty() {
             line += &format!(", idle p50 {:.1} µs", us(w.idle.value_at_quantile(0.5)));
         }
@@ -435,6 +464,7 @@ impl Telemetry {
             publish_ns: Summary::from(&self.total.publish),
             notify_ns: Summary::from(&self.total.notify),
             handoff_ns: Summary::from(&self.total.handoff),
+            compute_without_notify_ns: Summary::from(&self.total.compute_without_notify),
         };
         let wall_s = (now_ns() - self.started_ns) as f64 / 1e9;
         let mut summary = vec![format!(
@@ -466,6 +496,7 @@ impl Telemetry {
             ("  publish", &stats.publish_ns),
             ("  notify", &stats.notify_ns),
             ("  hand-off", &stats.handoff_ns),
+            ("compute without notify", &stats.compute_without_notify_ns),
         ];
         for (name, s) in rows {
             if s.count > 0 {

@@ -527,3 +527,68 @@ fn state_notify_off_publishes_every_sample_without_a_notification() {
         assert_eq!(peers.ticks.try_iter().count(), 200);
     }
 }
+
+/// iceoryx2 0.10 connects a new subscriber inside `Publisher::send` unless
+/// `update_connections` ran first. The loop calls `LoopPorts::update_connections` in its
+/// wait (the hybrid clock's margin, the lockstep wait), so a peer that joins while the
+/// loop waits is connected there and the tick's send keeps to its one allocation (the
+/// loan's `Arc`). Pinned both ways: if iceoryx2 stops building connections in `send`,
+/// or `update_connections` stops building them, this test says so.
+#[test]
+fn a_new_subscriber_is_connected_by_update_connections_not_by_the_send() {
+    let prefix = unique_prefix("connect");
+    let (joined_tx, joined_rx) = bounded::<()>(1);
+    let (next_tx, next_rx) = bounded::<()>(1);
+    let (thread, go) = on_loop_thread(&prefix, move |ports| {
+        let probe = |tick| PlantState {
+            tick,
+            ..PlantState::default()
+        };
+        // Warm-up: no subscriber yet.
+        ports.send(probe(0)).unwrap();
+        let before = allocations();
+        ports.send(probe(1)).unwrap();
+        let per_send = allocations() - before;
+
+        // A subscriber joins; the send connects it.
+        next_tx.send(()).unwrap();
+        joined_rx.recv().unwrap();
+        let before = allocations();
+        ports.send(probe(2)).unwrap();
+        let send_after_join = allocations() - before;
+
+        // A second subscriber joins; `update_connections` connects it, the send does not.
+        next_tx.send(()).unwrap();
+        joined_rx.recv().unwrap();
+        let before = allocations();
+        ports.update_connections();
+        let update = allocations() - before;
+        let before = allocations();
+        ports.send(probe(3)).unwrap();
+        let send_after_update = allocations() - before;
+        (per_send, send_after_join, update, send_after_update)
+    });
+    go.send(()).unwrap();
+    next_rx.recv().unwrap();
+    let first = Peer::open(&prefix);
+    joined_tx.send(()).unwrap();
+    next_rx.recv().unwrap();
+    let second = Peer::open(&prefix);
+    joined_tx.send(()).unwrap();
+    let (per_send, send_after_join, update, send_after_update) = thread.join().unwrap();
+    assert!(per_send <= 1, "a send allocated {per_send} times");
+    assert!(
+        send_after_join > per_send,
+        "iceoryx2 no longer connects a new subscriber inside send \
+         ({send_after_join} allocations): the loop's update_connections may be unneeded"
+    );
+    assert!(update > 0, "update_connections connected nothing");
+    assert_eq!(
+        send_after_update, per_send,
+        "after update_connections the send should only loan"
+    );
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    first.drain(&mut a);
+    second.drain(&mut b);
+    assert!(a.iter().any(|s| s.tick == 3) && b.iter().any(|s| s.tick == 3));
+}

@@ -103,7 +103,9 @@ pub(crate) fn run_loop(
             Next::End(end) => return end,
         };
         let tick = plant.tick();
-        inbox.take(input, events, start.wake_ns, tick);
+        if !start.inputs_taken {
+            inbox.take(input, events, start.wake_ns, tick);
+        }
         let mut applied = input.apply(start.wake_ns, tick, &mut |e| {
             events.emit(LoopEvent::Input(e))
         });
@@ -240,6 +242,9 @@ struct Start {
     overrun: bool,
     /// Slots dropped by the overrun policy before this tick.
     missed: u64,
+    /// Lockstep: the wait for the command has just taken the departures and every queued
+    /// command (`Inbox::take`), so the tick does not take them again.
+    inputs_taken: bool,
 }
 
 impl Start {
@@ -249,6 +254,7 @@ impl Start {
             lateness_ns: None,
             overrun: false,
             missed: 0,
+            inputs_taken: false,
         }
     }
 }
@@ -305,12 +311,14 @@ impl Clock {
         links: &LoopLinks,
     ) -> Next {
         if self.setup.mode == Mode::Realtime {
-            let wake = self.pacer.wait();
+            // New peers are connected in the wait, not inside the tick's send.
+            let wake = self.pacer.wait(|| inbox.ports.update_connections());
             return Next::Tick(Start {
                 wake_ns: wake.wake_ns,
                 lateness_ns: Some(wake.lateness_ns),
                 overrun: wake.overrun,
                 missed: wake.missed,
+                inputs_taken: false,
             });
         }
         if paused || plant.is_faulted() {
@@ -318,7 +326,7 @@ impl Clock {
             let frozen = self
                 .frozen
                 .get_or_insert_with(|| Self::pacer(&setup, Timing::Sleep));
-            let wake = frozen.wait();
+            let wake = frozen.wait(|| inbox.ports.update_connections());
             if self.setup.mode == Mode::Lockstep && !paused {
                 // Faulted: commands are answered with the frozen state, not kept.
                 inbox.take(input, &links.events, wake.wake_ns, plant.tick());
@@ -349,13 +357,19 @@ fn wait_for_command(
     timeout_ns: Option<u64>,
     links: &LoopLinks,
 ) -> Next {
+    // Waiting for the controller is the loop's idle time: connect new peers here, not
+    // inside this tick's receive, send or notify.
+    inbox.ports.update_connections();
     let began_ns = now_ns();
     let mut spin_until_ns = began_ns + LOCKSTEP_SPIN_NS;
     loop {
         let now = now_ns();
         inbox.take(input, &links.events, now, tick);
         if input.take_due(now, tick, &mut |e| links.events.emit(LoopEvent::Input(e))) {
-            return Next::Tick(Start::at(now));
+            return Next::Tick(Start {
+                inputs_taken: true,
+                ..Start::at(now)
+            });
         }
         if signals::stop_requested() {
             return Next::End(LoopEnd::Stopped);
@@ -372,6 +386,7 @@ fn wait_for_command(
             continue;
         }
         inbox.ports.wait_for_force(LOCKSTEP_SLEEP);
+        inbox.ports.update_connections();
         spin_until_ns = now_ns() + LOCKSTEP_SPIN_NS;
     }
 }

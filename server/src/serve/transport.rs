@@ -24,6 +24,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;
 use vibroplant_client::{FORCE_BUFFER, InvalidServiceName, PlantServices};
@@ -293,6 +294,20 @@ impl LoopPorts {
         // delays that publisher's samples; it is retried on the next call.
         let sample = self.force.receive().ok()??;
         Some((*sample.payload(), sample.origin().value()))
+    }
+
+    /// Connects the ports to peers that appeared since the last call (a new `state`
+    /// subscriber, `force` publisher or `state_event` listener). iceoryx2 0.10 does this
+    /// inside every `send`, `receive` and `notify` too: calling it first, where the loop
+    /// idles, leaves those calls only the cheap check "nothing changed" (one compare of
+    /// a shared change counter per port). Building a new connection maps the peer's
+    /// shared memory and allocates (a `format!` of its name).
+    #[inline]
+    pub fn update_connections(&self) {
+        // A failed connection is retried by the next call (and by `send`/`receive`).
+        let _ = self.state.update_connections();
+        let _ = self.force.update_connections();
+        let _ = self.state_event.update_connections();
     }
 
     /// Blocks until a controller notifies `force_event` or `timeout` passes; consumes
