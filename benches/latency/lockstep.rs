@@ -223,9 +223,16 @@ fn step(client: &mut PlantClient, tick: u64, force_n: f64) -> Result<f64, String
     client
         .send_force_for_tick(tick, force_n)
         .map_err(|e| format!("lockstep tick {tick}: send: {e}"))?;
-    let state = client
+    let mut state = client
         .wait_state(TIMEOUT)
         .map_err(|e| format!("lockstep tick {tick}: {e}"))?;
+    // A client that connects to a running server gets the state service's history
+    // sample (the previous client's last tick) first.
+    while state.tick < tick {
+        state = client
+            .wait_state(TIMEOUT)
+            .map_err(|e| format!("lockstep tick {tick}: {e}"))?;
+    }
     if state.tick != tick {
         return Err(format!(
             "lockstep: asked for tick {tick}, got the state of tick {}",

@@ -278,6 +278,21 @@ impl Report {
             2.0,
             &self.pair_us(key::LOCKSTEP, key::IOX_RAW, p99),
         ));
+        // Issue 12's tighter lockstep goals, same rows.
+        goals.push(ratio_goal(
+            "lockstep RTT p50 ≤ 1.2× raw iceoryx2 RTT p50 (poll, 128 B; issue 12)",
+            self.p(key::LOCKSTEP, p50),
+            self.p(key::IOX_RAW, p50),
+            1.2,
+            &self.pair_us(key::LOCKSTEP, key::IOX_RAW, p50),
+        ));
+        goals.push(ratio_goal(
+            "lockstep RTT p99 ≤ 1.5× raw iceoryx2 RTT p99 (poll, 128 B; issue 12)",
+            self.p(key::LOCKSTEP, p99),
+            self.p(key::IOX_RAW, p99),
+            1.5,
+            &self.pair_us(key::LOCKSTEP, key::IOX_RAW, p99),
+        ));
         let ticks = self.scalar(key::LOCKSTEP_TICKS_PER_S);
         goals.push(Goal {
             goal: "lockstep ≥ 300 k ticks/s (closed loop, poll, median window)",

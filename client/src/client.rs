@@ -26,7 +26,9 @@ pub enum WaitMode {
     #[default]
     Event,
     /// Poll the state subscriber in a busy loop: the lowest latency, one
-    /// CPU core at 100 % while waiting.
+    /// CPU core at 100 % while waiting. The clock (timeout, liveness) is read
+    /// once per 1024 empty polls, and no `state_event` listener is opened, so
+    /// the server's notification has no listener of this client to wake.
     Spin,
 }
 

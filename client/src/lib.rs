@@ -130,6 +130,11 @@
 //!   small allocation: iceoryx2 0.10's `Publisher::loan_uninit` boxes a
 //!   48-byte `Rc` per loaned sample. Reconnecting after a server restart,
 //!   liveness checks of a silent server and [`ClientError::Ipc`] allocate.
+//! - The server's silence is timed from the first call that finds no state
+//!   after the last one (receiving a state reads no clock): time the
+//!   controller spends between calls does not count as silence. A spinning
+//!   wait reads the clock once per 1024 empty polls (≈ 50 µs), so its
+//!   [`ClientError::Timeout`] comes that much late at most.
 //! - A server restarted before the client noticed it was gone must reopen
 //!   the services the client still holds (iceoryx2 keeps a service while any
 //!   live node uses it).

@@ -61,7 +61,7 @@ fn sizes_and_type_names_are_pinned() {
         [
             ("ForceCommand", "vibroplant::ForceCommand", 40, 8),
             ("PlantState", "vibroplant::PlantState", 128, 8),
-            ("ServerStatus", "vibroplant::ServerStatus", 176, 8),
+            ("ServerStatus", "vibroplant::ServerStatus", 240, 8),
             ("ControlRequest", "vibroplant::ControlRequest", 136, 4),
             ("ControlResponse", "vibroplant::ControlResponse", 200, 4),
         ]
