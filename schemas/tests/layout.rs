@@ -62,7 +62,7 @@ fn sizes_and_type_names_are_pinned() {
             ("ForceCommand", "vibroplant::ForceCommand", 40, 8),
             ("VoltageCommand", "vibroplant::VoltageCommand", 48, 8),
             ("PlantState", "vibroplant::PlantState", 216, 8),
-            ("ServerStatus", "vibroplant::ServerStatus", 176, 8),
+            ("ServerStatus", "vibroplant::ServerStatus", 240, 8),
             ("ControlRequest", "vibroplant::ControlRequest", 136, 4),
             ("ControlResponse", "vibroplant::ControlResponse", 200, 4),
         ]
