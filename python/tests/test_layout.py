@@ -112,6 +112,7 @@ def test_service_names_equal_the_servers(vibroplant_bin, prefix):
     assert rust == {
         "force": names.force,
         "state": names.state,
+        "voltage": names.voltage,
         "status": names.status,
         "control": names.control,
     }

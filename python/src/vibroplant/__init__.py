@@ -54,6 +54,7 @@ from .schemas import (
     RunState,
     ServerStatus,
     ServiceNames,
+    VoltageCommand,
     flag_names,
 )
 from .sine import sine_force_n
@@ -96,6 +97,7 @@ __all__ = [
     "TRAY",
     "Timeout",
     "VibroplantError",
+    "VoltageCommand",
     "WIRE_TYPES",
     "WaitMode",
     "check_iceoryx2_version",

@@ -188,6 +188,46 @@ class ForceCommand(_Wire):
         return self.target_tick != self.NOT_LOCKSTEP
 
 
+class VoltageCommand(_Wire):
+    """Coil voltages of an electromagnet plant (``exciter.kind = electromagnet``,
+    ``excitation.source = external``), controller → server, on
+    ``<prefix>/voltage``: groups A (pulls the armature towards +x) and B."""
+
+    NOT_LOCKSTEP: ClassVar[int] = 2**64 - 1
+
+    _type_name_ = "vibroplant::VoltageCommand"
+    _layout_ = (
+        ("schema_version", u32, "-"),  # wire contract version, SCHEMA_VERSION
+        ("_pad0", u32, "-"),  # explicit padding, send 0
+        ("seq", u64, "count"),  # controller sequence number, from 1; 0 = no command
+        ("sent_at_ns", u64, "ns"),  # send time, CLOCK_MONOTONIC
+        ("voltage_v", f64 * 2, "V"),  # coil voltages of groups A and B, held over the tick
+        ("target_tick", u64, "tick"),  # lockstep tick to apply at, or NOT_LOCKSTEP
+    )
+    _fields_ = _ctypes_fields(_layout_)
+
+    @classmethod
+    def new(
+        cls,
+        seq: int,
+        sent_at_ns: int,
+        voltage_v: tuple[float, float],
+        target_tick: int | None = None,
+        schema_version: int = SCHEMA_VERSION,
+    ) -> "VoltageCommand":
+        """A command of ``voltage_v`` volts (A, B); for tick ``target_tick``
+        (lockstep) or, with ``None``, applied on arrival."""
+        command = cls(
+            schema_version,
+            0,
+            seq,
+            sent_at_ns,
+            (f64 * 2)(*voltage_v),
+            cls.NOT_LOCKSTEP if target_tick is None else target_tick,
+        )
+        return command
+
+
 class PlantState(_Wire):
     """The plant after one tick, server → controllers, on ``<prefix>/state``.
 
@@ -208,6 +248,12 @@ class PlantState(_Wire):
         ("applied_seq", u64, "count"),  # seq of the applied command; 0 = none
         ("applied_sent_at_ns", u64, "ns"),  # sent_at_ns of the applied command
         ("published_at_ns", u64, "ns"),  # publish time, CLOCK_MONOTONIC
+        ("coil_voltage_v", f64 * 2, "V"),  # electromagnet: coil voltages applied (A, B)
+        ("coil_current_a", f64 * 2, "A"),  # electromagnet: coil currents
+        ("flux_linkage_wb", f64 * 2, "Wb"),  # electromagnet: flux linkages
+        ("gap_m", f64 * 2, "m"),  # electromagnet: air gaps
+        ("accel_sensor_v", f64, "V"),  # tray accelerometer output
+        ("coil_current_sensed_a", f64 * 2, "A"),  # electromagnet: sensed coil currents
     )
     _fields_ = _ctypes_fields(_layout_)
 
@@ -352,7 +398,14 @@ def _decode(field: Any, errors: str = "strict") -> str:
 
 
 #: Every wire type, in the order of LAYOUT.md.
-WIRE_TYPES = (ForceCommand, PlantState, ServerStatus, ControlRequest, ControlResponse)
+WIRE_TYPES = (
+    ForceCommand,
+    VoltageCommand,
+    PlantState,
+    ServerStatus,
+    ControlRequest,
+    ControlResponse,
+)
 
 
 @dataclass(frozen=True)
@@ -363,6 +416,8 @@ class ServiceNames:
     force: str
     #: publish–subscribe of :class:`PlantState`, server → controllers
     state: str
+    #: publish–subscribe of :class:`VoltageCommand` (an electromagnet plant), controllers → server
+    voltage: str
     #: publish–subscribe of :class:`ServerStatus`, server → monitors
     status: str
     #: request–response of :class:`ControlRequest` → :class:`ControlResponse`
@@ -384,6 +439,7 @@ class ServiceNames:
         return cls(
             force=name("force"),
             state=name("state"),
+            voltage=name("voltage"),
             status=name("status"),
             control=name("control"),
             state_event=name("state_event"),
@@ -392,7 +448,15 @@ class ServiceNames:
 
     def all(self) -> Tuple[str, ...]:
         """Every name, in declaration order."""
-        return (self.force, self.state, self.status, self.control, self.state_event, self.force_event)
+        return (
+            self.force,
+            self.state,
+            self.voltage,
+            self.status,
+            self.control,
+            self.state_event,
+            self.force_event,
+        )
 
 
 def server_node_name(prefix: str) -> str:
