@@ -1,6 +1,8 @@
 //! ns per plant step: `exact` (held external force, and with the built-in sine)
-//! and `rk4`, and one `Rig` tick (step, accelerations, fault check) as the server
-//! runs it. Run: `cargo bench --bench step`.
+//! and `rk4`, one `Rig` tick (step, accelerations, fault check) as the server
+//! runs it, and one tick of the electromagnet plant (`exciter.kind =
+//! electromagnet`: RK4 substeps of the coupled system) under its built-in
+//! half-wave supply and under held external voltages. Run: `cargo bench --bench step`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -31,6 +33,41 @@ fn bench_step(c: &mut Criterion) {
     c.bench_function("rig/tick_internal_sine", |b| {
         b.iter(|| black_box(rig.step(black_box(1.0))))
     });
+    bench_electromagnet(c);
+}
+
+/// The damped paper plant with the default exciter and its stable c2.
+fn electromagnet(source: vibroplant::Source) -> vibroplant::PlantConfig {
+    let mut config = Config::default().physics();
+    config.exciter.kind = vibroplant::ExciterKind::Electromagnet;
+    config.plant.c2 = vibroplant::plant::exciter::DEFAULT_C2_N_M;
+    config.plant.mu1 = 290.0;
+    config.plant.mu_i3 = 500.0;
+    config.excitation.source = source;
+    config
+}
+
+fn bench_electromagnet(c: &mut Criterion) {
+    let mut rig = Rig::new(&electromagnet(vibroplant::Source::Internal)).unwrap();
+    c.bench_function("electromagnet/tick_half_wave", |b| {
+        b.iter(|| black_box(rig.step_coil(black_box([0.0; 2]))))
+    });
+    // One period of a sampled half-wave at 50 Hz, held per tick.
+    let period: Vec<[f64; 2]> = (0..200)
+        .map(|k| {
+            let u = 86.0 * (std::f64::consts::TAU * k as f64 / 200.0).sin();
+            [u.max(0.0), (-u).max(0.0)]
+        })
+        .collect();
+    let mut rig = Rig::new(&electromagnet(vibroplant::Source::External)).unwrap();
+    let mut k = 0;
+    c.bench_function("electromagnet/tick_external_voltage", |b| {
+        b.iter(|| {
+            k = (k + 1) % period.len();
+            black_box(rig.step_coil(black_box(period[k])))
+        })
+    });
+    assert!(!rig.is_faulted(), "the benchmarked plant struck the core");
 }
 
 /// Baseline in the same run: the plain `Φ z + Γ p` product (nalgebra, f64, no

@@ -32,10 +32,11 @@ pub use vibroplant_server as server;
 
 pub use vibroplant_client::{ClientError, PlantClient, RoundTrip, WaitMode};
 pub use vibroplant_plant::{
-    Integrator, MassState, Model, PlantConfig, PlantParams, Rig, Stepper, Tick,
+    ExciterConfig, ExciterKind, Integrator, MassState, Model, PlantConfig, PlantParams, Rig,
+    SensorConfig, Source, Stepper, Tick,
 };
 pub use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus,
-    ServiceNames, flags,
+    ServiceNames, VoltageCommand, flags,
 };
 pub use vibroplant_server::config::Config;
