@@ -34,4 +34,7 @@ if [ "$status" -eq 5 ]; then
   echo "python/ci.sh: pytest collected no tests: failing" >&2
   exit 1
 fi
-exit "$status"
+[ "$status" -eq 0 ] || exit "$status"
+# README's Python blocks, as written, on this venv (the README test skips them without it).
+VIBROPLANT_README_VENV=$venv VIBROPLANT_README_ONLY=python \
+  cargo test -p vibroplant --test readme -- --nocapture every_readme_block

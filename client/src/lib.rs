@@ -139,6 +139,7 @@ mod control;
 mod error;
 mod histogram;
 mod liveness;
+mod lockin;
 mod monitor;
 mod round_trip;
 mod services;
@@ -154,6 +155,7 @@ pub use histogram::{
     HISTOGRAM_HIGHEST_NS, HISTOGRAM_LOWEST_NS, HISTOGRAM_SIGNIFICANT_DIGITS, LatencySummary,
     new_histogram,
 };
+pub use lockin::{DriveComponent, DriveLockIn};
 pub use monitor::{DEFAULT_MONITOR_NODE_NAME, PlantMonitor, PlantMonitorBuilder};
 pub use round_trip::RoundTrip;
 pub use services::{

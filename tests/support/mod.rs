@@ -29,6 +29,13 @@ pub fn drive_bin() -> PathBuf {
     built_bin(&BUILT, "vibroplant-client", "vibroplant-drive")
 }
 
+/// The `vibroplant-monitor` binary of this build profile, built on demand like
+/// [`bin`] (it belongs to `vibroplant-client`).
+pub fn monitor_bin() -> PathBuf {
+    static BUILT: Once = Once::new();
+    built_bin(&BUILT, "vibroplant-client", "vibroplant-monitor")
+}
+
 /// `target/<profile>/<name>`, built once per test process with
 /// `cargo build -p <package> --bin <name>` of the same profile.
 fn built_bin(once: &Once, package: &str, name: &str) -> PathBuf {

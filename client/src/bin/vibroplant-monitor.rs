@@ -30,7 +30,8 @@ use clap::Parser;
 use iceoryx2::prelude::SignalHandlingMode;
 use serde::Serialize;
 use vibroplant_client::{
-    ClientError, PlantMonitor, PlantState, RoundTrip, SCHEMA_VERSION, ServerStatus, flags,
+    ClientError, DriveLockIn, PlantMonitor, PlantState, RoundTrip, SCHEMA_VERSION, ServerStatus,
+    flags,
 };
 use vibroplant_schemas::{DEFAULT_PREFIX, ServiceNames, run_state};
 
@@ -148,6 +149,14 @@ struct MassView {
     x_m: f64,
     /// Newest velocity. Unit: m/s.
     v_m_s: f64,
+    /// Amplitude at the drive frequency (the lock-in of the server's status line, over
+    /// the window's whole drive periods, drift removed); `None` without a drive
+    /// frequency (fewer than two upward zero crossings of the force). Unit: m.
+    drive_amplitude_m: Option<f64>,
+    /// Phase of that component against `sin ωt`. Unit: rad.
+    drive_phase_rad: Option<f64>,
+    /// The linear drift removed with it. Unit: m/s.
+    drift_m_s: Option<f64>,
 }
 
 /// The applied force over the window.
@@ -351,21 +360,6 @@ impl Window {
     fn snapshot(&self, prefix: &str) -> Snapshot {
         let states = &self.states;
         let n = states.len();
-        let mass = |i: usize| {
-            let last = states.back()?;
-            let (mut lo, mut hi, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
-            for s in states {
-                lo = lo.min(s.x_m[i]);
-                hi = hi.max(s.x_m[i]);
-                sum += s.x_m[i];
-            }
-            Some(MassView {
-                half_peak_to_peak_m: 0.5 * (hi - lo),
-                mean_m: sum / n as f64,
-                x_m: last.x_m[i],
-                v_m_s: last.v_m_s[i],
-            })
-        };
         let force = states.back().map(|last| {
             let mut peak: f64 = 0.0;
             let mut square = 0.0;
@@ -396,6 +390,35 @@ impl Window {
                 last_n: last.force_applied_n,
             }
         });
+        // The drive frequency is the force's: the same lock-in as the server's status line.
+        let drive = force
+            .and_then(|f| f.frequency_hz)
+            .and_then(|hz| {
+                let mut lockin = DriveLockIn::new(std::f64::consts::TAU * hz);
+                for s in states {
+                    lockin.push(s.sim_time_s, s.x_m);
+                }
+                lockin.components()
+            });
+        let mass = |i: usize| {
+            let last = states.back()?;
+            let at_drive = drive.map(|d| d[i]);
+            let (mut lo, mut hi, mut sum) = (f64::INFINITY, f64::NEG_INFINITY, 0.0);
+            for s in states {
+                lo = lo.min(s.x_m[i]);
+                hi = hi.max(s.x_m[i]);
+                sum += s.x_m[i];
+            }
+            Some(MassView {
+                half_peak_to_peak_m: 0.5 * (hi - lo),
+                mean_m: sum / n as f64,
+                x_m: last.x_m[i],
+                v_m_s: last.v_m_s[i],
+                drive_amplitude_m: at_drive.map(|d| d.amplitude_m),
+                drive_phase_rad: at_drive.map(|d| d.phase_rad),
+                drift_m_s: at_drive.map(|d| d.drift_m_s),
+            })
+        };
         let mut latency = RoundTrip::new();
         let mut flag_view = FlagView::default();
         for s in states {
@@ -523,6 +546,22 @@ fn render(s: &Snapshot) -> String {
             mm(s.tray.as_ref()),
             mm(s.frame.as_ref()),
             mm(s.armature.as_ref())
+        ),
+    );
+    let drive_mm = |v: Option<&MassView>| {
+        v.and_then(|m| m.drive_amplitude_m)
+            .map_or_else(|| "-".to_owned(), |a| format!("{:.3} mm", a * 1e3))
+    };
+    line(
+        &mut out,
+        format!(
+            "amplitude at the drive frequency  tray {}  frame {}  armature {}  armature drift {}",
+            drive_mm(s.tray.as_ref()),
+            drive_mm(s.frame.as_ref()),
+            drive_mm(s.armature.as_ref()),
+            s.armature
+                .and_then(|m| m.drift_m_s)
+                .map_or_else(|| "-".to_owned(), |d| format!("{d:.3} m/s"))
         ),
     );
     if let Some(f) = &s.force {
@@ -825,6 +864,37 @@ mod tests {
         );
         assert!((force.peak_n / 480.0 - 1.0).abs() < 1e-3);
         assert_eq!(s.missed_by_monitor, 0);
+        // The lock-in at the force's frequency: the same 0.7 mm, in phase with it.
+        let at_drive = tray.drive_amplitude_m.unwrap();
+        assert!((at_drive / 7e-4 - 1.0).abs() < 1e-3, "{at_drive}");
+        assert!(tray.drive_phase_rad.unwrap().abs() < 1e-2);
+    }
+
+    #[test]
+    fn drive_amplitude_ignores_the_slow_mode_and_the_drift_that_peak_to_peak_includes() {
+        // The paper plant from rest: 0.727 mm at ω on the tray plus 1.2 mm of the
+        // 4.56 Hz mode; the armature 1.262 mm at ω on a 0.396 m/s drift.
+        let mut window = Window::new(1.0);
+        let w = 314.0;
+        for k in 0..20_000u64 {
+            let t = k as f64 * 1e-4;
+            let mut s = state(
+                k,
+                0.727e-3 * (w * t).sin() + 1.2e-3 * (std::f64::consts::TAU * 4.556 * t).sin(),
+                480.0 * (w * t).sin(),
+            );
+            s.x_m[2] = 1.262e-3 * (w * t + std::f64::consts::PI).sin() + 0.396 * t;
+            window.push(s);
+        }
+        let s = window.snapshot("p");
+        let (tray, armature) = (s.tray.unwrap(), s.armature.unwrap());
+        assert!(tray.half_peak_to_peak_m > 1.5e-3, "{tray:?}");
+        let a = tray.drive_amplitude_m.unwrap();
+        assert!((a / 0.727e-3 - 1.0).abs() < 0.02, "{a}");
+        assert!(armature.half_peak_to_peak_m > 0.1, "{armature:?}");
+        let a = armature.drive_amplitude_m.unwrap();
+        assert!((a / 1.262e-3 - 1.0).abs() < 1e-3, "{a}");
+        assert!((armature.drift_m_s.unwrap() / 0.396 - 1.0).abs() < 1e-6);
     }
 
     #[test]

@@ -434,6 +434,7 @@ impl Server {
             status_period: Duration::from_secs_f64(server.status_period_ms * 1e-3),
             grace_ticks: server.grace_ticks,
             uses_force: config.excitation.uses_force(),
+            omega_rad_s: config.excitation.omega_rad_s,
             stats_json,
             hgrm_dir,
         };

@@ -14,6 +14,7 @@ use std::time::Duration;
 use crossbeam_channel::{Receiver, TryRecvError};
 use hdrhistogram::Histogram;
 use serde::Serialize;
+use vibroplant_client::DriveLockIn;
 use vibroplant_schemas::{SCHEMA_VERSION, ServerStatus, flags, run_state};
 
 use super::channels::{Counters, DRAIN_PERIOD, TickSample};
@@ -113,7 +114,8 @@ impl Histograms {
     }
 }
 
-/// Tray, frame and armature extremes over a window, for the amplitudes.
+/// Tray, frame and armature extremes over a window, for the amplitudes,
+/// and the lock-in at the drive frequency over the window's whole drive periods.
 #[derive(Debug, Clone, Copy)]
 struct Window {
     min_m: [f64; 3],
@@ -121,20 +123,32 @@ struct Window {
     ticks: u64,
     stale: u64,
     overruns: u64,
+    dt_s: f64,
+    lockin: DriveLockIn,
+    last_tick: Option<u64>,
 }
 
 impl Window {
-    fn new() -> Self {
+    fn new(omega_rad_s: f64, dt_s: f64) -> Self {
         Self {
             min_m: [f64::INFINITY; 3],
             max_m: [f64::NEG_INFINITY; 3],
             ticks: 0,
             stale: 0,
             overruns: 0,
+            dt_s,
+            lockin: DriveLockIn::new(omega_rad_s),
+            last_tick: None,
         }
     }
 
     fn record(&mut self, s: &TickSample) {
+        if self.last_tick.is_some_and(|last| s.tick <= last) {
+            // A reset restarted the tick count: the drive's phase restarted too.
+            self.lockin.restart(self.lockin.omega_rad_s());
+        }
+        self.last_tick = Some(s.tick);
+        self.lockin.push(s.tick as f64 * self.dt_s, s.x_m);
         for i in 0..3 {
             self.min_m[i] = self.min_m[i].min(s.x_m[i]);
             self.max_m[i] = self.max_m[i].max(s.x_m[i]);
@@ -159,6 +173,8 @@ pub(crate) struct TelemetrySetup {
     pub grace_ticks: u64,
     /// The plant uses the external force (source external or sum).
     pub uses_force: bool,
+    /// The drive frequency of the status line's lock-in (`excitation.omega_rad_s`), rad/s.
+    pub omega_rad_s: f64,
     pub stats_json: Option<PathBuf>,
     pub hgrm_dir: Option<PathBuf>,
 }
@@ -222,13 +238,13 @@ pub(crate) fn run_telemetry(
     events: Receiver<LoopEvent>,
 ) -> TelemetryReport {
     let mut t = Telemetry {
-        setup,
+        setup: setup.clone(),
         counters,
         ports,
         log,
         total: Histograms::new(),
         window: Histograms::new(),
-        amplitudes: Window::new(),
+        amplitudes: Window::new(setup.omega_rad_s, setup.dt_s),
         measured_ticks: 0,
         started_ns: now_ns(),
     };
@@ -297,7 +313,7 @@ impl Telemetry {
             say!("vibroplant serve: {line}");
         }
         self.window.reset();
-        self.amplitudes = Window::new();
+        self.amplitudes = Window::new(self.setup.omega_rad_s, self.setup.dt_s);
     }
 
     fn publish_status(&self, state: u32) {
@@ -335,7 +351,8 @@ impl Telemetry {
         self.ports.publish(status);
     }
 
-    /// `t=12.000 s  tray 0.699 mm  frame 0.059 mm  armature 2.346 mm | lateness p99 3.2 µs
+    /// `t=12.000 s  tray 0.699 mm  frame 0.059 mm  armature 2.346 mm | at ω tray 0.699 mm
+    /// frame 0.059 mm  armature 0.017 mm  drift 0.396 m/s | lateness p99 3.2 µs
     /// | overruns 0 | inputs: 1 controller, 100 % fresh, 0 rejected, 0 saturated, 0 lost`
     fn status_line(&self, state: u32) -> String {
         let c = &self.counters;
@@ -348,6 +365,16 @@ impl Telemetry {
                 armature * 1e3
             ),
             None => "no ticks".to_owned(),
+        };
+        let at_omega = match self.amplitudes.lockin.components() {
+            Some([tray, frame, armature]) => format!(
+                " | at ω tray {:.3} mm  frame {:.3} mm  armature {:.3} mm  drift {:.3} m/s",
+                tray.amplitude_m * 1e3,
+                frame.amplitude_m * 1e3,
+                armature.amplitude_m * 1e3,
+                armature.drift_m_s
+            ),
+            None => String::new(),
         };
         let timing = match self.setup.mode {
             Mode::Realtime if self.window.lateness.is_empty() => "lateness -".to_owned(),
@@ -377,7 +404,7 @@ impl Telemetry {
         };
         let controllers = self.ports.connected_controllers();
         format!(
-            "t={t_s:.3} s  {amplitudes} | {timing}{monitor} | overruns {} | inputs: {controllers} controller{}{fresh}, {} rejected, {} saturated, {} lost{state}",
+            "t={t_s:.3} s  {amplitudes}{at_omega} | {timing}{monitor} | overruns {} | inputs: {controllers} controller{}{fresh}, {} rejected, {} saturated, {} lost{state}",
             Counters::get(&c.overruns),
             if controllers == 1 { "" } else { "s" },
             Counters::get(&c.rejected_inputs),
@@ -583,7 +610,7 @@ mod tests {
 
     #[test]
     fn amplitude_is_half_the_peak_to_peak() {
-        let mut w = Window::new();
+        let mut w = Window::new(314.0, 1e-4);
         assert!(w.amplitude_m().is_none());
         for x in [-1.0, 0.5, 3.0] {
             w.record(&TickSample {

@@ -1,0 +1,909 @@
+//! README.md runs as written: every shell block, and every "what you'll see" block
+//! checked against the real output of its command.
+//!
+//! # How README's blocks are run
+//!
+//! Each ```` ```sh ```` block runs in a fresh working directory whose entries are
+//! symbolic links to the repository's (so `python/examples/…` resolve, and the files a
+//! block writes, `run.csv` and the like, land in the scratch directory), with the
+//! binaries of this build on `PATH` and a `config/iceoryx2.toml` that puts every process
+//! of the block into its own iceoryx2 domain (so README's prefixes, `vibroplant` and
+//! `rig2`, never meet another test's server). Every command line (comment lines are
+//! skipped, `\` continues a line) runs through `bash -c` in its own process group, in
+//! order, and must exit 0:
+//!
+//! - `cargo run --release -p vibroplant-server --` is run as `vibroplant`, and
+//!   `cargo run --release -p vibroplant-client --bin X --` as `X` (README says they are the
+//!   same thing); the binaries are this build's.
+//! - A command that runs until Ctrl-C — `vibroplant [serve]` without `--duration`,
+//!   `vibroplant-drive` or a Python example without `--duration`, `vibroplant-monitor`
+//!   without `--once` or `--duration` — gets SIGINT on its process group (what Ctrl-C does) after
+//!   `interrupt-after` seconds (2 unless the block's marker says otherwise), and must
+//!   then exit 0.
+//! - A command labelled `Terminal 1` (a `# Terminal 1` comment on it or on the line
+//!   before) is started in the background; the next command starts once it has printed
+//!   its first line. After the block's last command the harness waits 1 s and stops it
+//!   with SIGINT; it must exit 0.
+//! - After each block no file of the block's iceoryx2 domain is left in `/dev/shm`; the
+//!   scratch directory and the domain are removed.
+//!
+//! # Markers
+//!
+//! An HTML comment on the line before a block's fence (invisible on GitHub) says what
+//! the harness does with it; `key="a value"` or `key=value`:
+//!
+//! | marker | on | means |
+//! |---|---|---|
+//! | `<!-- readme-test: skip="REASON" -->` | sh | not run: printed and counted with its reason (the reason names who runs it instead) |
+//! | `<!-- readme-test: skip-cmd="PREFIX" reason="REASON" -->` | sh | the commands starting with `PREFIX` are not run (printed and counted) |
+//! | `<!-- readme-test: python -->` | sh | needs the Python venv: runs when `VIBROPLANT_README_VENV` names one (`bash python/ci.sh` does that), the line creating `.venv` becoming a link to it; otherwise skipped, printed and counted |
+//! | `<!-- readme-test: id=NAME interrupt-after=S -->` | sh | a name for the block's output, and its Ctrl-C time |
+//! | `<!-- readme-test: exact -->` | text | lines `$ CMD` are commands, the lines up to the next `$` their output (stdout and stderr), compared exactly |
+//! | `<!-- readme-test: pattern run="CMD" [exit=N] -->` | text | the block is the output of `CMD`, run as above (and ending with exit code `N`, 0 unless given: GNU `timeout` exits 124 when it stopped the command); compared by pattern |
+//! | `<!-- readme-test: pattern of=NAME cmd="TEXT" -->` | text | the output of the command containing `TEXT` in block `NAME`; compared by pattern |
+//!
+//! A text block without a marker is an illustration (listed, not checked). A shell block
+//! always runs unless marked.
+//!
+//! # Pattern comparison (timing-dependent output)
+//!
+//! Both the block and the real output are normalised line by line: every number
+//! becomes `#`, `controllers` becomes `controller`. Lines that only a loaded machine
+//! prints are dropped from both (overrun and overload lines, their "more … in the last"
+//! counts, and the start-up rate warning "expect overruns"). Consecutive equal lines are
+//! collapsed into one (the number of status lines depends on how long the run took).
+//! What remains must be equal: the same lines, the same keys and units, in the same
+//! order — never the same numbers.
+//!
+//! `VIBROPLANT_README_ONLY=python` runs only the Python blocks (and the text blocks of
+//! blocks whose id starts with `python`): what `bash python/ci.sh` does after pytest.
+//!
+//! `VIBROPLANT_README_CAPTURE=DIR` writes every real output the harness compared into
+//! `DIR` (to re-capture a block).
+
+mod support;
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::fs;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+/// Longest any command that ends by itself may take (a liveness bound, not a timing
+/// assertion: `vibroplant doctor` alone measures for 10 s).
+const ENDS_WITHIN: Duration = Duration::from_secs(180);
+/// How long a stopped (SIGINT) process may take to exit.
+const STOPS_WITHIN: Duration = Duration::from_secs(30);
+/// Ctrl-C after this long, unless the marker says otherwise.
+const DEFAULT_INTERRUPT_AFTER_S: f64 = 2.0;
+/// Pause between a block's last command and stopping its background processes.
+const SETTLE: Duration = Duration::from_secs(1);
+
+#[derive(Debug, Clone, PartialEq)]
+enum Lang {
+    Sh,
+    Text,
+    Other(String),
+}
+
+#[derive(Debug, Clone)]
+struct Block {
+    lang: Lang,
+    /// 1-based line of the opening fence.
+    line: usize,
+    body: Vec<String>,
+    marker: BTreeMap<String, String>,
+}
+
+/// Parses the fenced blocks of a markdown file and the marker on the line before each.
+fn blocks(markdown: &str) -> Vec<Block> {
+    let lines: Vec<&str> = markdown.lines().collect();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < lines.len() {
+        let Some(info) = lines[i].strip_prefix("```") else {
+            i += 1;
+            continue;
+        };
+        let lang = match info.trim() {
+            "sh" | "bash" | "shell" => Lang::Sh,
+            "text" => Lang::Text,
+            other => Lang::Other(other.to_owned()),
+        };
+        let marker = i
+            .checked_sub(1)
+            .and_then(|p| parse_marker(lines[p]))
+            .unwrap_or_default();
+        let start = i;
+        let mut body = Vec::new();
+        i += 1;
+        while i < lines.len() && !lines[i].starts_with("```") {
+            body.push(lines[i].to_owned());
+            i += 1;
+        }
+        out.push(Block {
+            lang,
+            line: start + 1,
+            body,
+            marker,
+        });
+        i += 1;
+    }
+    out
+}
+
+/// `<!-- readme-test: a=1 b="two words" flag -->` → {a: 1, b: two words, flag: ""}.
+fn parse_marker(line: &str) -> Option<BTreeMap<String, String>> {
+    let inner = line
+        .trim()
+        .strip_prefix("<!-- readme-test:")?
+        .strip_suffix("-->")?;
+    let mut map = BTreeMap::new();
+    let mut chars = inner.trim().chars().peekable();
+    loop {
+        while chars.peek().is_some_and(|c| c.is_whitespace()) {
+            chars.next();
+        }
+        let mut key = String::new();
+        while let Some(&c) = chars.peek() {
+            if c == '=' || c.is_whitespace() {
+                break;
+            }
+            key.push(c);
+            chars.next();
+        }
+        if key.is_empty() {
+            break;
+        }
+        let mut value = String::new();
+        if chars.peek() == Some(&'=') {
+            chars.next();
+            if chars.peek() == Some(&'"') {
+                chars.next();
+                for c in chars.by_ref() {
+                    if c == '"' {
+                        break;
+                    }
+                    value.push(c);
+                }
+            } else {
+                while let Some(&c) = chars.peek() {
+                    if c.is_whitespace() {
+                        break;
+                    }
+                    value.push(c);
+                    chars.next();
+                }
+            }
+        }
+        map.insert(key, value);
+    }
+    Some(map)
+}
+
+/// One command of a shell block.
+#[derive(Debug, Clone)]
+struct Cmd {
+    /// As README writes it (continuations joined).
+    text: String,
+    /// Labelled `Terminal 1`: runs in the background.
+    background: bool,
+}
+
+fn commands(body: &[String]) -> Vec<Cmd> {
+    let mut out = Vec::new();
+    let mut previous_comment = String::new();
+    let mut pending = String::new();
+    for raw in body {
+        let line = raw.trim();
+        if pending.is_empty() && (line.is_empty() || line.starts_with('#')) {
+            previous_comment = line.to_owned();
+            continue;
+        }
+        if let Some(head) = line.strip_suffix('\\') {
+            pending.push_str(head.trim_end());
+            pending.push(' ');
+            continue;
+        }
+        pending.push_str(line);
+        let text = std::mem::take(&mut pending);
+        let background =
+            text.contains("# Terminal 1") || previous_comment.starts_with("# Terminal 1");
+        out.push(Cmd { text, background });
+        previous_comment.clear();
+    }
+    out
+}
+
+/// README's `cargo run --release -p … --` spellings of the binaries, as the binaries.
+fn substitute(command: &str) -> String {
+    const FORMS: [(&str, &str); 3] = [
+        (
+            "cargo run --release -p vibroplant-client --bin vibroplant-drive --",
+            "vibroplant-drive",
+        ),
+        (
+            "cargo run --release -p vibroplant-client --bin vibroplant-monitor --",
+            "vibroplant-monitor",
+        ),
+        ("cargo run --release -p vibroplant-server --", "vibroplant"),
+    ];
+    let mut s = command.to_owned();
+    for (form, binary) in FORMS {
+        s = s.replace(form, binary);
+    }
+    s
+}
+
+/// The words of a command up to its comment.
+fn words(command: &str) -> Vec<&str> {
+    command
+        .split(" #")
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect()
+}
+
+/// Does this command run until Ctrl-C?
+fn runs_until_stopped(command: &str) -> bool {
+    let w = words(command);
+    let has = |flag: &str| w.iter().any(|x| *x == flag || x.starts_with(&format!("{flag}=")));
+    match w.first().copied() {
+        Some("vibroplant") => {
+            (w.len() == 1 || w[1] == "serve" || w[1].starts_with("--")) && !has("--duration")
+        }
+        Some("vibroplant-drive") => !has("--duration"),
+        Some("vibroplant-monitor") => !has("--once") && !has("--duration"),
+        Some(p) if p.ends_with("python") => {
+            w.iter().any(|x| x.starts_with("python/examples/")) && !has("--duration")
+        }
+        _ => false,
+    }
+}
+
+/// Every number as `#`; `controllers` as `controller`.
+fn normalise(line: &str) -> String {
+    let line = line.trim_end().replace("controllers", "controller");
+    let chars: Vec<char> = line.chars().collect();
+    let mut out = String::new();
+    let mut i = 0;
+    while i < chars.len() {
+        let c = chars[i];
+        let sign_start = (c == '-' || c == '+')
+            && chars.get(i + 1).is_some_and(char::is_ascii_digit)
+            && (i == 0 || !chars[i - 1].is_alphanumeric());
+        if c.is_ascii_digit() || sign_start {
+            i += 1;
+            while i < chars.len() && chars[i].is_ascii_digit() {
+                i += 1;
+            }
+            if i + 1 < chars.len() && chars[i] == '.' && chars[i + 1].is_ascii_digit() {
+                i += 1;
+                while i < chars.len() && chars[i].is_ascii_digit() {
+                    i += 1;
+                }
+            }
+            if i + 1 < chars.len()
+                && (chars[i] == 'e' || chars[i] == 'E')
+                && (chars[i + 1].is_ascii_digit()
+                    || (matches!(chars[i + 1], '-' | '+')
+                        && chars.get(i + 2).is_some_and(char::is_ascii_digit)))
+            {
+                i += 2;
+                while i < chars.len() && chars[i].is_ascii_digit() {
+                    i += 1;
+                }
+            }
+            out.push('#');
+        } else {
+            out.push(c);
+            i += 1;
+        }
+    }
+    out
+}
+
+/// Lines only a loaded machine prints.
+fn load_dependent(line: &str) -> bool {
+    line.contains(": overrun: tick")
+        || line.contains("OVERLOAD")
+        || line.contains("more overruns in the last")
+        || line.contains("more overloads in the last")
+        || line.contains("expect overruns")
+}
+
+fn pattern_lines(text: &str) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for line in text.lines().filter(|l| !load_dependent(l)) {
+        let n = normalise(line);
+        if out.last() != Some(&n) {
+            out.push(n);
+        }
+    }
+    out
+}
+
+/// `None` if `actual` has the shape of `expected`, else a description.
+fn pattern_mismatch(expected: &str, actual: &str) -> Option<String> {
+    let e = pattern_lines(expected);
+    let a = pattern_lines(actual);
+    if e == a {
+        return None;
+    }
+    let mut msg = String::from("normalised lines differ (README | real):\n");
+    for i in 0..e.len().max(a.len()) {
+        let l = e.get(i).map_or("<none>", String::as_str);
+        let r = a.get(i).map_or("<none>", String::as_str);
+        let mark = if l == r { "  " } else { "!!" };
+        let _ = writeln!(msg, "{mark} {l}\n   {r}");
+    }
+    Some(msg)
+}
+
+/// The scratch working directory of one block, with its own iceoryx2 domain.
+#[derive(Debug)]
+struct Scratch {
+    dir: PathBuf,
+    root: PathBuf,
+    file_prefix: String,
+    logs: PathBuf,
+}
+
+static SCRATCH: AtomicUsize = AtomicUsize::new(0);
+
+impl Scratch {
+    fn new(repo: &Path, venv: Option<&Path>) -> Self {
+        let tag = format!(
+            "{}x{}",
+            std::process::id(),
+            SCRATCH.fetch_add(1, Ordering::Relaxed)
+        );
+        let tmp = std::env::temp_dir();
+        let dir = tmp.join(format!("vibroplant-readme-{tag}"));
+        let root = tmp.join(format!("vibroplant-readme-{tag}-iox2"));
+        let logs = tmp.join(format!("vibroplant-readme-{tag}-logs"));
+        let file_prefix = format!("vprd{tag}_");
+        for d in [&dir, &root, &logs] {
+            let _ = fs::remove_dir_all(d);
+            fs::create_dir_all(d).expect("scratch dir");
+        }
+        for entry in fs::read_dir(repo).expect("repo").flatten() {
+            let name = entry.file_name();
+            if matches!(
+                name.to_str(),
+                Some("target" | ".git" | "config" | ".venv")
+            ) {
+                continue;
+            }
+            std::os::unix::fs::symlink(entry.path(), dir.join(&name)).expect("link");
+        }
+        if let Some(venv) = venv {
+            std::os::unix::fs::symlink(venv, dir.join(".venv")).expect("link venv");
+        }
+        fs::create_dir_all(dir.join("config")).expect("config dir");
+        fs::write(
+            dir.join("config/iceoryx2.toml"),
+            format!(
+                "[global]\nroot-path = \"{}/\"\nprefix = \"{file_prefix}\"\n",
+                root.display()
+            ),
+        )
+        .expect("iceoryx2 config");
+        Self {
+            dir,
+            root,
+            file_prefix,
+            logs,
+        }
+    }
+
+    fn shm_files(&self) -> Vec<String> {
+        fs::read_dir("/dev/shm")
+            .map(|entries| {
+                entries
+                    .flatten()
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|name| name.starts_with(&self.file_prefix))
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
+    /// Waits for the block's processes to release their shared memory. The domain's
+    /// `…global_mgmt` file outlives every node by design (the default domain keeps its
+    /// own too); [`Drop`] removes it with the domain.
+    fn residue(&self) -> Vec<String> {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        loop {
+            let mut left = self.shm_files();
+            left.retain(|name| !name.ends_with(".global_mgmt"));
+            if left.is_empty() || Instant::now() >= deadline {
+                return left;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        for name in self.shm_files() {
+            let _ = fs::remove_file(Path::new("/dev/shm").join(name));
+        }
+        for d in [&self.dir, &self.root, &self.logs] {
+            let _ = fs::remove_dir_all(d);
+        }
+    }
+}
+
+/// A started command: its process group and its output file.
+#[derive(Debug)]
+struct Running {
+    text: String,
+    child: Child,
+    out: PathBuf,
+    stopped: bool,
+}
+
+impl Running {
+    fn output(&self) -> String {
+        fs::read_to_string(&self.out).unwrap_or_default()
+    }
+
+    fn interrupt(&mut self) {
+        // SAFETY: signals our own child's process group.
+        unsafe {
+            libc::killpg(self.child.id() as libc::pid_t, libc::SIGINT);
+        }
+        self.stopped = true;
+    }
+
+    fn wait_within(&mut self, limit: Duration) -> Option<ExitStatus> {
+        let deadline = Instant::now() + limit;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("try_wait") {
+                return Some(status);
+            }
+            if Instant::now() >= deadline {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Waits; `Err` with the output if it does not end, or ends other than 0.
+    fn finish(&mut self, limit: Duration) -> Result<String, String> {
+        self.finish_with(limit, 0)
+    }
+
+    /// Waits; `Err` with the output if it does not end, or ends other than `code`.
+    fn finish_with(&mut self, limit: Duration, code: i32) -> Result<String, String> {
+        match self.wait_within(limit) {
+            Some(status) if status.code() == Some(code) => Ok(self.output()),
+            Some(status) => Err(format!(
+                "`{}` exited with {status}{}:\n{}",
+                self.text,
+                if self.stopped { " after SIGINT" } else { "" },
+                self.output()
+            )),
+            None => {
+                self.kill();
+                Err(format!(
+                    "`{}` did not end within {limit:?}{}:\n{}",
+                    self.text,
+                    if self.stopped { " of SIGINT" } else { "" },
+                    self.output()
+                ))
+            }
+        }
+    }
+
+    fn kill(&mut self) {
+        // SAFETY: as in `interrupt`.
+        unsafe {
+            libc::killpg(self.child.id() as libc::pid_t, libc::SIGKILL);
+        }
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            self.kill();
+        }
+    }
+}
+
+/// Where the binaries of this build are, and what they run with.
+#[derive(Debug)]
+struct Harness {
+    repo: PathBuf,
+    path: String,
+    venv: Option<PathBuf>,
+    capture: Option<PathBuf>,
+    started: usize,
+}
+
+impl Harness {
+    fn new() -> Self {
+        let bin = support::bin();
+        support::drive_bin();
+        support::monitor_bin();
+        let bin_dir = bin.parent().expect("bin dir").to_path_buf();
+        let path = format!(
+            "{}:{}",
+            bin_dir.display(),
+            std::env::var("PATH").unwrap_or_default()
+        );
+        let venv = std::env::var_os("VIBROPLANT_README_VENV").map(PathBuf::from);
+        let capture = std::env::var_os("VIBROPLANT_README_CAPTURE").map(PathBuf::from);
+        if let Some(dir) = &capture {
+            fs::create_dir_all(dir).expect("capture dir");
+        }
+        Self {
+            repo: PathBuf::from(env!("CARGO_MANIFEST_DIR")),
+            path,
+            venv,
+            capture,
+            started: 0,
+        }
+    }
+
+    fn start(&mut self, scratch: &Scratch, text: &str) -> Running {
+        self.started += 1;
+        let out = scratch.logs.join(format!("{}.out", self.started));
+        let file = fs::File::create(&out).expect("output file");
+        let child = Command::new("bash")
+            .arg("-c")
+            .arg(substitute(text))
+            .current_dir(&scratch.dir)
+            .env("PATH", &self.path)
+            .stdin(Stdio::null())
+            .stdout(file.try_clone().expect("dup"))
+            .stderr(file)
+            .process_group(0)
+            .spawn()
+            .expect("spawn bash");
+        Running {
+            text: text.to_owned(),
+            child,
+            out,
+            stopped: false,
+        }
+    }
+
+    /// Runs one command to its end (interrupting it if it runs until Ctrl-C).
+    fn run(&mut self, scratch: &Scratch, text: &str, interrupt_after: f64) -> Result<String, String> {
+        let mut running = self.start(scratch, text);
+        if runs_until_stopped(&substitute(text)) {
+            if let Some(status) = running.wait_within(Duration::from_secs_f64(interrupt_after)) {
+                return Err(format!(
+                    "`{text}` should run until Ctrl-C but ended with {status}:\n{}",
+                    running.output()
+                ));
+            }
+            running.interrupt();
+            running.finish(STOPS_WITHIN)
+        } else {
+            running.finish(ENDS_WITHIN)
+        }
+    }
+
+    fn save(&self, name: &str, output: &str) {
+        if let Some(dir) = &self.capture {
+            fs::write(dir.join(name), output).expect("capture");
+        }
+    }
+}
+
+/// Outputs of the commands of named blocks: (command, output).
+type Outputs = BTreeMap<String, Vec<(String, String)>>;
+
+#[derive(Debug, Default)]
+struct Tally {
+    blocks_run: usize,
+    commands_run: usize,
+    skipped: Vec<String>,
+    checked_exact: usize,
+    checked_pattern: usize,
+    unchecked_text: Vec<String>,
+    failures: Vec<String>,
+}
+
+/// Runs a shell block; the outputs of its commands.
+fn run_sh(
+    h: &mut Harness,
+    block: &Block,
+    tally: &mut Tally,
+) -> Result<Vec<(String, String)>, String> {
+    let interrupt_after = block
+        .marker
+        .get("interrupt-after")
+        .map_or(DEFAULT_INTERRUPT_AFTER_S, |s| s.parse().expect("interrupt-after"));
+    let python = block.marker.contains_key("python");
+    let scratch = Scratch::new(&h.repo, h.venv.as_deref().filter(|_| python));
+    let mut background: Vec<Running> = Vec::new();
+    let mut outputs = Vec::new();
+    let mut result = Ok(());
+    for cmd in commands(&block.body) {
+        if let Some(prefix) = block.marker.get("skip-cmd")
+            && cmd.text.starts_with(prefix.as_str())
+        {
+            tally.skipped.push(format!(
+                "README.md:{} command `{}`: {}",
+                block.line,
+                cmd.text,
+                block.marker.get("reason").map_or("", String::as_str)
+            ));
+            continue;
+        }
+        if python && cmd.text.starts_with("python3 -m venv .venv") {
+            println!(
+                "README.md:{}: `{}` is python/ci.sh's venv ($VIBROPLANT_README_VENV), linked as .venv",
+                block.line, cmd.text
+            );
+            continue;
+        }
+        tally.commands_run += 1;
+        println!("README.md:{}: $ {}", block.line, cmd.text);
+        if cmd.background {
+            let running = h.start(&scratch, &cmd.text);
+            background.push(running);
+            let r = background.last_mut().expect("just pushed");
+            // Ready once it has said something (the server's banner comes after its
+            // services exist).
+            let deadline = Instant::now() + ENDS_WITHIN;
+            while !r.output().contains('\n') {
+                if let Some(status) = r.child.try_wait().expect("try_wait") {
+                    result = Err(format!(
+                        "`{}` (Terminal 1) ended at once with {status}:\n{}",
+                        r.text,
+                        r.output()
+                    ));
+                    break;
+                }
+                if Instant::now() >= deadline {
+                    result = Err(format!("`{}` (Terminal 1) printed nothing", r.text));
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            if result.is_err() {
+                break;
+            }
+            continue;
+        }
+        match h.run(&scratch, &cmd.text, interrupt_after) {
+            Ok(out) => outputs.push((cmd.text.clone(), out)),
+            Err(e) => {
+                result = Err(e);
+                break;
+            }
+        }
+    }
+    if !background.is_empty() {
+        std::thread::sleep(SETTLE);
+    }
+    for r in &mut background {
+        if r.child.try_wait().expect("try_wait").is_none() {
+            r.interrupt();
+        }
+    }
+    for r in &mut background {
+        match r.finish(STOPS_WITHIN) {
+            Ok(out) => outputs.push((r.text.clone(), out)),
+            Err(e) if result.is_ok() => result = Err(e),
+            Err(e) => eprintln!("also: {e}"),
+        }
+    }
+    drop(background);
+    let left = scratch.residue();
+    if result.is_ok() && !left.is_empty() {
+        result = Err(format!("left in /dev/shm: {left:?}"));
+    }
+    result.map(|()| outputs)
+}
+
+/// Checks an `exact` text block: `$ CMD` lines and their output.
+fn check_exact(h: &mut Harness, block: &Block) -> Result<(), String> {
+    let scratch = Scratch::new(&h.repo, None);
+    let mut pairs: Vec<(String, Vec<String>)> = Vec::new();
+    for line in &block.body {
+        if let Some(cmd) = line.strip_prefix("$ ") {
+            pairs.push((cmd.to_owned(), Vec::new()));
+        } else if let Some((_, expected)) = pairs.last_mut() {
+            expected.push(line.clone());
+        }
+    }
+    for (cmd, mut expected) in pairs {
+        while expected.last().is_some_and(|l| l.trim().is_empty()) {
+            expected.pop();
+        }
+        let out = h.run(&scratch, &cmd, DEFAULT_INTERRUPT_AFTER_S)?;
+        h.save(&format!("exact-{}.txt", block.line), &out);
+        let actual: Vec<&str> = out.trim_end().lines().collect();
+        if actual != expected {
+            return Err(format!(
+                "`{cmd}`: README shows\n{}\nreal output\n{}",
+                expected.join("\n"),
+                actual.join("\n")
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn check_pattern(h: &mut Harness, block: &Block, outputs: &Outputs) -> Result<bool, String> {
+    let expected = block.body.join("\n");
+    let actual = if let Some(cmd) = block.marker.get("run") {
+        let scratch = Scratch::new(&h.repo, None);
+        let exit = block.marker.get("exit").map_or(0, |e| e.parse().expect("exit"));
+        let mut running = h.start(&scratch, cmd);
+        let out = running.finish_with(ENDS_WITHIN, exit)?;
+        drop(running);
+        if let left @ [_, ..] = scratch.residue().as_slice() {
+            return Err(format!("left in /dev/shm: {left:?}"));
+        }
+        out
+    } else {
+        let of = block.marker.get("of").expect("pattern needs run= or of=");
+        let Some(outs) = outputs.get(of) else {
+            return Ok(false); // its block was skipped (counted there)
+        };
+        let want = block.marker.get("cmd").map_or("", String::as_str);
+        outs.iter()
+            .find(|(c, _)| c.contains(want))
+            .map(|(_, o)| o.clone())
+            .ok_or_else(|| format!("block {of} has no command containing {want:?}"))?
+    };
+    h.save(&format!("pattern-{}.txt", block.line), &actual);
+    match pattern_mismatch(&expected, &actual) {
+        None => Ok(true),
+        Some(m) => Err(format!("{m}\nreal output:\n{actual}")),
+    }
+}
+
+#[test]
+fn every_readme_block_runs_as_written_and_shows_what_readme_says() {
+    let _serial = support::serial();
+    let mut h = Harness::new();
+    let started = Instant::now();
+    let readme = fs::read_to_string(h.repo.join("README.md")).expect("README.md");
+    let mut tally = Tally::default();
+    let mut outputs: Outputs = BTreeMap::new();
+    // python/ci.sh runs only the Python blocks (the rest ran in `cargo test`).
+    let only_python = std::env::var("VIBROPLANT_README_ONLY").is_ok_and(|v| v == "python");
+    let mut not_this_run = 0;
+    for block in blocks(&readme) {
+        let here = format!("README.md:{}", block.line);
+        let python_block = block.marker.contains_key("python")
+            || block.marker.get("of").is_some_and(|id| id.starts_with("python"));
+        if only_python && !python_block {
+            not_this_run += usize::from(matches!(block.lang, Lang::Sh | Lang::Text));
+            continue;
+        }
+        match &block.lang {
+            Lang::Sh => {
+                if let Some(reason) = block.marker.get("skip") {
+                    tally.skipped.push(format!("{here} block: {reason}"));
+                    continue;
+                }
+                if block.marker.contains_key("python") && h.venv.is_none() {
+                    tally.skipped.push(format!(
+                        "{here} block: needs the Python venv; `bash python/ci.sh` runs it (VIBROPLANT_README_VENV)"
+                    ));
+                    continue;
+                }
+                match run_sh(&mut h, &block, &mut tally) {
+                    Ok(outs) => {
+                        tally.blocks_run += 1;
+                        if let Some(id) = block.marker.get("id") {
+                            outputs.insert(id.clone(), outs);
+                        }
+                    }
+                    Err(e) => tally.failures.push(format!("{here}: {e}")),
+                }
+            }
+            Lang::Text if block.marker.contains_key("exact") => {
+                match check_exact(&mut h, &block) {
+                    Ok(()) => tally.checked_exact += 1,
+                    Err(e) => tally.failures.push(format!("{here}: {e}")),
+                }
+            }
+            Lang::Text if block.marker.contains_key("pattern") => {
+                match check_pattern(&mut h, &block, &outputs) {
+                    Ok(true) => tally.checked_pattern += 1,
+                    Ok(false) => tally.skipped.push(format!(
+                        "{here} what-you'll-see: its block ({}) was skipped",
+                        block.marker["of"]
+                    )),
+                    Err(e) => tally.failures.push(format!("{here}: {e}")),
+                }
+            }
+            Lang::Text => tally.unchecked_text.push(format!(
+                "{here}: {}",
+                block.body.first().map_or("", String::as_str)
+            )),
+            Lang::Other(_) => {}
+        }
+    }
+    println!(
+        "README test: {} shell blocks run ({} commands); {} skipped:",
+        tally.blocks_run,
+        tally.commands_run,
+        tally.skipped.len()
+    );
+    for s in &tally.skipped {
+        println!("  skipped {s}");
+    }
+    println!(
+        "README test: what-you'll-see blocks checked: {} exact, {} by pattern; text blocks not checked (illustrations): {}",
+        tally.checked_exact,
+        tally.checked_pattern,
+        tally.unchecked_text.len()
+    );
+    for s in &tally.unchecked_text {
+        println!("  illustration {s}");
+    }
+    if only_python {
+        println!(
+            "README test: VIBROPLANT_README_ONLY=python: {not_this_run} other blocks left to `cargo test --test readme`"
+        );
+    }
+    println!("README test: {:.1} s", started.elapsed().as_secs_f64());
+    assert!(
+        tally.failures.is_empty(),
+        "{} README block(s) fail:\n\n{}",
+        tally.failures.len(),
+        tally.failures.join("\n\n")
+    );
+}
+
+#[test]
+fn pattern_comparison_ignores_numbers_and_load_lines_but_not_keys() {
+    let readme = "vibroplant serve: overrun: tick 1000 started 162.9 µs late\n\
+                  t=1.041 s  tray 1.937 mm | overruns 267 | inputs: 0 controllers\n\
+                  t=2.041 s  tray 1.909 mm | overruns 1075 | inputs: 0 controllers\n\
+                  vibroplant serve: stopped by SIGINT";
+    let real = "t=1.000 s  tray 0.5 mm | overruns 0 | inputs: 1 controller\n\
+                vibroplant serve: stopped by SIGINT\n";
+    assert_eq!(pattern_mismatch(readme, real), None);
+    let renamed = "t=1.000 s  tray 0.5 mm | overrun 0 | inputs: 1 controller\n\
+                   vibroplant serve: stopped by SIGINT\n";
+    assert!(pattern_mismatch(readme, renamed).is_some());
+    assert_eq!(normalise("p99.9=-1.5e-3 µs x86"), "p#=# µs x#");
+}
+
+#[test]
+fn commands_that_run_until_ctrl_c_are_recognised() {
+    for (cmd, until_stopped) in [
+        ("vibroplant serve", true),
+        ("vibroplant", true),
+        ("vibroplant serve --duration 3", false),
+        ("vibroplant simulate --csv x.csv", false),
+        ("vibroplant-drive amplitude --target-mm 0.7", true),
+        ("vibroplant-drive sine --duration 2", false),
+        ("vibroplant-monitor --once --json", false),
+        (".venv/bin/python python/examples/amplitude_control.py", true),
+        (".venv/bin/python -m vibroplant.ctl status", false),
+    ] {
+        assert_eq!(runs_until_stopped(cmd), until_stopped, "{cmd}");
+    }
+    assert_eq!(
+        substitute("cargo run --release -p vibroplant-server -- serve --set a=b"),
+        "vibroplant serve --set a=b"
+    );
+    let cmds = commands(&[
+        "# Terminal 1: the server".to_owned(),
+        "vibroplant serve".to_owned(),
+        "vibroplant-drive sine \\".to_owned(),
+        "    --duration 1".to_owned(),
+    ]);
+    assert!(cmds[0].background && !cmds[1].background);
+    assert_eq!(cmds[1].text, "vibroplant-drive sine --duration 1");
+}
