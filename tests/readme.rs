@@ -22,7 +22,8 @@
 //!   then exit 0.
 //! - A command labelled `Terminal 1` (a `# Terminal 1` comment on it or on the line
 //!   before) is started in the background; the next command starts once it has printed
-//!   its first line. After the block's last command the harness waits 1 s and stops it
+//!   its first line. After the block's last command the harness waits 2 s (a status
+//!   period and then some, so the server reports the controller's departure) and stops it
 //!   with SIGINT; it must exit 0.
 //! - After each block no file of the block's iceoryx2 domain is left in `/dev/shm`; the
 //!   scratch directory and the domain are removed.
@@ -48,9 +49,11 @@
 //! # Pattern comparison (timing-dependent output)
 //!
 //! Both the block and the real output are normalised line by line: every number
-//! becomes `#`, `controllers` becomes `controller`. Lines that only a loaded machine
-//! prints are dropped from both (overrun and overload lines, their "more … in the last"
-//! counts, and the start-up rate warning "expect overruns"). Consecutive equal lines are
+//! becomes `#`, `controllers` becomes `controller`, `vibroplant-drive`'s `flags …` list
+//! of non-zero flag counts becomes `flags …`. Lines that only a loaded machine
+//! prints are dropped from both (overrun and overload lines, input lost by the
+//! watchdog's timeout and recovered — a controller starved of CPU —, their "more … in the
+//! last" counts, and the start-up rate warning "expect overruns"). Consecutive equal lines are
 //! collapsed into one (the number of status lines depends on how long the run took).
 //! What remains must be equal: the same lines, the same keys and units, in the same
 //! order — never the same numbers.
@@ -80,7 +83,7 @@ const STOPS_WITHIN: Duration = Duration::from_secs(30);
 /// Ctrl-C after this long, unless the marker says otherwise.
 const DEFAULT_INTERRUPT_AFTER_S: f64 = 2.0;
 /// Pause between a block's last command and stopping its background processes.
-const SETTLE: Duration = Duration::from_secs(1);
+const SETTLE: Duration = Duration::from_secs(2);
 
 #[derive(Debug, Clone, PartialEq)]
 enum Lang {
@@ -251,7 +254,10 @@ fn words(command: &str) -> Vec<&str> {
 /// Does this command run until Ctrl-C?
 fn runs_until_stopped(command: &str) -> bool {
     let w = words(command);
-    let has = |flag: &str| w.iter().any(|x| *x == flag || x.starts_with(&format!("{flag}=")));
+    let has = |flag: &str| {
+        w.iter()
+            .any(|x| *x == flag || x.starts_with(&format!("{flag}=")))
+    };
     match w.first().copied() {
         Some("vibroplant") => {
             (w.len() == 1 || w[1] == "serve" || w[1].starts_with("--")) && !has("--duration")
@@ -265,9 +271,14 @@ fn runs_until_stopped(command: &str) -> bool {
     }
 }
 
-/// Every number as `#`; `controllers` as `controller`.
+/// Every number as `#`; `controllers` as `controller`; the drive's `flags …` list (the
+/// non-zero flag counts: which flags occur depends on the load) as `flags …`.
 fn normalise(line: &str) -> String {
-    let line = line.trim_end().replace("controllers", "controller");
+    let mut line = line.trim_end().replace("controllers", "controller");
+    if let Some(at) = line.rfind("  flags ") {
+        line.truncate(at);
+        line.push_str("  flags …");
+    }
     let chars: Vec<char> = line.chars().collect();
     let mut out = String::new();
     let mut i = 0;
@@ -314,6 +325,11 @@ fn load_dependent(line: &str) -> bool {
         || line.contains("more overruns in the last")
         || line.contains("more overloads in the last")
         || line.contains("expect overruns")
+        // A controller starved of CPU: the watchdog's timeout and the recovery after it.
+        || line.contains("no valid command for")
+        || line.contains(": input: recovered at tick")
+        || line.contains("more input losses in the last")
+        || line.contains("more input recoveries in the last")
 }
 
 fn pattern_lines(text: &str) -> Vec<String> {
@@ -373,10 +389,7 @@ impl Scratch {
         }
         for entry in fs::read_dir(repo).expect("repo").flatten() {
             let name = entry.file_name();
-            if matches!(
-                name.to_str(),
-                Some("target" | ".git" | "config" | ".venv")
-            ) {
+            if matches!(name.to_str(), Some("target" | ".git" | "config" | ".venv")) {
                 continue;
             }
             std::os::unix::fs::symlink(entry.path(), dir.join(&name)).expect("link");
@@ -578,7 +591,12 @@ impl Harness {
     }
 
     /// Runs one command to its end (interrupting it if it runs until Ctrl-C).
-    fn run(&mut self, scratch: &Scratch, text: &str, interrupt_after: f64) -> Result<String, String> {
+    fn run(
+        &mut self,
+        scratch: &Scratch,
+        text: &str,
+        interrupt_after: f64,
+    ) -> Result<String, String> {
         let mut running = self.start(scratch, text);
         if runs_until_stopped(&substitute(text)) {
             if let Some(status) = running.wait_within(Duration::from_secs_f64(interrupt_after)) {
@@ -624,7 +642,9 @@ fn run_sh(
     let interrupt_after = block
         .marker
         .get("interrupt-after")
-        .map_or(DEFAULT_INTERRUPT_AFTER_S, |s| s.parse().expect("interrupt-after"));
+        .map_or(DEFAULT_INTERRUPT_AFTER_S, |s| {
+            s.parse().expect("interrupt-after")
+        });
     let python = block.marker.contains_key("python");
     let scratch = Scratch::new(&h.repo, h.venv.as_deref().filter(|_| python));
     let mut background: Vec<Running> = Vec::new();
@@ -742,7 +762,10 @@ fn check_pattern(h: &mut Harness, block: &Block, outputs: &Outputs) -> Result<bo
     let expected = block.body.join("\n");
     let actual = if let Some(cmd) = block.marker.get("run") {
         let scratch = Scratch::new(&h.repo, None);
-        let exit = block.marker.get("exit").map_or(0, |e| e.parse().expect("exit"));
+        let exit = block
+            .marker
+            .get("exit")
+            .map_or(0, |e| e.parse().expect("exit"));
         let mut running = h.start(&scratch, cmd);
         let out = running.finish_with(ENDS_WITHIN, exit)?;
         drop(running);
@@ -782,7 +805,10 @@ fn every_readme_block_runs_as_written_and_shows_what_readme_says() {
     for block in blocks(&readme) {
         let here = format!("README.md:{}", block.line);
         let python_block = block.marker.contains_key("python")
-            || block.marker.get("of").is_some_and(|id| id.starts_with("python"));
+            || block
+                .marker
+                .get("of")
+                .is_some_and(|id| id.starts_with("python"));
         if only_python && !python_block {
             not_this_run += usize::from(matches!(block.lang, Lang::Sh | Lang::Text));
             continue;
@@ -809,12 +835,10 @@ fn every_readme_block_runs_as_written_and_shows_what_readme_says() {
                     Err(e) => tally.failures.push(format!("{here}: {e}")),
                 }
             }
-            Lang::Text if block.marker.contains_key("exact") => {
-                match check_exact(&mut h, &block) {
-                    Ok(()) => tally.checked_exact += 1,
-                    Err(e) => tally.failures.push(format!("{here}: {e}")),
-                }
-            }
+            Lang::Text if block.marker.contains_key("exact") => match check_exact(&mut h, &block) {
+                Ok(()) => tally.checked_exact += 1,
+                Err(e) => tally.failures.push(format!("{here}: {e}")),
+            },
             Lang::Text if block.marker.contains_key("pattern") => {
                 match check_pattern(&mut h, &block, &outputs) {
                     Ok(true) => tally.checked_pattern += 1,
@@ -877,6 +901,10 @@ fn pattern_comparison_ignores_numbers_and_load_lines_but_not_keys() {
                    vibroplant serve: stopped by SIGINT\n";
     assert!(pattern_mismatch(readme, renamed).is_some());
     assert_eq!(normalise("p99.9=-1.5e-3 µs x86"), "p#=# µs x#");
+    assert_eq!(
+        normalise("t 1.0 s  flags stale 3, overrun 2"),
+        "t # s  flags …"
+    );
 }
 
 #[test]
@@ -889,7 +917,10 @@ fn commands_that_run_until_ctrl_c_are_recognised() {
         ("vibroplant-drive amplitude --target-mm 0.7", true),
         ("vibroplant-drive sine --duration 2", false),
         ("vibroplant-monitor --once --json", false),
-        (".venv/bin/python python/examples/amplitude_control.py", true),
+        (
+            ".venv/bin/python python/examples/amplitude_control.py",
+            true,
+        ),
         (".venv/bin/python -m vibroplant.ctl status", false),
     ] {
         assert_eq!(runs_until_stopped(cmd), until_stopped, "{cmd}");

@@ -446,3 +446,107 @@ fn sigint_twice_at_once_like_timeout_is_one_clean_stop() {
     let replayed = replay(&record, &dir.path("replay.csv"), &[]);
     assert!(replayed.status.success(), "{}", text(&replayed.stderr));
 }
+
+#[test]
+fn events_jsonl_has_one_line_per_control_action_and_schedule_change_with_tick_and_time()
+-> TestResult {
+    let _serial = serial();
+    let dir = Scratch::new("events");
+    let schedule = dir.path("schedule.toml");
+    std::fs::write(
+        &schedule,
+        "[[change]]\nat_s = 0.05\nset = [\"plant.m_a=70\"]\n",
+    )?;
+    let events = dir.path("events.jsonl");
+    let server = server()
+        .set("excitation.source", "external")
+        .arg("--schedule")
+        .arg(schedule.as_os_str())
+        .arg("--events")
+        .arg(events.as_os_str())
+        .spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    {
+        let mut client = server.client()?;
+        for k in 0..1_000u64 {
+            let ctl: &[&[&str]] = match k {
+                300 => &[&["set", "plant.mu1=150"]],
+                600 => &[&["pause"], &["resume"]],
+                _ => &[],
+            };
+            for args in ctl {
+                let out = run(&[&["ctl", "--prefix", prefix.as_str()][..], args].concat());
+                assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+            }
+            client.send_force_for_tick(k, 100.0)?;
+            // While paused the frozen state is published with PAUSED: skip those.
+            let state = support::state_where(&mut client, |s| {
+                s.flags & vibroplant_client::flags::PAUSED == 0
+            })?;
+            if k == 0 {
+                resources.add_now();
+            }
+            assert_eq!(state.tick, k);
+        }
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&events)?
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{l}: {e}")))
+        .collect();
+    for line in &lines {
+        for key in ["tick", "t_s", "kind", "message"] {
+            assert!(line.get(key).is_some(), "no {key}: {line}");
+        }
+        let tick = line["tick"].as_u64().expect("tick");
+        let t_s = line["t_s"].as_f64().expect("t_s");
+        assert!((t_s - tick as f64 * 1e-4).abs() < 1e-12, "{line}");
+    }
+    let find = |kind: &str, field: &str, value: &str| {
+        let found: Vec<_> = lines
+            .iter()
+            .filter(|l| l["kind"] == kind && l[field] == value)
+            .collect();
+        assert_eq!(found.len(), 1, "{kind} {field}={value} in {lines:#?}");
+        found[0].clone()
+    };
+    let scheduled = find("schedule_change", "change", "t = 0.05 s: plant.m_a=70");
+    assert_eq!(scheduled["tick"], 500);
+    let set = find("control", "set", "plant.mu1=150");
+    assert_eq!(set["tick"], 300);
+    assert_eq!(set["action"], "set");
+    assert_eq!(find("control", "action", "pause")["tick"], 600);
+    assert_eq!(find("control", "action", "resume")["tick"], 600);
+    // The same events in the server's log, with their ticks.
+    for line in [
+        "control: set plant.mu1=150 before tick 300",
+        "control: paused before tick 600",
+        "control: resumed before tick 600",
+        "schedule: change 1 applied before tick 500",
+    ] {
+        assert!(exit.stderr.contains(line), "{line}:\n{}", exit.stderr);
+    }
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+#[test]
+fn events_to_a_missing_directory_is_refused_at_start() {
+    let out = run(&[
+        "serve",
+        "--prefix",
+        &unique_prefix("events-missing"),
+        "--duration",
+        "5",
+        "--events",
+        "/nonexistent-vibroplant-dir/events.jsonl",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let err = text(&out.stderr);
+    assert!(
+        err.contains("--events") && err.contains("/nonexistent-vibroplant-dir"),
+        "{err}"
+    );
+}

@@ -853,3 +853,49 @@ fn realtime_auto_as_an_unprivileged_user_refuses_what_it_may_not_and_says_why() 
     assert!(!line.contains("SCHED_FIFO priority 80"), "{line}");
     Ok(())
 }
+
+#[test]
+fn status_line_shows_the_drive_frequency_tray_amplitude_of_response_on_the_damped_plant() {
+    // Issue 11's acceptance: once the transient has decayed (damped working and
+    // isolation modes), the status line's lock-in at ω is `vibroplant response`'s
+    // amplitude within 1 %; the peak amplitude beside it is kept as it was.
+    let _serial = serial();
+    let damped = ["--set", "plant.mu1=290", "--set", "plant.mu_i3=500"];
+    let response =
+        support::run_ok(&[&["response", "--omega", "314", "--json"][..], &damped].concat());
+    let json: serde_json::Value = serde_json::from_slice(&response.stdout).expect("response json");
+    let analytic_m = json["points"][0]["amplitude_m"][0].as_f64().expect("A1");
+    let prefix = vibroplant_client::testing::unique_prefix("status-lockin");
+    let out = support::run_ok(
+        &[
+            &["serve", "--prefix", prefix.as_str(), "--duration", "4"][..],
+            &damped,
+        ]
+        .concat(),
+    );
+    support::assert_no_residue(&Resources::capture(&prefix), &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let last = stderr
+        .lines()
+        .filter(|l| l.starts_with("t=") && l.contains("| at ω tray "))
+        .last()
+        .unwrap_or_else(|| panic!("no status line with the lock-in:\n{stderr}"));
+    assert!(
+        last.contains("  tray ") && last.contains(" mm  frame "),
+        "{last}"
+    );
+    let at_omega_mm: f64 = last
+        .split("| at ω tray ")
+        .nth(1)
+        .and_then(|rest| rest.split(" mm").next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("{last}"));
+    let error = at_omega_mm * 1e-3 / analytic_m - 1.0;
+    println!(
+        "status line at ω {at_omega_mm} mm, response {:.6} mm ({:+.3} %)",
+        analytic_m * 1e3,
+        100.0 * error
+    );
+    // Printed with 3 decimals (1 µm): 1 % of 0.544 mm is 5 µm.
+    assert!(error.abs() < 0.01, "{last}");
+}

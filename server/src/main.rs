@@ -130,6 +130,10 @@ struct ServeArgs {
     /// Record every stepped tick (CSV, with FILE.csv.meta.toml for replay).
     #[arg(long, value_name = "FILE.csv")]
     record: Option<PathBuf>,
+    /// Write every event (control actions, schedule changes, input loss, overruns,
+    /// faults) here, one JSON object per line with tick and simulated time t_s (s).
+    #[arg(long, value_name = "FILE.jsonl")]
+    events: Option<PathBuf>,
     /// Stop the server (exit 1) if the recording cannot be written (e.g. disk full);
     /// without it the server keeps running and counts the lost rows.
     #[arg(long, requires = "record")]
@@ -228,6 +232,7 @@ fn main() -> ExitCode {
                 duration_s: a.duration,
                 stats_json: a.stats_json,
                 hgrm_dir: a.hgrm_dir,
+                events: a.events,
                 record: a.record,
                 schedule: a.schedule,
                 record_required: a.record_required,

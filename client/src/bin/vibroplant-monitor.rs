@@ -391,15 +391,13 @@ impl Window {
             }
         });
         // The drive frequency is the force's: the same lock-in as the server's status line.
-        let drive = force
-            .and_then(|f| f.frequency_hz)
-            .and_then(|hz| {
-                let mut lockin = DriveLockIn::new(std::f64::consts::TAU * hz);
-                for s in states {
-                    lockin.push(s.sim_time_s, s.x_m);
-                }
-                lockin.components()
-            });
+        let drive = force.and_then(|f| f.frequency_hz).and_then(|hz| {
+            let mut lockin = DriveLockIn::new(std::f64::consts::TAU * hz);
+            for s in states {
+                lockin.push(s.sim_time_s, s.x_m);
+            }
+            lockin.components()
+        });
         let mass = |i: usize| {
             let last = states.back()?;
             let at_drive = drive.map(|d| d[i]);

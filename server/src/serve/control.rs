@@ -108,7 +108,7 @@ impl ControlPlane {
             Err(message) => return ControlResponse::failure(&message),
         };
         let retune = match Retune::new(&config) {
-            Ok(retune) => retune,
+            Ok(retune) => retune.with_what(&format!("{key}={value}")),
             Err(e) => return ControlResponse::failure(&e.to_string()),
         };
         let meta = self.record_meta.clone();

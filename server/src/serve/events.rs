@@ -7,6 +7,9 @@
 
 use vibroplant_schemas::SCHEMA_VERSION;
 
+use serde_json::{Value, json};
+
+use super::channels::ShortText;
 use super::input::{InputEvent, LossReason, Rejection};
 use super::overload::Overload;
 use super::transport::PublishFault;
@@ -41,10 +44,26 @@ pub(crate) enum LoopEvent {
         overload: Overload,
         policy: OverloadPolicy,
     },
+    /// The control plane's command, applied before `tick` (for a reset: the tick it
+    /// left; the plant is then at tick 0).
+    Control {
+        tick: u64,
+        action: ControlAction,
+    },
+}
+
+/// What a control-plane command did (`vibroplant ctl`, `ControlClient`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum ControlAction {
+    Pause,
+    Resume,
+    Reset,
+    /// `set KEY=VALUE`: the change, as asked.
+    Set(ShortText),
 }
 
 /// The kinds that are rate-limited separately.
-const KINDS: [&str; 14] = [
+const KINDS: [&str; 15] = [
     "commands rejected (wrong schema_version)",
     "commands rejected (non-finite force_n)",
     "commands rejected (target_tick already run)",
@@ -59,6 +78,7 @@ const KINDS: [&str; 14] = [
     "publish failures",
     "schedule changes",
     "overloads",
+    "control actions",
 ];
 
 impl LoopEvent {
@@ -80,6 +100,25 @@ impl LoopEvent {
             Self::Publish { .. } => 11,
             Self::Scheduled { .. } => 12,
             Self::Overload { .. } => 13,
+            Self::Control { .. } => 14,
+        }
+    }
+
+    /// The tick the event belongs to.
+    fn tick(&self) -> u64 {
+        match *self {
+            Self::Input(
+                InputEvent::Rejected { tick, .. }
+                | InputEvent::Saturated { tick, .. }
+                | InputEvent::Lost { tick, .. }
+                | InputEvent::Recovered { tick, .. },
+            )
+            | Self::Overrun { tick, .. }
+            | Self::Fault { tick }
+            | Self::Publish { tick, .. }
+            | Self::Scheduled { tick, .. }
+            | Self::Control { tick, .. } => tick,
+            Self::Overload { overload, .. } => overload.tick,
         }
     }
 }
@@ -190,7 +229,107 @@ pub(crate) fn describe(event: &LoopEvent, cx: &LogContext) -> String {
             index + 1,
             cx.schedule.get(index).map_or("?", |s| s.as_str())
         ),
+        LoopEvent::Control { tick, action } => match action {
+            ControlAction::Pause => format!("control: paused before tick {tick}"),
+            ControlAction::Resume => format!("control: resumed before tick {tick}"),
+            ControlAction::Reset => format!(
+                "control: reset after tick {}: the plant is at rest at tick 0 (t = 0 s)",
+                tick.saturating_sub(1)
+            ),
+            ControlAction::Set(what) => {
+                format!("control: set {} before tick {tick}", what.as_str())
+            }
+        },
     }
+}
+
+/// One line of `--events FILE.jsonl`: `tick`, `t_s` (its simulated time), `kind`,
+/// `message` (the log line's text) and the event's own fields. Keys are only ever added.
+pub(crate) fn json_line(event: &LoopEvent, cx: &LogContext) -> String {
+    let tick = event.tick();
+    let (kind, details): (&str, Value) = match *event {
+        LoopEvent::Input(InputEvent::Rejected { rejection, .. }) => {
+            let (reason, extra) = match rejection {
+                Rejection::SchemaVersion { got } => {
+                    ("schema_version", json!({"schema_version": got}))
+                }
+                Rejection::NonFinite { force_n } => {
+                    ("non_finite", json!({"force_n": format!("{force_n}")}))
+                }
+                Rejection::PastTick { target_tick } => {
+                    ("past_tick", json!({"target_tick": target_tick}))
+                }
+                Rejection::NotLockstep => ("no_target_tick", json!({})),
+                Rejection::DuplicateTick { target_tick } => {
+                    ("duplicate_tick", json!({"target_tick": target_tick}))
+                }
+                Rejection::TooFarAhead { target_tick } => {
+                    ("too_far_ahead", json!({"target_tick": target_tick}))
+                }
+            };
+            let mut extra = extra;
+            extra["reason"] = json!(reason);
+            ("input_rejected", extra)
+        }
+        LoopEvent::Input(InputEvent::Saturated { force_n, .. }) => (
+            "input_saturated",
+            json!({"force_n": force_n, "max_force_n": cx.max_force_n}),
+        ),
+        LoopEvent::Input(InputEvent::Lost { reason, .. }) => {
+            let reason = match reason {
+                LossReason::Timeout { .. } => "timeout",
+                LossReason::PublisherDead => "publisher_dead",
+                LossReason::PublisherGone => "publisher_gone",
+            };
+            ("input_lost", json!({"reason": reason}))
+        }
+        LoopEvent::Input(InputEvent::Recovered { lost_ticks, .. }) => {
+            ("input_recovered", json!({"lost_ticks": lost_ticks}))
+        }
+        LoopEvent::Overrun {
+            lateness_ns,
+            missed,
+            ..
+        } => (
+            "overrun",
+            json!({"lateness_ns": lateness_ns, "missed_ticks": missed}),
+        ),
+        LoopEvent::Fault { .. } => ("fault", json!({})),
+        LoopEvent::Publish { fault, .. } => {
+            ("publish_failure", json!({"fault": format!("{fault:?}")}))
+        }
+        LoopEvent::Scheduled { index, .. } => (
+            "schedule_change",
+            json!({"index": index, "change": cx.schedule.get(index)}),
+        ),
+        LoopEvent::Overload { overload, policy } => (
+            "overload",
+            json!({"overruns": overload.overruns, "policy": format!("{policy:?}").to_lowercase()}),
+        ),
+        LoopEvent::Control { action, .. } => {
+            let (name, what) = match action {
+                ControlAction::Pause => ("pause", None),
+                ControlAction::Resume => ("resume", None),
+                ControlAction::Reset => ("reset", None),
+                ControlAction::Set(what) => ("set", Some(what.as_str().to_owned())),
+            };
+            let mut v = json!({"action": name});
+            if let Some(what) = what {
+                v["set"] = json!(what);
+            }
+            ("control", v)
+        }
+    };
+    let mut line = json!({
+        "tick": tick,
+        "t_s": tick as f64 * cx.dt_s,
+        "kind": kind,
+        "message": describe(event, cx),
+    });
+    if let (Value::Object(line), Value::Object(details)) = (&mut line, details) {
+        line.extend(details);
+    }
+    line.to_string()
 }
 
 /// Prints events, at most one line per kind and period.
@@ -210,10 +349,18 @@ impl EventLog {
         }
     }
 
+    /// What the lines are written with.
+    pub(crate) fn context(&self) -> &LogContext {
+        &self.context
+    }
+
     /// The line to print for `event`, or `None` when its kind already printed one this
     /// period.
     pub(crate) fn line(&mut self, event: &LoopEvent) -> Option<String> {
-        if matches!(event, LoopEvent::Scheduled { .. }) {
+        if matches!(
+            event,
+            LoopEvent::Scheduled { .. } | LoopEvent::Control { .. }
+        ) {
             // Few and planned: every one is worth its line.
             return Some(describe(event, &self.context));
         }

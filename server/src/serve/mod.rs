@@ -58,6 +58,8 @@ pub struct ServeOptions {
     pub duration_s: Option<f64>,
     pub stats_json: Option<PathBuf>,
     pub hgrm_dir: Option<PathBuf>,
+    /// `--events FILE.jsonl`.
+    pub events: Option<PathBuf>,
     pub record: Option<PathBuf>,
     pub schedule: Option<PathBuf>,
     pub record_required: bool,
@@ -79,6 +81,9 @@ impl ServeOptions {
         }
         if let Some(p) = &self.hgrm_dir {
             builder = builder.hgrm_dir(p);
+        }
+        if let Some(p) = &self.events {
+            builder = builder.events(p);
         }
         if let Some(p) = &self.schedule {
             builder = builder.schedule(p);

@@ -120,6 +120,7 @@ pub struct ServerBuilder {
     record: Option<PathBuf>,
     stats_json: Option<PathBuf>,
     hgrm_dir: Option<PathBuf>,
+    events: Option<PathBuf>,
     schedule: Option<PathBuf>,
     initial_state: Option<MassState>,
     record_required: bool,
@@ -134,6 +135,7 @@ impl Default for ServerBuilder {
             record: None,
             stats_json: None,
             hgrm_dir: None,
+            events: None,
             schedule: None,
             initial_state: None,
             record_required: false,
@@ -186,6 +188,14 @@ impl ServerBuilder {
         self
     }
 
+    /// Write every event (control actions, schedule changes, input loss and recovery,
+    /// rejected and saturated commands, overruns, overloads, faults) here as one JSON
+    /// object per line, from the telemetry thread (`--events`). Created at `create`.
+    pub fn events(mut self, path: impl Into<PathBuf>) -> Self {
+        self.events = Some(path.into());
+        self
+    }
+
     /// Apply `set` changes at simulated times from this TOML file (`--schedule`).
     pub fn schedule(mut self, path: impl Into<PathBuf>) -> Self {
         self.schedule = Some(path.into());
@@ -223,6 +233,13 @@ impl ServerBuilder {
         // file, dead nodes cleaned); IOX2_LOG_LEVEL=info brings them back.
         iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
         check_outputs(self.stats_json.as_deref(), self.hgrm_dir.as_deref())?;
+        if let Some(path) = &self.events {
+            std::fs::File::create(path).map_err(|e| ServeError::OutputPath {
+                flag: "--events",
+                path: path.clone(),
+                source: e,
+            })?;
+        }
         let rate_warning = (config.server.mode == Mode::Realtime)
             .then(|| rate_warning(&plant, config.server.rate_hz))
             .flatten();
@@ -241,6 +258,7 @@ impl ServerBuilder {
             recording,
             stats_json: self.stats_json,
             hgrm_dir: self.hgrm_dir,
+            events: self.events,
             record_required: self.record_required,
             rate_warning,
         })
@@ -333,6 +351,7 @@ pub struct Server {
     recording: Option<Recording>,
     stats_json: Option<PathBuf>,
     hgrm_dir: Option<PathBuf>,
+    events: Option<PathBuf>,
     record_required: bool,
     /// A tick rate the loop cannot keep up with, measured at `create`.
     rate_warning: Option<String>,
@@ -387,6 +406,7 @@ impl Server {
             recording,
             stats_json,
             hgrm_dir,
+            events: events_file,
             record_required,
             rate_warning,
         } = self;
@@ -437,6 +457,7 @@ impl Server {
             omega_rad_s: config.excitation.omega_rad_s,
             stats_json,
             hgrm_dir,
+            events: events_file,
         };
         let log = EventLog::new(LogContext {
             max_force_n: server.max_force_n,

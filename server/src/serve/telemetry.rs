@@ -18,7 +18,7 @@ use vibroplant_client::DriveLockIn;
 use vibroplant_schemas::{SCHEMA_VERSION, ServerStatus, flags, run_state};
 
 use super::channels::{Counters, DRAIN_PERIOD, TickSample};
-use super::events::{EventLog, LoopEvent};
+use super::events::{EventLog, LoopEvent, json_line};
 use super::transport::StatusPorts;
 use crate::config::Mode;
 use crate::histogram::{Summary, format_summary_line, new_histogram, write_hgrm};
@@ -177,6 +177,8 @@ pub(crate) struct TelemetrySetup {
     pub omega_rad_s: f64,
     pub stats_json: Option<PathBuf>,
     pub hgrm_dir: Option<PathBuf>,
+    /// `--events FILE.jsonl`: every loop event as one JSON line (created at start).
+    pub events: Option<PathBuf>,
 }
 
 /// The pinned `--stats-json` document (keys are only ever added).
@@ -225,6 +227,68 @@ struct Telemetry {
     amplitudes: Window,
     measured_ticks: u64,
     started_ns: u64,
+    events_file: Option<EventsFile>,
+}
+
+/// `--events FILE.jsonl`, written by this (non-real-time) thread: one JSON object per
+/// event, every event (the log lines are rate-limited, the file is not), flushed after
+/// each drain so a crash keeps what was logged.
+struct EventsFile {
+    path: PathBuf,
+    out: std::io::BufWriter<std::fs::File>,
+    dirty: bool,
+}
+
+impl EventsFile {
+    fn open(path: &Path) -> Option<Self> {
+        match std::fs::OpenOptions::new().append(true).open(path) {
+            Ok(file) => Some(Self {
+                path: path.to_owned(),
+                out: std::io::BufWriter::new(file),
+                dirty: false,
+            }),
+            Err(e) => {
+                say!(
+                    "vibroplant serve: --events {}: {e}; no event file",
+                    path.display()
+                );
+                None
+            }
+        }
+    }
+
+    /// Writes one line; `false` (after saying so) if the file cannot be written.
+    fn write(&mut self, line: &str) -> bool {
+        use std::io::Write as _;
+        self.dirty = true;
+        match writeln!(self.out, "{line}") {
+            Ok(()) => true,
+            Err(e) => {
+                say!(
+                    "vibroplant serve: --events {}: {e}; no more events are written",
+                    self.path.display()
+                );
+                false
+            }
+        }
+    }
+
+    fn flush(&mut self) -> bool {
+        use std::io::Write as _;
+        if !std::mem::take(&mut self.dirty) {
+            return true;
+        }
+        match self.out.flush() {
+            Ok(()) => true,
+            Err(e) => {
+                say!(
+                    "vibroplant serve: --events {}: {e}; no more events are written",
+                    self.path.display()
+                );
+                false
+            }
+        }
+    }
 }
 
 /// Runs the telemetry thread until both channels are disconnected (the loop ended),
@@ -247,6 +311,7 @@ pub(crate) fn run_telemetry(
         amplitudes: Window::new(setup.omega_rad_s, setup.dt_s),
         measured_ticks: 0,
         started_ns: now_ns(),
+        events_file: setup.events.as_deref().and_then(EventsFile::open),
     };
     let status_period_ns = t.setup.status_period.as_nanos() as u64;
     let mut next_status_ns = now_ns() + status_period_ns;
@@ -297,9 +362,20 @@ impl Telemetry {
                     if let Some(line) = self.log.line(&e) {
                         say!("vibroplant serve: {line}");
                     }
+                    if let Some(file) = &mut self.events_file
+                        && !file.write(&json_line(&e, self.log.context()))
+                    {
+                        self.events_file = None;
+                    }
                 }
-                Err(TryRecvError::Empty) => return false,
-                Err(TryRecvError::Disconnected) => return true,
+                Err(e) => {
+                    if let Some(file) = &mut self.events_file
+                        && !file.flush()
+                    {
+                        self.events_file = None;
+                    }
+                    return e == TryRecvError::Disconnected;
+                }
             }
         }
     }

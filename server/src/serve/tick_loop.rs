@@ -16,7 +16,7 @@ use crossbeam_channel::{Receiver, Sender};
 use vibroplant_schemas::{PlantState, SCHEMA_VERSION, flags, run_state};
 
 use super::channels::{Ack, Action, Counters, EventSink, LoopLinks, Phases, RecordRow, TickSample};
-use super::events::LoopEvent;
+use super::events::{ControlAction, LoopEvent};
 use super::input::{Applied, Input, InputEvent, LossReason, Origin};
 use super::overload::{Overload, OverloadSetup, OverloadWatch};
 use super::pacing::Pacer;
@@ -191,19 +191,29 @@ impl Control {
             self.next_change += 1;
         }
         while let Ok(command) = links.commands.try_recv() {
-            match command.action {
-                Action::Pause => self.paused = true,
-                Action::Resume => self.paused = false,
+            let tick = plant.tick();
+            let action = match command.action {
+                Action::Pause => {
+                    self.paused = true;
+                    ControlAction::Pause
+                }
+                Action::Resume => {
+                    self.paused = false;
+                    ControlAction::Resume
+                }
                 Action::Reset => {
                     plant.reset();
                     input.clear_pending();
                     self.reset = true;
+                    ControlAction::Reset
                 }
                 Action::Retune(retune) => {
                     plant.retune(retune.stepper);
                     input.set_limits(retune.limits);
+                    ControlAction::Set(retune.what)
                 }
-            }
+            };
+            links.events.emit(LoopEvent::Control { tick, action });
             self.publish_run_state(plant, &links.counters);
             let ack = Ack {
                 id: command.id,
