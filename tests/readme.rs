@@ -51,9 +51,12 @@
 //! Both the block and the real output are normalised line by line: every number
 //! becomes `#`, `controllers` becomes `controller`, `vibroplant-drive`'s `flags …` list
 //! of non-zero flag counts becomes `flags …`. Lines that only a loaded machine
-//! prints are dropped from both (overrun and overload lines, input lost by the
-//! watchdog's timeout and recovered — a controller starved of CPU —, their "more … in the
-//! last" counts, and the start-up rate warning "expect overruns"). Consecutive equal lines are
+//! prints, or that race, are dropped from both (overrun and overload lines; input lost
+//! and recovered — a controller starved of CPU trips the watchdog's timeout, and whether
+//! the timeout or the departure check sees a controller leave first is a race —; their
+//! "more … in the last" counts; the start-up rate warning "expect overruns"; the Python
+//! example's "settled within" line, printed only once settled). Runs of
+//! spaces count as one (numbers are padded to a width). Consecutive equal lines are
 //! collapsed into one (the number of status lines depends on how long the run took).
 //! What remains must be equal: the same lines, the same keys and units, in the same
 //! order — never the same numbers.
@@ -275,7 +278,7 @@ fn runs_until_stopped(command: &str) -> bool {
 /// non-zero flag counts: which flags occur depends on the load) as `flags …`.
 fn normalise(line: &str) -> String {
     let mut line = line.trim_end().replace("controllers", "controller");
-    if let Some(at) = line.rfind("  flags ") {
+    if let Some(at) = line.rfind("  flags ").or_else(|| line.rfind("  flags: ")) {
         line.truncate(at);
         line.push_str("  flags …");
     }
@@ -311,7 +314,10 @@ fn normalise(line: &str) -> String {
             }
             out.push('#');
         } else {
-            out.push(c);
+            // Numbers are padded to their width: runs of spaces count as one.
+            if !(c == ' ' && out.ends_with(' ')) {
+                out.push(c);
+            }
             i += 1;
         }
     }
@@ -325,11 +331,16 @@ fn load_dependent(line: &str) -> bool {
         || line.contains("more overruns in the last")
         || line.contains("more overloads in the last")
         || line.contains("expect overruns")
-        // A controller starved of CPU: the watchdog's timeout and the recovery after it.
-        || line.contains("no valid command for")
+        // Input loss and recovery: a controller starved of CPU trips the watchdog's
+        // timeout, and whether the timeout or the departure check sees a controller
+        // leave first is a race.
+        || line.contains(": input: lost at tick")
         || line.contains(": input: recovered at tick")
         || line.contains("more input losses in the last")
         || line.contains("more input recoveries in the last")
+        // The Python example's settling line: printed once settled, which a starved
+        // controller may not reach within the run.
+        || line.contains("  settled within ")
 }
 
 fn pattern_lines(text: &str) -> Vec<String> {
@@ -901,6 +912,7 @@ fn pattern_comparison_ignores_numbers_and_load_lines_but_not_keys() {
                    vibroplant serve: stopped by SIGINT\n";
     assert!(pattern_mismatch(readme, renamed).is_some());
     assert_eq!(normalise("p99.9=-1.5e-3 µs x86"), "p#=# µs x#");
+    assert_eq!(normalise("force   -455.2 N"), normalise("force    +45.3 N"));
     assert_eq!(
         normalise("t 1.0 s  flags stale 3, overrun 2"),
         "t # s  flags …"
