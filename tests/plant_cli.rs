@@ -552,3 +552,116 @@ fn an_empty_or_invalid_prefix_is_refused_with_the_allowed_characters() {
         );
     }
 }
+
+#[test]
+fn response_from_a_simulated_chirp_matches_the_analytic_afc_within_2_percent_near_resonance() {
+    let v = json(&[
+        "response",
+        "--set",
+        "plant.mu1=290",
+        "--set",
+        "plant.mu_i3=500",
+        "--from-hz",
+        "48",
+        "--to-hz",
+        "56",
+        "--points",
+        "9",
+        "--from-sim",
+        "chirp",
+        "--json",
+    ]);
+    let analytic = v["points"].as_array().unwrap();
+    let sim = v["from_sim"]["points"].as_array().unwrap();
+    assert!(
+        v["from_sim"]["stimulus"]
+            .as_str()
+            .unwrap()
+            .contains("log chirp")
+    );
+    assert_eq!(analytic.len(), sim.len());
+    for (a, s) in analytic.iter().zip(sim) {
+        assert_eq!(f(&a["omega_rad_s"]), f(&s["omega_rad_s"]));
+        for i in 0..2 {
+            let (exact, est) = (f(&a["amplitude_m"][i]), f(&s["amplitude_m"][i]));
+            assert!((est / exact - 1.0).abs() < 0.02, "{a} vs {s}");
+        }
+        // The armature is free (c2 = 0): no estimate.
+        assert!(s["amplitude_m"][2].is_null(), "{s}");
+    }
+    // Without --from-sim the pinned document is unchanged.
+    let plain = json(&["response", "--omega", "314", "--json"]);
+    assert_eq!(keys(&plain), ["natural_frequencies_hz", "points"]);
+}
+
+#[test]
+fn chirp_step_and_multisine_runs_replay_bit_identically() {
+    for (kind, extra) in [
+        (
+            "chirp",
+            &["--from-hz", "30", "--to-hz", "70", "--sweep", "linear"][..],
+        ),
+        ("step", &["--stimulus-n", "150", "--step-at-s", "0.01"][..]),
+        ("multisine", &["--lines", "5"][..]),
+    ] {
+        let (a, b) = (tmp(&format!("{kind}_a.csv")), tmp(&format!("{kind}_b.csv")));
+        for p in [&a, &b] {
+            let args = [
+                &[
+                    "simulate",
+                    "--stimulus",
+                    kind,
+                    "--duration",
+                    "0.05",
+                    "--csv",
+                    p.to_str().unwrap(),
+                ][..],
+                extra,
+            ]
+            .concat();
+            let out = run(&args);
+            assert!(
+                out.status.success(),
+                "{args:?}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        let (ta, tb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        assert_eq!(ta, tb, "{kind}: two runs differ");
+        // The recording replays row by row, checked against it.
+        let replayed = tmp(&format!("{kind}_replay.csv"));
+        let out = run(&[
+            "simulate",
+            "--force-from",
+            a.to_str().unwrap(),
+            "--assume-defaults",
+            "--set",
+            "excitation.source=\"external\"",
+            "--csv",
+            replayed.to_str().unwrap(),
+        ]);
+        assert!(
+            out.status.success(),
+            "{kind}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert_eq!(
+            std::fs::read(&replayed).unwrap(),
+            ta,
+            "{kind}: replay differs"
+        );
+        let text = String::from_utf8(ta).unwrap();
+        let forces: Vec<f64> = text
+            .lines()
+            .skip(1)
+            .map(|l| l.rsplit(',').next().unwrap().parse().unwrap())
+            .collect();
+        match kind {
+            "step" => {
+                assert_eq!(forces[99], 0.0);
+                assert_eq!(forces[100], 150.0);
+            }
+            _ => assert!(forces.iter().any(|p| *p != 0.0), "{kind}: no force"),
+        }
+    }
+}

@@ -49,6 +49,7 @@ pub mod params;
 pub mod rig;
 pub mod simulate;
 pub mod stepper;
+pub mod stimulus;
 #[cfg(test)]
 mod verification;
 
@@ -57,3 +58,4 @@ pub use model::{MassState, Model};
 pub use params::{PlantParams, RangeError};
 pub use rig::{CSV_HEADER, Rig, Tick};
 pub use stepper::{Integrator, Sine, Stepper};
+pub use stimulus::{EstimatedPoint, Stimulus, StimulusForce, Sweep, estimate_response};

@@ -9,7 +9,7 @@ use std::time::Instant;
 mod replay;
 use vibroplant_plant::analysis::{self, FREE_ARMATURE_WARNING};
 use vibroplant_plant::simulate::{self, NoForce, Replay};
-use vibroplant_plant::{CSV_HEADER, Integrator, design};
+use vibroplant_plant::{CSV_HEADER, EstimatedPoint, Integrator, Stimulus, Sweep, design};
 use vibroplant_server::config::{Config, Source};
 use vibroplant_server::serve::{self, ServeOptions};
 use vibroplant_server::{ctl, doctor, plot};
@@ -168,6 +168,97 @@ struct ResponseArgs {
     /// Plot the AFC (SVG).
     #[arg(long, value_name = "FILE.svg")]
     plot: Option<PathBuf>,
+    /// Also estimate the response from a simulated stimulus run (a log chirp from 0.8×
+    /// the lowest to 1.2× the highest frequency asked, at excitation.amplitude_n, from
+    /// rest, then 4 s of ring-down) and print it beside the analytic one with the error.
+    #[arg(long, value_name = "KIND", value_parser = ["chirp"])]
+    from_sim: Option<String>,
+    /// With --from-sim: the chirp's duration, s.
+    #[arg(long, value_name = "S", default_value_t = 10.0, requires = "from_sim")]
+    sim_duration: f64,
+}
+
+/// `simulate --stimulus`: chirp, step or multisine instead of (or, with
+/// `excitation.source = sum`, on top of) the internal sine.
+#[derive(Args, Debug)]
+struct StimulusArgs {
+    /// Identification stimulus (excitation.source internal becomes external).
+    #[arg(long, value_name = "KIND", value_parser = ["chirp", "step", "multisine"], conflicts_with = "force_from")]
+    stimulus: Option<String>,
+    /// Stimulus amplitude (chirp, multisine: total) or step level, N [default: excitation.amplitude_n].
+    #[arg(
+        long,
+        value_name = "N",
+        allow_negative_numbers = true,
+        requires = "stimulus"
+    )]
+    stimulus_n: Option<f64>,
+    /// Chirp start / multisine lowest frequency, Hz.
+    #[arg(long, value_name = "HZ", default_value_t = 30.0, requires = "stimulus")]
+    from_hz: f64,
+    /// Chirp end / multisine highest frequency, Hz.
+    #[arg(long, value_name = "HZ", default_value_t = 70.0, requires = "stimulus")]
+    to_hz: f64,
+    /// Chirp sweep law.
+    #[arg(long, value_parser = ["log", "linear"], default_value = "log", requires = "stimulus")]
+    sweep: String,
+    /// Chirp / multisine duration, s [default: the run's --duration]; zero force after.
+    #[arg(long, value_name = "S", requires = "stimulus")]
+    stimulus_s: Option<f64>,
+    /// Step time, s.
+    #[arg(long, value_name = "S", default_value_t = 0.0, requires = "stimulus")]
+    step_at_s: f64,
+    /// Multisine: number of equally spaced lines from --from-hz to --to-hz.
+    #[arg(long, value_name = "N", default_value_t = 10, requires = "stimulus")]
+    lines: usize,
+}
+
+impl StimulusArgs {
+    fn stimulus(&self, default_n: f64, run_s: f64) -> Result<Option<Stimulus>, String> {
+        let Some(kind) = &self.stimulus else {
+            return Ok(None);
+        };
+        let amplitude_n = self.stimulus_n.unwrap_or(default_n);
+        let duration_s = self.stimulus_s.unwrap_or(run_s);
+        let stimulus = match kind.as_str() {
+            "chirp" => Stimulus::Chirp {
+                amplitude_n,
+                from_hz: self.from_hz,
+                to_hz: self.to_hz,
+                duration_s,
+                sweep: if self.sweep == "linear" {
+                    Sweep::Linear
+                } else {
+                    Sweep::Log
+                },
+            },
+            "step" => Stimulus::Step {
+                level_n: amplitude_n,
+                at_s: self.step_at_s,
+            },
+            _ => {
+                let n = self.lines.max(1);
+                let frequencies_hz = (0..n)
+                    .map(|i| {
+                        if n == 1 {
+                            self.from_hz
+                        } else {
+                            self.from_hz + (self.to_hz - self.from_hz) * i as f64 / (n - 1) as f64
+                        }
+                    })
+                    .collect();
+                Stimulus::Multisine {
+                    amplitude_n,
+                    frequencies_hz,
+                    duration_s,
+                }
+            }
+        };
+        stimulus
+            .validate()
+            .map_err(|e| format!("--stimulus {kind}: {e}"))?;
+        Ok(Some(stimulus))
+    }
 }
 
 #[derive(Args, Debug)]
@@ -206,6 +297,8 @@ struct SimulateArgs {
     /// configuration anyway.
     #[arg(long, requires = "force_from")]
     assume_defaults: bool,
+    #[command(flatten)]
+    stimulus: StimulusArgs,
 }
 
 fn main() -> ExitCode {
@@ -317,6 +410,50 @@ fn warn_free_armature(config: &Config) {
     }
 }
 
+/// `response --from-sim chirp`: a log chirp over the points' band, from rest, then a
+/// 4-s ring-down, and the response estimated from it at every point.
+fn response_from_sim(
+    config: &Config,
+    points: &[analysis::SteadyState],
+    duration_s: f64,
+) -> Result<(String, Vec<EstimatedPoint>), String> {
+    if !(duration_s.is_finite() && duration_s > 0.0) {
+        return Err(format!(
+            "--sim-duration {duration_s}: must be finite and > 0 (s)"
+        ));
+    }
+    let lowest = points
+        .iter()
+        .map(|p| p.frequency_hz)
+        .fold(f64::INFINITY, f64::min);
+    let highest = points.iter().map(|p| p.frequency_hz).fold(0.0, f64::max);
+    let (from_hz, to_hz) = ((0.8 * lowest).max(0.5), (1.2 * highest).max(1.0));
+    let stimulus = Stimulus::Chirp {
+        amplitude_n: config.excitation.amplitude_n,
+        from_hz,
+        to_hz,
+        duration_s,
+        sweep: Sweep::Log,
+    };
+    stimulus
+        .validate()
+        .map_err(|e| format!("--from-sim chirp: {e}"))?;
+    const RING_DOWN_S: f64 = 4.0;
+    let omegas: Vec<f64> = points.iter().map(|p| p.omega_rad_s).collect();
+    let estimated = vibroplant_plant::estimate_response(
+        &config.physics(),
+        &stimulus,
+        duration_s + RING_DOWN_S,
+        &omegas,
+    )
+    .map_err(|e| e.to_string())?;
+    let text = format!(
+        "log chirp {from_hz:.3} -> {to_hz:.3} Hz, {} N, {duration_s} s, then {RING_DOWN_S} s of ring-down (armature: free, no estimate, when c2 = 0)",
+        config.excitation.amplitude_n
+    );
+    Ok((text, estimated))
+}
+
 fn cmd_response(a: ResponseArgs) -> CmdResult {
     let config = a.plant.load()?;
     let amp = config.excitation.amplitude_n;
@@ -369,16 +506,67 @@ fn cmd_response(a: ResponseArgs) -> CmdResult {
         std::fs::write(path, out).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     warn_free_armature(&config);
+    let from_sim = match &a.from_sim {
+        Some(_) => Some(response_from_sim(&config, &points, a.sim_duration)?),
+        None => None,
+    };
     if a.json {
+        #[derive(serde::Serialize)]
+        struct FromSim<'a> {
+            stimulus: &'a str,
+            points: &'a [EstimatedPoint],
+        }
         #[derive(serde::Serialize)]
         struct Out<'a> {
             natural_frequencies_hz: &'a [f64],
             points: &'a [analysis::SteadyState],
+            #[serde(skip_serializing_if = "Option::is_none")]
+            from_sim: Option<FromSim<'a>>,
         }
         return json_out(&Out {
             natural_frequencies_hz: &natural,
             points: &points,
+            from_sim: from_sim
+                .as_ref()
+                .map(|(stimulus, points)| FromSim { stimulus, points }),
         });
+    }
+    if let Some((stimulus, estimated)) = &from_sim {
+        println!("natural frequencies: {}", fmt_hz(&natural));
+        println!("from a simulated run: {stimulus}");
+        println!(
+            "{:>12} {:>10} {:>12} {:>12} {:>8} {:>12} {:>12} {:>8} {:>12} {:>12} {:>8}",
+            "omega rad/s",
+            "f Hz",
+            "A1 mm",
+            "A1 sim mm",
+            "err %",
+            "A2 mm",
+            "A2 sim mm",
+            "err %",
+            "A3 mm",
+            "A3 sim mm",
+            "err %"
+        );
+        for (p, e) in points.iter().zip(estimated) {
+            let mut line = format!("{:>12.3} {:>10.3}", p.omega_rad_s, p.frequency_hz);
+            for i in 0..3 {
+                let exact = p.amplitude_m[i];
+                match e.amplitude_m[i] {
+                    Some(sim) => {
+                        line += &format!(
+                            " {:>12.6} {:>12.6} {:>+8.3}",
+                            exact * 1e3,
+                            sim * 1e3,
+                            100.0 * (sim / exact - 1.0)
+                        );
+                    }
+                    None => line += &format!(" {:>12.6} {:>12} {:>8}", exact * 1e3, "-", "-"),
+                }
+            }
+            println!("{line}");
+        }
+        return Ok(());
     }
     if a.csv.is_none() {
         println!("natural frequencies: {}", fmt_hz(&natural));
@@ -508,7 +696,18 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
             return Err("excitation.source = sum: a recording holds the total force only, so replay cannot separate the internal part; record with source internal or external".into());
         }
         Some(r) => Box::new(r.replay_force(config.excitation.source == Source::External)),
-        None => Box::new(NoForce),
+        None => match a
+            .stimulus
+            .stimulus(config.excitation.amplitude_n, a.duration)?
+        {
+            Some(stimulus) => {
+                if config.excitation.source == Source::Internal {
+                    config.excitation.source = Source::External;
+                }
+                Box::new(vibroplant_plant::StimulusForce { stimulus, dt_s: dt })
+            }
+            None => Box::new(NoForce),
+        },
     };
     let mut writer = match &a.csv {
         Some(path) => {
