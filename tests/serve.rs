@@ -877,8 +877,7 @@ fn status_line_shows_the_drive_frequency_tray_amplitude_of_response_on_the_dampe
     let stderr = String::from_utf8_lossy(&out.stderr);
     let last = stderr
         .lines()
-        .filter(|l| l.starts_with("t=") && l.contains("| at ω tray "))
-        .last()
+        .rfind(|l| l.starts_with("t=") && l.contains("| at ω tray "))
         .unwrap_or_else(|| panic!("no status line with the lock-in:\n{stderr}"));
     assert!(
         last.contains("  tray ") && last.contains(" mm  frame "),

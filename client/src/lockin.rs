@@ -193,6 +193,8 @@ impl DriveLockIn {
 }
 
 /// Gaussian elimination with partial pivoting; `None` if singular.
+// Index loops: the elimination reads rows and columns of the same matrix.
+#[allow(clippy::needless_range_loop)]
 fn solve4(mut a: [[f64; 4]; 4], mut b: [f64; 4]) -> Option<[f64; 4]> {
     for col in 0..4 {
         let pivot = (col..4).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
