@@ -665,3 +665,49 @@ fn chirp_step_and_multisine_runs_replay_bit_identically() {
         }
     }
 }
+
+#[test]
+fn plot_draws_the_panels_of_a_simulate_csv_and_refuses_a_foreign_csv() {
+    let csv = tmp("plot_run.csv");
+    let out = run(&[
+        "simulate",
+        "--duration",
+        "0.2",
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let svg = tmp("plot_run.svg");
+    let out = run(&[
+        "plot",
+        csv.to_str().unwrap(),
+        "--out",
+        svg.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&svg).unwrap();
+    for panel in [
+        "1 tray (m_a)",
+        "2 frame (m_n)",
+        "3 armature (m_p) - drift",
+        "force p",
+        "2001 ticks",
+    ] {
+        assert!(text.contains(panel), "{panel}");
+    }
+    assert!(
+        !text.contains("flags: share"),
+        "a simulate CSV has no flags column"
+    );
+    let foreign = tmp("plot_foreign.csv");
+    std::fs::write(&foreign, "a,b\n1,2\n").unwrap();
+    refused(&["plot", foreign.to_str().unwrap()], &["no column t_s"]);
+}

@@ -554,3 +554,225 @@ mod tests {
         assert_eq!(decimate_min_max(&[], &[], 10), vec![]);
     }
 }
+
+/// One line of a panel: its legend label, colour and (t, y) points.
+type PanelLine = (String, RGBColor, Vec<(f64, f64)>);
+
+/// One panel of [`panels_svg`]: a title, a unit and the lines over the shared time axis.
+struct Panel {
+    label: String,
+    unit: &'static str,
+    lines: Vec<PanelLine>,
+}
+
+/// Line colours of the flags panel (overrun, stale input, lost input).
+const FLAG_COLORS: [RGBColor; 3] = [
+    RGBColor(214, 39, 40),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+];
+
+/// The flag bits of the flags panel, with their labels (`PlantState.flags`).
+pub const PLOTTED_FLAGS: [(u32, &str); 3] = [
+    (vibroplant_schemas::flags::OVERRUN, "OVERRUN"),
+    (vibroplant_schemas::flags::INPUT_STALE, "INPUT_STALE"),
+    (vibroplant_schemas::flags::INPUT_LOST, "INPUT_LOST"),
+];
+
+/// Least-squares line `a + b t` through the finite samples: `(a, b)`.
+fn linear_fit(t_s: &[f64], y: &[f64]) -> (f64, f64) {
+    let (mut n, mut st, mut sy, mut stt, mut sty) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (&t, &v) in t_s.iter().zip(y) {
+        if t.is_finite() && v.is_finite() {
+            n += 1.0;
+            st += t;
+            sy += v;
+            stt += t * t;
+            sty += t * v;
+        }
+    }
+    let det = n * stt - st * st;
+    if n < 2.0 || det == 0.0 {
+        return (if n > 0.0 { sy / n } else { 0.0 }, 0.0);
+    }
+    ((sy * stt - st * sty) / det, (n * sty - st * sy) / det)
+}
+
+/// Writes a run as stacked panels over one time axis (SVG): tray, frame, the armature
+/// with its linear drift removed (the drift named in the panel's title: with `c2 = 0`
+/// it would flatten everything else), the applied force if given, and, if given, the
+/// share of ticks per plotted bucket with each of [`PLOTTED_FLAGS`] (0–1).
+///
+/// Every line is reduced by [`decimate_min_max`] to at most [`MAX_POINTS_PER_LINE`]
+/// points. Non-finite samples are skipped.
+pub fn panels_svg(
+    path: &Path,
+    title: &str,
+    t_s: &[f64],
+    x_m: &[[f64; 3]],
+    force_n: Option<&[f64]>,
+    flags: Option<&[u32]>,
+) -> Result<(), PlotError> {
+    check_len("x_m", x_m.len(), t_s.len())?;
+    if let Some(f) = force_n {
+        check_len("force_n", f.len(), t_s.len())?;
+    }
+    if let Some(f) = flags {
+        check_len("flags", f.len(), t_s.len())?;
+    }
+    let mm = |i: usize| -> Vec<f64> { x_m.iter().map(|x| x[i] * 1e3).collect() };
+    let mut panels = Vec::new();
+    for i in 0..2 {
+        panels.push(Panel {
+            label: MASS_LABELS[i].to_owned(),
+            unit: "mm",
+            lines: vec![(
+                MASS_LABELS[i].to_owned(),
+                MASS_COLORS[i],
+                decimate_min_max(t_s, &mm(i), MAX_POINTS_PER_LINE),
+            )],
+        });
+    }
+    let armature = mm(2);
+    let (a, b) = linear_fit(t_s, &armature);
+    let detrended: Vec<f64> = t_s
+        .iter()
+        .zip(&armature)
+        .map(|(t, x)| x - (a + b * t))
+        .collect();
+    panels.push(Panel {
+        label: format!("3 armature (m_p) - drift {:.1} mm/s", b),
+        unit: "mm",
+        lines: vec![(
+            "armature - linear drift".to_owned(),
+            MASS_COLORS[2],
+            decimate_min_max(t_s, &detrended, MAX_POINTS_PER_LINE),
+        )],
+    });
+    if let Some(f) = force_n {
+        panels.push(Panel {
+            label: "force p (eq. 7: -p on the frame, +p on the armature)".to_owned(),
+            unit: "N",
+            lines: vec![(
+                "p".to_owned(),
+                BLACK,
+                decimate_min_max(t_s, f, MAX_POINTS_PER_LINE),
+            )],
+        });
+    }
+    if let Some(bits) = flags {
+        let bucket = t_s.len().div_ceil(MAX_POINTS_PER_LINE / 2).max(1);
+        let lines = PLOTTED_FLAGS
+            .iter()
+            .zip(FLAG_COLORS)
+            .map(|(&(bit, name), color)| {
+                let points = t_s
+                    .chunks(bucket)
+                    .zip(bits.chunks(bucket))
+                    .map(|(t, f)| {
+                        let set = f.iter().filter(|b| **b & bit != 0).count();
+                        (t[0], set as f64 / f.len() as f64)
+                    })
+                    .collect();
+                (name.to_owned(), color, points)
+            })
+            .collect();
+        panels.push(Panel {
+            label: "flags: share of ticks".to_owned(),
+            unit: "share",
+            lines,
+        });
+    }
+    let t_range = padded_range(finite_range(t_s.iter().copied()), 0.0..1.0, 0.0);
+    let height = 60 + 220 * panels.len() as u32;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (SIZE_PX.0, height)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let root = root.titled(title, (FONT, 20))?;
+        let areas = root.split_evenly((panels.len(), 1));
+        let last = panels.len() - 1;
+        for (k, (panel, area)) in panels.iter().zip(&areas).enumerate() {
+            let points = panel.lines.iter().flat_map(|l| l.2.iter());
+            let y_range = padded_range(finite_range(points.map(|&(_, y)| y)), -1.0..1.0, 0.08);
+            let mut chart = ChartBuilder::on(area)
+                .caption(&panel.label, (FONT, 15))
+                .margin(8)
+                .x_label_area_size(if k == last { 40 } else { 20 })
+                .y_label_area_size(70)
+                .build_cartesian_2d(t_range.clone(), y_range)?;
+            let mut mesh = chart.configure_mesh();
+            mesh.y_desc(panel.unit).label_style((FONT, 13));
+            if k == last {
+                mesh.x_desc("time t, s");
+            }
+            mesh.draw()?;
+            for (name, color, line) in &panel.lines {
+                let color = *color;
+                chart
+                    .draw_series(LineSeries::new(line.iter().copied(), color.stroke_width(1)))?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
+                    });
+            }
+            if panel.lines.len() > 1 {
+                chart
+                    .configure_series_labels()
+                    .position(SeriesLabelPosition::UpperRight)
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .label_font((FONT, 13))
+                    .draw()?;
+            }
+        }
+        root.present()?;
+    }
+    write_svg(path, &svg)
+}
+
+#[cfg(test)]
+mod panel_tests {
+    use super::*;
+
+    #[test]
+    fn panels_of_a_drifting_run_remove_the_drift_and_name_it() {
+        let dir = std::env::temp_dir().join(format!("vibroplant-panels-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("run.svg");
+        let t: Vec<f64> = (0..5000).map(|k| k as f64 * 1e-4).collect();
+        let x: Vec<[f64; 3]> = t
+            .iter()
+            .map(|t| {
+                [
+                    1e-3 * (314.0 * t).sin(),
+                    0.0,
+                    0.4 * t + 1e-3 * (314.0 * t).sin(),
+                ]
+            })
+            .collect();
+        let f: Vec<f64> = t.iter().map(|t| 480.0 * (314.0 * t).sin()).collect();
+        let flags: Vec<u32> = (0..5000)
+            .map(|k| if k % 10 == 0 { 1 << 3 } else { 0 })
+            .collect();
+        panels_svg(&path, "a run", &t, &x, Some(&f), Some(&flags)).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(svg.contains("drift 400.0 mm/s"), "the drift is named");
+        for text in [
+            "1 tray (m_a)",
+            "2 frame (m_n)",
+            "force p",
+            "flags: share of ticks",
+            "OVERRUN",
+        ] {
+            assert!(svg.contains(text), "{text}");
+        }
+        assert_eq!(
+            panels_svg(&path, "x", &t, &x[..10], None, None)
+                .unwrap_err()
+                .to_string(),
+            "x_m has 10 entries, expected 5000 (one per abscissa value)"
+        );
+    }
+}
