@@ -915,7 +915,7 @@ fn pattern_comparison_ignores_numbers_and_load_lines_but_not_keys() {
     assert_eq!(normalise("force   -455.2 N"), normalise("force    +45.3 N"));
     assert_eq!(
         normalise("t 1.0 s  flags stale 3, overrun 2"),
-        "t # s  flags …"
+        "t # s flags …"
     );
 }
 

@@ -758,7 +758,14 @@ mod panel_tests {
         panels_svg(&path, "a run", &t, &x, Some(&f), Some(&flags)).unwrap();
         let svg = std::fs::read_to_string(&path).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
-        assert!(svg.contains("drift 400.0 mm/s"), "the drift is named");
+        // The drift is named: 400 mm/s (the sine biases the fit a little).
+        let drift: f64 = svg
+            .split("- drift ")
+            .nth(1)
+            .and_then(|rest| rest.split(" mm/s").next())
+            .and_then(|v| v.parse().ok())
+            .expect("the drift is named");
+        assert!((drift - 400.0).abs() < 5.0, "{drift}");
         for text in [
             "1 tray (m_a)",
             "2 frame (m_n)",
