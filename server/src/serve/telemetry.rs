@@ -18,7 +18,7 @@ use vibroplant_client::DriveLockIn;
 use vibroplant_schemas::{SCHEMA_VERSION, ServerStatus, flags, run_state};
 
 use super::channels::{Counters, DRAIN_PERIOD, TickSample};
-use super::events::{EventLog, LoopEvent, json_line};
+use super::events::{ControlAction, EventLog, LogContext, LoopEvent, json_line};
 use super::transport::StatusPorts;
 use crate::config::Mode;
 use crate::histogram::{Summary, format_summary_line, new_histogram, write_hgrm};
@@ -230,6 +230,31 @@ struct Telemetry {
     events_file: Option<EventsFile>,
 }
 
+/// The new `excitation.omega_rad_s` a `ctl set` or a schedule change applies, if any.
+fn new_omega_rad_s(event: &LoopEvent, cx: &LogContext) -> Option<f64> {
+    let text = match event {
+        LoopEvent::Control {
+            action: ControlAction::Set(what),
+            ..
+        } => what.as_str(),
+        LoopEvent::Scheduled { index, .. } => cx.schedule.get(*index)?.as_str(),
+        _ => return None,
+    };
+    omega_in(text)
+}
+
+/// `…excitation.omega_rad_s=300…` → 300 (the last one if several).
+fn omega_in(text: &str) -> Option<f64> {
+    const KEY: &str = "excitation.omega_rad_s=";
+    let at = text.rfind(KEY)? + KEY.len();
+    let value = text[at..].split([',', ' ', ')']).next()?;
+    value
+        .trim()
+        .parse()
+        .ok()
+        .filter(|w: &f64| w.is_finite() && *w > 0.0)
+}
+
 /// `--events FILE.jsonl`, written by this (non-real-time) thread: one JSON object per
 /// event, every event (the log lines are rate-limited, the file is not), flushed after
 /// each drain so a crash keeps what was logged.
@@ -359,6 +384,11 @@ impl Telemetry {
         loop {
             match events.try_recv() {
                 Ok(e) => {
+                    if let Some(omega) = new_omega_rad_s(&e, self.log.context()) {
+                        // The drive frequency changed: the lock-in follows it.
+                        self.setup.omega_rad_s = omega;
+                        self.amplitudes.lockin.restart(omega);
+                    }
                     if let Some(line) = self.log.line(&e) {
                         say!("vibroplant serve: {line}");
                     }
@@ -682,6 +712,17 @@ mod tests {
         for k in ["count", "min", "p50", "p90", "p99", "p999", "max"] {
             assert!(summary_keys.contains(&k), "{k}");
         }
+    }
+
+    #[test]
+    fn a_set_or_scheduled_drive_frequency_moves_the_lock_in() {
+        assert_eq!(omega_in("excitation.omega_rad_s=300"), Some(300.0));
+        assert_eq!(
+            omega_in("t = 2 s: plant.m_a=70, excitation.omega_rad_s=305.5"),
+            Some(305.5)
+        );
+        assert_eq!(omega_in("plant.m_a=70"), None);
+        assert_eq!(omega_in("excitation.omega_rad_s=abc"), None);
     }
 
     #[test]
