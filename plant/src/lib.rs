@@ -52,6 +52,7 @@ pub mod rig;
 pub mod sensors;
 pub mod simulate;
 pub mod stepper;
+pub mod stimulus;
 #[cfg(test)]
 mod verification;
 
@@ -63,3 +64,4 @@ pub use params::{PlantParams, RangeError};
 pub use rig::{CSV_HEADER, Rig, Tick};
 pub use sensors::{Sensed, SensorConfig};
 pub use stepper::{Integrator, Sine, Stepper};
+pub use stimulus::{EstimatedPoint, Stimulus, StimulusForce, Sweep, estimate_response};

@@ -9,7 +9,7 @@ use std::time::Instant;
 mod replay;
 use vibroplant_plant::analysis::{self, FREE_ARMATURE_WARNING};
 use vibroplant_plant::simulate::{self, NoForce, Replay};
-use vibroplant_plant::{Integrator, design};
+use vibroplant_plant::{EstimatedPoint, Integrator, Stimulus, Sweep, design};
 use vibroplant_server::config::{Config, Source};
 use vibroplant_server::serve::{self, ServeOptions};
 use vibroplant_server::{ctl, doctor, plot};
@@ -71,6 +71,16 @@ enum Command {
         /// The loop's CPU to check (default: the last allowed one, as server.realtime = "auto" takes).
         #[arg(long)]
         cpu: Option<usize>,
+    },
+    /// Plot a recording (`serve --record`) or a `simulate --csv` run as panels: tray,
+    /// frame, armature without its drift, force, and (recordings) the flags.
+    Plot {
+        /// The run's CSV (header tick,t_s,x1_m,x2_m,x3_m,...,force_n[,flags]).
+        #[arg(value_name = "RUN.csv")]
+        csv: PathBuf,
+        /// Where to write the SVG [default: RUN.svg beside the CSV].
+        #[arg(long, value_name = "FILE.svg")]
+        out: Option<PathBuf>,
     },
     /// The wire contract's byte layout.
     Schema {
@@ -138,6 +148,10 @@ struct ServeArgs {
     /// Record every stepped tick (CSV, with FILE.csv.meta.toml for replay).
     #[arg(long, value_name = "FILE.csv")]
     record: Option<PathBuf>,
+    /// Write every event (control actions, schedule changes, input loss, overruns,
+    /// faults) here, one JSON object per line with tick and simulated time t_s (s).
+    #[arg(long, value_name = "FILE.jsonl")]
+    events: Option<PathBuf>,
     /// Stop the server (exit 1) if the recording cannot be written (e.g. disk full);
     /// without it the server keeps running and counts the lost rows.
     #[arg(long, requires = "record")]
@@ -172,6 +186,97 @@ struct ResponseArgs {
     /// Plot the AFC (SVG).
     #[arg(long, value_name = "FILE.svg")]
     plot: Option<PathBuf>,
+    /// Also estimate the response from a simulated stimulus run (a log chirp from 0.8×
+    /// the lowest to 1.2× the highest frequency asked, at excitation.amplitude_n, from
+    /// rest, then 4 s of ring-down) and print it beside the analytic one with the error.
+    #[arg(long, value_name = "KIND", value_parser = ["chirp"])]
+    from_sim: Option<String>,
+    /// With --from-sim: the chirp's duration, s.
+    #[arg(long, value_name = "S", default_value_t = 10.0, requires = "from_sim")]
+    sim_duration: f64,
+}
+
+/// `simulate --stimulus`: chirp, step or multisine instead of (or, with
+/// `excitation.source = sum`, on top of) the internal sine.
+#[derive(Args, Debug)]
+struct StimulusArgs {
+    /// Identification stimulus (excitation.source internal becomes external).
+    #[arg(long, value_name = "KIND", value_parser = ["chirp", "step", "multisine"], conflicts_with = "force_from")]
+    stimulus: Option<String>,
+    /// Stimulus amplitude (chirp, multisine: total) or step level, N [default: excitation.amplitude_n].
+    #[arg(
+        long,
+        value_name = "N",
+        allow_negative_numbers = true,
+        requires = "stimulus"
+    )]
+    stimulus_n: Option<f64>,
+    /// Chirp start / multisine lowest frequency, Hz.
+    #[arg(long, value_name = "HZ", default_value_t = 30.0, requires = "stimulus")]
+    from_hz: f64,
+    /// Chirp end / multisine highest frequency, Hz.
+    #[arg(long, value_name = "HZ", default_value_t = 70.0, requires = "stimulus")]
+    to_hz: f64,
+    /// Chirp sweep law.
+    #[arg(long, value_parser = ["log", "linear"], default_value = "log", requires = "stimulus")]
+    sweep: String,
+    /// Chirp / multisine duration, s [default: the run's --duration]; zero force after.
+    #[arg(long, value_name = "S", requires = "stimulus")]
+    stimulus_s: Option<f64>,
+    /// Step time, s.
+    #[arg(long, value_name = "S", default_value_t = 0.0, requires = "stimulus")]
+    step_at_s: f64,
+    /// Multisine: number of equally spaced lines from --from-hz to --to-hz.
+    #[arg(long, value_name = "N", default_value_t = 10, requires = "stimulus")]
+    lines: usize,
+}
+
+impl StimulusArgs {
+    fn stimulus(&self, default_n: f64, run_s: f64) -> Result<Option<Stimulus>, String> {
+        let Some(kind) = &self.stimulus else {
+            return Ok(None);
+        };
+        let amplitude_n = self.stimulus_n.unwrap_or(default_n);
+        let duration_s = self.stimulus_s.unwrap_or(run_s);
+        let stimulus = match kind.as_str() {
+            "chirp" => Stimulus::Chirp {
+                amplitude_n,
+                from_hz: self.from_hz,
+                to_hz: self.to_hz,
+                duration_s,
+                sweep: if self.sweep == "linear" {
+                    Sweep::Linear
+                } else {
+                    Sweep::Log
+                },
+            },
+            "step" => Stimulus::Step {
+                level_n: amplitude_n,
+                at_s: self.step_at_s,
+            },
+            _ => {
+                let n = self.lines.max(1);
+                let frequencies_hz = (0..n)
+                    .map(|i| {
+                        if n == 1 {
+                            self.from_hz
+                        } else {
+                            self.from_hz + (self.to_hz - self.from_hz) * i as f64 / (n - 1) as f64
+                        }
+                    })
+                    .collect();
+                Stimulus::Multisine {
+                    amplitude_n,
+                    frequencies_hz,
+                    duration_s,
+                }
+            }
+        };
+        stimulus
+            .validate()
+            .map_err(|e| format!("--stimulus {kind}: {e}"))?;
+        Ok(Some(stimulus))
+    }
 }
 
 #[derive(Args, Debug)]
@@ -210,6 +315,8 @@ struct SimulateArgs {
     /// configuration anyway.
     #[arg(long, requires = "force_from")]
     assume_defaults: bool,
+    #[command(flatten)]
+    stimulus: StimulusArgs,
 }
 
 fn main() -> ExitCode {
@@ -236,6 +343,7 @@ fn main() -> ExitCode {
                 duration_s: a.duration,
                 stats_json: a.stats_json,
                 hgrm_dir: a.hgrm_dir,
+                events: a.events,
                 record: a.record,
                 schedule: a.schedule,
                 record_required: a.record_required,
@@ -261,6 +369,7 @@ fn main() -> ExitCode {
         Some(Command::Response(a)) => cmd_response(a),
         Some(Command::Modes { plant, json }) => cmd_modes(plant, json),
         Some(Command::Simulate(a)) => cmd_simulate(a),
+        Some(Command::Plot { csv, out }) => cmd_plot(&csv, out),
         Some(Command::Doctor { json, seconds, cpu }) => cmd_doctor(json, seconds, cpu),
         Some(Command::Schema { prefix, json }) => {
             if json {
@@ -325,6 +434,50 @@ fn warn_free_armature(config: &Config) {
     }
 }
 
+/// `response --from-sim chirp`: a log chirp over the points' band, from rest, then a
+/// 4-s ring-down, and the response estimated from it at every point.
+fn response_from_sim(
+    config: &Config,
+    points: &[analysis::SteadyState],
+    duration_s: f64,
+) -> Result<(String, Vec<EstimatedPoint>), String> {
+    if !(duration_s.is_finite() && duration_s > 0.0) {
+        return Err(format!(
+            "--sim-duration {duration_s}: must be finite and > 0 (s)"
+        ));
+    }
+    let lowest = points
+        .iter()
+        .map(|p| p.frequency_hz)
+        .fold(f64::INFINITY, f64::min);
+    let highest = points.iter().map(|p| p.frequency_hz).fold(0.0, f64::max);
+    let (from_hz, to_hz) = ((0.8 * lowest).max(0.5), (1.2 * highest).max(1.0));
+    let stimulus = Stimulus::Chirp {
+        amplitude_n: config.excitation.amplitude_n,
+        from_hz,
+        to_hz,
+        duration_s,
+        sweep: Sweep::Log,
+    };
+    stimulus
+        .validate()
+        .map_err(|e| format!("--from-sim chirp: {e}"))?;
+    const RING_DOWN_S: f64 = 4.0;
+    let omegas: Vec<f64> = points.iter().map(|p| p.omega_rad_s).collect();
+    let estimated = vibroplant_plant::estimate_response(
+        &config.physics(),
+        &stimulus,
+        duration_s + RING_DOWN_S,
+        &omegas,
+    )
+    .map_err(|e| e.to_string())?;
+    let text = format!(
+        "log chirp {from_hz:.3} -> {to_hz:.3} Hz, {} N, {duration_s} s, then {RING_DOWN_S} s of ring-down (armature: free, no estimate, when c2 = 0)",
+        config.excitation.amplitude_n
+    );
+    Ok((text, estimated))
+}
+
 fn cmd_response(a: ResponseArgs) -> CmdResult {
     let config = a.plant.load()?;
     let amp = config.excitation.amplitude_n;
@@ -377,16 +530,67 @@ fn cmd_response(a: ResponseArgs) -> CmdResult {
         std::fs::write(path, out).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     warn_free_armature(&config);
+    let from_sim = match &a.from_sim {
+        Some(_) => Some(response_from_sim(&config, &points, a.sim_duration)?),
+        None => None,
+    };
     if a.json {
+        #[derive(serde::Serialize)]
+        struct FromSim<'a> {
+            stimulus: &'a str,
+            points: &'a [EstimatedPoint],
+        }
         #[derive(serde::Serialize)]
         struct Out<'a> {
             natural_frequencies_hz: &'a [f64],
             points: &'a [analysis::SteadyState],
+            #[serde(skip_serializing_if = "Option::is_none")]
+            from_sim: Option<FromSim<'a>>,
         }
         return json_out(&Out {
             natural_frequencies_hz: &natural,
             points: &points,
+            from_sim: from_sim
+                .as_ref()
+                .map(|(stimulus, points)| FromSim { stimulus, points }),
         });
+    }
+    if let Some((stimulus, estimated)) = &from_sim {
+        println!("natural frequencies: {}", fmt_hz(&natural));
+        println!("from a simulated run: {stimulus}");
+        println!(
+            "{:>12} {:>10} {:>12} {:>12} {:>8} {:>12} {:>12} {:>8} {:>12} {:>12} {:>8}",
+            "omega rad/s",
+            "f Hz",
+            "A1 mm",
+            "A1 sim mm",
+            "err %",
+            "A2 mm",
+            "A2 sim mm",
+            "err %",
+            "A3 mm",
+            "A3 sim mm",
+            "err %"
+        );
+        for (p, e) in points.iter().zip(estimated) {
+            let mut line = format!("{:>12.3} {:>10.3}", p.omega_rad_s, p.frequency_hz);
+            for i in 0..3 {
+                let exact = p.amplitude_m[i];
+                match e.amplitude_m[i] {
+                    Some(sim) => {
+                        line += &format!(
+                            " {:>12.6} {:>12.6} {:>+8.3}",
+                            exact * 1e3,
+                            sim * 1e3,
+                            100.0 * (sim / exact - 1.0)
+                        );
+                    }
+                    None => line += &format!(" {:>12.6} {:>12} {:>8}", exact * 1e3, "-", "-"),
+                }
+            }
+            println!("{line}");
+        }
+        return Ok(());
     }
     if a.csv.is_none() {
         println!("natural frequencies: {}", fmt_hz(&natural));
@@ -449,6 +653,89 @@ fn cmd_modes(plant: PlantArgs, json: bool) -> CmdResult {
             }
         );
     }
+    Ok(())
+}
+
+/// `vibroplant plot RUN.csv`: the panels of any recording or simulate CSV.
+fn cmd_plot(csv: &std::path::Path, out: Option<PathBuf>) -> CmdResult {
+    let text = std::fs::read_to_string(csv).map_err(|e| format!("{}: {e}", csv.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines
+        .next()
+        .ok_or_else(|| format!("{}: empty file", csv.display()))?
+        .split(',')
+        .collect();
+    let column = |name: &str| header.iter().position(|h| *h == name);
+    let need = |name: &str| {
+        column(name).ok_or_else(|| {
+            format!(
+                "{}: no column {name} (header: {}; expected the simulate --csv / serve --record header)",
+                csv.display(),
+                header.join(",")
+            )
+        })
+    };
+    let (ct, cx1, cx2, cx3, cf) = (
+        need("t_s")?,
+        need("x1_m")?,
+        need("x2_m")?,
+        need("x3_m")?,
+        need("force_n")?,
+    );
+    let cflags = column("flags");
+    let (mut t, mut x, mut f, mut flags) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for (i, line) in lines.enumerate() {
+        let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() != header.len() {
+            // A recording cut by a crash ends on a partial line: plot what is whole.
+            eprintln!(
+                "vibroplant plot: {}: line {} is incomplete; plotting the rows before it",
+                csv.display(),
+                i + 2
+            );
+            break;
+        }
+        let num = |c: usize| -> Result<f64, String> {
+            fields[c]
+                .parse()
+                .map_err(|e| format!("{}: line {}: {}: {e}", csv.display(), i + 2, header[c]))
+        };
+        t.push(num(ct)?);
+        x.push([num(cx1)?, num(cx2)?, num(cx3)?]);
+        f.push(num(cf)?);
+        if let Some(c) = cflags {
+            flags.push(
+                fields[c]
+                    .parse::<u32>()
+                    .map_err(|e| format!("{}: line {}: flags: {e}", csv.display(), i + 2))?,
+            );
+        }
+    }
+    let out = out.unwrap_or_else(|| csv.with_extension("svg"));
+    let meta = serve::meta_path(csv);
+    let mut title = format!(
+        "{}: {} ticks, t = {:.3} to {:.3} s",
+        csv.file_name().map_or_else(
+            || csv.display().to_string(),
+            |n| n.to_string_lossy().into_owned()
+        ),
+        t.len(),
+        t.first().copied().unwrap_or(0.0),
+        t.last().copied().unwrap_or(0.0)
+    );
+    if meta.exists() {
+        title += " (configuration in its .meta.toml)";
+    }
+    plot::panels_svg(
+        &out,
+        &title,
+        &t,
+        &x,
+        Some(&f),
+        cflags.map(|_| flags.as_slice()),
+    )
+    .map_err(|e| e.to_string())?;
+    eprintln!("vibroplant plot: {}", out.display());
     Ok(())
 }
 
@@ -516,7 +803,18 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
             return Err("excitation.source = sum: a recording holds the total force only, so replay cannot separate the internal part; record with source internal or external".into());
         }
         Some(r) => Box::new(r.replay_force(config.excitation.source == Source::External)),
-        None => Box::new(NoForce),
+        None => match a
+            .stimulus
+            .stimulus(config.excitation.amplitude_n, a.duration)?
+        {
+            Some(stimulus) => {
+                if config.excitation.source == Source::Internal {
+                    config.excitation.source = Source::External;
+                }
+                Box::new(vibroplant_plant::StimulusForce { stimulus, dt_s: dt })
+            }
+            None => Box::new(NoForce),
+        },
     };
     let mut writer = match &a.csv {
         Some(path) => {
@@ -546,13 +844,23 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
     if let Some(path) = &a.plot {
         let t: Vec<f64> = run.history.iter().map(|h| h.0).collect();
         let x: Vec<[f64; 3]> = run.history.iter().map(|h| h.1).collect();
-        let title = format!(
+        let mut title = format!(
             "P = {} N, omega = {} rad/s, {} integrator",
             config.excitation.amplitude_n,
             config.excitation.omega_rad_s,
             config.integration.integrator
         );
-        plot::time_history_svg(path, &title, &t, &x).map_err(|e| e.to_string())?;
+        // Name what differs from the paper's plant, so a figure says what it shows.
+        if !a.plant.sets.is_empty() {
+            title += &format!("; {}", a.plant.sets.join(", "));
+        }
+        if let Some(file) = &a.plant.config {
+            title += &format!("; --config {}", file.display());
+        }
+        if let Some(kind) = &a.stimulus.stimulus {
+            title += &format!("; --stimulus {kind}");
+        }
+        plot::panels_svg(path, &title, &t, &x, None, None).map_err(|e| e.to_string())?;
     }
     if config.plant.armature_is_free() && config.excitation.source != Source::External {
         eprintln!(

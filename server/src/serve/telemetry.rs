@@ -14,10 +14,11 @@ use std::time::Duration;
 use crossbeam_channel::{Receiver, TryRecvError};
 use hdrhistogram::Histogram;
 use serde::Serialize;
+use vibroplant_client::DriveLockIn;
 use vibroplant_schemas::{SCHEMA_VERSION, ServerStatus, flags, run_state};
 
 use super::channels::{Counters, DRAIN_PERIOD, TickSample};
-use super::events::{EventLog, LoopEvent};
+use super::events::{ControlAction, EventLog, LogContext, LoopEvent, json_line};
 use super::transport::StatusPorts;
 use crate::config::Mode;
 use crate::histogram::{Summary, format_summary_line, new_histogram, write_hgrm};
@@ -120,7 +121,8 @@ impl Histograms {
     }
 }
 
-/// Tray, frame and armature extremes over a window, for the amplitudes.
+/// Tray, frame and armature extremes over a window, for the amplitudes,
+/// and the lock-in at the drive frequency over the window's whole drive periods.
 #[derive(Debug, Clone, Copy)]
 struct Window {
     min_m: [f64; 3],
@@ -128,20 +130,32 @@ struct Window {
     ticks: u64,
     stale: u64,
     overruns: u64,
+    dt_s: f64,
+    lockin: DriveLockIn,
+    last_tick: Option<u64>,
 }
 
 impl Window {
-    fn new() -> Self {
+    fn new(omega_rad_s: f64, dt_s: f64) -> Self {
         Self {
             min_m: [f64::INFINITY; 3],
             max_m: [f64::NEG_INFINITY; 3],
             ticks: 0,
             stale: 0,
             overruns: 0,
+            dt_s,
+            lockin: DriveLockIn::new(omega_rad_s),
+            last_tick: None,
         }
     }
 
     fn record(&mut self, s: &TickSample) {
+        if self.last_tick.is_some_and(|last| s.tick <= last) {
+            // A reset restarted the tick count: the drive's phase restarted too.
+            self.lockin.restart(self.lockin.omega_rad_s());
+        }
+        self.last_tick = Some(s.tick);
+        self.lockin.push(s.tick as f64 * self.dt_s, s.x_m);
         for i in 0..3 {
             self.min_m[i] = self.min_m[i].min(s.x_m[i]);
             self.max_m[i] = self.max_m[i].max(s.x_m[i]);
@@ -166,8 +180,12 @@ pub(crate) struct TelemetrySetup {
     pub grace_ticks: u64,
     /// The plant uses the external force (source external or sum).
     pub uses_force: bool,
+    /// The drive frequency of the status line's lock-in (`excitation.omega_rad_s`), rad/s.
+    pub omega_rad_s: f64,
     pub stats_json: Option<PathBuf>,
     pub hgrm_dir: Option<PathBuf>,
+    /// `--events FILE.jsonl`: every loop event as one JSON line (created at start).
+    pub events: Option<PathBuf>,
 }
 
 /// The pinned `--stats-json` document (keys are only ever added).
@@ -219,6 +237,93 @@ struct Telemetry {
     amplitudes: Window,
     measured_ticks: u64,
     started_ns: u64,
+    events_file: Option<EventsFile>,
+}
+
+/// The new `excitation.omega_rad_s` a `ctl set` or a schedule change applies, if any.
+fn new_omega_rad_s(event: &LoopEvent, cx: &LogContext) -> Option<f64> {
+    let text = match event {
+        LoopEvent::Control {
+            action: ControlAction::Set(what),
+            ..
+        } => what.as_str(),
+        LoopEvent::Scheduled { index, .. } => cx.schedule.get(*index)?.as_str(),
+        _ => return None,
+    };
+    omega_in(text)
+}
+
+/// `…excitation.omega_rad_s=300…` → 300 (the last one if several).
+fn omega_in(text: &str) -> Option<f64> {
+    const KEY: &str = "excitation.omega_rad_s=";
+    let at = text.rfind(KEY)? + KEY.len();
+    let value = text[at..].split([',', ' ', ')']).next()?;
+    value
+        .trim()
+        .parse()
+        .ok()
+        .filter(|w: &f64| w.is_finite() && *w > 0.0)
+}
+
+/// `--events FILE.jsonl`, written by this (non-real-time) thread: one JSON object per
+/// event, every event (the log lines are rate-limited, the file is not), flushed after
+/// each drain so a crash keeps what was logged.
+struct EventsFile {
+    path: PathBuf,
+    out: std::io::BufWriter<std::fs::File>,
+    dirty: bool,
+}
+
+impl EventsFile {
+    fn open(path: &Path) -> Option<Self> {
+        match std::fs::OpenOptions::new().append(true).open(path) {
+            Ok(file) => Some(Self {
+                path: path.to_owned(),
+                out: std::io::BufWriter::new(file),
+                dirty: false,
+            }),
+            Err(e) => {
+                say!(
+                    "vibroplant serve: --events {}: {e}; no event file",
+                    path.display()
+                );
+                None
+            }
+        }
+    }
+
+    /// Writes one line; `false` (after saying so) if the file cannot be written.
+    fn write(&mut self, line: &str) -> bool {
+        use std::io::Write as _;
+        self.dirty = true;
+        match writeln!(self.out, "{line}") {
+            Ok(()) => true,
+            Err(e) => {
+                say!(
+                    "vibroplant serve: --events {}: {e}; no more events are written",
+                    self.path.display()
+                );
+                false
+            }
+        }
+    }
+
+    fn flush(&mut self) -> bool {
+        use std::io::Write as _;
+        if !std::mem::take(&mut self.dirty) {
+            return true;
+        }
+        match self.out.flush() {
+            Ok(()) => true,
+            Err(e) => {
+                say!(
+                    "vibroplant serve: --events {}: {e}; no more events are written",
+                    self.path.display()
+                );
+                false
+            }
+        }
+    }
 }
 
 /// Runs the telemetry thread until both channels are disconnected (the loop ended),
@@ -232,15 +337,16 @@ pub(crate) fn run_telemetry(
     events: Receiver<LoopEvent>,
 ) -> TelemetryReport {
     let mut t = Telemetry {
-        setup,
+        setup: setup.clone(),
         counters,
         ports,
         log,
         total: Histograms::new(),
         window: Histograms::new(),
-        amplitudes: Window::new(),
+        amplitudes: Window::new(setup.omega_rad_s, setup.dt_s),
         measured_ticks: 0,
         started_ns: now_ns(),
+        events_file: setup.events.as_deref().and_then(EventsFile::open),
     };
     let status_period_ns = t.setup.status_period.as_nanos() as u64;
     let mut next_status_ns = now_ns() + status_period_ns;
@@ -288,12 +394,28 @@ impl Telemetry {
         loop {
             match events.try_recv() {
                 Ok(e) => {
+                    if let Some(omega) = new_omega_rad_s(&e, self.log.context()) {
+                        // The drive frequency changed: the lock-in follows it.
+                        self.setup.omega_rad_s = omega;
+                        self.amplitudes.lockin.restart(omega);
+                    }
                     if let Some(line) = self.log.line(&e) {
                         say!("vibroplant serve: {line}");
                     }
+                    if let Some(file) = &mut self.events_file
+                        && !file.write(&json_line(&e, self.log.context()))
+                    {
+                        self.events_file = None;
+                    }
                 }
-                Err(TryRecvError::Empty) => return false,
-                Err(TryRecvError::Disconnected) => return true,
+                Err(e) => {
+                    if let Some(file) = &mut self.events_file
+                        && !file.flush()
+                    {
+                        self.events_file = None;
+                    }
+                    return e == TryRecvError::Disconnected;
+                }
             }
         }
     }
@@ -307,7 +429,7 @@ impl Telemetry {
             say!("vibroplant serve: {line}");
         }
         self.window.reset();
-        self.amplitudes = Window::new();
+        self.amplitudes = Window::new(self.setup.omega_rad_s, self.setup.dt_s);
     }
 
     fn publish_status(&self, state: u32) {
@@ -356,7 +478,8 @@ impl Telemetry {
         self.ports.publish(status);
     }
 
-    /// `t=12.000 s  tray 0.699 mm  frame 0.059 mm  armature 2.346 mm | lateness p99 3.2 µs
+    /// `t=12.000 s  tray 0.699 mm  frame 0.059 mm  armature 2.346 mm | at ω tray 0.699 mm
+    /// frame 0.059 mm  armature 0.017 mm  drift 0.396 m/s | lateness p99 3.2 µs
     /// | overruns 0 | inputs: 1 controller, 100 % fresh, 0 rejected, 0 saturated, 0 lost`
     fn status_line(&self, state: u32) -> String {
         let c = &self.counters;
@@ -369,6 +492,16 @@ impl Telemetry {
                 armature * 1e3
             ),
             None => "no ticks".to_owned(),
+        };
+        let at_omega = match self.amplitudes.lockin.components() {
+            Some([tray, frame, armature]) => format!(
+                " | at ω tray {:.3} mm  frame {:.3} mm  armature {:.3} mm  drift {:.3} m/s",
+                tray.amplitude_m * 1e3,
+                frame.amplitude_m * 1e3,
+                armature.amplitude_m * 1e3,
+                armature.drift_m_s
+            ),
+            None => String::new(),
         };
         let timing = match self.setup.mode {
             Mode::Realtime if self.window.lateness.is_empty() => "lateness -".to_owned(),
@@ -398,7 +531,7 @@ impl Telemetry {
         };
         let controllers = self.ports.connected_controllers();
         format!(
-            "t={t_s:.3} s  {amplitudes} | {timing}{monitor} | overruns {} | inputs: {controllers} controller{}{fresh}, {} rejected, {} saturated, {} lost{state}",
+            "t={t_s:.3} s  {amplitudes}{at_omega} | {timing}{monitor} | overruns {} | inputs: {controllers} controller{}{fresh}, {} rejected, {} saturated, {} lost{state}",
             Counters::get(&c.overruns),
             if controllers == 1 { "" } else { "s" },
             Counters::get(&c.rejected_inputs),
@@ -613,8 +746,19 @@ mod tests {
     }
 
     #[test]
+    fn a_set_or_scheduled_drive_frequency_moves_the_lock_in() {
+        assert_eq!(omega_in("excitation.omega_rad_s=300"), Some(300.0));
+        assert_eq!(
+            omega_in("t = 2 s: plant.m_a=70, excitation.omega_rad_s=305.5"),
+            Some(305.5)
+        );
+        assert_eq!(omega_in("plant.m_a=70"), None);
+        assert_eq!(omega_in("excitation.omega_rad_s=abc"), None);
+    }
+
+    #[test]
     fn amplitude_is_half_the_peak_to_peak() {
-        let mut w = Window::new();
+        let mut w = Window::new(314.0, 1e-4);
         assert!(w.amplitude_m().is_none());
         for x in [-1.0, 0.5, 3.0] {
             w.record(&TickSample {
