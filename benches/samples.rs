@@ -25,6 +25,12 @@ fn state(tick: u64) -> PlantState {
         applied_seq: tick,
         applied_sent_at_ns: 1_000 + tick,
         published_at_ns: 2_000 + tick,
+        coil_voltage_v: [86.0 * t.sin().max(0.0), 0.0],
+        coil_current_a: [2.7, 2.6],
+        flux_linkage_wb: [0.12, 0.11],
+        gap_m: [1.4e-3, 1.6e-3],
+        accel_sensor_v: 0.25,
+        coil_current_sensed_a: [2.7, 2.6],
     }
 }
 

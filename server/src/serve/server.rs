@@ -681,7 +681,8 @@ fn knobs(server: &ServerConfig) -> Knobs {
 }
 
 /// Starts the loop thread: knobs, iceoryx2 ports, then the loop. Returns once the ports
-/// are open (or failed to open).
+/// are open (or failed to open). Everything the loop thread owns is moved in here.
+#[allow(clippy::too_many_arguments)]
 fn spawn_loop(
     domain: &Domain,
     prefix: &str,
