@@ -519,9 +519,9 @@ mod tests {
         assert!(matches!(
             got[3],
             InputEvent::Rejected {
-                rejection: Rejection::SchemaVersion { got: 2 },
+                rejection: Rejection::SchemaVersion { got },
                 ..
-            }
+            } if got == SCHEMA_VERSION + 1
         ));
         let a = input.apply(0, 1, &mut sink);
         assert_eq!(a.force_n, 5.0);

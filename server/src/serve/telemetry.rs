@@ -567,6 +567,7 @@ mod tests {
             publish_ns: Summary::default(),
             notify_ns: Summary::default(),
             handoff_ns: Summary::default(),
+            compute_without_notify_ns: Summary::default(),
         };
         let json: serde_json::Value = serde_json::to_value(stats).unwrap();
         let keys: Vec<&str> = json
@@ -595,6 +596,8 @@ mod tests {
             "publish_ns",
             "notify_ns",
             "handoff_ns",
+            // Added with the notification split (issue 12 item 4).
+            "compute_without_notify_ns",
         ];
         let mut keys = keys.clone();
         keys.sort_unstable();
