@@ -502,6 +502,14 @@ fn sigterm_exits_0_with_a_complete_recording_and_a_final_status() -> TestResult 
     let mut resources = Resources::capture(&prefix);
     let mut client = server.client()?;
     state_where(&mut client, |s| s.tick >= 3000)?;
+    // A status received before the stop: the client is connected to the status
+    // publisher, so the final one reaches it (a subscriber that never read from the
+    // publisher before it left gets nothing, however long the run was).
+    let deadline = Instant::now() + PATIENCE;
+    while client.status()?.is_none() {
+        assert!(Instant::now() < deadline, "no status within {PATIENCE:?}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
     resources.add_now();
     let exit = server.terminate()?;
     assert_eq!(exit.status.code(), Some(0), "{}", exit.stderr);

@@ -222,8 +222,8 @@ impl TestServerBuilder {
         self
     }
 
-    /// Starts `vibroplant serve` and waits until its `force`, `state` and
-    /// `status` services exist.
+    /// Starts `vibroplant serve` and waits until its `force`, `state`,
+    /// `status` and `control` services exist.
     pub fn spawn(self) -> Result<TestServer, TestServerError> {
         let binary = match self.binary {
             Some(path) => path,
@@ -543,6 +543,8 @@ impl TestServer {
             .into_iter()
             .filter_map(|n| ServiceName::new(n).ok())
             .collect();
+        // The supervisor creates `control` last: a test's first `ctl` must find it.
+        let control = ServiceName::new(&names.control).ok();
         let deadline = Instant::now() + timeout;
         loop {
             if let Some(status) = self.poll_exit() {
@@ -557,6 +559,13 @@ impl TestServer {
                     name,
                     self.domain.config(),
                     MessagingPattern::PublishSubscribe,
+                )
+                .unwrap_or(false)
+            }) && control.as_ref().is_none_or(|name| {
+                ipc::Service::does_exist(
+                    name,
+                    self.domain.config(),
+                    MessagingPattern::RequestResponse,
                 )
                 .unwrap_or(false)
             });

@@ -96,12 +96,14 @@ pub fn assert_no_residue(resources: &Resources, pids: &[u32]) {
 
 /// [`assert_no_residue`] for processes of `domain` (`resources` captured in it).
 pub fn assert_no_residue_in(domain: &Domain, resources: &Resources, pids: &[u32]) {
-    for &pid in pids {
-        remove_stale_resources_in(domain, pid);
-    }
     // A process that just exited may still be releasing; give it a moment.
     let deadline = Instant::now() + Duration::from_secs(5);
     loop {
+        // On every look: a removal that raced with another process's cleanup (the
+        // next server's, a client's) is retried instead of failing the test.
+        for &pid in pids {
+            remove_stale_resources_in(domain, pid);
+        }
         let left = resources.left();
         let nodes: Vec<String> = pids
             .iter()
