@@ -108,7 +108,16 @@ pub struct DomainCheck {
 }
 
 /// The iceoryx2 domain of a rig: its name, root directory and the iceoryx2
-/// [`Config`] every node of it is built with. See the [module docs](self).
+/// [`Config`] every node of it is built with.
+///
+/// | setting | from | default |
+/// |---|---|---|
+/// | name | `--domain NAME`, else `$VIBROPLANT_DOMAIN` | `vibroplant` |
+/// | file prefix | the name | `iox2_<name>_` |
+/// | root directory | `$VIBROPLANT_DOMAIN_ROOT` | `/tmp/iceoryx2/<name>/` |
+///
+/// Everything else is iceoryx2's built-in default: no `config/iceoryx2.toml` is
+/// read. [`Domain::check`] refuses a domain another user could tamper with.
 ///
 /// ```
 /// use vibroplant_client::Domain;

@@ -431,9 +431,9 @@ impl Server {
             config.excitation.uses_force(),
         ));
         let (loop_knobs, auto_refused) = loop_knobs(server);
+        let (loop_domain, loop_prefix) = (domain.clone(), prefix.clone());
         let (loop_thread, mut knob_reports) = spawn_loop(
-            &domain,
-            &prefix,
+            move || LoopPorts::open(&loop_domain, &loop_prefix),
             loop_knobs.clone(),
             loop_setup(server, max_slots),
             plant,
@@ -669,8 +669,7 @@ fn knobs(server: &ServerConfig) -> Knobs {
 /// Starts the loop thread: knobs, iceoryx2 ports, then the loop. Returns once the ports
 /// are open (or failed to open).
 fn spawn_loop(
-    domain: &Domain,
-    prefix: &str,
+    open_ports: impl FnOnce() -> Result<LoopPorts, TransportError> + Send + 'static,
     knobs: Knobs,
     setup: LoopSetup,
     mut plant: Rig,
@@ -679,13 +678,11 @@ fn spawn_loop(
     links: LoopLinks,
 ) -> Result<(JoinHandle<LoopEnd>, Vec<KnobReport>), ServeError> {
     let (ready_tx, ready_rx) = bounded(1);
-    let prefix = prefix.to_owned();
-    let domain = domain.clone();
     let thread = std::thread::Builder::new()
         .name("vp-loop".into())
         .spawn(move || {
             let (_guard, reports) = knobs.apply();
-            let ports = match LoopPorts::open(&domain, &prefix) {
+            let ports = match open_ports() {
                 Ok(ports) => ports,
                 Err(e) => {
                     let _ = ready_tx.send(Err(e));
