@@ -344,7 +344,7 @@ fn stats_json_to_a_missing_directory_is_refused_at_start() {
 }
 
 /// The file-size limit of the full-disk tests, bytes.
-const LIMIT: u64 = 4_000_000;
+const LIMIT: u64 = 6_000_000;
 
 /// `vibroplant serve ... --record DIR/run.csv` with the file size limited to
 /// `limit_bytes` (RLIMIT_FSIZE, as a full disk: writes past it fail).
@@ -377,12 +377,13 @@ fn serve_with_file_size_limit(dir: &Path, limit_bytes: u64, extra: &[&str]) -> O
 fn a_full_disk_is_reported_while_the_server_keeps_serving() {
     let _serial = serial();
     let dir = Scratch::new("fsize");
-    // The limit covers iceoryx2's shared memory too (its largest segment is ~3 MB);
-    // 50 000 fast ticks write ~8 MB of rows.
+    // The limit covers iceoryx2's shared memory too (its largest segment, the state
+    // service's, is ~4.4 MB with the 216-byte PlantState); 100 000 fast ticks write
+    // ~16 MB of rows.
     let out = serve_with_file_size_limit(
         &dir.0,
         LIMIT,
-        &["--duration", "5", "--set", "server.mode=fast"],
+        &["--duration", "10", "--set", "server.mode=fast"],
     );
     let err = text(&out.stderr);
     // Served to the end, then exit 1: the recording is incomplete.
@@ -405,7 +406,7 @@ fn a_full_disk_is_reported_while_the_server_keeps_serving() {
 fn with_record_required_a_full_disk_stops_the_server() {
     let _serial = serial();
     let dir = Scratch::new("fsize-required");
-    // Real time: ~1.7 MB of rows a second reach the limit after ~2.5 s of 10.
+    // Real time: ~1.7 MB of rows a second reach the limit after ~3.5 s of 10.
     let out = serve_with_file_size_limit(&dir.0, LIMIT, &["--duration", "10", "--record-required"]);
     let err = text(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
