@@ -429,8 +429,33 @@ fn cmd_design(json: bool) -> CmdResult {
 }
 
 fn warn_free_armature(config: &Config) {
-    if config.plant.armature_is_free() {
+    if config.exciter.is_electromagnet() {
+        warn_exciter(config);
+    } else if config.plant.armature_is_free() {
         eprintln!("warning: {FREE_ARMATURE_WARNING}");
+    }
+}
+
+/// An electromagnet plant's stability, as `serve` and `simulate` will judge it: the
+/// static margin of `plant.c2` over the magnets' negative stiffness and the start of
+/// the built-in supply from rest (docs/exciter.md).
+fn warn_exciter(config: &Config) {
+    let physics = config.physics();
+    let op = vibroplant_plant::exciter::operating_point(
+        &config.exciter,
+        &config.plant,
+        config.excitation.omega_rad_s,
+    );
+    match vibroplant_plant::Stepper::from_config(&physics) {
+        Ok(_) => eprintln!(
+            "exciter: stable: the magnets' negative stiffness is {:.3e} N/m, plant.c2 outweighs it {:.2}-fold (>= {}), and the armature survives the built-in supply switching on from rest",
+            op.negative_stiffness_n_m,
+            op.stiffness_margin,
+            vibroplant_plant::exciter::MIN_STIFFNESS_MARGIN
+        ),
+        Err(e) => eprintln!(
+            "warning: exciter: unstable, serve and simulate refuse it: {e}"
+        ),
     }
 }
 
