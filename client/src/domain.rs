@@ -30,7 +30,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use iceoryx2::config::Config;
-use iceoryx2::prelude::{FileName, NodeBuilder, SemanticString};
+use iceoryx2::prelude::{FileName, FilePath, NodeBuilder, SemanticString};
 
 /// Env variable naming the domain when no `--domain` is given.
 pub const DOMAIN_ENV: &str = "VIBROPLANT_DOMAIN";
@@ -240,12 +240,55 @@ impl Domain {
 
     /// The iceoryx2 configuration of the domain.
     pub fn config(&self) -> &Config {
+        self.install_as_global();
         &self.config
     }
 
     /// A node builder in this domain: `domain.node_builder().name(..).create::<ipc::Service>()`.
     pub fn node_builder(&self) -> NodeBuilder {
+        self.install_as_global();
         NodeBuilder::new().config(&self.config)
+    }
+
+    /// iceoryx2 cleans a dead node whose details are gone (a process killed while it
+    /// created the node) with its *global* config, not the node's: without this, such
+    /// a node of our domain could never be removed (`Dead` forever). The first domain
+    /// a process uses becomes its global config, once, before iceoryx2 loads its own.
+    fn install_as_global(&self) {
+        static INSTALLED: std::sync::Once = std::sync::Once::new();
+        INSTALLED.call_once(|| {
+            // Best effort: without it only that rare cleanup falls back to iceoryx2's default.
+            let _ = self.try_install_as_global();
+        });
+    }
+
+    fn try_install_as_global(&self) -> io::Result<()> {
+        use std::io::Write;
+        use std::os::unix::fs::OpenOptionsExt;
+        fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(&self.root)?;
+        let path = self
+            .root
+            .join(format!(".vibroplant-iceoryx2-{}.toml", std::process::id()));
+        let quote = |text: &str| text.replace('\\', "\\\\").replace('"', "\\\"");
+        let text = format!(
+            "[global]\nroot-path = \"{}\"\nprefix = \"{}\"\n",
+            quote(&self.root.to_string_lossy()),
+            quote(&self.file_prefix())
+        );
+        let mut file = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&path)?;
+        file.write_all(text.as_bytes())?;
+        drop(file);
+        if let Ok(file_path) = FilePath::new(path.to_string_lossy().as_bytes()) {
+            let _ = Config::setup_global_config_from_file(&file_path);
+        }
+        fs::remove_file(&path)
     }
 
     /// The directories the domain keeps files in: `/dev/shm` and the root.
@@ -263,6 +306,23 @@ impl Domain {
             .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
             .map(|e| e.path())
             .collect()
+    }
+
+    /// Removes what is left of a dead node whose details are gone, after iceoryx2's
+    /// own `try_remove_stale_resources` failed on it: iceoryx2 0.10 cannot remove a
+    /// node directory that still holds a port tag once the details file is gone (a
+    /// process killed mid-cleanup), so such a node stays `Dead` for ever. Its node
+    /// directory and monitor files are all that is left (the services were cleaned).
+    /// Returns whether anything was removed. Only for nodes iceoryx2 lists as dead.
+    pub fn remove_dead_node_leftovers(&self, node_id: u128) -> bool {
+        let nodes = self.root.join("nodes");
+        let id = node_id.to_string();
+        let mut removed = fs::remove_dir_all(nodes.join(&id)).is_ok();
+        let monitor = format!("{}{id}.node_monitor", self.file_prefix());
+        for suffix in ["", "_context", "_owner_lock"] {
+            removed |= fs::remove_file(nodes.join(format!("{monitor}{suffix}"))).is_ok();
+        }
+        removed
     }
 
     /// Creates the root directory (mode 0700) if missing, then refuses the

@@ -705,9 +705,13 @@ pub fn remove_stale_resources_in(domain: &Domain, pid: u32) -> usize {
     let _ = Node::<ipc::Service>::list(domain.config(), |state| {
         if let NodeState::Dead(view) = state
             && node_pid(view.id(), view.details()) == Some(pid)
-            && view.try_remove_stale_resources().is_ok()
         {
-            removed += 1;
+            let (id, details_gone) = (view.id().value(), view.details().is_none());
+            if view.try_remove_stale_resources().is_ok()
+                || (details_gone && domain.remove_dead_node_leftovers(id))
+            {
+                removed += 1;
+            }
         }
         CallbackProgression::Continue
     });

@@ -135,8 +135,11 @@ pub fn cleanup_dead_nodes(domain: &Domain) -> Cleanup {
     });
     let mut cleanup = Cleanup::default();
     for view in dead {
+        let (id, details_gone) = (view.id().value(), view.details().is_none());
         match view.try_remove_stale_resources() {
             Ok(()) => cleanup.cleaned += 1,
+            // What iceoryx2 cannot remove of a node without details (see the method).
+            Err(_) if details_gone && domain.remove_dead_node_leftovers(id) => cleanup.cleaned += 1,
             Err(_) => cleanup.failed += 1,
         }
     }
