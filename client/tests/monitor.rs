@@ -77,7 +77,9 @@ fn receives_consecutive_states_and_the_status_without_being_a_controller() -> Te
         status.connected_controllers, 0,
         "a monitor is no controller"
     );
-    assert!(monitor.latest_state()?.is_some_and(|s| s.tick > last));
+    // The next state (waited for: under load none may have come since the status).
+    let next = monitor.wait_state(PATIENCE)?;
+    assert!(next.tick > last, "{} after {last}", next.tick);
     Ok(())
 }
 
