@@ -324,6 +324,27 @@ fn wait_for_driven_state(prefix: &str) -> Result<(), vibroplant_client::ClientEr
     }
 }
 
+/// Waits until the server on `prefix` counts `n` connected controllers (its status).
+fn wait_for_controllers(prefix: &str, n: u32) -> Result<(), vibroplant_client::ClientError> {
+    let mut monitor = vibroplant_client::PlantMonitor::builder()
+        .prefix(prefix)
+        .create()?;
+    let deadline = std::time::Instant::now() + support::PATIENCE;
+    loop {
+        if monitor
+            .latest_status()?
+            .is_some_and(|s| s.connected_controllers >= n)
+        {
+            return Ok(());
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "fewer than {n} controllers"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// `vibroplant-drive --reconnect`: the server is killed (kill -9) while a real-time
 /// drive runs; the drive says it waits, a new server on the same prefix starts, the
 /// drive resumes (its commands reach the new server's states), and Ctrl-C ends it
@@ -360,6 +381,9 @@ fn drive_with_reconnect_resumes_on_a_restarted_server_and_ctrl_c_exits_0() -> Te
     let drive_pid = drive.0.id();
     let plain_pid = plain.0.id();
     wait_for_driven_state(&prefix)?;
+    // Both drives are connected before the server goes (under load the second may
+    // start late; then it would find no server at all, a different exit).
+    wait_for_controllers(&prefix, 2)?;
     resources.add_now();
 
     first.kill();
