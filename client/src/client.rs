@@ -11,7 +11,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::event;
 use vibroplant_schemas::{
     DEFAULT_PREFIX, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, ServiceNames,
-    monotonic_ns,
+    VoltageCommand, monotonic_ns,
 };
 
 use crate::domain::Domain;
@@ -137,6 +137,7 @@ impl PlantClientBuilder {
         let names = services.names().clone();
         let service_names = Names {
             force: names.force.as_str().into(),
+            voltage: names.voltage.as_str().into(),
             state: names.state.as_str().into(),
             services,
         };
@@ -197,6 +198,7 @@ impl PlantClientBuilder {
 struct Names {
     services: PlantServices,
     force: Arc<str>,
+    voltage: Arc<str>,
     state: Arc<str>,
 }
 
@@ -206,11 +208,14 @@ struct Names {
 struct Ports {
     state: Subscriber<ipc::Service, PlantState, ()>,
     force: Publisher<ipc::Service, ForceCommand, ()>,
+    /// Opened by the first voltage command (only an electromagnet server has the service).
+    voltage: Option<Publisher<ipc::Service, VoltageCommand, ()>>,
     status: Option<Subscriber<ipc::Service, ServerStatus, ()>>,
     state_event: Option<Listener<ipc::Service>>,
     force_event: Option<Notifier<ipc::Service>>,
     state_service: PubSub<PlantState>,
     force_service: PubSub<ForceCommand>,
+    voltage_service: Option<PubSub<VoltageCommand>>,
     status_service: Option<PubSub<ServerStatus>>,
     event_services: Vec<event::PortFactory<ipc::Service>>,
     /// A publisher was seen on `<prefix>/state` since the connection opened.
@@ -306,6 +311,69 @@ impl PlantClient {
     /// tick once this command has arrived). Returns the command's `seq`.
     pub fn send_force_for_tick(&mut self, tick: u64, force_n: f64) -> Result<u64, ClientError> {
         self.send(force_n, tick)
+    }
+
+    /// Sends the coil voltages `voltage_v` (V, magnet groups A and B) to an
+    /// electromagnet plant (`exciter.kind = "electromagnet"`,
+    /// `excitation.source = external`), applied as soon as they arrive. Returns the
+    /// command's `seq`; force and voltage commands share one sequence.
+    ///
+    /// The `voltage` service is opened by the first call: a server of a force plant
+    /// has none, and the call fails with [`ClientError::ServerNotRunning`] naming
+    /// `<prefix>/voltage`.
+    pub fn send_voltage(&mut self, voltage_v: [f64; 2]) -> Result<u64, ClientError> {
+        self.send_voltage_command(voltage_v, ForceCommand::NOT_LOCKSTEP)
+    }
+
+    /// Sends the coil voltages `voltage_v` (V, groups A, B) for tick `tick`
+    /// (lockstep: the server runs that tick once this command has arrived).
+    /// Returns the command's `seq`. See [`PlantClient::send_voltage`].
+    pub fn send_voltage_for_tick(
+        &mut self,
+        tick: u64,
+        voltage_v: [f64; 2],
+    ) -> Result<u64, ClientError> {
+        self.send_voltage_command(voltage_v, tick)
+    }
+
+    fn send_voltage_command(
+        &mut self,
+        voltage_v: [f64; 2],
+        target_tick: u64,
+    ) -> Result<u64, ClientError> {
+        self.ensure_connected()?;
+        let ports = self.ports.as_mut().expect("connected");
+        if ports.voltage.is_none() {
+            let service = open_pub_sub(
+                self.service_names.services.voltage(&self.node),
+                &self.service_names.voltage,
+                &self.prefix,
+            )?;
+            let publisher = service
+                .publisher_builder()
+                .create()
+                .map_err(|e| ClientError::ipc("creating the voltage publisher", e))?;
+            ports.voltage = Some(publisher);
+            ports.voltage_service = Some(service);
+        }
+        let seq = self.seq + 1;
+        let command = VoltageCommand::new(seq, monotonic_ns(), voltage_v).for_tick(target_tick);
+        let publisher = ports.voltage.as_ref().expect("opened above");
+        let sample = publisher
+            .loan_uninit()
+            .map_err(|e| ClientError::ipc("loaning a voltage sample", e))?;
+        sample
+            .write_payload(command)
+            .send()
+            .map_err(|e| ClientError::ipc("sending a voltage sample", e))?;
+        self.seq = seq;
+        self.lockstep_tick = (target_tick != ForceCommand::NOT_LOCKSTEP).then_some(target_tick);
+        ports.retry_optional(&self.node, &self.service_names, false);
+        if let Some(notifier) = &ports.force_event {
+            // A wake-up for a lockstep server; a failure only costs latency.
+            let _ = notifier.notify();
+        }
+        Ok(seq)
     }
 
     fn send(&mut self, force_n: f64, target_tick: u64) -> Result<u64, ClientError> {
@@ -639,11 +707,13 @@ impl Ports {
         let mut ports = Self {
             state,
             force,
+            voltage: None,
             status: None,
             state_event: None,
             force_event: None,
             state_service,
             force_service,
+            voltage_service: None,
             status_service: None,
             event_services: Vec::new(),
             seen_server: false,
@@ -659,6 +729,9 @@ impl Ports {
     fn clean_dead_nodes(&self) {
         self.state_service.try_cleanup_dead_nodes();
         self.force_service.try_cleanup_dead_nodes();
+        if let Some(voltage) = &self.voltage_service {
+            voltage.try_cleanup_dead_nodes();
+        }
         if let Some(status) = &self.status_service {
             status.try_cleanup_dead_nodes();
         }

@@ -39,6 +39,7 @@ impl core::fmt::Display for GoneReason {
 /// |---|---|
 /// | [`create`](crate::PlantClientBuilder::create) | `ServerNotRunning`, `IncompatibleService`, `InvalidPrefix`, `Permission`, `Ipc` |
 /// | [`send_force`](crate::PlantClient::send_force), [`send_force_for_tick`](crate::PlantClient::send_force_for_tick) | `ServerGone`, `Ipc` |
+/// | [`send_voltage`](crate::PlantClient::send_voltage), [`send_voltage_for_tick`](crate::PlantClient::send_voltage_for_tick) | `ServerGone`, `ServerNotRunning` (no `<prefix>/voltage`: not an electromagnet server), `IncompatibleService`, `Ipc` |
 /// | [`latest_state`](crate::PlantClient::latest_state), [`status`](crate::PlantClient::status) | `SchemaMismatch`, `ServerGone`, `Ipc` |
 /// | [`wait_state`](crate::PlantClient::wait_state), [`next_state`](crate::PlantClient::next_state) | all of the above, and `Timeout` |
 /// | [`PlantMonitorBuilder::create`](crate::PlantMonitorBuilder::create) | as `PlantClientBuilder::create` |

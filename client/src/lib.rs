@@ -181,6 +181,6 @@ pub use services::{
     STATE_MAX_SUBSCRIBERS, STATUS_MAX_BUFFER, STATUS_MAX_SUBSCRIBERS,
 };
 pub use vibroplant_schemas::{
-    ControlRequest, ControlResponse, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus, flags,
-    monotonic_ns,
+    ControlRequest, ControlResponse, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus,
+    VoltageCommand, flags, monotonic_ns,
 };

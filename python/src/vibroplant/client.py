@@ -31,6 +31,7 @@ from .schemas import (
     PlantState,
     ServerStatus,
     ServiceNames,
+    VoltageCommand,
     server_node_name,
 )
 
@@ -82,6 +83,9 @@ class _Ports:
             self.force = self.force_service.publisher_builder().create()
         except (iox2.SubscriberCreateError, iox2.PublisherCreateError) as e:
             raise IpcError("creating the state subscriber and force publisher", e) from None
+        #: opened by the first voltage command (only an electromagnet server has it)
+        self.voltage_service = None
+        self.voltage = None
         self.status_service = None
         self.status = None
         self.state_event = None
@@ -105,6 +109,20 @@ class _Ports:
             if kind.startswith("Incompatible"):
                 raise IncompatibleService(name, kind) from None
             raise IpcError(f"opening the service `{name}`", e) from None
+
+    def open_voltage(self):
+        """The ``voltage`` publisher, opened on first use.
+
+        :raises ServerNotRunning: no ``<prefix>/voltage`` (not an electromagnet server).
+        """
+        if self.voltage is None:
+            service = self._open_pub_sub(VoltageCommand, self.names.voltage)
+            try:
+                self.voltage = service.publisher_builder().create()
+            except iox2.PublisherCreateError as e:
+                raise IpcError("creating the voltage publisher", e) from None
+            self.voltage_service = service
+        return self.voltage
 
     def retry_optional(self, force: bool = False) -> None:
         """Opens the optional ports that are still missing (status, events); unless
@@ -184,13 +202,21 @@ class _Ports:
             pass
 
     def close(self) -> None:
-        for port in (self.state, self.force, self.status, self.state_event, self.force_event):
+        for port in (
+            self.state,
+            self.force,
+            self.voltage,
+            self.status,
+            self.state_event,
+            self.force_event,
+        ):
             if port is not None:
                 try:
                     port.delete()
                 except Exception:
                     pass
         self.state = self.force = self.status = self.state_event = self.force_event = None
+        self.voltage = self.voltage_service = None
         self.status_service = None
         self.event_services = []
         self.state_service = self.force_service = None
@@ -348,6 +374,53 @@ class PlantClient:
             sample.assume_init().send()
         except (iox2.LoanError, iox2.SendError) as e:
             raise IpcError("sending a force sample", e) from None
+        self._seq = seq
+        if ports.force_event is not None:
+            try:
+                # A wake-up for a lockstep server; a failure only costs latency.
+                ports.force_event.notify()
+            except iox2.NotifierNotifyError:
+                pass
+        else:
+            ports.retry_optional()
+        return seq
+
+    def send_voltage(self, voltage_v) -> int:
+        """Sends the coil voltages ``voltage_v`` (V, magnet groups A and B) to an
+        electromagnet plant (``exciter.kind = electromagnet``, ``excitation.source =
+        external``), applied as soon as they arrive. Returns the command's ``seq``;
+        force and voltage commands share one sequence.
+
+        :raises ServerNotRunning: the server has no ``<prefix>/voltage`` service
+            (a force plant); opened on the first call.
+        """
+        return self._send_voltage(voltage_v, VoltageCommand.NOT_LOCKSTEP)
+
+    def send_voltage_for_tick(self, tick: int, voltage_v) -> int:
+        """Sends the coil voltages ``voltage_v`` (V, groups A, B) for tick ``tick``
+        (lockstep: the server runs that tick once this command has arrived). Returns
+        the command's ``seq``. See :meth:`send_voltage`."""
+        return self._send_voltage(voltage_v, tick)
+
+    def _send_voltage(self, voltage_v, target_tick: int) -> int:
+        ports = self._ports if self._ports is not None else self._ensure_connected()
+        publisher = ports.open_voltage()
+        a, b = voltage_v
+        seq = self._seq + 1
+        try:
+            sample = publisher.loan_uninit()
+            command = VoltageCommand.from_address(sample.payload_ptr)
+            command.schema_version = self._schema_version
+            command._pad0 = 0
+            command.seq = seq
+            command.sent_at_ns = time.monotonic_ns()
+            command.voltage_v[0] = a
+            command.voltage_v[1] = b
+            command.target_tick = target_tick
+            del command
+            sample.assume_init().send()
+        except (iox2.LoanError, iox2.SendError) as e:
+            raise IpcError("sending a voltage sample", e) from None
         self._seq = seq
         if ports.force_event is not None:
             try:

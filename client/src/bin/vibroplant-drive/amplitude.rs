@@ -156,6 +156,7 @@ impl Controller for AmplitudeController {
             omega_rad_s: self.config.omega_rad_s,
             natural_omega_rad_s: None,
             saturated: self.saturated,
+            coil: None,
         }
     }
 }

@@ -18,6 +18,13 @@ pub trait Controller {
 
     /// What the controller currently does and sees.
     fn report(&self) -> Report;
+
+    /// An electromagnet drive: the coil voltages (groups A, B) for the tick whose
+    /// force `start` or `update` just returned (that force is then unused); the run
+    /// loop sends these instead. `None` (the default): a force drive. Unit: V.
+    fn voltages_v(&self) -> Option<[f64; 2]> {
+        None
+    }
 }
 
 /// A controller's view for status lines and the summary.
@@ -38,4 +45,6 @@ pub struct Report {
     pub natural_omega_rad_s: Option<f64>,
     /// The drive amplitude is at `max_force_n` (amplitude control). Unit: bool.
     pub saturated: bool,
+    /// The coil drive's own view (electromagnet plants only).
+    pub coil: Option<crate::coil::CoilReport>,
 }

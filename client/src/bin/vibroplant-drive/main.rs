@@ -9,11 +9,14 @@
 //! - `sine`: open loop `P sin(ω k dt)`, the paper's drive from outside.
 //! - `amplitude`: PI on the tray amplitude by the drive amplitude P.
 //! - `resonance`: tracks ω = z · ω_n of the working (tray–frame) mode.
+//! - `coil`: an electromagnet plant's feeder controller: half-wave coil voltages,
+//!   soft start, amplitude regulation on the accelerometer, resonance search.
 //!
 //! Every controller prints a status line per second to stderr, a summary at
 //! the end, and with `--json` the summary as JSON on stdout.
 
 mod amplitude;
+mod coil;
 mod controller;
 mod estimator;
 mod impulse;
@@ -32,6 +35,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use vibroplant_client::{ClientError, WaitMode};
 
 use amplitude::{AmplitudeConfig, AmplitudeController};
+use coil::{CoilConfig, CoilDrive};
 use resonance::{ResonanceConfig, ResonanceTracker};
 use run::{RunOptions, Summary};
 use sine::SineDrive;
@@ -106,6 +110,75 @@ enum ControllerCommand {
         #[command(flatten)]
         common: Common,
     },
+    /// Electromagnet plant (`exciter.kind = electromagnet`, `excitation.source =
+    /// external`): half-wave coil voltages at a free frequency, soft start, PI on the
+    /// accelerometer's amplitude, automatic resonance search (best amplitude per
+    /// ampere), re-searched when a load change detunes the plant. Senses only
+    /// `accel_sensor_v` and `coil_current_sensed_a`.
+    Coil {
+        /// Tray displacement amplitude to hold at the drive frequency, mm
+        /// (regulated as the acceleration amplitude (2πf)²·x).
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_TARGET_MM)]
+        target_mm: f64,
+        /// Drive frequency held with --no-search, Hz.
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_FREQUENCY_HZ)]
+        frequency_hz: f64,
+        /// Resonance search band LOW:HIGH, Hz.
+        #[arg(long, value_name = "LOW:HIGH", default_value = "45:55", value_parser = parse_band)]
+        band: (f64, f64),
+        /// No resonance search: hold --frequency-hz.
+        #[arg(long)]
+        no_search: bool,
+        /// Frequency step of the search sweep, Hz.
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_STEP_HZ)]
+        step_hz: f64,
+        /// Time at each sweep step before measuring, s.
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_SETTLE_S)]
+        settle_s: f64,
+        /// Whole drive periods per measuring window.
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_MEASURE_PERIODS)]
+        measure_periods: u32,
+        /// Soft start: U ramps from 0 to --start-voltage-v over this time, s.
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_SOFT_START_S)]
+        soft_start_s: f64,
+        /// Half-wave amplitude U at the end of the soft start (the first search's), V.
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_START_VOLTAGE_V)]
+        start_voltage_v: f64,
+        /// Largest U the regulator commands, V.
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_MAX_VOLTAGE_V)]
+        max_voltage_v: f64,
+        /// Proportional gain, V per g of acceleration amplitude error.
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_KP_V_PER_G)]
+        kp_v_per_g: f64,
+        /// Integral gain, V per g·s of acceleration amplitude error.
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_KI_V_PER_G_S)]
+        ki_v_per_g_s: f64,
+        /// Relative drop of the amplitude per ampere² that starts a new search.
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_RESEARCH_DROP)]
+        research_drop: f64,
+        /// Accelerometer sensitivity (the server's sensors.accel_v_per_g), V/g.
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_ACCEL_V_PER_G)]
+        accel_v_per_g: f64,
+        #[command(flatten)]
+        common: Common,
+    },
+}
+
+/// `LOW:HIGH` in Hz, 0 < LOW < HIGH.
+fn parse_band(text: &str) -> Result<(f64, f64), String> {
+    let (lo, hi) = text
+        .split_once(':')
+        .ok_or_else(|| format!("`{text}` is not LOW:HIGH (Hz), e.g. 45:55"))?;
+    let parse = |t: &str| {
+        t.trim()
+            .parse::<f64>()
+            .map_err(|e| format!("`{t}` in --band {text}: {e}"))
+    };
+    let (lo, hi) = (parse(lo)?, parse(hi)?);
+    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo < hi) {
+        return Err(format!("--band {text}: needs 0 < LOW < HIGH (Hz)"));
+    }
+    Ok((lo, hi))
 }
 
 #[derive(Args, Debug, Clone)]
@@ -272,6 +345,72 @@ fn drive(command: ControllerCommand) -> Result<Ended, String> {
                 }))
             })
         }
+        ControllerCommand::Coil {
+            target_mm,
+            frequency_hz,
+            band,
+            no_search,
+            step_hz,
+            settle_s,
+            measure_periods,
+            soft_start_s,
+            start_voltage_v,
+            max_voltage_v,
+            kp_v_per_g,
+            ki_v_per_g_s,
+            research_drop,
+            accel_v_per_g,
+            common,
+        } => {
+            positive("target-mm", target_mm, "mm")?;
+            positive("frequency-hz", frequency_hz, "Hz")?;
+            positive("step-hz", step_hz, "Hz")?;
+            positive("start-voltage-v", start_voltage_v, "V")?;
+            positive("max-voltage-v", max_voltage_v, "V")?;
+            positive("accel-v-per-g", accel_v_per_g, "V/g")?;
+            if !(settle_s.is_finite()
+                && settle_s >= 0.0
+                && soft_start_s.is_finite()
+                && soft_start_s >= 0.0)
+            {
+                return Err("--settle-s and --soft-start-s must be finite and >= 0 (s)".into());
+            }
+            if measure_periods == 0 {
+                return Err("--measure-periods must be >= 1".into());
+            }
+            if !(kp_v_per_g >= 0.0 && ki_v_per_g_s >= 0.0) {
+                return Err("--kp-v-per-g and --ki-v-per-g-s must be >= 0".into());
+            }
+            if !(research_drop > 0.0 && research_drop < 1.0) {
+                return Err(format!(
+                    "--research-drop {research_drop} is invalid: must be in (0, 1)"
+                ));
+            }
+            if start_voltage_v > max_voltage_v {
+                return Err(format!(
+                    "--start-voltage-v {start_voltage_v} exceeds --max-voltage-v {max_voltage_v}"
+                ));
+            }
+            let config = CoilConfig {
+                frequency_hz,
+                band_hz: band,
+                search: !no_search,
+                step_hz,
+                settle_s,
+                measure_periods,
+                soft_start_s,
+                start_voltage_v,
+                max_voltage_v,
+                kp_v_per_g,
+                ki_v_per_g_s,
+                research_drop,
+                accel_v_per_g,
+                ..CoilConfig::new(target_mm * 1e-3)
+            };
+            run_controller("coil", &common, &|dt| {
+                Box::new(CoilDrive::new(CoilConfig { dt_s: dt, ..config }))
+            })
+        }
     }
 }
 
@@ -345,24 +484,51 @@ fn print_summary(s: &Summary) {
     if s.states == 0 {
         return;
     }
-    eprintln!(
-        "  tray {}  phase {}  P {:.1} N{}  omega {:.3} rad/s{}",
-        s.tray_amplitude_m
-            .map(|a| format!("{:.4} mm", a * 1e3))
-            .unwrap_or_else(|| "-".into()),
-        s.tray_phase_rad
-            .map(|p| format!("{:.2} deg", p.to_degrees()))
-            .unwrap_or_else(|| "-".into()),
-        s.drive_amplitude_n,
-        if s.saturated { " (saturated)" } else { "" },
-        s.omega_rad_s,
-        s.natural_omega_rad_s
-            .map(|w| format!(
-                "  omega_n {w:.3} rad/s ({:.3} Hz)",
-                w / std::f64::consts::TAU
-            ))
-            .unwrap_or_default(),
-    );
+    if let Some(c) = &s.coil {
+        eprintln!(
+            "  coil: {:?} at {:.3} Hz, U {:.1} V{}, accel {} (target {:.3} g), tray {} mm, I_rms {}, searches {}{}",
+            c.phase,
+            c.frequency_hz,
+            c.voltage_amplitude_v,
+            if c.saturated { " (max)" } else { "" },
+            c.accel_amplitude_m_s2
+                .map(|a| format!("{:.4} g", a / coil::G))
+                .unwrap_or_else(|| "-".into()),
+            c.accel_target_m_s2 / coil::G,
+            s.tray_amplitude_m
+                .map(|a| format!("{:.4}", a * 1e3))
+                .unwrap_or_else(|| "-".into()),
+            c.current_rms_a
+                .map(|i| format!("{i:.3} A"))
+                .unwrap_or_else(|| "-".into()),
+            c.searches,
+            c.best_frequency_hz
+                .map(|f| format!(
+                    ", best {f:.3} Hz (searched at U {:.1} V)",
+                    c.search_voltage_v.unwrap_or(0.0)
+                ))
+                .unwrap_or_default(),
+        );
+    } else {
+        eprintln!(
+            "  tray {}  phase {}  P {:.1} N{}  omega {:.3} rad/s{}",
+            s.tray_amplitude_m
+                .map(|a| format!("{:.4} mm", a * 1e3))
+                .unwrap_or_else(|| "-".into()),
+            s.tray_phase_rad
+                .map(|p| format!("{:.2} deg", p.to_degrees()))
+                .unwrap_or_else(|| "-".into()),
+            s.drive_amplitude_n,
+            if s.saturated { " (saturated)" } else { "" },
+            s.omega_rad_s,
+            s.natural_omega_rad_s
+                .map(|w| format!(
+                    "  omega_n {w:.3} rad/s ({:.3} Hz)",
+                    w / std::f64::consts::TAU
+                ))
+                .unwrap_or_default(),
+        );
+    }
     eprintln!(
         "  command -> state latency: {} samples, p50 {:.1} us, p90 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
         lat.count,

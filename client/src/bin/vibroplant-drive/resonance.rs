@@ -179,6 +179,7 @@ impl Controller for ResonanceTracker {
             omega_rad_s: self.omega_rad_s(),
             natural_omega_rad_s: self.natural_rad_s,
             saturated: false,
+            coil: None,
         }
     }
 }

@@ -160,8 +160,12 @@ pub struct Summary {
     pub omega_rad_s: f64,
     pub natural_omega_rad_s: Option<f64>,
     pub saturated: bool,
+    /// `coil` only: frequency, voltage, accelerometer amplitude, searches.
+    pub coil: Option<crate::coil::CoilReport>,
     /// The force of the last command. Unit: N.
     pub last_force_n: f64,
+    /// `coil` only: the coil voltages of the last command (groups A, B). Unit: V.
+    pub last_voltage_v: Option<[f64; 2]>,
     /// Real time: the largest summed impulse error of late commands before it
     /// was paid back (see `impulse.rs`). Unit: N·s.
     pub worst_impulse_error_n_s: f64,
@@ -221,6 +225,7 @@ struct Book<'a> {
     ticks_before: u64,
     reconnects: u64,
     last_force_n: f64,
+    last_voltage_v: Option<[f64; 2]>,
     worst_impulse_error_n_s: f64,
     next_status: Instant,
 }
@@ -249,6 +254,7 @@ impl<'a> Book<'a> {
             ticks_before: 0,
             reconnects: 0,
             last_force_n: 0.0,
+            last_voltage_v: None,
             worst_impulse_error_n_s: 0.0,
             next_status: now + Duration::from_secs(1),
         }
@@ -296,6 +302,33 @@ impl<'a> Book<'a> {
     fn status_line(&mut self, state: &PlantState) {
         let report = self.controller.report();
         let lat = self.window.summary();
+        if let Some(coil) = report.coil {
+            eprintln!(
+                "t {:8.3} s  {:<10}  f {:7.3} Hz  U {:6.1} V{}  accel {} of {:.3} g  tray {}  I_rms {}  a/I {}  searches {}  latency p50 {} p99 {}  flags {}",
+                state.sim_time_s,
+                format!("{:?}", coil.phase),
+                coil.frequency_hz,
+                coil.voltage_amplitude_v,
+                if coil.saturated { " (max)" } else { "" },
+                coil.accel_amplitude_m_s2
+                    .map(|a| format!("{:.3} g", a / crate::coil::G))
+                    .unwrap_or_else(|| "-".into()),
+                coil.accel_target_m_s2 / crate::coil::G,
+                amplitude_mm(report.tray_amplitude_m),
+                coil.current_rms_a
+                    .map(|i| format!("{i:.3} A"))
+                    .unwrap_or_else(|| "-".into()),
+                coil.accel_per_ampere
+                    .map(|m| format!("{m:.2} m/s2/A"))
+                    .unwrap_or_else(|| "-".into()),
+                coil.searches,
+                micros(lat.p50_ns, lat.count),
+                micros(lat.p99_ns, lat.count),
+                self.window_flags.brief(),
+            );
+            self.next_status_after_line();
+            return;
+        }
         eprintln!(
             "t {:8.3} s  tray {}  P {:7.1} N  force {:+8.1} N  omega {:7.3} rad/s{}  latency p50 {} p99 {}  flags {}",
             state.sim_time_s,
@@ -311,6 +344,10 @@ impl<'a> Book<'a> {
             micros(lat.p99_ns, lat.count),
             self.window_flags.brief(),
         );
+        self.next_status_after_line();
+    }
+
+    fn next_status_after_line(&mut self) {
         self.window.reset();
         self.window_flags = FlagCounts::default();
         self.next_status += Duration::from_secs(1);
@@ -355,6 +392,7 @@ impl<'a> Book<'a> {
             omega_rad_s,
             natural_omega_rad_s,
             saturated,
+            coil,
         } = self.controller.report();
         let sim_ticks = self.driven_ticks();
         Summary {
@@ -381,7 +419,9 @@ impl<'a> Book<'a> {
             omega_rad_s,
             natural_omega_rad_s,
             saturated,
+            coil,
             last_force_n: self.last_force_n,
+            last_voltage_v: self.last_voltage_v,
             worst_impulse_error_n_s: self.worst_impulse_error_n_s,
             latency: self.total.summary().into(),
             compute: ComputeJson {
@@ -518,6 +558,13 @@ fn realtime(client: &mut PlantClient, book: &mut Book<'_>) -> Result<(), ClientE
                 Err(e) => return Err(e),
             }
         };
+        if let Some(voltage_v) = book.controller.voltages_v() {
+            // Voltages are sent as they are: the impulse balance is a force's.
+            client.send_voltage(voltage_v)?;
+            book.commands += 1;
+            book.last_voltage_v = Some(voltage_v);
+            continue;
+        }
         let force = balance.command(intended);
         client.send_force(force)?;
         book.commands += 1;
@@ -539,9 +586,17 @@ fn lockstep(client: &mut PlantClient, book: &mut Book<'_>) -> Result<(), ClientE
     };
     let mut force = book.controller.start(tick);
     while !book.done() {
-        client.send_force_for_tick(tick, force)?;
+        match book.controller.voltages_v() {
+            Some(voltage_v) => {
+                client.send_voltage_for_tick(tick, voltage_v)?;
+                book.last_voltage_v = Some(voltage_v);
+            }
+            None => {
+                client.send_force_for_tick(tick, force)?;
+                book.last_force_n = force;
+            }
+        }
         book.commands += 1;
-        book.last_force_n = force;
         let state = loop {
             let state = client.next_state(book.options.timeout)?;
             // Older states (history, or queued before this command) are skipped;

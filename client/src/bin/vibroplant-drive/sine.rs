@@ -66,6 +66,7 @@ impl Controller for SineDrive {
             omega_rad_s: self.omega_rad_s,
             natural_omega_rad_s: None,
             saturated: false,
+            coil: None,
         }
     }
 }
