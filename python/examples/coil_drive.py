@@ -115,7 +115,14 @@ def main(argv=None) -> int:
                 tick = client.wait_state(timeout_s).tick + 1
             drive.anchor(tick)
             first_tick = tick
-            while args.duration_s is None or (tick - first_tick) * args.dt_s < args.duration_s:
+            def done() -> bool:
+                return (
+                    args.duration_s is not None
+                    and last_tick is not None
+                    and (last_tick - first_tick) * args.dt_s >= args.duration_s
+                )
+
+            while not done():
                 voltage = drive.voltages_at(tick)
                 if args.lockstep:
                     client.send_voltage_for_tick(tick, voltage)

@@ -547,9 +547,9 @@ mod tests {
 
     #[test]
     fn parabola_peak_finds_the_vertex() {
-        // y = −(x − 1.2)²: samples at 1, 1.5, 2 → peak 1.2 within the clamp.
+        // y = −(x − 1.2)²: samples at 0.5, 1, 1.5 → peak 1.2 within the clamp.
         let y = |x: f64| -(x - 1.2) * (x - 1.2);
-        let p = parabola_peak(1.5, 0.5, y(1.0), y(1.5), y(2.0));
+        let p = parabola_peak(1.0, 0.5, y(0.5), y(1.0), y(1.5));
         assert!((p - 1.2).abs() < 1e-12, "{p}");
     }
 
@@ -595,7 +595,20 @@ mod tests {
                 }
             },
             |step| {
-                let f = step.report.coil.unwrap().frequency_hz;
+                let r = step.report.coil.unwrap();
+                if step.state.tick % 5000 == 0 && std::env::var_os("COIL_TRACE").is_some() {
+                    eprintln!(
+                        "t {:6.2} {:?} f {:.3} U {:.2} accel {:?} target {:.3} a/I {:?}",
+                        step.state.sim_time_s,
+                        r.phase,
+                        r.frequency_hz,
+                        r.voltage_amplitude_v,
+                        r.accel_amplitude_m_s2,
+                        r.accel_target_m_s2,
+                        r.accel_per_ampere
+                    );
+                }
+                let f = r.frequency_hz;
                 if f != last_freq {
                     last_freq = f;
                     since = 0;
@@ -628,10 +641,17 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "slow offline search run"]
-    fn offline_search_and_research() {
+    fn offline_search_finds_the_best_frequency_and_searches_again_after_a_load_change() {
         let config = CoilConfig::new(0.4e-3);
-        let (_, amp, drive) = run_offline(config, 30.0, Some((140_000, 70.0)));
-        eprintln!("offline search: tray {amp:e} m, {:?}", drive.coil_report());
+        let (_, amp, drive) = run_offline(config, 30.0, Some((160_000, 70.0)));
+        let r = drive.coil_report();
+        eprintln!("offline search: tray {amp:e} m, {r:?}");
+        let u = r.search_voltage_v.unwrap();
+        let want = sim::best_frequency_hz(&sim::electromagnet(70.0), u, (45.0, 55.0));
+        let before = sim::best_frequency_hz(&sim::electromagnet(56.742), 50.0, (45.0, 55.0));
+        eprintln!("reference: 70 kg at {u} V: {want} Hz; 56.742 kg at 50 V: {before} Hz");
+        assert_eq!(r.searches, 2, "{r:?}");
+        assert!((r.frequency_hz / want - 1.0).abs() < 0.01, "{r:?} vs {want}");
+        assert!((amp / 0.4e-3 - 1.0).abs() < 0.02, "{amp}");
     }
 }

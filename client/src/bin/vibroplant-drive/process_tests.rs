@@ -9,6 +9,7 @@ use vibroplant_client::WaitMode;
 use vibroplant_client::testing::TestServer;
 
 use crate::amplitude::{AmplitudeConfig, AmplitudeController};
+use crate::coil::{CoilConfig, CoilDrive, CoilPhase};
 use crate::resonance::{ResonanceConfig, ResonanceTracker};
 use crate::run::{self, RunOptions};
 use crate::sim;
@@ -151,3 +152,139 @@ fn no_server_on_the_prefix_is_a_clear_error() {
         "{message}"
     );
 }
+
+/// The damped electromagnet plant of the README, driven from outside by voltages.
+fn electromagnet_external() -> vibroplant_client::testing::TestServerBuilder {
+    TestServer::builder()
+        .set("exciter.kind", "electromagnet")
+        .set("plant.c2", "1e6")
+        .set("plant.mu1", 290)
+        .set("plant.mu_i3", 500)
+        .set("excitation.source", "external")
+}
+
+/// Amplitude at `hz` of the recorded tray displacement x1 over the last `periods`
+/// whole periods up to tick `last`: the server's own published state, not the drive's
+/// accelerometer estimate.
+fn recorded_tray_amplitude_m(rows: &[Vec<String>], last: u64, hz: f64, periods: u32) -> f64 {
+    let per = 1.0 / (hz * sim::DT_S);
+    let n = (f64::from(periods) * per).round() as u64;
+    let from = last + 1 - n;
+    let x: Vec<f64> = rows[from as usize..=last as usize]
+        .iter()
+        .map(|r| r[2].parse().expect("x1"))
+        .collect();
+    sim::lock_in(&x, from as f64 * sim::DT_S, std::f64::consts::TAU * hz)
+}
+
+#[test]
+fn coil_in_lockstep_holds_the_tray_amplitude_within_2_percent() {
+    let target_m = 0.4e-3;
+    let server = electromagnet_external()
+        .record()
+        .spawn()
+        .expect("vibroplant serve");
+    let config = CoilConfig {
+        search: false,
+        ..CoilConfig::new(target_m)
+    };
+    let summary = run::run("coil", &options(server.prefix(), true, 4.0), &|dt| {
+        Box::new(CoilDrive::new(CoilConfig { dt_s: dt, ..config }))
+    })
+    .map_err(|(_, e)| e)
+    .expect("coil run");
+    let exit = server.terminate().expect("server exit");
+    assert!(exit.status.success(), "{}", exit.stderr);
+    let rows = read_csv(exit.record_path.as_ref().expect("recording"));
+    let coil = summary.coil.expect("a coil report");
+    let last = summary.last_tick.unwrap();
+    // The recording names the voltages the drive sent, tick by tick.
+    let u_max = rows.iter().map(|r| r[9].parse::<f64>().unwrap()).fold(0.0, f64::max);
+    let served = recorded_tray_amplitude_m(&rows, last, 50.0, 25);
+    let sensed = summary.tray_amplitude_m.unwrap();
+    eprintln!(
+        "coil lockstep 50 Hz, target {:.4} mm: recorded x1 amplitude {:.5} mm ({:+.3} %), \
+         the drive's accelerometer estimate {:.5} mm, U {:.2} V (peak u_A {u_max:.2} V), \
+         wall {:.1} s",
+        target_m * 1e3,
+        served * 1e3,
+        (served / target_m - 1.0) * 100.0,
+        sensed * 1e3,
+        coil.voltage_amplitude_v,
+        summary.wall_s
+    );
+    assert_eq!(coil.phase, CoilPhase::Hold);
+    assert!(
+        (served / target_m - 1.0).abs() < 0.02,
+        "recorded tray amplitude {served} m vs {target_m}: {summary:?}"
+    );
+    assert!(!coil.saturated && u_max > 0.0, "{summary:?}");
+    assert_eq!(summary.flags.faulted + summary.flags.input_rejected, 0);
+}
+
+#[test]
+fn coil_in_lockstep_finds_the_new_resonance_after_a_load_change_within_1_percent() {
+    let change_at_s = CHANGE_AT_S;
+    let schedule = std::env::temp_dir().join(format!(
+        "{}-coil-schedule.toml",
+        vibroplant_client::testing::unique_prefix("coil").replace('/', "-")
+    ));
+    std::fs::write(
+        &schedule,
+        format!("[[change]]\nat_s = {change_at_s}\nset = [\"plant.m_a=70\"]\n"),
+    )
+    .unwrap();
+    let server = electromagnet_external()
+        .arg("--schedule")
+        .arg(&schedule)
+        .spawn()
+        .expect("vibroplant serve");
+    let config = CoilConfig {
+        band_hz: BAND_HZ,
+        ..CoilConfig::new(0.4e-3)
+    };
+    let result = run::run(
+        "coil",
+        &options(server.prefix(), true, RESONANCE_DRIVE_S),
+        &|dt| Box::new(CoilDrive::new(CoilConfig { dt_s: dt, ..config })),
+    );
+    let _ = std::fs::remove_file(&schedule);
+    let summary = result.map_err(|(_, e)| e).expect("coil run");
+    let exit = server.terminate().expect("server exit");
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert!(exit.stderr.contains("plant.m_a=70"), "{}", exit.stderr);
+    let coil = summary.coil.expect("a coil report");
+    assert_eq!(coil.searches, 2, "one search at the start, one after the load change: {coil:?}");
+    assert!(
+        coil.searched_at_s.unwrap() > change_at_s,
+        "the second search ended after the change: {coil:?}"
+    );
+    assert_eq!(coil.phase, CoilPhase::Hold, "{coil:?}");
+    // The reference: the offline plant at 70 kg (no drive code), swept at the
+    // voltage the drive held during its second search.
+    let u = coil.search_voltage_v.unwrap();
+    let want = sim::best_frequency_hz(&sim::electromagnet(70.0), u, BAND_HZ);
+    let before = sim::best_frequency_hz(&sim::electromagnet(56.742), CoilConfig::DEFAULT_START_VOLTAGE_V, BAND_HZ);
+    eprintln!(
+        "coil lockstep resonance search: held {:.4} Hz after the load change vs the offline \
+         best {want:.4} Hz at U {u:.2} V ({:+.3} %); before the change the best was \
+         {before:.4} Hz; final U {:.2} V, tray (accelerometer) {:.4} mm, wall {:.1} s",
+        coil.frequency_hz,
+        (coil.frequency_hz / want - 1.0) * 100.0,
+        coil.voltage_amplitude_v,
+        summary.tray_amplitude_m.unwrap_or(0.0) * 1e3,
+        summary.wall_s
+    );
+    assert!(
+        (coil.frequency_hz / want - 1.0).abs() < 0.01,
+        "held {} Hz vs best {want} Hz: {coil:?}",
+        coil.frequency_hz
+    );
+}
+
+/// The load change of the coil resonance test: after the first search has ended.
+const CHANGE_AT_S: f64 = 16.0;
+/// Simulated time of the coil resonance test: two searches and a hold.
+const RESONANCE_DRIVE_S: f64 = 29.0;
+/// The search band of the test, Hz.
+const BAND_HZ: (f64, f64) = (45.0, 55.0);
