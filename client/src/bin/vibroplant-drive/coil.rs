@@ -651,7 +651,10 @@ mod tests {
         let before = sim::best_frequency_hz(&sim::electromagnet(56.742), 50.0, (45.0, 55.0));
         eprintln!("reference: 70 kg at {u} V: {want} Hz; 56.742 kg at 50 V: {before} Hz");
         assert_eq!(r.searches, 2, "{r:?}");
-        assert!((r.frequency_hz / want - 1.0).abs() < 0.01, "{r:?} vs {want}");
+        assert!(
+            (r.frequency_hz / want - 1.0).abs() < 0.01,
+            "{r:?} vs {want}"
+        );
         assert!((amp / 0.4e-3 - 1.0).abs() < 0.02, "{amp}");
     }
 }

@@ -462,6 +462,16 @@ fn run_controller(
                 "stopping: the vibroplant server on prefix `{prefix}` is gone: {reason}; restart it with `vibroplant serve --prefix {prefix}` and start the controller again (or run it with --reconnect)"
             ),
         },
+        Some(ClientError::ServerNotRunning { prefix, service })
+            if service.ends_with("/voltage") =>
+        {
+            Ended::Failed {
+                code: 2,
+                message: format!(
+                    "the vibroplant server on prefix `{prefix}` has no `{service}` service: it runs a force plant; `coil` needs `vibroplant serve --prefix {prefix} --set exciter.kind=electromagnet --set plant.c2=1e6 --set excitation.source=external`"
+                ),
+            }
+        }
         Some(e @ (ClientError::ServerNotRunning { .. } | ClientError::InvalidPrefix { .. })) => {
             Ended::Failed {
                 code: 2,

@@ -199,7 +199,10 @@ fn coil_in_lockstep_holds_the_tray_amplitude_within_2_percent() {
     let coil = summary.coil.expect("a coil report");
     let last = summary.last_tick.unwrap();
     // The recording names the voltages the drive sent, tick by tick.
-    let u_max = rows.iter().map(|r| r[9].parse::<f64>().unwrap()).fold(0.0, f64::max);
+    let u_max = rows
+        .iter()
+        .map(|r| r[9].parse::<f64>().unwrap())
+        .fold(0.0, f64::max);
     let served = recorded_tray_amplitude_m(&rows, last, 50.0, 25);
     let sensed = summary.tray_amplitude_m.unwrap();
     eprintln!(
@@ -254,7 +257,10 @@ fn coil_in_lockstep_finds_the_new_resonance_after_a_load_change_within_1_percent
     assert!(exit.status.success(), "{}", exit.stderr);
     assert!(exit.stderr.contains("plant.m_a=70"), "{}", exit.stderr);
     let coil = summary.coil.expect("a coil report");
-    assert_eq!(coil.searches, 2, "one search at the start, one after the load change: {coil:?}");
+    assert_eq!(
+        coil.searches, 2,
+        "one search at the start, one after the load change: {coil:?}"
+    );
     assert!(
         coil.searched_at_s.unwrap() > change_at_s,
         "the second search ended after the change: {coil:?}"
@@ -264,7 +270,11 @@ fn coil_in_lockstep_finds_the_new_resonance_after_a_load_change_within_1_percent
     // voltage the drive held during its second search.
     let u = coil.search_voltage_v.unwrap();
     let want = sim::best_frequency_hz(&sim::electromagnet(70.0), u, BAND_HZ);
-    let before = sim::best_frequency_hz(&sim::electromagnet(56.742), CoilConfig::DEFAULT_START_VOLTAGE_V, BAND_HZ);
+    let before = sim::best_frequency_hz(
+        &sim::electromagnet(56.742),
+        CoilConfig::DEFAULT_START_VOLTAGE_V,
+        BAND_HZ,
+    );
     eprintln!(
         "coil lockstep resonance search: held {:.4} Hz after the load change vs the offline \
          best {want:.4} Hz at U {u:.2} V ({:+.3} %); before the change the best was \
@@ -288,3 +298,59 @@ const CHANGE_AT_S: f64 = 16.0;
 const RESONANCE_DRIVE_S: f64 = 29.0;
 /// The search band of the test, Hz.
 const BAND_HZ: (f64, f64) = (45.0, 55.0);
+
+#[test]
+fn coil_in_real_time_drives_the_electromagnet_plant() {
+    // Coupling only (no accuracy margin a loaded machine could break): voltages
+    // reach the plant, the drive sees its accelerometer, the run ends by duration.
+    let server = electromagnet_external()
+        .set("server.mode", "realtime")
+        .spawn()
+        .expect("vibroplant serve");
+    let config = CoilConfig {
+        search: false,
+        ..CoilConfig::new(0.4e-3)
+    };
+    let summary = run::run("coil", &options(server.prefix(), false, 1.0), &|dt| {
+        Box::new(CoilDrive::new(CoilConfig { dt_s: dt, ..config }))
+    })
+    .map_err(|(_, e)| e)
+    .expect("coil run");
+    assert_eq!(summary.stop_reason, run::StopReason::Duration);
+    assert!(summary.commands > 0 && summary.states > 1000, "{summary:?}");
+    assert!(summary.last_voltage_v.is_some(), "{summary:?}");
+    let coil = summary.coil.expect("a coil report");
+    assert!(
+        coil.accel_amplitude_m_s2.is_some_and(|a| a > 0.0),
+        "{coil:?}"
+    );
+    assert_eq!(summary.flags.faulted, 0);
+}
+
+#[test]
+fn coil_against_a_force_plant_or_no_server_is_a_clear_error() {
+    let prefix = vibroplant_client::testing::unique_prefix("coil-nobody");
+    let factory = |dt| -> Box<dyn crate::controller::Controller> {
+        Box::new(CoilDrive::new(CoilConfig {
+            dt_s: dt,
+            ..CoilConfig::new(0.4e-3)
+        }))
+    };
+    let (_, error) =
+        run::run("coil", &options(&prefix, true, 1.0), &factory).expect_err("no server");
+    assert!(
+        matches!(
+            error,
+            vibroplant_client::ClientError::ServerNotRunning { .. }
+        ),
+        "{error:?}"
+    );
+    // A force plant has no voltage service: named in the error (exit 2 in main).
+    let server = damped_external().spawn().expect("vibroplant serve");
+    let (_, error) = run::run("coil", &options(server.prefix(), true, 1.0), &factory)
+        .expect_err("a force plant");
+    let vibroplant_client::ClientError::ServerNotRunning { service, .. } = &error else {
+        panic!("{error:?}");
+    };
+    assert!(service.ends_with("/voltage"), "{error}");
+}

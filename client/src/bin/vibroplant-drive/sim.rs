@@ -244,7 +244,11 @@ pub fn accel_per_ampere(config: &vibroplant_plant::PlantConfig, u_v: f64, hz: f6
 
 /// The frequency of the largest [`accel_per_ampere`] in `band` at `u_v`: a 0.25 Hz
 /// grid, then golden-section search to 0.005 Hz around its best point. Unit: Hz.
-pub fn best_frequency_hz(config: &vibroplant_plant::PlantConfig, u_v: f64, band: (f64, f64)) -> f64 {
+pub fn best_frequency_hz(
+    config: &vibroplant_plant::PlantConfig,
+    u_v: f64,
+    band: (f64, f64),
+) -> f64 {
     let grid: Vec<f64> = (0..)
         .map(|i| band.0 + 0.25 * i as f64)
         .take_while(|f| *f <= band.1 + 1e-9)
