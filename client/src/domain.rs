@@ -108,7 +108,7 @@ pub struct DomainCheck {
 }
 
 /// The iceoryx2 domain of a rig: its name, root directory and the iceoryx2
-/// [`Config`] every node of it is built with. See the [module docs](self).
+/// [`Config`] every node of it is built with. See the crate documentation.
 ///
 /// ```
 /// use vibroplant_client::Domain;
