@@ -344,7 +344,7 @@ fn stats_json_to_a_missing_directory_is_refused_at_start() {
 }
 
 /// The file-size limit of the full-disk tests, bytes.
-const LIMIT: u64 = 4_000_000;
+const LIMIT: u64 = 6_000_000;
 
 /// `vibroplant serve ... --record DIR/run.csv` with the file size limited to
 /// `limit_bytes` (RLIMIT_FSIZE, as a full disk: writes past it fail).
@@ -377,12 +377,13 @@ fn serve_with_file_size_limit(dir: &Path, limit_bytes: u64, extra: &[&str]) -> O
 fn a_full_disk_is_reported_while_the_server_keeps_serving() {
     let _serial = serial();
     let dir = Scratch::new("fsize");
-    // The limit covers iceoryx2's shared memory too (its largest segment is ~3 MB);
-    // 50 000 fast ticks write ~8 MB of rows.
+    // The limit covers iceoryx2's shared memory too (its largest segment, the state
+    // service's, is ~4.4 MB with the 216-byte PlantState); 100 000 fast ticks write
+    // ~16 MB of rows.
     let out = serve_with_file_size_limit(
         &dir.0,
         LIMIT,
-        &["--duration", "5", "--set", "server.mode=fast"],
+        &["--duration", "10", "--set", "server.mode=fast"],
     );
     let err = text(&out.stderr);
     // Served to the end, then exit 1: the recording is incomplete.
@@ -405,7 +406,7 @@ fn a_full_disk_is_reported_while_the_server_keeps_serving() {
 fn with_record_required_a_full_disk_stops_the_server() {
     let _serial = serial();
     let dir = Scratch::new("fsize-required");
-    // Real time: ~1.7 MB of rows a second reach the limit after ~2.5 s of 10.
+    // Real time: ~1.7 MB of rows a second reach the limit after ~3.5 s of 10.
     let out = serve_with_file_size_limit(&dir.0, LIMIT, &["--duration", "10", "--record-required"]);
     let err = text(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
@@ -445,4 +446,108 @@ fn sigint_twice_at_once_like_timeout_is_one_clean_stop() {
     assert!(std::fs::read_to_string(&record).unwrap().ends_with('\n'));
     let replayed = replay(&record, &dir.path("replay.csv"), &[]);
     assert!(replayed.status.success(), "{}", text(&replayed.stderr));
+}
+
+#[test]
+fn events_jsonl_has_one_line_per_control_action_and_schedule_change_with_tick_and_time()
+-> TestResult {
+    let _serial = serial();
+    let dir = Scratch::new("events");
+    let schedule = dir.path("schedule.toml");
+    std::fs::write(
+        &schedule,
+        "[[change]]\nat_s = 0.05\nset = [\"plant.m_a=70\"]\n",
+    )?;
+    let events = dir.path("events.jsonl");
+    let server = server()
+        .set("excitation.source", "external")
+        .arg("--schedule")
+        .arg(schedule.as_os_str())
+        .arg("--events")
+        .arg(events.as_os_str())
+        .spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    {
+        let mut client = server.client()?;
+        for k in 0..1_000u64 {
+            let ctl: &[&[&str]] = match k {
+                300 => &[&["set", "plant.mu1=150"]],
+                600 => &[&["pause"], &["resume"]],
+                _ => &[],
+            };
+            for args in ctl {
+                let out = run(&[&["ctl", "--prefix", prefix.as_str()][..], args].concat());
+                assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+            }
+            client.send_force_for_tick(k, 100.0)?;
+            // While paused the frozen state is published with PAUSED: skip those.
+            let state = support::state_where(&mut client, |s| {
+                s.flags & vibroplant_client::flags::PAUSED == 0
+            })?;
+            if k == 0 {
+                resources.add_now();
+            }
+            assert_eq!(state.tick, k);
+        }
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&events)?
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{l}: {e}")))
+        .collect();
+    for line in &lines {
+        for key in ["tick", "t_s", "kind", "message"] {
+            assert!(line.get(key).is_some(), "no {key}: {line}");
+        }
+        let tick = line["tick"].as_u64().expect("tick");
+        let t_s = line["t_s"].as_f64().expect("t_s");
+        assert!((t_s - tick as f64 * 1e-4).abs() < 1e-12, "{line}");
+    }
+    let find = |kind: &str, field: &str, value: &str| {
+        let found: Vec<_> = lines
+            .iter()
+            .filter(|l| l["kind"] == kind && l[field] == value)
+            .collect();
+        assert_eq!(found.len(), 1, "{kind} {field}={value} in {lines:#?}");
+        found[0].clone()
+    };
+    let scheduled = find("schedule_change", "change", "t = 0.05 s: plant.m_a=70");
+    assert_eq!(scheduled["tick"], 500);
+    let set = find("control", "set", "plant.mu1=150");
+    assert_eq!(set["tick"], 300);
+    assert_eq!(set["action"], "set");
+    assert_eq!(find("control", "action", "pause")["tick"], 600);
+    assert_eq!(find("control", "action", "resume")["tick"], 600);
+    // The same events in the server's log, with their ticks.
+    for line in [
+        "control: set plant.mu1=150 before tick 300",
+        "control: paused before tick 600",
+        "control: resumed before tick 600",
+        "schedule: change 1 applied before tick 500",
+    ] {
+        assert!(exit.stderr.contains(line), "{line}:\n{}", exit.stderr);
+    }
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+#[test]
+fn events_to_a_missing_directory_is_refused_at_start() {
+    let out = run(&[
+        "serve",
+        "--prefix",
+        &unique_prefix("events-missing"),
+        "--duration",
+        "5",
+        "--events",
+        "/nonexistent-vibroplant-dir/events.jsonl",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let err = text(&out.stderr);
+    assert!(
+        err.contains("--events") && err.contains("/nonexistent-vibroplant-dir"),
+        "{err}"
+    );
 }

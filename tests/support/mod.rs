@@ -29,6 +29,13 @@ pub fn drive_bin() -> PathBuf {
     built_bin(&BUILT, "vibroplant-client", "vibroplant-drive")
 }
 
+/// The `vibroplant-monitor` binary of this build profile, built on demand like
+/// [`bin`] (it belongs to `vibroplant-client`).
+pub fn monitor_bin() -> PathBuf {
+    static BUILT: Once = Once::new();
+    built_bin(&BUILT, "vibroplant-client", "vibroplant-monitor")
+}
+
 /// `target/<profile>/<name>`, built once per test process with
 /// `cargo build -p <package> --bin <name>` of the same profile.
 fn built_bin(once: &Once, package: &str, name: &str) -> PathBuf {
@@ -96,12 +103,14 @@ pub fn assert_no_residue(resources: &Resources, pids: &[u32]) {
 
 /// [`assert_no_residue`] for processes of `domain` (`resources` captured in it).
 pub fn assert_no_residue_in(domain: &Domain, resources: &Resources, pids: &[u32]) {
-    for &pid in pids {
-        remove_stale_resources_in(domain, pid);
-    }
     // A process that just exited may still be releasing; give it a moment.
     let deadline = Instant::now() + Duration::from_secs(5);
     loop {
+        // On every look: a removal that raced with another process's cleanup (the
+        // next server's, a client's) is retried instead of failing the test.
+        for &pid in pids {
+            remove_stale_resources_in(domain, pid);
+        }
         let left = resources.left();
         let nodes: Vec<String> = pids
             .iter()
