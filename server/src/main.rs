@@ -453,9 +453,7 @@ fn warn_exciter(config: &Config) {
             op.stiffness_margin,
             vibroplant_plant::exciter::MIN_STIFFNESS_MARGIN
         ),
-        Err(e) => eprintln!(
-            "warning: exciter: unstable, serve and simulate refuse it: {e}"
-        ),
+        Err(e) => eprintln!("warning: exciter: unstable, serve and simulate refuse it: {e}"),
     }
 }
 
