@@ -437,7 +437,7 @@ impl Rk4 {
     }
 }
 
-/// How long [`check_start`] runs the built-in supply from rest, s.
+/// How long the start check of [`Stepper::from_config`] runs the built-in supply from rest, s.
 pub const START_CHECK_S: f64 = 0.3;
 
 /// Refuses an electromagnet plant whose armature strikes the core when its built-in
