@@ -391,7 +391,7 @@ fn a_full_disk_is_reported_while_the_server_keeps_serving() {
     assert!(err.contains("write failed after"), "{err}");
     assert!(err.contains("the server keeps running"), "{err}");
     assert!(
-        err.contains("--duration 5 s reached"),
+        err.contains("--duration 10 s reached"),
         "served to the end: {err}"
     );
     let recording = std::fs::read_to_string(dir.path("run.csv")).unwrap();
