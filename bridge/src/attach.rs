@@ -8,6 +8,7 @@
 //! | subscriber `vibroplant/<P>/state` | `<P>/state` publisher + `<P>/state_event` notifier |
 //! | subscriber `vibroplant/<P>/status` | `<P>/status` publisher |
 //! | publisher `vibroplant/<P>/force` | `<P>/force` subscriber, `<P>/force_event` listener |
+//! | publisher `vibroplant/<P>/voltage` | `<P>/voltage` subscriber (an electromagnet plant's controllers) |
 //! | `get` on `vibroplant/<P>/control` | `<P>/control` server |
 //! | liveliness subscriber `…/alive/expose` | the services exist while the expose bridge holds a live server |
 //! | liveliness token `…/alive/controller/<zenoh id>` | (the expose bridge releases its force publisher when the last one goes) |
@@ -29,7 +30,9 @@ use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use vibroplant_client::{FORCE_BUFFER, PlantServices};
-use vibroplant_schemas::{ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus};
+use vibroplant_schemas::{
+    ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, VoltageCommand,
+};
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
@@ -69,6 +72,7 @@ struct Local {
     state_event: Notifier<ipc::Service>,
     status: Publisher<ipc::Service, ServerStatus, ()>,
     force: Subscriber<ipc::Service, ForceCommand, ()>,
+    voltage: Subscriber<ipc::Service, VoltageCommand, ()>,
     force_event: Listener<ipc::Service>,
     control: Server<ipc::Service, ControlRequest, (), ControlResponse, ()>,
 }
@@ -87,6 +91,17 @@ impl Local {
             .buffer_size(FORCE_BUFFER)
             .create()
             .map_err(|e| fail("creating the subscriber of", &names.force, &e))?;
+        // Created whatever the plant: a local voltage controller finds its service,
+        // and an expose bridge without an electromagnet server counts its commands
+        // as send failures.
+        let voltage = services
+            .voltage(node)
+            .open_or_create()
+            .map_err(|e| fail("creating the service", &names.voltage, &e))?
+            .subscriber_builder()
+            .buffer_size(FORCE_BUFFER)
+            .create()
+            .map_err(|e| fail("creating the subscriber of", &names.voltage, &e))?;
         let force_event = services
             .force_event(node)
             .open_or_create()
@@ -140,6 +155,7 @@ impl Local {
             state_event,
             status,
             force,
+            voltage,
             force_event,
             control,
         })
@@ -183,6 +199,14 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     let force_pub = session
         .declare_publisher(keys.force.clone())
         .encoding(encoding::<ForceCommand>())
+        .congestion_control(CongestionControl::Block)
+        .priority(Priority::RealTime)
+        .express(true)
+        .wait()
+        .map_err(runtime)?;
+    let voltage_pub = session
+        .declare_publisher(keys.voltage.clone())
+        .encoding(encoding::<VoltageCommand>())
         .congestion_control(CongestionControl::Block)
         .priority(Priority::RealTime)
         .express(true)
@@ -258,7 +282,8 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     }
     let mut local = Some(Local::create(&node, &services)?);
     reporter.say(format!(
-        "prefix `{prefix}`: zenoh {} ⇄ local iceoryx2 {} (state, status, force, control); \
+        "prefix `{prefix}`: zenoh {} ⇄ local iceoryx2 {} (state, status, force, voltage, \
+         control); \
          connected to {:?}; Ctrl-C to stop",
         keys.state.trim_end_matches("/state"),
         services.names().state.trim_end_matches("/state"),
@@ -294,6 +319,14 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                 busy = true;
                 match force_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
                     Ok(()) => Counters::bump(&counters.forces),
+                    Err(_) => Counters::bump(&counters.send_failures),
+                }
+            }
+            // Voltages: the same, for an electromagnet plant's controllers.
+            while let Ok(Some(sample)) = ports.voltage.receive() {
+                busy = true;
+                match voltage_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
+                    Ok(()) => Counters::bump(&counters.voltages),
                     Err(_) => Counters::bump(&counters.send_failures),
                 }
             }

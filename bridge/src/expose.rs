@@ -6,6 +6,7 @@
 //! | `<P>/state` subscriber | publisher `vibroplant/<P>/state` |
 //! | `<P>/status` subscriber | publisher `vibroplant/<P>/status` |
 //! | `<P>/force` publisher + `<P>/force_event` notifier | subscriber `vibroplant/<P>/force` |
+//! | `<P>/voltage` publisher + `<P>/force_event` notifier (an electromagnet server) | subscriber `vibroplant/<P>/voltage` |
 //! | `<P>/control` client | queryable `vibroplant/<P>/control` |
 //! | (the server is alive) | liveliness token `vibroplant/<P>/alive/expose` |
 //!
@@ -28,7 +29,9 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
 use vibroplant_client::{PlantServices, STATE_MAX_BUFFER};
-use vibroplant_schemas::{ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus};
+use vibroplant_schemas::{
+    ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, VoltageCommand,
+};
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::Query;
@@ -71,6 +74,10 @@ struct Upstream {
     /// Created at the first command, dropped when the last controller token goes:
     /// the server then sees its controller leave at once.
     force: Option<Publisher<ipc::Service, ForceCommand, ()>>,
+    /// Like `force`, for an electromagnet server's `voltage` service (opened
+    /// at the first voltage command: only such a server creates it).
+    voltage: Option<Publisher<ipc::Service, VoltageCommand, ()>>,
+    voltage_service: Option<PubSub<VoltageCommand>>,
     force_event: Option<Notifier<ipc::Service>>,
     control: Option<ControlPort>,
     state_service: PubSub<PlantState>,
@@ -98,6 +105,8 @@ impl Upstream {
             state,
             status: None,
             force: None,
+            voltage: None,
+            voltage_service: None,
             force_event: None,
             control: None,
             state_service,
@@ -133,6 +142,25 @@ impl Upstream {
             self.force_event = Some(port);
             self.event_service = Some(service);
         }
+    }
+
+    /// The `voltage` publisher, created on first use; `None` when the server has no
+    /// `voltage` service (not an electromagnet plant).
+    fn voltage_port(
+        &mut self,
+        node: &Node<ipc::Service>,
+        services: &PlantServices,
+    ) -> Option<&Publisher<ipc::Service, VoltageCommand, ()>> {
+        if self.voltage_service.is_none() {
+            self.voltage_service = services.voltage(node).open().ok();
+        }
+        if self.voltage.is_none() {
+            self.voltage = self
+                .voltage_service
+                .as_ref()
+                .and_then(|s| s.publisher_builder().create().ok());
+        }
+        self.voltage.as_ref()
     }
 
     fn complete(&self) -> bool {
@@ -195,6 +223,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
 
     let (wake_tx, wake_rx) = bounded::<()>(1);
     let (force_tx, force_rx) = bounded::<ForceCommand>(FORCE_QUEUE);
+    let (voltage_tx, voltage_rx) = bounded::<VoltageCommand>(FORCE_QUEUE);
     let (query_tx, query_rx) = bounded::<Query>(CONTROL_QUEUE);
     let (peer_tx, peer_rx) = bounded::<(bool, String)>(64);
     let runtime = |e: zenoh::Error| BridgeError::Runtime(format!("zenoh: {e}"));
@@ -222,6 +251,21 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             .callback(move |sample| {
                 match from_bytes::<ForceCommand>(&sample.payload().to_bytes()) {
                     Ok(command) => push(&force_tx, command, &counters),
+                    Err(e) => counters.rejected(e),
+                }
+                let _ = wake.try_send(());
+            })
+            .wait()
+            .map_err(runtime)?
+    };
+    let _voltage_sub = {
+        let counters = counters.clone();
+        let wake = wake_tx.clone();
+        session
+            .declare_subscriber(keys.voltage.clone())
+            .callback(move |sample| {
+                match from_bytes::<VoltageCommand>(&sample.payload().to_bytes()) {
+                    Ok(command) => push(&voltage_tx, command, &counters),
                     Err(e) => counters.rejected(e),
                 }
                 let _ = wake.try_send(());
@@ -265,7 +309,8 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     );
 
     reporter.say(format!(
-        "prefix `{prefix}`: iceoryx2 {} ⇄ zenoh {} (state, status, force, control); zenoh id {}; \
+        "prefix `{prefix}`: iceoryx2 {} ⇄ zenoh {} (state, status, force, voltage, control); \
+         zenoh id {}; \
          listening on {:?}; Ctrl-C to stop",
         services.names().state.trim_end_matches("/state"),
         keys.state.trim_end_matches("/state"),
@@ -292,9 +337,9 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             }
             if controllers.is_empty()
                 && let Some(up) = upstream_slot.as_mut()
-                && up.force.take().is_some()
+                && (up.force.take().is_some() | up.voltage.take().is_some())
             {
-                reporter.say("the last remote controller left: force publisher released");
+                reporter.say("the last remote controller left: force/voltage publisher released");
             }
         }
         if let Some(up) = upstream_slot.as_mut() {
@@ -307,6 +352,16 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                 match up.force.as_ref().map(|p| p.send_copy(command)) {
                     Some(Ok(_)) => {
                         Counters::bump(&counters.forces);
+                        sent = true;
+                    }
+                    _ => Counters::bump(&counters.send_failures),
+                }
+            }
+            // Voltages (an electromagnet server): the same path, the same wake-up.
+            while let Ok(command) = voltage_rx.try_recv() {
+                match up.voltage_port(&node, &services).map(|p| p.send_copy(command)) {
+                    Some(Ok(_)) => {
+                        Counters::bump(&counters.voltages);
                         sent = true;
                     }
                     _ => Counters::bump(&counters.send_failures),
@@ -345,7 +400,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             }
         } else {
             // No server: drop what arrives (counted), answer queries with a failure.
-            while force_rx.try_recv().is_ok() {
+            while force_rx.try_recv().is_ok() || voltage_rx.try_recv().is_ok() {
                 Counters::bump(&counters.send_failures);
             }
         }
@@ -430,6 +485,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     if let Some(mut up) = Upstream::open(&node, &services) {
                         if controllers.is_empty() {
                             up.force = None;
+                            up.voltage = None;
                         }
                         upstream_slot = Some(up);
                         token = session

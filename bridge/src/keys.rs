@@ -11,6 +11,9 @@ pub const ROOT: &str = "vibroplant";
 pub struct BridgeKeys {
     /// `vibroplant/<prefix>/force`: `ForceCommand` bytes, controllers → expose.
     pub force: String,
+    /// `vibroplant/<prefix>/voltage`: `VoltageCommand` bytes (an electromagnet
+    /// plant's coil voltages), controllers → expose.
+    pub voltage: String,
     /// `vibroplant/<prefix>/state`: `PlantState` bytes, expose → controllers.
     pub state: String,
     /// `vibroplant/<prefix>/status`: `ServerStatus` bytes, expose → monitors.
@@ -34,6 +37,7 @@ impl BridgeKeys {
         let base = key(names.state.trim_end_matches("state").trim_end_matches('/'));
         Self {
             force: key(&names.force),
+            voltage: key(&names.voltage),
             state: key(&names.state),
             status: key(&names.status),
             control: key(&names.control),
@@ -61,6 +65,7 @@ mod tests {
     fn keys_are_the_service_names_under_the_root() {
         let keys = BridgeKeys::new("lab/rig2");
         assert_eq!(keys.force, "vibroplant/lab/rig2/force");
+        assert_eq!(keys.voltage, "vibroplant/lab/rig2/voltage");
         assert_eq!(keys.state, "vibroplant/lab/rig2/state");
         assert_eq!(keys.status, "vibroplant/lab/rig2/status");
         assert_eq!(keys.control, "vibroplant/lab/rig2/control");
@@ -69,7 +74,7 @@ mod tests {
             keys.controller_token("ab12"),
             "vibroplant/lab/rig2/alive/controller/ab12"
         );
-        for key in [&keys.force, &keys.state, &keys.expose_alive] {
+        for key in [&keys.force, &keys.voltage, &keys.state, &keys.expose_alive] {
             assert!(
                 zenoh::key_expr::KeyExpr::try_from(key.as_str()).is_ok(),
                 "{key}"

@@ -14,6 +14,8 @@ pub struct Counters {
     pub statuses: AtomicU64,
     /// `ForceCommand`s forwarded (zenoh → iceoryx2 on expose, iceoryx2 → zenoh on attach).
     pub forces: AtomicU64,
+    /// `VoltageCommand`s forwarded (as `forces`, for an electromagnet plant).
+    pub voltages: AtomicU64,
     /// Control requests forwarded.
     pub control_requests: AtomicU64,
     /// Control requests answered by the bridge itself with a failure (no
@@ -44,6 +46,8 @@ pub struct Snapshot {
     pub statuses: u64,
     /// See [`Counters::forces`].
     pub forces: u64,
+    /// See [`Counters::voltages`].
+    pub voltages: u64,
     /// See [`Counters::control_requests`].
     pub control_requests: u64,
     /// See [`Counters::control_failures`].
@@ -83,6 +87,7 @@ impl Counters {
             states: get(&self.states),
             statuses: get(&self.statuses),
             forces: get(&self.forces),
+            voltages: get(&self.voltages),
             control_requests: get(&self.control_requests),
             control_failures: get(&self.control_failures),
             rejected_size: get(&self.rejected_size),
@@ -106,7 +111,7 @@ impl Snapshot {
         let rate = (self.states - previous.states) as f64 / elapsed_s.max(1e-9);
         format!(
             "states {} ({rate:.0}/s), forces {}, status {}, control {} ({} failed) | rejected {}, \
-             queue drops {}, send failures {}, missing ticks {}, peer losses {}",
+             queue drops {}, send failures {}, missing ticks {}, peer losses {}, voltages {}",
             self.states,
             self.forces,
             self.statuses,
@@ -117,6 +122,7 @@ impl Snapshot {
             self.send_failures,
             self.missing_ticks,
             self.peer_losses,
+            self.voltages,
         )
     }
 
@@ -137,6 +143,7 @@ impl Snapshot {
             "send_failures": self.send_failures,
             "missing_ticks": self.missing_ticks,
             "peer_losses": self.peer_losses,
+            "voltages": self.voltages,
         })
     }
 }

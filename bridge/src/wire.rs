@@ -9,6 +9,7 @@ use core::fmt;
 
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus,
+    VoltageCommand,
 };
 
 /// A sample type that travels on zenoh as its raw bytes.
@@ -29,6 +30,10 @@ pub unsafe trait WireSample: Copy + 'static {
 // (checked by its layout tests).
 unsafe impl WireSample for ForceCommand {
     const TYPE_NAME: &'static str = "vibroplant::ForceCommand";
+}
+// SAFETY: as above.
+unsafe impl WireSample for VoltageCommand {
+    const TYPE_NAME: &'static str = "vibroplant::VoltageCommand";
 }
 // SAFETY: as above.
 unsafe impl WireSample for PlantState {
@@ -141,5 +146,27 @@ mod tests {
             Err(WireError::Version { .. })
         ));
         assert!(from_bytes::<ForceCommand>(&bytes).is_err());
+    }
+
+    #[test]
+    fn a_voltage_command_round_trips_and_is_checked() {
+        let command = VoltageCommand::new(3, 99, [12.5, -0.25]).for_tick(17);
+        let bytes = to_bytes(&command).to_vec();
+        assert_eq!(bytes.len(), 48);
+        let back: VoltageCommand = from_bytes(&bytes).unwrap();
+        assert_eq!(to_bytes(&back), &bytes[..]);
+        assert_eq!((back.seq, back.target_tick), (3, 17));
+        // A ForceCommand is not a VoltageCommand (sizes differ).
+        let force = ForceCommand::new(1, 0, 1.0);
+        assert!(matches!(
+            from_bytes::<VoltageCommand>(to_bytes(&force)),
+            Err(WireError::Size { .. })
+        ));
+        let mut wrong = bytes;
+        wrong[0] = wrong[0].wrapping_add(1);
+        assert!(matches!(
+            from_bytes::<VoltageCommand>(&wrong),
+            Err(WireError::Version { .. })
+        ));
     }
 }

@@ -231,6 +231,12 @@ fn write_zenoh_keys(
             ty("ForceCommand"),
         ),
         (
+            format!("{ZENOH_ROOT}/{}", names.voltage),
+            "put",
+            "controllers → expose → server (an electromagnet plant; expose notifies `force_event` after each, as for `force`)",
+            ty("VoltageCommand"),
+        ),
+        (
             format!("{ZENOH_ROOT}/{}", names.state),
             "put",
             "server → expose → controllers",
@@ -262,7 +268,7 @@ fn write_zenoh_keys(
             format!("{ZENOH_ROOT}/{base}/alive/controller/<zenoh id>"),
             "liveliness token",
             "attach bridges, zenoh controllers",
-            "when the last one goes, expose releases its `force` publisher (the server sees its controller leave)".to_owned(),
+            "when the last one goes, expose releases its `force` and `voltage` publishers (the server sees its controller leave)".to_owned(),
         ),
     ];
     for (key, kind, direction, payload) in rows {
