@@ -23,6 +23,7 @@ use std::time::Instant;
 use crossbeam_channel::{Sender, TrySendError, bounded};
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::client::Client;
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -39,11 +40,12 @@ use zenoh::sample::SampleKind;
 
 use crate::keys::BridgeKeys;
 use crate::pump::{
-    CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, Pacer, PumpOptions, Reporter,
-    stop_requested,
+    CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, IDLE_SLICE, Pacer, PumpOptions,
+    Reporter, stop_requested,
 };
 use crate::session::SessionOptions;
 use crate::stats::{Counters, TickGaps};
+use crate::wake::{Waker, wait_readable};
 use crate::wire::{encoding, from_bytes, to_bytes};
 use crate::{BridgeError, create_node};
 
@@ -79,6 +81,9 @@ struct Upstream {
     voltage: Option<Publisher<ipc::Service, VoltageCommand, ()>>,
     voltage_service: Option<PubSub<VoltageCommand>>,
     force_event: Option<Notifier<ipc::Service>>,
+    /// The server's `state_event`: its fd wakes the bridge's wait for each state.
+    state_event: Option<Listener<ipc::Service>>,
+    state_event_service: Option<event::PortFactory<ipc::Service>>,
     control: Option<ControlPort>,
     state_service: PubSub<PlantState>,
     force_service: PubSub<ForceCommand>,
@@ -108,6 +113,8 @@ impl Upstream {
             voltage: None,
             voltage_service: None,
             force_event: None,
+            state_event: None,
+            state_event_service: None,
             control: None,
             state_service,
             force_service,
@@ -142,6 +149,22 @@ impl Upstream {
             self.force_event = Some(port);
             self.event_service = Some(service);
         }
+        if self.state_event.is_none()
+            && let Ok(service) = services.state_event(node).open()
+            && let Ok(port) = service.listener_builder().create()
+        {
+            self.state_event = Some(port);
+            self.state_event_service = Some(service);
+        }
+    }
+
+    /// The `state_event` listener's descriptor, if it is open.
+    fn state_event_fd(&self) -> Option<std::os::fd::RawFd> {
+        use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
+        // SAFETY: the descriptor is only polled while `self` (the listener) lives.
+        self.state_event
+            .as_ref()
+            .map(|l| unsafe { l.file_descriptor().native_handle() })
     }
 
     /// The `voltage` publisher, created on first use; `None` when the server has no
@@ -164,7 +187,10 @@ impl Upstream {
     }
 
     fn complete(&self) -> bool {
-        self.status.is_some() && self.control.is_some() && self.force_event.is_some()
+        self.status.is_some()
+            && self.control.is_some()
+            && self.force_event.is_some()
+            && self.state_event.is_some()
     }
 }
 
@@ -221,7 +247,9 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let mut reporter = Reporter::new("expose", prefix, counters.clone(), &options.pump);
     let session = crate::session::open(&options.session, "peer")?;
 
-    let (wake_tx, wake_rx) = bounded::<()>(1);
+    let waker = Arc::new(
+        Waker::new().map_err(|e| BridgeError::Runtime(format!("creating an eventfd: {e}")))?,
+    );
     let (force_tx, force_rx) = bounded::<ForceCommand>(FORCE_QUEUE);
     let (voltage_tx, voltage_rx) = bounded::<VoltageCommand>(FORCE_QUEUE);
     let (query_tx, query_rx) = bounded::<Query>(CONTROL_QUEUE);
@@ -245,7 +273,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
         .map_err(runtime)?;
     let _force_sub = {
         let counters = counters.clone();
-        let wake = wake_tx.clone();
+        let wake = waker.clone();
         session
             .declare_subscriber(keys.force.clone())
             .callback(move |sample| {
@@ -253,14 +281,14 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     Ok(command) => push(&force_tx, command, &counters),
                     Err(e) => counters.rejected(e),
                 }
-                let _ = wake.try_send(());
+                wake.wake();
             })
             .wait()
             .map_err(runtime)?
     };
     let _voltage_sub = {
         let counters = counters.clone();
-        let wake = wake_tx.clone();
+        let wake = waker.clone();
         session
             .declare_subscriber(keys.voltage.clone())
             .callback(move |sample| {
@@ -268,26 +296,26 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     Ok(command) => push(&voltage_tx, command, &counters),
                     Err(e) => counters.rejected(e),
                 }
-                let _ = wake.try_send(());
+                wake.wake();
             })
             .wait()
             .map_err(runtime)?
     };
     let _queryable = {
         let counters = counters.clone();
-        let wake = wake_tx.clone();
+        let wake = waker.clone();
         session
             .declare_queryable(keys.control.clone())
             .callback(move |query| {
                 // A dropped query gets no reply: the querier's timeout reports it.
                 push(&query_tx, query, &counters);
-                let _ = wake.try_send(());
+                wake.wake();
             })
             .wait()
             .map_err(runtime)?
     };
     let _controllers = {
-        let wake = wake_tx.clone();
+        let wake = waker.clone();
         session
             .liveliness()
             .declare_subscriber(keys.controller_tokens())
@@ -295,7 +323,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             .callback(move |sample| {
                 let alive = sample.kind() == SampleKind::Put;
                 let _ = peer_tx.try_send((alive, sample.key_expr().to_string()));
-                let _ = wake.try_send(());
+                wake.wake();
             })
             .wait()
             .map_err(runtime)?
@@ -322,6 +350,10 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let mut gaps = TickGaps::default();
     let mut in_flight: Vec<InFlight> = Vec::new();
     let mut pacer = Pacer::new(options.pump.spin);
+    // Set when states arrive without `state_event` notifications (`server.state_notify
+    // = "off"`): the pacer's spinning then takes over until the server changes.
+    let mut unnotified = false;
+    let mut timed_out = false;
     let mut last_check = Instant::now();
     let mut upstream_slot = Some(upstream);
     let mut reopen_tried = Instant::now();
@@ -329,6 +361,13 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
 
     while !stop_requested() {
         let mut busy = false;
+        // Reset the wake-ups before draining what they stand for: anything handed
+        // over after this point makes a descriptor readable again.
+        waker.drain();
+        if let Some(listener) = upstream_slot.as_ref().and_then(|u| u.state_event.as_ref()) {
+            let _ = listener.try_wait_all(|_| {});
+        }
+        let mut states_now = false;
         while let Ok((alive, key)) = peer_rx.try_recv() {
             if alive {
                 controllers.insert(key);
@@ -376,6 +415,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             // States and status: iceoryx2 → zenoh.
             while let Ok(Some(sample)) = up.state.receive() {
                 busy = true;
+                states_now = true;
                 let state = *sample.payload();
                 drop(sample);
                 let missing = gaps.observe(state.tick, state.flags);
@@ -488,6 +528,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                             up.voltage = None;
                         }
                         upstream_slot = Some(up);
+                        unnotified = false;
                         token = session
                             .liveliness()
                             .declare_token(keys.expose_alive.clone())
@@ -500,10 +541,30 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             }
         }
         reporter.tick();
-        let sleep = pacer.after_poll(busy);
-        if !sleep.is_zero() {
-            let _ = wake_rx.recv_timeout(sleep);
+        if timed_out && states_now {
+            unnotified = true;
         }
+        let state_fd = upstream_slot.as_ref().and_then(Upstream::state_event_fd);
+        timed_out = match state_fd {
+            // Sleep in the kernel until zenoh hands a command or query over or the
+            // server notifies a state; wake for the liveness check, and often while a
+            // control answer (not notified) is due.
+            Some(fd) if !unnotified => {
+                let timeout = if in_flight.is_empty() {
+                    CHECK_INTERVAL
+                } else {
+                    IDLE_SLICE
+                };
+                !wait_readable(&[fd, waker.raw_fd()], timeout)
+            }
+            _ => {
+                let sleep = pacer.after_poll(busy);
+                if !sleep.is_zero() {
+                    let _ = wait_readable(&[waker.raw_fd()], sleep);
+                }
+                false
+            }
+        };
     }
     drop(token);
     for flight in in_flight.drain(..) {

@@ -43,6 +43,7 @@ pub mod keys;
 pub mod pump;
 pub mod session;
 pub mod stats;
+pub mod wake;
 pub mod wire;
 pub mod zenoh_plant;
 

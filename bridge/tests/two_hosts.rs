@@ -162,7 +162,11 @@ fn lockstep_through_expose_and_attach_replays_bit_identically() -> TestResult {
     let exit = server.terminate()?;
     assert!(exit.status.success(), "{}", exit.stderr);
     let record_path = exit.record_path.as_deref().expect("recorded");
-    let rows = assert_replays_bit_identically(record_path, &exit.work_dir().join("replay.csv"));
+    let rows = assert_replays_bit_identically(
+        record_path,
+        &exit.work_dir().join("replay.csv"),
+        &["force_n"],
+    );
     assert_eq!(
         rows as u64, commands,
         "one recorded tick per bridged command"
@@ -171,8 +175,9 @@ fn lockstep_through_expose_and_attach_replays_bit_identically() -> TestResult {
     Ok(())
 }
 
-/// `simulate --force-from` of the recording equals it bit for bit.
-fn assert_replays_bit_identically(record_path: &Path, replay_path: &Path) -> usize {
+/// `simulate --force-from` of the recording equals it bit for bit (the state
+/// columns and `extra`).
+fn assert_replays_bit_identically(record_path: &Path, replay_path: &Path, extra: &[&str]) -> usize {
     let out = Command::new(server_bin())
         .args(["simulate", "--force-from"])
         .arg(record_path)
@@ -189,7 +194,7 @@ fn assert_replays_bit_identically(record_path: &Path, replay_path: &Path) -> usi
     assert_eq!(record.rows.len(), replay.rows.len());
     for k in 0..record.rows.len() {
         assert_eq!(record.u64(k, "tick"), k as u64, "the recording has no gaps");
-        for column in STATE_COLUMNS.iter().chain(&["force_n"]) {
+        for column in STATE_COLUMNS.iter().chain(extra) {
             assert_eq!(
                 record.bits(k, column),
                 replay.bits(k, column),
@@ -198,6 +203,141 @@ fn assert_replays_bit_identically(record_path: &Path, replay_path: &Path) -> usi
         }
     }
     record.rows.len()
+}
+
+/// The voltage a lockstep coil controller sends for tick `k`: a half-wave
+/// pair (A pulls on the positive half, B on the negative), volts.
+fn coil_voltage(k: u64) -> [f64; 2] {
+    let u = 40.0 * (2.0 * std::f64::consts::PI * 50.0 * k as f64 * 1e-4).sin();
+    [u.max(0.0), (-u).max(0.0)]
+}
+
+#[test]
+fn lockstep_coil_voltages_through_expose_and_attach_replay_bit_identically() -> TestResult {
+    use iceoryx2::prelude::*;
+    use vibroplant_client::{PlantServices, STATE_MAX_BUFFER};
+    use vibroplant_schemas::VoltageCommand;
+
+    let _serial = serial();
+    let prefix = unique_prefix("bridge-voltage");
+    let remote = RemoteDomain::new();
+    let server = TestServer::builder()
+        .binary(server_bin())
+        .prefix(&prefix)
+        .set("server.mode", "lockstep")
+        .set("exciter.kind", "electromagnet")
+        .set("plant.c2", "1e6")
+        .set("plant.mu1", 290)
+        .set("plant.mu_i3", 500)
+        .set("excitation.source", "external")
+        .record()
+        .spawn()?;
+    let mut resources = Resources::capture(&prefix);
+    let port = free_port();
+    let expose_stats = remote.dir.join("expose.json");
+    let attach_stats = remote.dir.join("attach.json");
+    let mut exposer = expose(&prefix, port, &expose_stats);
+    resources.add_now();
+    let mut attacher = attach(&remote, &prefix, port, &attach_stats);
+
+    // A raw lockstep voltage controller on the remote domain: one VoltageCommand
+    // per tick, a force_event wake-up, then the state of that tick.
+    const TICKS: u64 = 1000;
+    {
+        let node = remote
+            .domain
+            .node_builder()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()?;
+        let services = PlantServices::new(&prefix)?;
+        let states = services
+            .state(&node)
+            .open()?
+            .subscriber_builder()
+            .buffer_size(STATE_MAX_BUFFER)
+            .create()?;
+        let voltages = services.voltage(&node).open()?.publisher_builder().create()?;
+        let wake = services.force_event(&node).open()?.notifier_builder().create()?;
+        for tick in 0..TICKS {
+            let command = VoltageCommand::new(tick + 1, 0, coil_voltage(tick)).for_tick(tick);
+            voltages.send_copy(command)?;
+            wake.notify()?;
+            let deadline = Instant::now() + PATIENCE;
+            'tick: loop {
+                while let Some(state) = states.receive()? {
+                    if state.tick >= tick && state.applied_seq == tick + 1 {
+                        assert_eq!(state.coil_voltage_v, coil_voltage(tick), "tick {tick}");
+                        break 'tick;
+                    }
+                }
+                assert!(
+                    Instant::now() < deadline,
+                    "no state for tick {tick}:\n{}\n{}",
+                    exposer.stderr(),
+                    attacher.stderr()
+                );
+                std::thread::yield_now();
+            }
+        }
+    }
+
+    // Voltage payloads of the wrong size or schema_version are refused and counted.
+    let garbage = vibroplant_bridge::session::open(
+        &vibroplant_bridge::session::SessionOptions {
+            connect: vec![format!("tcp/127.0.0.1:{port}")],
+            ..Default::default()
+        },
+        "client",
+    )?;
+    let keys = vibroplant_bridge::BridgeKeys::new(&prefix);
+    let force = ForceCommand::new(1, 0, 1.0).for_tick(TICKS);
+    garbage
+        .put(&keys.voltage, vibroplant_bridge::wire::to_bytes(&force).to_vec())
+        .wait()
+        .expect("put");
+    let mut wrong = VoltageCommand::new(TICKS + 1, 0, [1.0, 0.0]).for_tick(TICKS);
+    wrong.schema_version += 1;
+    garbage
+        .put(&keys.voltage, vibroplant_bridge::wire::to_bytes(&wrong).to_vec())
+        .wait()
+        .expect("put");
+    garbage.close().wait().expect("close");
+    let deadline = Instant::now() + PATIENCE;
+    while !exposer.stderr().contains("rejected 2") {
+        assert!(Instant::now() < deadline, "{}", exposer.stderr());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+
+    assert!(attacher.terminate().success(), "{}", attacher.stderr());
+    assert!(exposer.terminate().success(), "{}", exposer.stderr());
+    let (exposed, attached) = (read_json(&expose_stats), read_json(&attach_stats));
+    assert_eq!(
+        (
+            exposed["rejected_size"].as_u64(),
+            exposed["rejected_version"].as_u64()
+        ),
+        (Some(1), Some(1)),
+        "{exposed}"
+    );
+    for stats in [&exposed, &attached] {
+        assert_eq!(stats["voltages"], TICKS, "{stats}");
+        assert_eq!(stats["forces"], 0, "{stats}");
+        for key in ["queue_drops", "send_failures", "missing_ticks"] {
+            assert_eq!(stats[key], 0, "{key}: {stats}");
+        }
+    }
+
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    let record_path = exit.record_path.as_deref().expect("recorded");
+    let rows = assert_replays_bit_identically(
+        record_path,
+        &exit.work_dir().join("replay.csv"),
+        &["force_n", "u_a_v", "u_b_v", "i_a_a", "i_b_a"],
+    );
+    assert_eq!(rows as u64, TICKS, "one recorded tick per bridged command");
+    assert_no_residue(&resources, &[]);
+    Ok(())
 }
 
 /// A real-time server with an external source and a short input timeout.
