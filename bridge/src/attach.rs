@@ -40,11 +40,12 @@ use zenoh::sample::SampleKind;
 use crate::expose::push;
 use crate::keys::BridgeKeys;
 use crate::pump::{
-    CONTROL_QUEUE, CONTROL_TIMEOUT, Pacer, PumpOptions, Reporter, STATE_QUEUE, STATUS_QUEUE,
-    stop_requested,
+    CONTROL_QUEUE, CONTROL_TIMEOUT, IDLE_SLICE, Pacer, PumpOptions, Reporter, STATE_QUEUE,
+    STATUS_QUEUE, stop_requested,
 };
 use crate::session::SessionOptions;
 use crate::stats::{Counters, TickGaps};
+use crate::wake::{Waker, wait_readable};
 use crate::wire::{encoding, from_bytes, to_bytes};
 use crate::{BridgeError, create_node};
 
@@ -190,7 +191,9 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     })?;
     let runtime = |e: zenoh::Error| BridgeError::Runtime(format!("zenoh: {e}"));
 
-    let (wake_tx, wake_rx) = bounded::<()>(1);
+    let waker = Arc::new(
+        Waker::new().map_err(|e| BridgeError::Runtime(format!("creating an eventfd: {e}")))?,
+    );
     let (state_tx, state_rx) = bounded::<PlantState>(STATE_QUEUE);
     let (status_tx, status_rx) = bounded::<ServerStatus>(STATUS_QUEUE);
     let (reply_tx, reply_rx) = bounded::<(u64, ReplyResult)>(CONTROL_QUEUE);
@@ -214,7 +217,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
         .map_err(runtime)?;
     let _state_sub = {
         let counters = counters.clone();
-        let wake = wake_tx.clone();
+        let wake = waker.clone();
         session
             .declare_subscriber(keys.state.clone())
             .callback(move |sample| {
@@ -222,7 +225,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                     Ok(state) => push(&state_tx, state, &counters),
                     Err(e) => counters.rejected(e),
                 }
-                let _ = wake.try_send(());
+                wake.wake();
             })
             .wait()
             .map_err(runtime)?
@@ -241,14 +244,14 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             .map_err(runtime)?
     };
     let _expose_watch = {
-        let wake = wake_tx.clone();
+        let wake = waker.clone();
         session
             .liveliness()
             .declare_subscriber(keys.expose_alive.clone())
             .history(true)
             .callback(move |sample| {
                 let _ = alive_tx.try_send(sample.kind() == SampleKind::Put);
-                let _ = wake.try_send(());
+                wake.wake();
             })
             .wait()
             .map_err(runtime)?
@@ -295,9 +298,19 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     let mut next_id = 0_u64;
     let mut pacer = Pacer::new(options.pump.spin);
     let control_key = keys.control.clone();
+    // Set when local forces arrive without a `force_event` notification (a
+    // controller that does not notify): the pacer's spinning then takes over.
+    let mut unnotified = false;
+    let mut timed_out = false;
 
     while !stop_requested() {
         let mut busy = false;
+        let mut forces_now = false;
+        // Reset the wake-ups before draining what they stand for.
+        waker.drain();
+        if let Some(ports) = local.as_ref() {
+            let _ = ports.force_event.try_wait_all(|_| {});
+        }
         while let Ok(alive) = alive_rx.try_recv() {
             if alive && local.is_none() {
                 local = Some(Local::create(&node, &services)?);
@@ -317,6 +330,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             // Forces: local iceoryx2 → zenoh, the controller's bytes unchanged.
             while let Ok(Some(sample)) = ports.force.receive() {
                 busy = true;
+                forces_now = true;
                 match force_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
                     Ok(()) => Counters::bump(&counters.forces),
                     Err(_) => Counters::bump(&counters.send_failures),
@@ -325,6 +339,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             // Voltages: the same, for an electromagnet plant's controllers.
             while let Ok(Some(sample)) = ports.voltage.receive() {
                 busy = true;
+                forces_now = true;
                 match voltage_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
                     Ok(()) => Counters::bump(&counters.voltages),
                     Err(_) => Counters::bump(&counters.send_failures),
@@ -365,7 +380,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                 next_id += 1;
                 let id = next_id;
                 let tx = reply_tx.clone();
-                let wake = wake_tx.clone();
+                let wake = waker.clone();
                 let sent = session
                     .get(control_key.clone())
                     .payload(to_bytes(active.payload()).to_vec())
@@ -383,7 +398,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                             )),
                         };
                         let _ = tx.try_send((id, result));
-                        let _ = wake.try_send(());
+                        wake.wake();
                     })
                     .wait();
                 match sent {
@@ -424,19 +439,27 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             false
         });
         reporter.tick();
-        let sleep = pacer.after_poll(busy);
-        if !sleep.is_zero() {
-            match local.as_ref() {
-                // A local controller's command wakes the listener; zenoh's samples
-                // are picked up within one slice.
-                Some(ports) => {
-                    let _ = ports.force_event.timed_wait(|_| {}, sleep);
-                }
-                None => {
-                    let _ = wake_rx.recv_timeout(sleep);
-                }
-            }
+        if timed_out && forces_now {
+            unnotified = true;
         }
+        let force_fd = local.as_ref().map(|ports| {
+            use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
+            // SAFETY: polled below while `local` (the listener) lives.
+            unsafe { ports.force_event.file_descriptor().native_handle() }
+        });
+        timed_out = match force_fd {
+            // Sleep in the kernel until a local controller notifies `force_event` or
+            // zenoh hands a state, status or reply over; local control requests (not
+            // notified) are picked up within one slice.
+            Some(fd) if !unnotified => !wait_readable(&[fd, waker.raw_fd()], IDLE_SLICE),
+            _ => {
+                let sleep = pacer.after_poll(busy);
+                if !sleep.is_zero() {
+                    let _ = wait_readable(&[waker.raw_fd()], sleep);
+                }
+                false
+            }
+        };
     }
     in_flight.clear();
     drop(local);
