@@ -309,7 +309,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
         // Reset the wake-ups before draining what they stand for.
         waker.drain();
         if let Some(ports) = local.as_ref() {
-            let _ = ports.force_event.try_wait_all(|_| {});
+            let _ = ports.force_event.try_wait(|_| {});
         }
         while let Ok(alive) = alive_rx.try_recv() {
             if alive && local.is_none() {

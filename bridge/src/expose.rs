@@ -365,7 +365,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
         // over after this point makes a descriptor readable again.
         waker.drain();
         if let Some(listener) = upstream_slot.as_ref().and_then(|u| u.state_event.as_ref()) {
-            let _ = listener.try_wait_all(|_| {});
+            let _ = listener.try_wait(|_| {});
         }
         let mut states_now = false;
         while let Ok((alive, key)) = peer_rx.try_recv() {
@@ -398,7 +398,10 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             }
             // Voltages (an electromagnet server): the same path, the same wake-up.
             while let Ok(command) = voltage_rx.try_recv() {
-                match up.voltage_port(&node, &services).map(|p| p.send_copy(command)) {
+                match up
+                    .voltage_port(&node, &services)
+                    .map(|p| p.send_copy(command))
+                {
                     Some(Ok(_)) => {
                         Counters::bump(&counters.voltages);
                         sent = true;

@@ -119,7 +119,13 @@ pub(crate) fn create_node(
 
 /// Refuses a prefix whose keys are no valid zenoh key expressions.
 pub(crate) fn check_keys(keys: &BridgeKeys) -> Result<(), BridgeError> {
-    for key in [&keys.force, &keys.voltage, &keys.state, &keys.status, &keys.control] {
+    for key in [
+        &keys.force,
+        &keys.voltage,
+        &keys.state,
+        &keys.status,
+        &keys.control,
+    ] {
         zenoh::key_expr::KeyExpr::try_from(key.as_str()).map_err(|e| {
             BridgeError::Usage(format!("`{key}` is not a valid zenoh key expression: {e}"))
         })?;

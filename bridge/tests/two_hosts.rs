@@ -256,8 +256,16 @@ fn lockstep_coil_voltages_through_expose_and_attach_replay_bit_identically() -> 
             .subscriber_builder()
             .buffer_size(STATE_MAX_BUFFER)
             .create()?;
-        let voltages = services.voltage(&node).open()?.publisher_builder().create()?;
-        let wake = services.force_event(&node).open()?.notifier_builder().create()?;
+        let voltages = services
+            .voltage(&node)
+            .open()?
+            .publisher_builder()
+            .create()?;
+        let wake = services
+            .force_event(&node)
+            .open()?
+            .notifier_builder()
+            .create()?;
         for tick in 0..TICKS {
             let command = VoltageCommand::new(tick + 1, 0, coil_voltage(tick)).for_tick(tick);
             voltages.send_copy(command)?;
@@ -292,13 +300,19 @@ fn lockstep_coil_voltages_through_expose_and_attach_replay_bit_identically() -> 
     let keys = vibroplant_bridge::BridgeKeys::new(&prefix);
     let force = ForceCommand::new(1, 0, 1.0).for_tick(TICKS);
     garbage
-        .put(&keys.voltage, vibroplant_bridge::wire::to_bytes(&force).to_vec())
+        .put(
+            &keys.voltage,
+            vibroplant_bridge::wire::to_bytes(&force).to_vec(),
+        )
         .wait()
         .expect("put");
     let mut wrong = VoltageCommand::new(TICKS + 1, 0, [1.0, 0.0]).for_tick(TICKS);
     wrong.schema_version += 1;
     garbage
-        .put(&keys.voltage, vibroplant_bridge::wire::to_bytes(&wrong).to_vec())
+        .put(
+            &keys.voltage,
+            vibroplant_bridge::wire::to_bytes(&wrong).to_vec(),
+        )
         .wait()
         .expect("put");
     garbage.close().wait().expect("close");
