@@ -217,7 +217,7 @@ fn lockstep_drive(bins: &Bins, rounds: usize, bridged: bool) -> (f64, f64) {
     let remote = bridged.then(RemoteDomain::new);
     let _attach = remote.as_ref().map(|remote| {
         let mut command = Command::new(&bins.bridge);
-        command.current_dir(&remote.dir).args([
+        remote.env(&mut command).args([
             "attach",
             "--quiet",
             "--prefix",
@@ -232,7 +232,7 @@ fn lockstep_drive(bins: &Bins, rounds: usize, bridged: bool) -> (f64, f64) {
     let duration_s = rounds as f64 * 1e-4;
     let mut command = Command::new(&bins.drive);
     if let Some(remote) = &remote {
-        command.current_dir(&remote.dir);
+        remote.env(&mut command);
     }
     let out = command
         .args([
@@ -336,33 +336,39 @@ struct RemoteDomain {
     dir: PathBuf,
     root: PathBuf,
     file_prefix: String,
+    name: String,
 }
 
 impl RemoteDomain {
+    /// A second iceoryx2 domain (`VIBROPLANT_DOMAIN` and `VIBROPLANT_DOMAIN_ROOT`
+    /// for the processes started with [`RemoteDomain::env`]), as the tests use.
     fn new() -> Self {
-        let tag = format!(
-            "{}b{}",
+        let name = format!(
+            "vpb{}b{}",
             std::process::id(),
             COUNTER.fetch_add(1, Ordering::Relaxed)
         );
-        let dir = std::env::temp_dir().join(format!("vibroplant-bench-remote-{tag}"));
-        let root = std::env::temp_dir().join(format!("vibroplant-bench-remote-{tag}-iox2"));
-        let file_prefix = format!("vpb{tag}_");
-        fs::create_dir_all(dir.join("config")).expect("remote dir");
-        fs::create_dir_all(&root).expect("remote root");
-        fs::write(
-            dir.join("config/iceoryx2.toml"),
-            format!(
-                "[global]\nroot-path = \"{}/\"\nprefix = \"{file_prefix}\"\n",
-                root.display()
-            ),
-        )
-        .expect("remote config");
+        let dir = std::env::temp_dir().join(format!("vibroplant-bench-remote-{name}"));
+        let root = PathBuf::from(format!(
+            "{}/{name}/",
+            vibroplant_client::DEFAULT_ROOT_PARENT
+        ));
+        fs::create_dir_all(&dir).expect("remote dir");
+        let domain = vibroplant_client::Domain::with(&name, root.clone()).expect("remote domain");
         Self {
             dir,
             root,
-            file_prefix,
+            file_prefix: domain.file_prefix(),
+            name,
         }
+    }
+
+    /// `command` in this domain, run from its own directory.
+    fn env<'a>(&self, command: &'a mut Command) -> &'a mut Command {
+        command
+            .current_dir(&self.dir)
+            .env(vibroplant_client::DOMAIN_ENV, &self.name)
+            .env(vibroplant_client::DOMAIN_ROOT_ENV, &self.root)
     }
 }
 
