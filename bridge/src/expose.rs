@@ -354,6 +354,8 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     // = "off"`): the pacer's spinning then takes over until the server changes.
     let mut unnotified = false;
     let mut timed_out = false;
+    let mut drain_wakes = true;
+    let mut states_now = false;
     let mut last_check = Instant::now();
     let mut upstream_slot = Some(upstream);
     let mut reopen_tried = Instant::now();
@@ -361,13 +363,20 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
 
     while !stop_requested() {
         let mut busy = false;
-        // Reset the wake-ups before draining what they stand for: anything handed
-        // over after this point makes a descriptor readable again.
-        waker.drain();
-        if let Some(listener) = upstream_slot.as_ref().and_then(|u| u.state_event.as_ref()) {
+        // Reset the wake-ups before draining what they stand for (after a blocking
+        // wait; anything handed over later makes a descriptor readable again), and
+        // the notifications of the states seen last time (spinning), so the
+        // server's notifications never pile up.
+        if drain_wakes {
+            waker.drain();
+        }
+        if (drain_wakes || states_now)
+            && let Some(listener) = upstream_slot.as_ref().and_then(|u| u.state_event.as_ref())
+        {
             let _ = listener.try_wait(|_| {});
         }
-        let mut states_now = false;
+        drain_wakes = false;
+        states_now = false;
         while let Ok((alive, key)) = peer_rx.try_recv() {
             if alive {
                 controllers.insert(key);
@@ -548,26 +557,28 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             unnotified = true;
         }
         let state_fd = upstream_slot.as_ref().and_then(Upstream::state_event_fd);
-        timed_out = match state_fd {
-            // Sleep in the kernel until zenoh hands a command or query over or the
-            // server notifies a state; wake for the liveness check, and often while a
-            // control answer (not notified) is due.
-            Some(fd) if !unnotified => {
-                let timeout = if in_flight.is_empty() {
-                    CHECK_INTERVAL
-                } else {
-                    IDLE_SLICE
-                };
-                !wait_readable(&[fd, waker.raw_fd()], timeout)
-            }
-            _ => {
-                let sleep = pacer.after_poll(busy);
-                if !sleep.is_zero() {
+        // Spin (yield) while samples flow, as before; once idle, sleep in the kernel
+        // until zenoh hands a command or query over or the server notifies a state,
+        // waking for the liveness check, and often while a control answer (not
+        // notified) is due.
+        let sleep = pacer.after_poll(busy);
+        timed_out = false;
+        if !sleep.is_zero() {
+            drain_wakes = true;
+            match state_fd {
+                Some(fd) if !unnotified => {
+                    let timeout = if in_flight.is_empty() {
+                        CHECK_INTERVAL
+                    } else {
+                        IDLE_SLICE
+                    };
+                    timed_out = !wait_readable(&[fd, waker.raw_fd()], timeout);
+                }
+                _ => {
                     let _ = wait_readable(&[waker.raw_fd()], sleep);
                 }
-                false
             }
-        };
+        }
     }
     drop(token);
     for flight in in_flight.drain(..) {
