@@ -8,6 +8,7 @@
 //! | subscriber `vibroplant/<P>/state` | `<P>/state` publisher + `<P>/state_event` notifier |
 //! | subscriber `vibroplant/<P>/status` | `<P>/status` publisher |
 //! | publisher `vibroplant/<P>/force` | `<P>/force` subscriber, `<P>/force_event` listener |
+//! | publisher `vibroplant/<P>/voltage` | `<P>/voltage` subscriber (an electromagnet plant's controllers) |
 //! | `get` on `vibroplant/<P>/control` | `<P>/control` server |
 //! | liveliness subscriber `…/alive/expose` | the services exist while the expose bridge holds a live server |
 //! | liveliness token `…/alive/controller/<zenoh id>` | (the expose bridge releases its force publisher when the last one goes) |
@@ -29,7 +30,9 @@ use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use vibroplant_client::{FORCE_BUFFER, PlantServices};
-use vibroplant_schemas::{ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus};
+use vibroplant_schemas::{
+    ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, VoltageCommand,
+};
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
@@ -37,11 +40,12 @@ use zenoh::sample::SampleKind;
 use crate::expose::push;
 use crate::keys::BridgeKeys;
 use crate::pump::{
-    CONTROL_QUEUE, CONTROL_TIMEOUT, Pacer, PumpOptions, Reporter, STATE_QUEUE, STATUS_QUEUE,
-    stop_requested,
+    CONTROL_QUEUE, CONTROL_TIMEOUT, IDLE_SLICE, Pacer, PumpOptions, Reporter, STATE_QUEUE,
+    STATUS_QUEUE, stop_requested,
 };
 use crate::session::SessionOptions;
 use crate::stats::{Counters, TickGaps};
+use crate::wake::{Waker, wait_readable};
 use crate::wire::{encoding, from_bytes, to_bytes};
 use crate::{BridgeError, create_node};
 
@@ -69,6 +73,7 @@ struct Local {
     state_event: Notifier<ipc::Service>,
     status: Publisher<ipc::Service, ServerStatus, ()>,
     force: Subscriber<ipc::Service, ForceCommand, ()>,
+    voltage: Subscriber<ipc::Service, VoltageCommand, ()>,
     force_event: Listener<ipc::Service>,
     control: Server<ipc::Service, ControlRequest, (), ControlResponse, ()>,
 }
@@ -87,6 +92,17 @@ impl Local {
             .buffer_size(FORCE_BUFFER)
             .create()
             .map_err(|e| fail("creating the subscriber of", &names.force, &e))?;
+        // Created whatever the plant: a local voltage controller finds its service,
+        // and an expose bridge without an electromagnet server counts its commands
+        // as send failures.
+        let voltage = services
+            .voltage(node)
+            .open_or_create()
+            .map_err(|e| fail("creating the service", &names.voltage, &e))?
+            .subscriber_builder()
+            .buffer_size(FORCE_BUFFER)
+            .create()
+            .map_err(|e| fail("creating the subscriber of", &names.voltage, &e))?;
         let force_event = services
             .force_event(node)
             .open_or_create()
@@ -140,6 +156,7 @@ impl Local {
             state_event,
             status,
             force,
+            voltage,
             force_event,
             control,
         })
@@ -174,7 +191,9 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     })?;
     let runtime = |e: zenoh::Error| BridgeError::Runtime(format!("zenoh: {e}"));
 
-    let (wake_tx, wake_rx) = bounded::<()>(1);
+    let waker = Arc::new(
+        Waker::new().map_err(|e| BridgeError::Runtime(format!("creating an eventfd: {e}")))?,
+    );
     let (state_tx, state_rx) = bounded::<PlantState>(STATE_QUEUE);
     let (status_tx, status_rx) = bounded::<ServerStatus>(STATUS_QUEUE);
     let (reply_tx, reply_rx) = bounded::<(u64, ReplyResult)>(CONTROL_QUEUE);
@@ -188,9 +207,17 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
         .express(true)
         .wait()
         .map_err(runtime)?;
+    let voltage_pub = session
+        .declare_publisher(keys.voltage.clone())
+        .encoding(encoding::<VoltageCommand>())
+        .congestion_control(CongestionControl::Block)
+        .priority(Priority::RealTime)
+        .express(true)
+        .wait()
+        .map_err(runtime)?;
     let _state_sub = {
         let counters = counters.clone();
-        let wake = wake_tx.clone();
+        let wake = waker.clone();
         session
             .declare_subscriber(keys.state.clone())
             .callback(move |sample| {
@@ -198,7 +225,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                     Ok(state) => push(&state_tx, state, &counters),
                     Err(e) => counters.rejected(e),
                 }
-                let _ = wake.try_send(());
+                wake.wake();
             })
             .wait()
             .map_err(runtime)?
@@ -217,14 +244,14 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             .map_err(runtime)?
     };
     let _expose_watch = {
-        let wake = wake_tx.clone();
+        let wake = waker.clone();
         session
             .liveliness()
             .declare_subscriber(keys.expose_alive.clone())
             .history(true)
             .callback(move |sample| {
                 let _ = alive_tx.try_send(sample.kind() == SampleKind::Put);
-                let _ = wake.try_send(());
+                wake.wake();
             })
             .wait()
             .map_err(runtime)?
@@ -258,7 +285,8 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     }
     let mut local = Some(Local::create(&node, &services)?);
     reporter.say(format!(
-        "prefix `{prefix}`: zenoh {} ⇄ local iceoryx2 {} (state, status, force, control); \
+        "prefix `{prefix}`: zenoh {} ⇄ local iceoryx2 {} (state, status, force, voltage, \
+         control); \
          connected to {:?}; Ctrl-C to stop",
         keys.state.trim_end_matches("/state"),
         services.names().state.trim_end_matches("/state"),
@@ -270,9 +298,19 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     let mut next_id = 0_u64;
     let mut pacer = Pacer::new(options.pump.spin);
     let control_key = keys.control.clone();
+    // Set when local forces arrive without a `force_event` notification (a
+    // controller that does not notify): the pacer's spinning then takes over.
+    let mut unnotified = false;
+    let mut timed_out = false;
 
     while !stop_requested() {
         let mut busy = false;
+        let mut forces_now = false;
+        // Reset the wake-ups before draining what they stand for.
+        waker.drain();
+        if let Some(ports) = local.as_ref() {
+            let _ = ports.force_event.try_wait(|_| {});
+        }
         while let Ok(alive) = alive_rx.try_recv() {
             if alive && local.is_none() {
                 local = Some(Local::create(&node, &services)?);
@@ -292,8 +330,18 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             // Forces: local iceoryx2 → zenoh, the controller's bytes unchanged.
             while let Ok(Some(sample)) = ports.force.receive() {
                 busy = true;
+                forces_now = true;
                 match force_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
                     Ok(()) => Counters::bump(&counters.forces),
+                    Err(_) => Counters::bump(&counters.send_failures),
+                }
+            }
+            // Voltages: the same, for an electromagnet plant's controllers.
+            while let Ok(Some(sample)) = ports.voltage.receive() {
+                busy = true;
+                forces_now = true;
+                match voltage_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
+                    Ok(()) => Counters::bump(&counters.voltages),
                     Err(_) => Counters::bump(&counters.send_failures),
                 }
             }
@@ -332,7 +380,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                 next_id += 1;
                 let id = next_id;
                 let tx = reply_tx.clone();
-                let wake = wake_tx.clone();
+                let wake = waker.clone();
                 let sent = session
                     .get(control_key.clone())
                     .payload(to_bytes(active.payload()).to_vec())
@@ -350,7 +398,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                             )),
                         };
                         let _ = tx.try_send((id, result));
-                        let _ = wake.try_send(());
+                        wake.wake();
                     })
                     .wait();
                 match sent {
@@ -391,19 +439,27 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             false
         });
         reporter.tick();
-        let sleep = pacer.after_poll(busy);
-        if !sleep.is_zero() {
-            match local.as_ref() {
-                // A local controller's command wakes the listener; zenoh's samples
-                // are picked up within one slice.
-                Some(ports) => {
-                    let _ = ports.force_event.timed_wait(|_| {}, sleep);
-                }
-                None => {
-                    let _ = wake_rx.recv_timeout(sleep);
-                }
-            }
+        if timed_out && forces_now {
+            unnotified = true;
         }
+        let force_fd = local.as_ref().map(|ports| {
+            use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
+            // SAFETY: polled below while `local` (the listener) lives.
+            unsafe { ports.force_event.file_descriptor().native_handle() }
+        });
+        timed_out = match force_fd {
+            // Sleep in the kernel until a local controller notifies `force_event` or
+            // zenoh hands a state, status or reply over; local control requests (not
+            // notified) are picked up within one slice.
+            Some(fd) if !unnotified => !wait_readable(&[fd, waker.raw_fd()], IDLE_SLICE),
+            _ => {
+                let sleep = pacer.after_poll(busy);
+                if !sleep.is_zero() {
+                    let _ = wait_readable(&[waker.raw_fd()], sleep);
+                }
+                false
+            }
+        };
     }
     in_flight.clear();
     drop(local);

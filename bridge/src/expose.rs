@@ -6,6 +6,7 @@
 //! | `<P>/state` subscriber | publisher `vibroplant/<P>/state` |
 //! | `<P>/status` subscriber | publisher `vibroplant/<P>/status` |
 //! | `<P>/force` publisher + `<P>/force_event` notifier | subscriber `vibroplant/<P>/force` |
+//! | `<P>/voltage` publisher + `<P>/force_event` notifier (an electromagnet server) | subscriber `vibroplant/<P>/voltage` |
 //! | `<P>/control` client | queryable `vibroplant/<P>/control` |
 //! | (the server is alive) | liveliness token `vibroplant/<P>/alive/expose` |
 //!
@@ -22,13 +23,16 @@ use std::time::Instant;
 use crossbeam_channel::{Sender, TrySendError, bounded};
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::client::Client;
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
 use vibroplant_client::{PlantServices, STATE_MAX_BUFFER};
-use vibroplant_schemas::{ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus};
+use vibroplant_schemas::{
+    ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, VoltageCommand,
+};
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::Query;
@@ -36,11 +40,12 @@ use zenoh::sample::SampleKind;
 
 use crate::keys::BridgeKeys;
 use crate::pump::{
-    CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, Pacer, PumpOptions, Reporter,
-    stop_requested,
+    CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, IDLE_SLICE, Pacer, PumpOptions,
+    Reporter, stop_requested,
 };
 use crate::session::SessionOptions;
 use crate::stats::{Counters, TickGaps};
+use crate::wake::{Waker, wait_readable};
 use crate::wire::{encoding, from_bytes, to_bytes};
 use crate::{BridgeError, create_node};
 
@@ -71,7 +76,14 @@ struct Upstream {
     /// Created at the first command, dropped when the last controller token goes:
     /// the server then sees its controller leave at once.
     force: Option<Publisher<ipc::Service, ForceCommand, ()>>,
+    /// Like `force`, for an electromagnet server's `voltage` service (opened
+    /// at the first voltage command: only such a server creates it).
+    voltage: Option<Publisher<ipc::Service, VoltageCommand, ()>>,
+    voltage_service: Option<PubSub<VoltageCommand>>,
     force_event: Option<Notifier<ipc::Service>>,
+    /// The server's `state_event`: its fd wakes the bridge's wait for each state.
+    state_event: Option<Listener<ipc::Service>>,
+    state_event_service: Option<event::PortFactory<ipc::Service>>,
     control: Option<ControlPort>,
     state_service: PubSub<PlantState>,
     force_service: PubSub<ForceCommand>,
@@ -98,7 +110,11 @@ impl Upstream {
             state,
             status: None,
             force: None,
+            voltage: None,
+            voltage_service: None,
             force_event: None,
+            state_event: None,
+            state_event_service: None,
             control: None,
             state_service,
             force_service,
@@ -133,10 +149,48 @@ impl Upstream {
             self.force_event = Some(port);
             self.event_service = Some(service);
         }
+        if self.state_event.is_none()
+            && let Ok(service) = services.state_event(node).open()
+            && let Ok(port) = service.listener_builder().create()
+        {
+            self.state_event = Some(port);
+            self.state_event_service = Some(service);
+        }
+    }
+
+    /// The `state_event` listener's descriptor, if it is open.
+    fn state_event_fd(&self) -> Option<std::os::fd::RawFd> {
+        use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
+        // SAFETY: the descriptor is only polled while `self` (the listener) lives.
+        self.state_event
+            .as_ref()
+            .map(|l| unsafe { l.file_descriptor().native_handle() })
+    }
+
+    /// The `voltage` publisher, created on first use; `None` when the server has no
+    /// `voltage` service (not an electromagnet plant).
+    fn voltage_port(
+        &mut self,
+        node: &Node<ipc::Service>,
+        services: &PlantServices,
+    ) -> Option<&Publisher<ipc::Service, VoltageCommand, ()>> {
+        if self.voltage_service.is_none() {
+            self.voltage_service = services.voltage(node).open().ok();
+        }
+        if self.voltage.is_none() {
+            self.voltage = self
+                .voltage_service
+                .as_ref()
+                .and_then(|s| s.publisher_builder().create().ok());
+        }
+        self.voltage.as_ref()
     }
 
     fn complete(&self) -> bool {
-        self.status.is_some() && self.control.is_some() && self.force_event.is_some()
+        self.status.is_some()
+            && self.control.is_some()
+            && self.force_event.is_some()
+            && self.state_event.is_some()
     }
 }
 
@@ -193,8 +247,11 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let mut reporter = Reporter::new("expose", prefix, counters.clone(), &options.pump);
     let session = crate::session::open(&options.session, "peer")?;
 
-    let (wake_tx, wake_rx) = bounded::<()>(1);
+    let waker = Arc::new(
+        Waker::new().map_err(|e| BridgeError::Runtime(format!("creating an eventfd: {e}")))?,
+    );
     let (force_tx, force_rx) = bounded::<ForceCommand>(FORCE_QUEUE);
+    let (voltage_tx, voltage_rx) = bounded::<VoltageCommand>(FORCE_QUEUE);
     let (query_tx, query_rx) = bounded::<Query>(CONTROL_QUEUE);
     let (peer_tx, peer_rx) = bounded::<(bool, String)>(64);
     let runtime = |e: zenoh::Error| BridgeError::Runtime(format!("zenoh: {e}"));
@@ -216,7 +273,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
         .map_err(runtime)?;
     let _force_sub = {
         let counters = counters.clone();
-        let wake = wake_tx.clone();
+        let wake = waker.clone();
         session
             .declare_subscriber(keys.force.clone())
             .callback(move |sample| {
@@ -224,26 +281,41 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     Ok(command) => push(&force_tx, command, &counters),
                     Err(e) => counters.rejected(e),
                 }
-                let _ = wake.try_send(());
+                wake.wake();
+            })
+            .wait()
+            .map_err(runtime)?
+    };
+    let _voltage_sub = {
+        let counters = counters.clone();
+        let wake = waker.clone();
+        session
+            .declare_subscriber(keys.voltage.clone())
+            .callback(move |sample| {
+                match from_bytes::<VoltageCommand>(&sample.payload().to_bytes()) {
+                    Ok(command) => push(&voltage_tx, command, &counters),
+                    Err(e) => counters.rejected(e),
+                }
+                wake.wake();
             })
             .wait()
             .map_err(runtime)?
     };
     let _queryable = {
         let counters = counters.clone();
-        let wake = wake_tx.clone();
+        let wake = waker.clone();
         session
             .declare_queryable(keys.control.clone())
             .callback(move |query| {
                 // A dropped query gets no reply: the querier's timeout reports it.
                 push(&query_tx, query, &counters);
-                let _ = wake.try_send(());
+                wake.wake();
             })
             .wait()
             .map_err(runtime)?
     };
     let _controllers = {
-        let wake = wake_tx.clone();
+        let wake = waker.clone();
         session
             .liveliness()
             .declare_subscriber(keys.controller_tokens())
@@ -251,7 +323,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             .callback(move |sample| {
                 let alive = sample.kind() == SampleKind::Put;
                 let _ = peer_tx.try_send((alive, sample.key_expr().to_string()));
-                let _ = wake.try_send(());
+                wake.wake();
             })
             .wait()
             .map_err(runtime)?
@@ -265,7 +337,8 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     );
 
     reporter.say(format!(
-        "prefix `{prefix}`: iceoryx2 {} ⇄ zenoh {} (state, status, force, control); zenoh id {}; \
+        "prefix `{prefix}`: iceoryx2 {} ⇄ zenoh {} (state, status, force, voltage, control); \
+         zenoh id {}; \
          listening on {:?}; Ctrl-C to stop",
         services.names().state.trim_end_matches("/state"),
         keys.state.trim_end_matches("/state"),
@@ -277,6 +350,12 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let mut gaps = TickGaps::default();
     let mut in_flight: Vec<InFlight> = Vec::new();
     let mut pacer = Pacer::new(options.pump.spin);
+    // Set when states arrive without `state_event` notifications (`server.state_notify
+    // = "off"`): the pacer's spinning then takes over until the server changes.
+    let mut unnotified = false;
+    let mut timed_out = false;
+    let mut drain_wakes = true;
+    let mut states_now = false;
     let mut last_check = Instant::now();
     let mut upstream_slot = Some(upstream);
     let mut reopen_tried = Instant::now();
@@ -284,6 +363,20 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
 
     while !stop_requested() {
         let mut busy = false;
+        // Reset the wake-ups before draining what they stand for (after a blocking
+        // wait; anything handed over later makes a descriptor readable again), and
+        // the notifications of the states seen last time (spinning), so the
+        // server's notifications never pile up.
+        if drain_wakes {
+            waker.drain();
+        }
+        if (drain_wakes || states_now)
+            && let Some(listener) = upstream_slot.as_ref().and_then(|u| u.state_event.as_ref())
+        {
+            let _ = listener.try_wait(|_| {});
+        }
+        drain_wakes = false;
+        states_now = false;
         while let Ok((alive, key)) = peer_rx.try_recv() {
             if alive {
                 controllers.insert(key);
@@ -292,9 +385,9 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             }
             if controllers.is_empty()
                 && let Some(up) = upstream_slot.as_mut()
-                && up.force.take().is_some()
+                && (up.force.take().is_some() | up.voltage.take().is_some())
             {
-                reporter.say("the last remote controller left: force publisher released");
+                reporter.say("the last remote controller left: force/voltage publisher released");
             }
         }
         if let Some(up) = upstream_slot.as_mut() {
@@ -312,6 +405,19 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     _ => Counters::bump(&counters.send_failures),
                 }
             }
+            // Voltages (an electromagnet server): the same path, the same wake-up.
+            while let Ok(command) = voltage_rx.try_recv() {
+                match up
+                    .voltage_port(&node, &services)
+                    .map(|p| p.send_copy(command))
+                {
+                    Some(Ok(_)) => {
+                        Counters::bump(&counters.voltages);
+                        sent = true;
+                    }
+                    _ => Counters::bump(&counters.send_failures),
+                }
+            }
             if sent {
                 busy = true;
                 if let Some(notifier) = &up.force_event {
@@ -321,6 +427,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             // States and status: iceoryx2 → zenoh.
             while let Ok(Some(sample)) = up.state.receive() {
                 busy = true;
+                states_now = true;
                 let state = *sample.payload();
                 drop(sample);
                 let missing = gaps.observe(state.tick, state.flags);
@@ -345,7 +452,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             }
         } else {
             // No server: drop what arrives (counted), answer queries with a failure.
-            while force_rx.try_recv().is_ok() {
+            while force_rx.try_recv().is_ok() || voltage_rx.try_recv().is_ok() {
                 Counters::bump(&counters.send_failures);
             }
         }
@@ -430,8 +537,10 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     if let Some(mut up) = Upstream::open(&node, &services) {
                         if controllers.is_empty() {
                             up.force = None;
+                            up.voltage = None;
                         }
                         upstream_slot = Some(up);
+                        unnotified = false;
                         token = session
                             .liveliness()
                             .declare_token(keys.expose_alive.clone())
@@ -444,9 +553,31 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             }
         }
         reporter.tick();
+        if timed_out && states_now {
+            unnotified = true;
+        }
+        let state_fd = upstream_slot.as_ref().and_then(Upstream::state_event_fd);
+        // Spin (yield) while samples flow, as before; once idle, sleep in the kernel
+        // until zenoh hands a command or query over or the server notifies a state,
+        // waking for the liveness check, and often while a control answer (not
+        // notified) is due.
         let sleep = pacer.after_poll(busy);
+        timed_out = false;
         if !sleep.is_zero() {
-            let _ = wake_rx.recv_timeout(sleep);
+            drain_wakes = true;
+            match state_fd {
+                Some(fd) if !unnotified => {
+                    let timeout = if in_flight.is_empty() {
+                        CHECK_INTERVAL
+                    } else {
+                        IDLE_SLICE
+                    };
+                    timed_out = !wait_readable(&[fd, waker.raw_fd()], timeout);
+                }
+                _ => {
+                    let _ = wait_readable(&[waker.raw_fd()], sleep);
+                }
+            }
         }
     }
     drop(token);
