@@ -31,8 +31,11 @@ SCHEMA_VERSION = 2
 # ForceCommand: schema_version u32, _pad0 u32, seq u64, sent_at_ns u64, force_n f64, target_tick u64.
 FORCE = struct.Struct("<IIQQdQ")
 # PlantState: schema_version u32, flags u32, tick u64, sim_time_s f64, x_m[3], v_m_s[3],
-# a_m_s2[3] f64, force_applied_n f64, applied_seq u64, applied_sent_at_ns u64, published_at_ns u64.
-STATE = struct.Struct("<IIQd3d3d3ddQQQ")
+# a_m_s2[3] f64, force_applied_n f64, applied_seq u64, applied_sent_at_ns u64, published_at_ns u64,
+# then (an electromagnet plant; 0 otherwise) coil_voltage_v[2], coil_current_a[2],
+# flux_linkage_wb[2], gap_m[2], accel_sensor_v, coil_current_sensed_a[2] f64: 216 bytes.
+STATE = struct.Struct("<IIQd3d3d3ddQQQ2d2d2d2dd2d")
+assert STATE.size == 216
 PAUSED, FAULTED = 1 << 5, 1 << 4
 
 
