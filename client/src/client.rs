@@ -366,13 +366,7 @@ impl PlantClient {
             .write_payload(command)
             .send()
             .map_err(|e| ClientError::ipc("sending a voltage sample", e))?;
-        self.seq = seq;
-        self.lockstep_tick = (target_tick != ForceCommand::NOT_LOCKSTEP).then_some(target_tick);
-        ports.retry_optional(&self.node, &self.service_names, false);
-        if let Some(notifier) = &ports.force_event {
-            // A wake-up for a lockstep server; a failure only costs latency.
-            let _ = notifier.notify();
-        }
+        self.sent(seq, target_tick);
         Ok(seq)
     }
 
@@ -389,14 +383,21 @@ impl PlantClient {
             .write_payload(command)
             .send()
             .map_err(|e| ClientError::ipc("sending a force sample", e))?;
+        self.sent(seq, target_tick);
+        Ok(seq)
+    }
+
+    /// After a force or voltage command went out: its `seq`, the lockstep tick it
+    /// binds, a retry of the optional ports, and the lockstep server's wake-up.
+    fn sent(&mut self, seq: u64, target_tick: u64) {
         self.seq = seq;
         self.lockstep_tick = (target_tick != ForceCommand::NOT_LOCKSTEP).then_some(target_tick);
+        let ports = self.ports.as_mut().expect("connected");
         ports.retry_optional(&self.node, &self.service_names, false);
         if let Some(notifier) = &ports.force_event {
             // A wake-up for a lockstep server; a failure only costs latency.
             let _ = notifier.notify();
         }
-        Ok(seq)
     }
 
     /// The newest state that arrived since the last state this client
