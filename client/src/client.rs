@@ -143,13 +143,10 @@ impl PlantClientBuilder {
         };
         let node_name = NodeName::new(&self.node_name)
             .map_err(|e| ClientError::ipc("naming the client node", e))?;
-        let domain = match self.domain {
-            Some(domain) => domain,
-            None => Domain::from_env().map_err(|problem| ClientError::Ipc {
-                operation: "choosing the iceoryx2 domain",
-                detail: problem.to_string().into(),
-            })?,
-        };
+        let domain = Domain::given_or_env(self.domain).map_err(|problem| ClientError::Ipc {
+            operation: "choosing the iceoryx2 domain",
+            detail: problem.to_string().into(),
+        })?;
         let node = domain
             .node_builder()
             .name(&node_name)

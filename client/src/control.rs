@@ -129,10 +129,8 @@ impl ControlClientBuilder {
                 prefix: self.prefix.clone(),
                 detail: format!("{:?}", e.detail),
             })?;
-        let domain = match self.domain {
-            Some(domain) => domain,
-            None => Domain::from_env().map_err(|e| ControlError::Node(e.to_string()))?,
-        };
+        let domain =
+            Domain::given_or_env(self.domain).map_err(|e| ControlError::Node(e.to_string()))?;
         let permission =
             |domain: &Domain| domain.permission_problem().map(ControlError::Permission);
         let node = domain

@@ -176,6 +176,14 @@ impl Domain {
         }
     }
 
+    /// `domain` if a builder was given one, else [`Domain::from_env`].
+    pub fn given_or_env(domain: Option<Domain>) -> Result<Self, DomainError> {
+        match domain {
+            Some(domain) => Ok(domain),
+            None => Self::from_env(),
+        }
+    }
+
     /// `$VIBROPLANT_DOMAIN`, else [`DEFAULT_DOMAIN`] (root as in [`Domain::new`]).
     pub fn from_env() -> Result<Self, DomainError> {
         match std::env::var(DOMAIN_ENV) {

@@ -96,13 +96,10 @@ impl PlantMonitorBuilder {
             })?;
         let node_name = NodeName::new(&self.node_name)
             .map_err(|e| ClientError::ipc("naming the monitor node", e))?;
-        let domain = match self.domain {
-            Some(domain) => domain,
-            None => Domain::from_env().map_err(|problem| ClientError::Ipc {
-                operation: "choosing the iceoryx2 domain",
-                detail: problem.to_string().into(),
-            })?,
-        };
+        let domain = Domain::given_or_env(self.domain).map_err(|problem| ClientError::Ipc {
+            operation: "choosing the iceoryx2 domain",
+            detail: problem.to_string().into(),
+        })?;
         let node = domain
             .node_builder()
             .name(&node_name)
