@@ -196,7 +196,7 @@ fn type_layouts() -> Vec<TypeLayout> {
                     seq: "count", "controller sequence number, from 1; 0 = no command";
                     sent_at_ns: "ns", "send time, CLOCK_MONOTONIC";
                     force_n: "N", "p(t) of eq. (7): −p on the frame, +p on the armature";
-                    target_tick: "tick", "lockstep tick to apply at; u64::MAX = not lockstep, apply on arrival";
+                    target_tick: "tick", "tick to apply at (lockstep; in real time a later tick waits for it); u64::MAX = apply on arrival";
                 }
             },
         ),
@@ -210,7 +210,7 @@ fn type_layouts() -> Vec<TypeLayout> {
                     seq: "count", "controller sequence number, from 1; 0 = no command";
                     sent_at_ns: "ns", "send time, CLOCK_MONOTONIC";
                     voltage_v: "V", "coil voltages of magnet groups A (+x) and B (−x), held over the tick";
-                    target_tick: "tick", "lockstep tick to apply at; u64::MAX = not lockstep, apply on arrival";
+                    target_tick: "tick", "tick to apply at (lockstep; in real time a later tick waits for it); u64::MAX = apply on arrival";
                 }
             },
         ),

@@ -8,7 +8,9 @@
 //! of the value alike (the limit being `exciter.max_voltage_v` for voltages). In lockstep a command waits in a window
 //! keyed by its `target_tick` ([`LOCKSTEP_WINDOW`] ticks ahead) until its tick is
 //! due, so no command — however far ahead, from whichever publisher — can hide
-//! the one that is due. Nothing here allocates.
+//! the one that is due. In real time a command whose `target_tick` is still ahead
+//! waits in the same window (a controller sending ahead); one without a target, or
+//! for a tick that has run, applies at once. Nothing here allocates.
 //!
 //! | situation | force applied | flags |
 //! |-----------|---------------|-------|
@@ -320,8 +322,10 @@ impl Input {
     }
 
     /// Takes one received command: in lockstep it waits in the window for its
-    /// `target_tick` (see [`Input::take_due`]); otherwise it is offered at once
-    /// (the newest valid one wins).
+    /// `target_tick` (see [`Input::take_due`]). In real time (and fast mode) a
+    /// command bound to a later tick waits there too — a controller may send ahead,
+    /// so that its own scheduling delays do not leave the plant holding one sample
+    /// of a waveform —; any other is offered at once (the newest valid one wins).
     pub(crate) fn receive(
         &mut self,
         command: impl Into<Received>,
@@ -332,7 +336,7 @@ impl Input {
         on_event: &mut impl FnMut(InputEvent),
     ) {
         let command = &command.into();
-        if lockstep {
+        if lockstep || (command.is_lockstep() && command.target_tick > tick) {
             self.queue(command, origin, tick, on_event);
         } else {
             self.offer(command, origin, now_ns, tick, on_event);
@@ -375,8 +379,8 @@ impl Input {
         self.reject(tick, rejection, on_event);
     }
 
-    /// Lockstep: whether the command for `tick` has arrived; if so it becomes the held
-    /// command (received "now" for the watchdog: in lockstep every tick has its own
+    /// Whether the command filed for `tick` has arrived (lockstep, or sent ahead in
+    /// real time); if so it becomes the held command (received "now" for the watchdog: in lockstep every tick has its own
     /// command). A command for `tick` with a non-finite force still runs the tick, with
     /// the last valid force, and still counts as the controller's answer: the watchdog
     /// never trips in lockstep, whatever the machine's scheduling.
@@ -715,6 +719,47 @@ mod tests {
         assert!(input.take_due(0, 2, &mut sink));
         assert_eq!(input.apply(0, 2, &mut sink).force_n, 4.0);
         assert!(input.take_due(0, 3, &mut sink));
+    }
+
+    #[test]
+    fn real_time_commands_sent_ahead_wait_for_their_tick_and_others_apply_at_once() {
+        let mut input = Input::new(limits(InputLossPolicy::Zero));
+        let mut sink = |_| {};
+        let receive = |input: &mut Input, c: ForceCommand, tick: u64| {
+            input.receive(&c, 7, tick * MS / 10, tick, false, &mut |_| {});
+        };
+        receive(&mut input, command(1, 1.0), 0); // no target tick: at once
+        receive(&mut input, command(2, 2.0).for_tick(2), 0);
+        receive(&mut input, command(3, 3.0).for_tick(3), 0);
+        assert!(!input.take_due(0, 0, &mut sink));
+        assert_eq!(input.apply(0, 0, &mut sink).force_n, 1.0);
+        assert!(!input.take_due(0, 1, &mut sink));
+        let a = input.apply(MS / 10, 1, &mut sink);
+        assert_eq!((a.force_n, a.flags), (1.0, flags::INPUT_STALE));
+        // Tick 2: the command sent ahead for it is fresh, and feeds the watchdog.
+        assert!(input.take_due(2 * MS / 10, 2, &mut sink));
+        let a = input.apply(2 * MS / 10, 2, &mut sink);
+        assert_eq!((a.force_n, a.flags), (2.0, 0));
+        assert_eq!(a.age_ns, Some(2 * MS / 10 - 1), "from its sent_at_ns = 1");
+        // A late one (for a tick that has run) applies at once, as without a target;
+        // the one due this tick is taken after it and wins.
+        receive(&mut input, command(4, 4.0).for_tick(1), 3);
+        assert!(input.take_due(3 * MS / 10, 3, &mut sink));
+        assert_eq!(input.apply(3 * MS / 10, 3, &mut sink).force_n, 3.0);
+        receive(&mut input, command(5, 5.0).for_tick(2), 4);
+        assert!(!input.take_due(4 * MS / 10, 4, &mut sink));
+        assert_eq!(input.apply(4 * MS / 10, 4, &mut sink).force_n, 5.0);
+        assert_eq!(input.counts().rejected, 0);
+        // The window's limits hold as in lockstep: a second command for a tick, or one
+        // LOCKSTEP_WINDOW or more ahead, is rejected and counted.
+        receive(&mut input, command(6, 6.0).for_tick(10), 4);
+        receive(&mut input, command(7, 7.0).for_tick(10), 4);
+        receive(
+            &mut input,
+            command(8, 8.0).for_tick(4 + LOCKSTEP_WINDOW as u64),
+            4,
+        );
+        assert_eq!(input.counts().rejected, 2);
     }
 
     #[test]

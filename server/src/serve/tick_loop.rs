@@ -105,6 +105,12 @@ pub(crate) fn run_loop(
         let tick = plant.tick();
         if !start.inputs_taken {
             inbox.take(input, events, start.wake_ns, tick);
+            if !inbox.lockstep {
+                // Commands sent ahead for this tick (real time, fast).
+                input.take_due(start.wake_ns, tick, &mut |e| {
+                    events.emit(LoopEvent::Input(e))
+                });
+            }
         }
         let mut applied = input.apply(start.wake_ns, tick, &mut |e| {
             events.emit(LoopEvent::Input(e))
