@@ -64,6 +64,8 @@ pub struct CoilConfig {
     pub research_drop: f64,
     /// The accelerometer's sensitivity (`sensors.accel_v_per_g`). Unit: V/g.
     pub accel_v_per_g: f64,
+    /// Real time: ticks ahead the voltages are sent (0: on arrival). Unit: ticks.
+    pub lead_ticks: u64,
 }
 
 impl CoilConfig {
@@ -80,6 +82,9 @@ impl CoilConfig {
     pub const DEFAULT_KI_V_PER_G_S: f64 = 20.0;
     pub const DEFAULT_RESEARCH_DROP: f64 = 0.2;
     pub const DEFAULT_ACCEL_V_PER_G: f64 = 0.3;
+    /// 4.8 ms at 10 kHz: a controller descheduled for less keeps the half-wave
+    /// going; below the server's 64-tick window.
+    pub const DEFAULT_LEAD_TICKS: u64 = 48;
 
     /// The defaults with `target_tray_m`.
     pub fn new(target_tray_m: f64) -> Self {
@@ -99,6 +104,7 @@ impl CoilConfig {
             ki_v_per_g_s: Self::DEFAULT_KI_V_PER_G_S,
             research_drop: Self::DEFAULT_RESEARCH_DROP,
             accel_v_per_g: Self::DEFAULT_ACCEL_V_PER_G,
+            lead_ticks: Self::DEFAULT_LEAD_TICKS,
         }
     }
 
@@ -356,9 +362,14 @@ impl CoilDrive {
 
     /// The voltages of the oscillator's tick.
     fn output(&mut self) -> [f64; 2] {
-        let s = self.osc.theta_rad().sin();
-        self.voltages = [self.u_v * s.max(0.0), self.u_v * (-s).max(0.0)];
+        self.voltages = self.half_wave(self.osc.theta_rad());
         self.voltages
+    }
+
+    /// `(U·max(sin θ, 0), U·max(−sin θ, 0))` at the current U.
+    fn half_wave(&self, theta_rad: f64) -> [f64; 2] {
+        let s = theta_rad.sin();
+        [self.u_v * s.max(0.0), self.u_v * (-s).max(0.0)]
     }
 
     fn on_window(&mut self, m: Measured) {
@@ -524,6 +535,18 @@ impl Controller for CoilDrive {
 
     fn voltages_v(&self) -> Option<[f64; 2]> {
         Some(self.voltages)
+    }
+
+    fn lead_ticks(&self) -> u64 {
+        self.config.lead_ticks
+    }
+
+    /// At the current U and frequency, the phase carried on from the oscillator's
+    /// tick.
+    fn voltages_at_v(&self, tick: u64) -> [f64; 2] {
+        let mut osc = self.osc;
+        osc.advance_to(tick);
+        self.half_wave(osc.theta_rad())
     }
 
     fn report(&self) -> Report {

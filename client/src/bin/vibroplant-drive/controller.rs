@@ -25,6 +25,20 @@ pub trait Controller {
     fn voltages_v(&self) -> Option<[f64; 2]> {
         None
     }
+
+    /// Real time: how many ticks ahead of the one [`Controller::voltages_v`] is for
+    /// this voltage drive sends its voltages (0: none, each command applies on
+    /// arrival). The server holds a late controller's last voltage; sent ahead, the
+    /// waveform keeps going through the controller's own scheduling delays.
+    fn lead_ticks(&self) -> u64 {
+        0
+    }
+
+    /// The voltages for a later `tick`, from what the drive knows now (used with
+    /// [`Controller::lead_ticks`]). Unit: V.
+    fn voltages_at_v(&self, _tick: u64) -> [f64; 2] {
+        self.voltages_v().unwrap_or([0.0; 2])
+    }
 }
 
 /// A controller's view for status lines and the summary.

@@ -159,6 +159,11 @@ enum ControllerCommand {
         /// Accelerometer sensitivity (the server's sensors.accel_v_per_g), V/g.
         #[arg(long, default_value_t = CoilConfig::DEFAULT_ACCEL_V_PER_G)]
         accel_v_per_g: f64,
+        /// Real time: send the voltages this many ticks ahead (the server files them
+        /// by target tick, up to 63 ahead), so the drive's own scheduling delays do
+        /// not leave one sample of the half-wave held; 0: each applies on arrival.
+        #[arg(long, default_value_t = CoilConfig::DEFAULT_LEAD_TICKS)]
+        lead_ticks: u64,
         #[command(flatten)]
         common: Common,
     },
@@ -360,6 +365,7 @@ fn drive(command: ControllerCommand) -> Result<Ended, String> {
             ki_v_per_g_s,
             research_drop,
             accel_v_per_g,
+            lead_ticks,
             common,
         } => {
             positive("target-mm", target_mm, "mm")?;
@@ -386,6 +392,11 @@ fn drive(command: ControllerCommand) -> Result<Ended, String> {
                     "--research-drop {research_drop} is invalid: must be in (0, 1)"
                 ));
             }
+            if lead_ticks >= 64 {
+                return Err(format!(
+                    "--lead-ticks {lead_ticks} is invalid: must be < 64 (the server's window of ticks ahead)"
+                ));
+            }
             if start_voltage_v > max_voltage_v {
                 return Err(format!(
                     "--start-voltage-v {start_voltage_v} exceeds --max-voltage-v {max_voltage_v}"
@@ -405,6 +416,7 @@ fn drive(command: ControllerCommand) -> Result<Ended, String> {
                 ki_v_per_g_s,
                 research_drop,
                 accel_v_per_g,
+                lead_ticks,
                 ..CoilConfig::new(target_mm * 1e-3)
             };
             run_controller("coil", &common, &|dt| {
@@ -454,6 +466,15 @@ fn run_controller(
         println!("{text}");
     }
     Ok(match error {
+        None if summary.stop_reason == run::StopReason::Faulted => Ended::Failed {
+            code: 1,
+            message: format!(
+                "stopping: the plant on prefix `{}` faulted at tick {} (the server's log names why, e.g. a struck armature); `vibroplant ctl --prefix {} reset` clears it",
+                summary.prefix,
+                summary.faulted_at_tick.unwrap_or(0),
+                summary.prefix
+            ),
+        },
         None => Ended::Done,
         // The library's message promises a reconnect; this program stops instead.
         Some(ClientError::ServerGone { prefix, reason }) => Ended::Failed {

@@ -37,6 +37,36 @@ fn damped_external() -> vibroplant_client::testing::TestServerBuilder {
         .set("plant.mu1", 290)
 }
 
+/// Replays the server's recording with `simulate --force-from` and checks that every
+/// replayed row equals the recorded one column for column (shortest-round-trip
+/// text: equal text is equal bits). Returns the recorded rows.
+fn replays_bit_identically(
+    binary: &std::path::Path,
+    exit: &vibroplant_client::testing::ServerExit,
+) -> Vec<Vec<String>> {
+    let recording = exit.record_path.clone().expect("recording");
+    let replay = exit.work_dir().join("replay.csv");
+    let out = Command::new(binary)
+        .arg("simulate")
+        .arg("--force-from")
+        .arg(&recording)
+        .arg("--csv")
+        .arg(&replay)
+        .output()
+        .expect("vibroplant simulate");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (served, simulated) = (read_csv(&recording), read_csv(&replay));
+    assert_eq!(served.len(), simulated.len());
+    for (row, (a, b)) in served.iter().zip(&simulated).enumerate() {
+        assert_eq!(a[..b.len()], b[..], "row {row}");
+    }
+    served
+}
+
 fn read_csv(path: &std::path::Path) -> Vec<Vec<String>> {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     text.lines()
@@ -63,29 +93,10 @@ fn external_sine_in_lockstep_equals_the_offline_simulation_bit_for_bit() {
     let binary = server.binary().to_owned();
     let exit = server.terminate().expect("server exit");
     assert!(exit.status.success(), "{}", exit.stderr);
-    let recording = exit.record_path.clone().expect("recording");
-    let replay = exit.work_dir().join("replay.csv");
-    let out = Command::new(&binary)
-        .arg("simulate")
-        .arg("--force-from")
-        .arg(&recording)
-        .arg("--csv")
-        .arg(&replay)
-        .output()
-        .expect("vibroplant simulate");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let (served, simulated) = (read_csv(&recording), read_csv(&replay));
+    let served = replays_bit_identically(&binary, &exit);
     assert!(served.len() >= 5001, "{} rows", served.len());
-    assert_eq!(served.len(), simulated.len());
     let drive = SineDrive::new(480.0, 314.0, sim::DT_S);
-    for (row, (a, b)) in served.iter().zip(&simulated).enumerate() {
-        // tick, t, x1..x3, v1..v3: printed shortest-round-trip, so equal text
-        // is equal bits.
-        assert_eq!(a[..8], b[..8], "row {row}");
+    for (row, a) in served.iter().enumerate() {
         let force: f64 = a[8].parse().expect("force");
         if row as u64 <= summary.last_tick.unwrap() {
             assert_eq!(
@@ -177,10 +188,48 @@ fn recorded_tray_amplitude_m(rows: &[Vec<String>], last: u64, hz: f64, periods: 
     sim::lock_in(&x, from as f64 * sim::DT_S, std::f64::consts::TAU * hz)
 }
 
+/// The tray amplitude the coil tests hold: the README's 0.4 mm in lockstep; 0.3 mm in
+/// real time, where a drive descheduled for longer than its lead leaves the server
+/// holding one voltage sample (a DC pulse into one coil) and the gap needs the
+/// margin (at 0.4 mm a loaded machine struck the armature: the plant faults, the
+/// drive trips).
+fn coil_target_m(lockstep: bool) -> f64 {
+    if lockstep { 0.4e-3 } else { 0.3e-3 }
+}
+
+/// The server's mode for a coupling test: lockstep, or real time at 10 kHz.
+fn mode(lockstep: bool) -> &'static str {
+    if lockstep { "lockstep" } else { "realtime" }
+}
+
+/// Held by a real-time coil test: two 10 kHz servers and drives at once on a
+/// two-core machine would starve each other's drive (the test measures the
+/// coupling, not how a machine shares its cores).
+fn real_time_turn(lockstep: bool) -> Option<std::sync::MutexGuard<'static, ()>> {
+    static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    (!lockstep).then(|| TURN.lock().unwrap_or_else(|poisoned| poisoned.into_inner()))
+}
+
 #[test]
 fn coil_in_lockstep_holds_the_tray_amplitude_within_2_percent() {
-    let target_m = 0.4e-3;
+    coil_holds_the_tray_amplitude_within_2_percent(true);
+}
+
+#[test]
+fn coil_in_real_time_holds_the_tray_amplitude_within_2_percent() {
+    coil_holds_the_tray_amplitude_within_2_percent(false);
+}
+
+/// Regulation on the accelerometer at 50 Hz; the verdict is the amplitude of the
+/// server's recorded x1, never the drive's own estimate. In real time a late
+/// voltage is held by the server for the ticks it missed: the regulator sees
+/// what that does to the tray and makes up for it, so the verdict is physics,
+/// not scheduling.
+fn coil_holds_the_tray_amplitude_within_2_percent(lockstep: bool) {
+    let _turn = real_time_turn(lockstep);
+    let target_m = coil_target_m(lockstep);
     let server = electromagnet_external()
+        .set("server.mode", mode(lockstep))
         .record()
         .spawn()
         .expect("vibroplant serve");
@@ -188,16 +237,18 @@ fn coil_in_lockstep_holds_the_tray_amplitude_within_2_percent() {
         search: false,
         ..CoilConfig::new(target_m)
     };
-    let summary = run::run("coil", &options(server.prefix(), true, 4.0), &|dt| {
+    let summary = run::run("coil", &options(server.prefix(), lockstep, 4.0), &|dt| {
         Box::new(CoilDrive::new(CoilConfig { dt_s: dt, ..config }))
     })
     .map_err(|(_, e)| e)
     .expect("coil run");
+    let binary = server.binary().to_owned();
     let exit = server.terminate().expect("server exit");
     assert!(exit.status.success(), "{}", exit.stderr);
-    let rows = read_csv(exit.record_path.as_ref().expect("recording"));
+    // Lockstep and real time alike: the recording replays bit for bit.
+    let rows = replays_bit_identically(&binary, &exit);
     let coil = summary.coil.expect("a coil report");
-    let last = summary.last_tick.unwrap();
+    let (first, last) = (summary.first_tick.unwrap(), summary.last_tick.unwrap());
     // The recording names the voltages the drive sent, tick by tick.
     let u_max = rows
         .iter()
@@ -205,17 +256,24 @@ fn coil_in_lockstep_holds_the_tray_amplitude_within_2_percent() {
         .fold(0.0, f64::max);
     let served = recorded_tray_amplitude_m(&rows, last, 50.0, 25);
     let sensed = summary.tray_amplitude_m.unwrap();
+    let missed = (last - first + 1).saturating_sub(summary.states);
     eprintln!(
-        "coil lockstep 50 Hz, target {:.4} mm: recorded x1 amplitude {:.5} mm ({:+.3} %), \
+        "coil {} 50 Hz, target {:.4} mm: recorded x1 amplitude {:.5} mm ({:+.3} %), \
          the drive's accelerometer estimate {:.5} mm, U {:.2} V (peak u_A {u_max:.2} V), \
-         wall {:.1} s",
+         states {} of {} ticks ({missed} missed), stale {}, lost {}, wall {:.1} s",
+        mode(lockstep),
         target_m * 1e3,
         served * 1e3,
         (served / target_m - 1.0) * 100.0,
         sensed * 1e3,
         coil.voltage_amplitude_v,
+        summary.states,
+        last - first + 1,
+        summary.flags.input_stale,
+        summary.flags.input_lost,
         summary.wall_s
     );
+    assert_eq!(summary.stop_reason, run::StopReason::Duration);
     assert_eq!(coil.phase, CoilPhase::Hold);
     assert!(
         (served / target_m - 1.0).abs() < 0.02,
@@ -227,6 +285,18 @@ fn coil_in_lockstep_holds_the_tray_amplitude_within_2_percent() {
 
 #[test]
 fn coil_in_lockstep_finds_the_new_resonance_after_a_load_change_within_1_percent() {
+    coil_finds_the_new_resonance_after_a_load_change_within_1_percent(true);
+}
+
+#[test]
+fn coil_in_real_time_finds_the_new_resonance_after_a_load_change_within_1_percent() {
+    coil_finds_the_new_resonance_after_a_load_change_within_1_percent(false);
+}
+
+/// A search, a scheduled load change (m_a 56.742 → 70 kg), a second search: the
+/// frequency held at the end against the offline plant's best at 70 kg.
+fn coil_finds_the_new_resonance_after_a_load_change_within_1_percent(lockstep: bool) {
+    let _turn = real_time_turn(lockstep);
     let change_at_s = CHANGE_AT_S;
     let schedule = std::env::temp_dir().join(format!(
         "{}-coil-schedule.toml",
@@ -238,17 +308,20 @@ fn coil_in_lockstep_finds_the_new_resonance_after_a_load_change_within_1_percent
     )
     .unwrap();
     let server = electromagnet_external()
+        .set("server.mode", mode(lockstep))
         .arg("--schedule")
         .arg(&schedule)
         .spawn()
         .expect("vibroplant serve");
     let config = CoilConfig {
         band_hz: BAND_HZ,
-        ..CoilConfig::new(0.4e-3)
+        ..CoilConfig::new(coil_target_m(lockstep))
     };
+    // In real time the server ticked before the drive connected: the drive runs
+    // until the server's clock has passed the end of the second search.
     let result = run::run(
         "coil",
-        &options(server.prefix(), true, RESONANCE_DRIVE_S),
+        &options(server.prefix(), lockstep, RESONANCE_DRIVE_S),
         &|dt| Box::new(CoilDrive::new(CoilConfig { dt_s: dt, ..config })),
     );
     let _ = std::fs::remove_file(&schedule);
@@ -257,6 +330,36 @@ fn coil_in_lockstep_finds_the_new_resonance_after_a_load_change_within_1_percent
     assert!(exit.status.success(), "{}", exit.stderr);
     assert!(exit.stderr.contains("plant.m_a=70"), "{}", exit.stderr);
     let coil = summary.coil.expect("a coil report");
+    // The reference: the offline plant at 70 kg (no drive code), swept at the
+    // voltage the drive held during its second search.
+    let u = coil.search_voltage_v.unwrap_or(f64::NAN);
+    let want = sim::best_frequency_hz(&sim::electromagnet(70.0), u, BAND_HZ);
+    let before = sim::best_frequency_hz(
+        &sim::electromagnet(56.742),
+        CoilConfig::DEFAULT_START_VOLTAGE_V,
+        BAND_HZ,
+    );
+    eprintln!(
+        "coil {} resonance search: held {:.4} Hz after the load change vs the offline \
+         best {want:.4} Hz at U {u:.2} V ({:+.3} %; before the change: {before:.4} Hz); searches {}, the last ended at {:?} s \
+         (server time, change at {change_at_s} s); final U {:.2} V, tray (accelerometer) \
+         {:.4} mm; states {} of ticks {:?}..{:?}, stale {}, lost {}, stopped by {:?}, wall {:.1} s",
+        mode(lockstep),
+        coil.frequency_hz,
+        (coil.frequency_hz / want - 1.0) * 100.0,
+        coil.searches,
+        coil.searched_at_s,
+        coil.voltage_amplitude_v,
+        summary.tray_amplitude_m.unwrap_or(0.0) * 1e3,
+        summary.states,
+        summary.first_tick,
+        summary.last_tick,
+        summary.flags.input_stale,
+        summary.flags.input_lost,
+        summary.stop_reason,
+        summary.wall_s
+    );
+    assert_eq!(summary.stop_reason, run::StopReason::Duration);
     assert_eq!(
         coil.searches, 2,
         "one search at the start, one after the load change: {coil:?}"
@@ -266,24 +369,9 @@ fn coil_in_lockstep_finds_the_new_resonance_after_a_load_change_within_1_percent
         "the second search ended after the change: {coil:?}"
     );
     assert_eq!(coil.phase, CoilPhase::Hold, "{coil:?}");
-    // The reference: the offline plant at 70 kg (no drive code), swept at the
-    // voltage the drive held during its second search.
-    let u = coil.search_voltage_v.unwrap();
-    let want = sim::best_frequency_hz(&sim::electromagnet(70.0), u, BAND_HZ);
-    let before = sim::best_frequency_hz(
-        &sim::electromagnet(56.742),
-        CoilConfig::DEFAULT_START_VOLTAGE_V,
-        BAND_HZ,
-    );
-    eprintln!(
-        "coil lockstep resonance search: held {:.4} Hz after the load change vs the offline \
-         best {want:.4} Hz at U {u:.2} V ({:+.3} %); before the change the best was \
-         {before:.4} Hz; final U {:.2} V, tray (accelerometer) {:.4} mm, wall {:.1} s",
-        coil.frequency_hz,
-        (coil.frequency_hz / want - 1.0) * 100.0,
-        coil.voltage_amplitude_v,
-        summary.tray_amplitude_m.unwrap_or(0.0) * 1e3,
-        summary.wall_s
+    assert!(
+        (before / want - 1.0).abs() > 0.02,
+        "the load change moves the best frequency by more than the tolerance"
     );
     assert!(
         (coil.frequency_hz / want - 1.0).abs() < 0.01,
@@ -294,38 +382,11 @@ fn coil_in_lockstep_finds_the_new_resonance_after_a_load_change_within_1_percent
 
 /// The load change of the coil resonance test: after the first search has ended.
 const CHANGE_AT_S: f64 = 16.0;
-/// Simulated time of the coil resonance test: two searches and a hold.
-const RESONANCE_DRIVE_S: f64 = 29.0;
+/// Simulated time of the coil resonance test: two searches and a hold (and the
+/// second or so a real-time server ticks before the drive connects).
+const RESONANCE_DRIVE_S: f64 = 30.0;
 /// The search band of the test, Hz.
 const BAND_HZ: (f64, f64) = (45.0, 55.0);
-
-#[test]
-fn coil_in_real_time_drives_the_electromagnet_plant() {
-    // Coupling only (no accuracy margin a loaded machine could break): voltages
-    // reach the plant, the drive sees its accelerometer, the run ends by duration.
-    let server = electromagnet_external()
-        .set("server.mode", "realtime")
-        .spawn()
-        .expect("vibroplant serve");
-    let config = CoilConfig {
-        search: false,
-        ..CoilConfig::new(0.4e-3)
-    };
-    let summary = run::run("coil", &options(server.prefix(), false, 1.0), &|dt| {
-        Box::new(CoilDrive::new(CoilConfig { dt_s: dt, ..config }))
-    })
-    .map_err(|(_, e)| e)
-    .expect("coil run");
-    assert_eq!(summary.stop_reason, run::StopReason::Duration);
-    assert!(summary.commands > 0 && summary.states > 1000, "{summary:?}");
-    assert!(summary.last_voltage_v.is_some(), "{summary:?}");
-    let coil = summary.coil.expect("a coil report");
-    assert!(
-        coil.accel_amplitude_m_s2.is_some_and(|a| a > 0.0),
-        "{coil:?}"
-    );
-    assert_eq!(summary.flags.faulted, 0);
-}
 
 #[test]
 fn coil_against_a_force_plant_or_no_server_is_a_clear_error() {

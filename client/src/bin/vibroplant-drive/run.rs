@@ -47,6 +47,9 @@ pub enum StopReason {
     Duration,
     /// SIGINT or SIGTERM.
     Signal,
+    /// The plant faulted (a state flagged `FAULTED`, e.g. a struck armature): a drive
+    /// trips, it does not drive a frozen plant.
+    Faulted,
     /// A client error (in `error`).
     Error,
 }
@@ -148,6 +151,8 @@ pub struct Summary {
     /// First and last tick seen. Unit: tick.
     pub first_tick: Option<u64>,
     pub last_tick: Option<u64>,
+    /// The tick of the first `FAULTED` state (the run stopped there).
+    pub faulted_at_tick: Option<u64>,
     /// Simulated time driven (last − first tick). Unit: s.
     pub sim_time_s: f64,
     /// Wall-clock time of the run. Unit: s.
@@ -221,6 +226,8 @@ struct Book<'a> {
     commands: u64,
     first_tick: Option<u64>,
     last_tick: Option<u64>,
+    /// The tick of the first `FAULTED` state.
+    faulted_at: Option<u64>,
     /// Ticks driven on servers before the last reconnect.
     ticks_before: u64,
     reconnects: u64,
@@ -251,6 +258,7 @@ impl<'a> Book<'a> {
             commands: 0,
             first_tick: None,
             last_tick: None,
+            faulted_at: None,
             ticks_before: 0,
             reconnects: 0,
             last_force_n: 0.0,
@@ -270,6 +278,9 @@ impl<'a> Book<'a> {
         self.states += 1;
         self.first_tick.get_or_insert(state.tick);
         self.last_tick = Some(state.tick);
+        if state.flags & flags::FAULTED != 0 {
+            self.faulted_at.get_or_insert(state.tick);
+        }
         self.check_dt(state);
         let began = Instant::now();
         let force = self.controller.update(state);
@@ -358,7 +369,7 @@ impl<'a> Book<'a> {
     }
 
     fn done(&self) -> bool {
-        if stop_requested() {
+        if stop_requested() || self.faulted_at.is_some() {
             return true;
         }
         match self.options.duration_s {
@@ -410,6 +421,7 @@ impl<'a> Book<'a> {
             reconnects: self.reconnects,
             first_tick: self.first_tick,
             last_tick: self.last_tick,
+            faulted_at_tick: self.faulted_at,
             sim_time_s: sim_ticks as f64 * self.dt_s,
             wall_s: self.started.elapsed().as_secs_f64(),
             dt_s: self.dt_s,
@@ -504,7 +516,9 @@ pub fn run(
     };
     match result {
         Ok(()) => {
-            let reason = if stop_requested() {
+            let reason = if book.faulted_at.is_some() {
+                StopReason::Faulted
+            } else if stop_requested() {
                 StopReason::Signal
             } else {
                 StopReason::Duration
@@ -546,6 +560,8 @@ fn wait_for_server(client: &mut PlantClient) -> Result<bool, ClientError> {
 /// paid back by the [`ImpulseBalance`].
 fn realtime(client: &mut PlantClient, book: &mut Book<'_>) -> Result<(), ClientError> {
     let mut balance = ImpulseBalance::new(book.dt_s);
+    // A voltage drive sending ahead: the last tick it has sent voltages for.
+    let mut sent_through: Option<u64> = None;
     while !book.done() {
         let mut state = client.next_state(book.options.timeout)?;
         let intended = loop {
@@ -560,9 +576,31 @@ fn realtime(client: &mut PlantClient, book: &mut Book<'_>) -> Result<(), ClientE
         };
         if let Some(voltage_v) = book.controller.voltages_v() {
             // Voltages are sent as they are: the impulse balance is a force's.
-            client.send_voltage(voltage_v)?;
-            book.commands += 1;
-            book.last_voltage_v = Some(voltage_v);
+            let lead = book.controller.lead_ticks();
+            if lead == 0 {
+                client.send_voltage(voltage_v)?;
+                book.commands += 1;
+                book.last_voltage_v = Some(voltage_v);
+                continue;
+            }
+            // Sent ahead: each tick up to `lead` ticks after the next one, once (the
+            // server files them by target tick); a tick that has run is not sent.
+            let next = state.tick + 1;
+            if sent_through.is_some_and(|t| t > next + lead) {
+                sent_through = None; // the server's tick count restarted (a reset)
+            }
+            let from = sent_through.map_or(next, |t| t + 1).max(next);
+            for tick in from..=next + lead {
+                let v = if tick == next {
+                    voltage_v
+                } else {
+                    book.controller.voltages_at_v(tick)
+                };
+                client.send_voltage_for_tick(tick, v)?;
+                book.commands += 1;
+                book.last_voltage_v = Some(v);
+            }
+            sent_through = Some(next + lead);
             continue;
         }
         let force = balance.command(intended);
