@@ -489,10 +489,15 @@ impl Server {
             max_overruns: server.max_overruns,
             overrun_window_s: server.overrun_window_s,
         });
-        let telemetry_thread =
-            spawn_telemetry(&domain, &prefix, telemetry_setup, counters.clone(), log, {
-                (ticks, events)
-            });
+        let telemetry_thread = spawn_telemetry(
+            &domain,
+            &prefix,
+            voltage,
+            telemetry_setup,
+            counters.clone(),
+            log,
+            (ticks, events),
+        );
         let recorder_thread = match (recording, rows) {
             (Some(recording), Some(rows)) => {
                 let counters = counters.clone();
@@ -512,7 +517,7 @@ impl Server {
         let mut control = ControlPlane::new(config.clone(), commands, acks, record_meta);
         let watch = supervisor::supervise(
             &loop_thread,
-            SupervisorPorts::open(&domain, &prefix),
+            SupervisorPorts::open(&domain, &prefix, voltage),
             &mut control,
             &departures,
             &counters,
@@ -724,9 +729,11 @@ type TelemetryInputs = (
     crossbeam_channel::Receiver<super::events::LoopEvent>,
 );
 
+/// `voltage`: the plant takes voltage commands (its publishers are controllers too).
 fn spawn_telemetry(
     domain: &Domain,
     prefix: &str,
+    voltage: bool,
     setup: TelemetrySetup,
     counters: Arc<Counters>,
     log: EventLog,
@@ -738,8 +745,8 @@ fn spawn_telemetry(
         .name("vp-telemetry".into())
         .spawn(move || {
             crate::rt::background_current_thread();
-            let ports =
-                StatusPorts::open(&domain, &prefix).inspect_err(|_| signals::request_stop())?;
+            let ports = StatusPorts::open(&domain, &prefix, voltage)
+                .inspect_err(|_| signals::request_stop())?;
             Ok(telemetry::run_telemetry(
                 setup, counters, ports, log, ticks, events,
             ))

@@ -14,7 +14,7 @@ use vibroplant_schemas::{ForceCommand, PlantState, ServiceNames, flags, run_stat
 use super::channels::{LoopLinks, PeerLinks};
 use super::input::Input;
 use super::tick_loop::{LoopEnd, LoopSetup, run_loop};
-use super::transport::LoopPorts;
+use super::transport::{Departure, LoopPorts, SupervisorPorts};
 use super::{ServeError, Server, ServerBuilder};
 use crate::config::{Config, Mode, Source};
 use crate::rt::now_ns;
@@ -766,4 +766,68 @@ fn a_new_subscriber_is_connected_by_update_connections_not_by_the_send() {
     first.drain(&mut a);
     second.drain(&mut b);
     assert!(a.iter().any(|s| s.tick == 3) && b.iter().any(|s| s.tick == 3));
+}
+
+#[test]
+fn the_supervisor_counts_and_watches_voltage_publishers_beside_force_publishers() {
+    let prefix = unique_prefix("watch-voltage");
+    let domain = vibroplant_client::Domain::from_env().unwrap();
+    let mut electromagnet = SupervisorPorts::open(&domain, &prefix, true).unwrap();
+    // A force plant's telemetry counts force publishers only (one control server per
+    // prefix: the force plant's watch is not opened beside this one).
+    let force_only = super::transport::StatusPorts::open(&domain, &prefix, false).unwrap();
+    let node = || {
+        domain
+            .node_builder()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .unwrap()
+    };
+    let (force_node, voltage_node) = (node(), node());
+    let services = vibroplant_client::PlantServices::new(&prefix).unwrap();
+    let force = services
+        .force(&force_node)
+        .open()
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let voltage = services
+        .voltage(&voltage_node)
+        .open()
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    assert_eq!(electromagnet.connected_controllers(), 2);
+    // One client with both publishers is one controller.
+    let both = services
+        .voltage(&force_node)
+        .open()
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    assert_eq!(electromagnet.connected_controllers(), 2);
+    drop(both);
+    assert_eq!(force_only.connected_controllers(), 1);
+    let mut left = Vec::new();
+    electromagnet.watch(false, |origin, why| left.push((origin, why)));
+    assert_eq!(left, [], "both publishers are alive");
+
+    let voltage_origin = voltage.id().value();
+    drop(voltage);
+    electromagnet.watch(false, |origin, why| left.push((origin, why)));
+    assert_eq!(left, [(voltage_origin, Departure::Gone)]);
+    assert_eq!(electromagnet.connected_controllers(), 1);
+    // The full scan (dead nodes) agrees: nothing else left.
+    electromagnet.scan(|origin, why| left.push((origin, why)));
+    assert_eq!(left.len(), 1, "{left:?}");
+
+    let force_origin = force.id().value();
+    drop(force);
+    electromagnet.watch(false, |origin, why| left.push((origin, why)));
+    assert_eq!(left[1..], [(force_origin, Departure::Gone)]);
+    assert_eq!(electromagnet.connected_controllers(), 0);
+    assert_eq!(force_only.connected_controllers(), 0);
 }

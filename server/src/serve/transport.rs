@@ -18,7 +18,7 @@
 
 use std::time::Duration;
 
-use iceoryx2::node::NodeView;
+use iceoryx2::node::{DeadNodeView, NodeView};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -26,6 +26,7 @@ use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use iceoryx2::service::dynamic_config::publish_subscribe::PublisherDetails;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;
 use vibroplant_client::{Domain, DomainError, FORCE_BUFFER, InvalidServiceName, PlantServices};
 use vibroplant_schemas::{
@@ -353,21 +354,92 @@ impl LoopPorts {
     }
 }
 
-/// The telemetry thread's ports: `status` publisher and a view of the `force` service
+/// Views of the services controllers publish on: `force`, and `voltage` on an
+/// electromagnet plant. The telemetry and supervisor threads count and watch their
+/// publishers through it.
+#[derive(Debug)]
+struct CommandServices {
+    force: PubSubService<ipc::Service, ForceCommand, ()>,
+    voltage: Option<PubSubService<ipc::Service, VoltageCommand, ()>>,
+}
+
+impl CommandServices {
+    fn open(
+        node: &Node<ipc::Service>,
+        services: &PlantServices,
+        voltage: bool,
+    ) -> Result<Self, TransportError> {
+        let force = open_force(node, services)?;
+        let voltage = if voltage {
+            let service = services.voltage(node).open_or_create().map_err(|e| {
+                service_error("open or create the service", &services.names().voltage, e)
+            })?;
+            Some(service)
+        } else {
+            None
+        };
+        Ok(Self { force, voltage })
+    }
+
+    /// Controllers connected now: the nodes with a force or voltage publisher (a
+    /// client may have one of each).
+    fn controllers(&self) -> u32 {
+        let mut nodes: Vec<u128> = Vec::with_capacity(4);
+        self.list_publishers(|details| {
+            let node = details.node_id.value();
+            if !nodes.contains(&node) {
+                nodes.push(node);
+            }
+        });
+        nodes.len() as u32
+    }
+
+    /// Calls `f` with every connected publisher's id and node id.
+    fn list_publishers(&self, mut f: impl FnMut(&PublisherDetails)) {
+        let mut each = |details: &PublisherDetails| {
+            f(details);
+            CallbackProgression::Continue
+        };
+        self.force.dynamic_config().list_publishers(&mut each);
+        if let Some(voltage) = &self.voltage {
+            voltage.dynamic_config().list_publishers(&mut each);
+        }
+    }
+
+    /// The dead nodes among the services' users.
+    fn dead_nodes(&self) -> Vec<DeadNodeView<ipc::Service>> {
+        let mut dead = Vec::new();
+        let mut each = |state: NodeState<ipc::Service>| {
+            if let NodeState::Dead(view) = state {
+                dead.push(view);
+            }
+            CallbackProgression::Continue
+        };
+        let _ = self.force.nodes(&mut each);
+        if let Some(voltage) = &self.voltage {
+            let _ = voltage.nodes(&mut each);
+        }
+        dead
+    }
+}
+
+/// The telemetry thread's ports: `status` publisher and a view of the command services
 /// (connected controllers).
 #[derive(Debug)]
 pub struct StatusPorts {
     status: Publisher<ipc::Service, ServerStatus, ()>,
-    force_service: PubSubService<ipc::Service, ForceCommand, ()>,
+    commands: CommandServices,
     _node: Node<ipc::Service>,
 }
 
 impl StatusPorts {
-    pub fn open(domain: &Domain, prefix: &str) -> Result<Self, TransportError> {
+    /// With `voltage`, the `voltage` publishers count as controllers too (an
+    /// electromagnet plant).
+    pub fn open(domain: &Domain, prefix: &str, voltage: bool) -> Result<Self, TransportError> {
         let services = services(prefix)?;
         let names = services.names();
         let node = create_node(domain, &format!("{} (telemetry)", server_node_name(prefix)))?;
-        let force_service = open_force(&node, &services)?;
+        let commands = CommandServices::open(&node, &services, voltage)?;
         let status = services
             .status(&node)
             .open_or_create()
@@ -378,7 +450,7 @@ impl StatusPorts {
             .map_err(|e| service_error("create the publisher", &names.status, e))?;
         Ok(Self {
             status,
-            force_service,
+            commands,
             _node: node,
         })
     }
@@ -387,9 +459,9 @@ impl StatusPorts {
         self.status.send_copy(status).is_ok()
     }
 
-    /// Force publishers connected now.
+    /// Controllers (nodes with a force or voltage publisher) connected now.
     pub fn connected_controllers(&self) -> u32 {
-        self.force_service.dynamic_config().number_of_publishers() as u32
+        self.commands.controllers()
     }
 }
 
@@ -410,25 +482,26 @@ pub enum Departure {
     Gone,
 }
 
-/// The supervisor's ports: the `control` server, and a watch on the `force` service
-/// that finds publishers that died or left.
+/// The supervisor's ports: the `control` server, and a watch on the `force` (and
+/// `voltage`) services that finds publishers that died or left.
 #[derive(Debug)]
 pub struct SupervisorPorts {
     control: Server<ipc::Service, ControlRequest, (), ControlResponse, ()>,
-    force_service: PubSubService<ipc::Service, ForceCommand, ()>,
+    commands: CommandServices,
     known: Vec<Origin>,
     _node: Node<ipc::Service>,
 }
 
 impl SupervisorPorts {
-    pub fn open(domain: &Domain, prefix: &str) -> Result<Self, TransportError> {
+    /// With `voltage`, the `voltage` publishers are watched too (an electromagnet plant).
+    pub fn open(domain: &Domain, prefix: &str, voltage: bool) -> Result<Self, TransportError> {
         let services = services(prefix)?;
         let names = services.names();
         let node = create_node(
             domain,
             &format!("{} (supervisor)", server_node_name(prefix)),
         )?;
-        let force_service = open_force(&node, &services)?;
+        let commands = CommandServices::open(&node, &services, voltage)?;
         let control = services
             .control(&node)
             .open_or_create()
@@ -438,7 +511,7 @@ impl SupervisorPorts {
             .map_err(|e| service_error("create the server", &names.control, e))?;
         Ok(Self {
             control,
-            force_service,
+            commands,
             known: Vec::new(),
             _node: node,
         })
@@ -466,12 +539,12 @@ impl SupervisorPorts {
         }
     }
 
-    /// Force publishers connected now.
+    /// Controllers (nodes with a force or voltage publisher) connected now.
     pub fn connected_controllers(&self) -> u32 {
-        self.force_service.dynamic_config().number_of_publishers() as u32
+        self.commands.controllers()
     }
 
-    /// The cheap watch: reports the force publishers that left since the last call
+    /// The cheap watch: reports the force and voltage publishers that left since the last call
     /// (the service's publisher list, in shared memory) and, only when a publisher's
     /// process is gone (`kill(pid, 0)`: one system call per publisher) or `full`, runs
     /// [`scan`](Self::scan) (which parses every node file of the service, ≈ 0.4 ms).
@@ -479,16 +552,13 @@ impl SupervisorPorts {
     pub fn watch(&mut self, full: bool, mut report: impl FnMut(Origin, Departure)) -> bool {
         let mut suspect = false;
         let mut now = Vec::with_capacity(self.known.len() + 1);
-        self.force_service
-            .dynamic_config()
-            .list_publishers(|details| {
-                now.push(details.publisher_id.value());
-                suspect |= details
-                    .node_id
-                    .pid::<ipc::Service>()
-                    .is_ok_and(|pid| !process_exists(pid.value()));
-                CallbackProgression::Continue
-            });
+        self.commands.list_publishers(|details| {
+            now.push(details.publisher_id.value());
+            suspect |= details
+                .node_id
+                .pid::<ipc::Service>()
+                .is_ok_and(|pid| !process_exists(pid.value()));
+        });
         if suspect || full {
             self.scan(report);
             return true;
@@ -502,30 +572,21 @@ impl SupervisorPorts {
         false
     }
 
-    /// Reports every force publisher that left or whose node died since the last scan,
-    /// and removes the stale resources of dead nodes.
+    /// Reports every force or voltage publisher that left or whose node died since the
+    /// last scan, and removes the stale resources of dead nodes.
     pub fn scan(&mut self, mut report: impl FnMut(Origin, Departure)) {
-        let mut dead_nodes = Vec::new();
-        let _ = self.force_service.nodes(|state| {
-            if let NodeState::Dead(view) = state {
-                dead_nodes.push(view);
-            }
-            CallbackProgression::Continue
-        });
+        let dead_nodes = self.commands.dead_nodes();
         let dead_ids: Vec<u128> = dead_nodes.iter().map(|v| v.id().value()).collect();
         let mut now = Vec::with_capacity(self.known.len() + 1);
         let mut dead = Vec::new();
-        self.force_service
-            .dynamic_config()
-            .list_publishers(|details| {
-                let origin = details.publisher_id.value();
-                if dead_ids.contains(&details.node_id.value()) {
-                    dead.push(origin);
-                } else {
-                    now.push(origin);
-                }
-                CallbackProgression::Continue
-            });
+        self.commands.list_publishers(|details| {
+            let origin = details.publisher_id.value();
+            if dead_ids.contains(&details.node_id.value()) {
+                dead.push(origin);
+            } else {
+                now.push(origin);
+            }
+        });
         for origin in &dead {
             report(*origin, Departure::Dead);
         }
