@@ -214,6 +214,8 @@ impl Rig {
                     .stepper
                     .model()
                     .acceleration(&self.state.x(), &v.into(), 0.0);
+                // The tray's acceleration does not depend on p (the magnets act on
+                // frame and armature), so the accelerometer read above agrees.
                 tick.a_m_s2 = [a[0], a[1], a[2]];
                 tick
             }
@@ -345,5 +347,33 @@ mod tests {
             .collect();
         assert_eq!(fields[2].to_bits(), tick.x_m[0].to_bits());
         assert_eq!(fields[8].to_bits(), tick.force_n.to_bits());
+    }
+
+    #[test]
+    fn a_held_electromagnet_tick_senses_the_acceleration_it_shows() {
+        let mut config = PlantConfig::default();
+        config.exciter.kind = crate::ExciterKind::Electromagnet;
+        config.plant.c2 = crate::exciter::DEFAULT_C2_N_M;
+        let mut rig = Rig::new(&config).unwrap();
+        for _ in 0..50 {
+            rig.step_coil([100.0, 0.0]);
+        }
+        let stepped = rig.peek_coil([0.0; 2]);
+        let held = rig.hold();
+        let coil = held.coil.expect("the coils of an electromagnet plant");
+        assert!(coil.current_a[0] > 0.0 && stepped.force_n > 0.0, "{coil:?}");
+        assert_eq!(held.force_n, 0.0);
+        // Held: no force on frame and armature; the tray's acceleration (and so the
+        // accelerometer) is the same either way, p does not act on the tray.
+        let g = 9.806_65;
+        let want_v = held.a_m_s2[0] / g * config.sensors.accel_v_per_g;
+        assert!(
+            (held.sensed.accel_v - want_v).abs() <= 1e-12 * want_v.abs().max(1e-9),
+            "{} V vs {want_v} V",
+            held.sensed.accel_v
+        );
+        assert_eq!(held.a_m_s2[0], stepped.a_m_s2[0]);
+        assert_ne!(held.a_m_s2[1], stepped.a_m_s2[1]);
+        assert_eq!(held.sensed.current_a, coil.current_a);
     }
 }
