@@ -142,6 +142,47 @@ fn design_reproduces_the_papers_printed_values() {
 }
 
 #[test]
+fn design_exciter_gives_the_operating_point_and_the_verdict_serve_would_give() {
+    let stable = json(&["design", "--json", "--exciter", "--set", "plant.c2=1e6"]);
+    let e = &stable["exciter"];
+    // The half-wave's mean current is U/(pi R) whatever the gap (docs/exciter.md).
+    let (u, r) = (86.0, 10.0);
+    assert!((f(&e["mean_current_a"]) - u / (std::f64::consts::PI * r)).abs() < 1e-12);
+    assert!((f(&e["stiffness_margin"]) - 1e6 / f(&e["negative_stiffness_n_m"])).abs() < 1e-9);
+    assert_eq!(e["stable"], true, "{e}");
+    assert!(e["refusal"].is_null(), "{e}");
+    assert!(stable["rows"].is_array(), "the design's own keys stay");
+
+    // The paper's c2 ~ 0: the armature would strike the core; refused as serve does.
+    let free = json(&["design", "--json", "--exciter"]);
+    assert_eq!(free["exciter"]["stable"], false);
+    let refusal = free["exciter"]["refusal"].as_str().unwrap();
+    assert!(refusal.contains("plant.c2"), "{refusal}");
+    let simulated = run(&[
+        "simulate",
+        "--set",
+        "exciter.kind=electromagnet",
+        "--duration",
+        "0.01",
+    ]);
+    assert!(!simulated.status.success());
+    assert!(
+        String::from_utf8_lossy(&simulated.stderr).contains("plant.c2"),
+        "{}",
+        String::from_utf8_lossy(&simulated.stderr)
+    );
+
+    let text = run(&["design", "--exciter", "--set", "plant.c2=1e6"]);
+    let text = String::from_utf8(text.stdout).unwrap();
+    assert!(text.contains("Design calculator"), "{text}");
+    assert!(text.contains("mean current U/(pi R)"), "{text}");
+    assert!(text.contains("verdict: stable"), "{text}");
+    // Without --exciter, the design table alone (its output is unchanged).
+    let plain = String::from_utf8(run(&["design"]).stdout).unwrap();
+    assert!(!plain.contains("exciter"), "{plain}");
+}
+
+#[test]
 fn simulate_csv_is_byte_identical_across_runs_and_starts_at_rest() {
     let (a, b) = (tmp("det_a.csv"), tmp("det_b.csv"));
     for p in [&a, &b] {

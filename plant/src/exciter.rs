@@ -272,6 +272,117 @@ pub fn operating_point(
     }
 }
 
+/// `vibroplant design --exciter`: the magnet's parameters and the fixed-gap
+/// operating point of the built-in half-wave supply at `omega_rad_s`, each row with
+/// the keys it comes from (docs/exciter.md derives the defaults).
+pub fn render_operating_point(
+    exciter: &ExciterConfig,
+    plant: &PlantParams,
+    omega_rad_s: f64,
+) -> String {
+    use std::fmt::Write;
+    let m = exciter.magnet();
+    let op = operating_point(exciter, plant, omega_rad_s);
+    let (r, delta0) = (exciter.resistance_ohm, exciter.air_gap_m);
+    let l = m.inductance_h(delta0);
+    let rows: [(&str, String, &str, String); 12] = [
+        (
+            "k = mu0 N^2 A_p",
+            format!("{:.4e}", m.k),
+            "H m",
+            format!(
+                "exciter.turns {}, exciter.pole_area_m2 {:e}",
+                exciter.turns, exciter.pole_area_m2
+            ),
+        ),
+        (
+            "L(d0) = k/(2 d0) + L_s",
+            format!("{l:.4}"),
+            "H",
+            format!(
+                "exciter.air_gap_m {delta0:e}, exciter.leakage_inductance_h {:e}",
+                exciter.leakage_inductance_h
+            ),
+        ),
+        (
+            "tau = L(d0)/R",
+            format!("{:.3}", op.time_constant_s * 1e3),
+            "ms",
+            format!("exciter.resistance_ohm {r}"),
+        ),
+        (
+            "omega L(d0) (vs R)",
+            format!("{:.2}", omega_rad_s * l),
+            "ohm",
+            format!("excitation.omega_rad_s {omega_rad_s}"),
+        ),
+        (
+            "mean current U/(pi R)",
+            format!("{:.4}", op.mean_current_a),
+            "A",
+            format!(
+                "exciter.voltage_amplitude_v {}",
+                exciter.voltage_amplitude_v
+            ),
+        ),
+        (
+            "rms current",
+            format!("{:.4}", op.rms_current_a),
+            "A",
+            "per group".into(),
+        ),
+        (
+            "copper loss R i_rms^2",
+            format!("{:.1}", r * op.rms_current_a * op.rms_current_a),
+            "W",
+            "per group".into(),
+        ),
+        (
+            "mean pull of a group",
+            format!("{:.2}", op.mean_force_n),
+            "N",
+            "k i^2/(4 d0^2), mean of i^2".into(),
+        ),
+        (
+            "net force p at omega",
+            format!("{:.2}", op.force_amplitude_n),
+            "N",
+            "gap held at d0; the gap's swing raises it (paper P = 480 N)".into(),
+        ),
+        (
+            "negative stiffness 4F/d0",
+            format!("{:.4e}", op.negative_stiffness_n_m),
+            "N/m",
+            "of the magnets on s = x3 - x2".into(),
+        ),
+        (
+            "springs c2",
+            format!("{:.4e}", plant.c2),
+            "N/m",
+            "plant.c2".into(),
+        ),
+        (
+            "margin c2 / stiffness",
+            format!("{:.3}", op.stiffness_margin),
+            "",
+            format!(">= {MIN_STIFFNESS_MARGIN} is accepted"),
+        ),
+    ];
+    let mut s = String::new();
+    // Writing into a String cannot fail.
+    let _ = writeln!(
+        s,
+        "Electromagnet exciter, built-in half-wave supply at {omega_rad_s} rad/s ({:.3} Hz), gap held at d0 (docs/exciter.md)",
+        omega_rad_s / (2.0 * PI)
+    );
+    let _ = writeln!(s, "{:<26} {:>12} {:<4}  from", "quantity", "value", "unit");
+    for (quantity, value, unit, from) in rows {
+        let line = format!("{quantity:<26} {value:>12} {unit:<4}  {from}");
+        let _ = writeln!(s, "{}", line.trim_end());
+    }
+    s
+}
+
 /// Refuses an electromagnet whose armature the magnets would pull onto the core:
 /// `plant.c2` must outweigh their negative stiffness at the built-in supply's
 /// operating point, with a margin of at least [`MIN_STIFFNESS_MARGIN`].

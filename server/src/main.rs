@@ -34,6 +34,12 @@ enum Command {
         /// Print JSON (pinned keys) instead of the table.
         #[arg(long)]
         json: bool,
+        /// Also the electromagnet exciter: its operating point and stability verdict
+        /// for the configuration (--config, --set; JSON key `exciter`).
+        #[arg(long)]
+        exciter: bool,
+        #[command(flatten)]
+        plant: PlantArgs,
     },
     /// Steady-state amplitudes and phases, eq. (9)–(11), and the AFC (Fig. 6).
     Response(ResponseArgs),
@@ -365,7 +371,11 @@ fn main() -> ExitCode {
             };
             return ctl::run(&prefix, domain.as_deref(), &command);
         }
-        Some(Command::Design { json }) => cmd_design(json),
+        Some(Command::Design {
+            json,
+            exciter,
+            plant,
+        }) => cmd_design(json, exciter.then_some(&plant)),
         Some(Command::Response(a)) => cmd_response(a),
         Some(Command::Modes { plant, json }) => cmd_modes(plant, json),
         Some(Command::Simulate(a)) => cmd_simulate(a),
@@ -418,14 +428,66 @@ fn json_out(value: &impl serde::Serialize) -> CmdResult {
     Ok(())
 }
 
-fn cmd_design(json: bool) -> CmdResult {
+/// The paper's design table; with `exciter`, the exciter of that configuration after it.
+fn cmd_design(json: bool, exciter: Option<&PlantArgs>) -> CmdResult {
     let report = design::design(&design::DesignInputs::default());
+    let config = exciter.map(PlantArgs::load).transpose()?;
     if json {
-        json_out(&report)
-    } else {
-        print!("{}", design::render_text(&report));
-        Ok(())
+        let mut value = serde_json::to_value(&report).map_err(|e| e.to_string())?;
+        if let (Some(config), Some(object)) = (&config, value.as_object_mut()) {
+            object.insert("exciter".into(), exciter_json(config)?);
+        }
+        return json_out(&value);
     }
+    print!("{}", design::render_text(&report));
+    if let Some(config) = &config {
+        println!();
+        print!(
+            "{}",
+            vibroplant_plant::exciter::render_operating_point(
+                &config.exciter,
+                &config.plant,
+                config.excitation.omega_rad_s,
+            )
+        );
+        match exciter_verdict(config) {
+            Ok(()) => println!(
+                "verdict: stable: the static margin holds and the armature survives the built-in supply switching on from rest"
+            ),
+            Err(e) => println!("verdict: UNSTABLE, serve and simulate refuse it: {e}"),
+        }
+    }
+    Ok(())
+}
+
+/// `design --exciter --json`'s `exciter` object: the operating point, `stable`, and
+/// the refusal when unstable.
+fn exciter_json(config: &Config) -> Result<serde_json::Value, String> {
+    let op = vibroplant_plant::exciter::operating_point(
+        &config.exciter,
+        &config.plant,
+        config.excitation.omega_rad_s,
+    );
+    let mut value = serde_json::to_value(op).map_err(|e| e.to_string())?;
+    let verdict = exciter_verdict(config);
+    if let Some(object) = value.as_object_mut() {
+        object.insert("stable".into(), verdict.is_ok().into());
+        object.insert(
+            "refusal".into(),
+            verdict.err().map_or(serde_json::Value::Null, Into::into),
+        );
+    }
+    Ok(value)
+}
+
+/// What `serve` and `simulate` will say of this exciter: the static margin and the
+/// start from rest (`Stepper::from_config`), as an electromagnet plant.
+fn exciter_verdict(config: &Config) -> Result<(), String> {
+    let mut physics = config.physics();
+    physics.exciter.kind = vibroplant_plant::ExciterKind::Electromagnet;
+    vibroplant_plant::Stepper::from_config(&physics)
+        .map(|_| ())
+        .map_err(|e| e.to_string())
 }
 
 fn warn_free_armature(config: &Config) {
@@ -440,14 +502,13 @@ fn warn_free_armature(config: &Config) {
 /// static margin of `plant.c2` over the magnets' negative stiffness and the start of
 /// the built-in supply from rest (docs/exciter.md).
 fn warn_exciter(config: &Config) {
-    let physics = config.physics();
     let op = vibroplant_plant::exciter::operating_point(
         &config.exciter,
         &config.plant,
         config.excitation.omega_rad_s,
     );
-    match vibroplant_plant::Stepper::from_config(&physics) {
-        Ok(_) => eprintln!(
+    match exciter_verdict(config) {
+        Ok(()) => eprintln!(
             "exciter: stable: the magnets' negative stiffness is {:.3e} N/m, plant.c2 outweighs it {:.2}-fold (>= {}), and the armature survives the built-in supply switching on from rest",
             op.negative_stiffness_n_m,
             op.stiffness_margin,
