@@ -312,10 +312,11 @@ struct SimulateArgs {
     /// Print the run's summary as JSON (pinned keys).
     #[arg(long)]
     json: bool,
-    /// Replay the `force_n` column of a recording (or simulate CSV) by tick, checking
-    /// every row against it. `FILE.csv.meta.toml` beside it supplies the configuration
-    /// and the changes it was made with.
-    #[arg(long, value_name = "FILE.csv")]
+    /// Replay the `force_n` column of a recording (or simulate CSV) by tick — an
+    /// electromagnet plant's `u_a_v,u_b_v` coil voltages — checking every row against
+    /// it. `FILE.csv.meta.toml` beside it supplies the configuration and the changes it
+    /// was made with. Alias: --input-from.
+    #[arg(long, value_name = "FILE.csv", visible_alias = "input-from")]
     force_from: Option<PathBuf>,
     /// With --force-from and no FILE.csv.meta.toml: replay on the default (or --set)
     /// configuration anyway.

@@ -37,7 +37,8 @@ fn damped_external() -> vibroplant_client::testing::TestServerBuilder {
         .set("plant.mu1", 290)
 }
 
-/// Replays the server's recording with `simulate --force-from` and checks that every
+/// Replays the server's recording with `simulate --input-from` (the alias of
+/// `--force-from`; voltages for an electromagnet plant) and checks that every
 /// replayed row equals the recorded one column for column (shortest-round-trip
 /// text: equal text is equal bits). Returns the recorded rows.
 fn replays_bit_identically(
@@ -48,7 +49,7 @@ fn replays_bit_identically(
     let replay = exit.work_dir().join("replay.csv");
     let out = Command::new(binary)
         .arg("simulate")
-        .arg("--force-from")
+        .arg("--input-from")
         .arg(&recording)
         .arg("--csv")
         .arg(&replay)
