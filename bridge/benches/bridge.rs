@@ -12,10 +12,19 @@
 //! | `local lockstep` | `vibroplant-drive sine --lockstep --wait spin` on the plant host: iceoryx2 only, no bridge |
 //! | `bridged lockstep` | the same drive on a second iceoryx2 domain, through `attach` → zenoh → `expose` → server and back |
 //! | `zenoh controller` | [`ZenohPlant`] (zenoh only, polling) → `expose` → server and back |
+//! | `UDP ping-pong` | 40 bytes `send` → a pong process's blocking `recv_from` sends them back (`std::net::UdpSocket`, 127.0.0.1), polled: the kernel's floor under zenoh's TCP |
 //!
 //! Round trip = command sent → state of its tick received, by the
 //! controller's clock. The bench is its own pong process (re-executed with
-//! `VIBROPLANT_BENCH_PONG=<port>`).
+//! `VIBROPLANT_BENCH_PONG=<port>`, or `VIBROPLANT_BENCH_UDP_PONG=<port>`).
+//!
+//! A second table runs a real-time 10 kHz server across the bridge:
+//! `vibroplant-drive sine` on the remote domain for 2 s (`--quick`) or 10 s of
+//! simulated time, attach + expose between them. It reports the share of the
+//! server's states the drive received (from its first one on; what is missing
+//! is counted), the input age at the server (tick start − `sent_at_ns` of the
+//! applied command, the server's `--stats-json`) and the bridges' drops
+//! (`queue_drops`, `missing_ticks`, `send_failures` of both `--stats-json`).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -29,11 +38,16 @@ use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
 const PONG_ENV: &str = "VIBROPLANT_BENCH_PONG";
+const UDP_PONG_ENV: &str = "VIBROPLANT_BENCH_UDP_PONG";
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 
 fn main() {
     if let Ok(port) = std::env::var(PONG_ENV) {
         pong(&port);
+        return;
+    }
+    if let Ok(port) = std::env::var(UDP_PONG_ENV) {
+        udp_pong(&port);
         return;
     }
     let quick = std::env::args().any(|a| a == "--quick");
@@ -44,9 +58,11 @@ fn main() {
     );
 
     let raw = ping_pong(rounds);
+    let udp = udp_ping_pong(rounds);
     let local = lockstep_drive(&bins, rounds, false);
     let bridged = lockstep_drive(&bins, rounds, true);
     let zenoh_only = zenoh_controller(&bins, rounds);
+    let realtime = realtime_drive(&bins, if quick { 2.0 } else { 10.0 });
 
     println!();
     println!("| path | p50 µs | p99 µs | p50 / zenoh ping-pong p50 |");
@@ -56,6 +72,7 @@ fn main() {
         ("local lockstep (iceoryx2, no bridge)", local),
         ("bridged lockstep (attach + expose)", bridged),
         ("zenoh controller (expose only)", zenoh_only),
+        ("UDP ping-pong (std::net, no zenoh)", udp),
     ] {
         println!(
             "| {name} | {:.1} | {:.1} | {:.2}× |",
@@ -70,6 +87,7 @@ fn main() {
         "bridged / raw p50 = {ratio:.2}× (goal ≤ 1.3×: {})",
         if ratio <= 1.3 { "met" } else { "missed" }
     );
+    realtime.print();
 }
 
 /// p50 and p99 of `values`, ns.
@@ -165,49 +183,259 @@ fn pong(port: &str) {
     }
 }
 
+fn udp_ping_pong(rounds: usize) -> (f64, f64) {
+    use std::net::UdpSocket;
+    let socket = UdpSocket::bind("127.0.0.1:0").expect("bind udp");
+    let port = UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .expect("a free udp port")
+        .port();
+    let exe = std::env::current_exe().expect("current exe");
+    let mut pong = Proc::spawn(Command::new(exe).env(UDP_PONG_ENV, port.to_string()));
+    socket.connect(("127.0.0.1", port)).expect("connect udp");
+    socket.set_nonblocking(true).expect("nonblocking");
+    let payload = [0_u8; 40];
+    let mut buf = [0_u8; 64];
+    // Until the pong process is bound, pings are lost (or refused): warm up.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    'warm: loop {
+        let _ = socket.send(&payload);
+        let sent = Instant::now();
+        while sent.elapsed() < Duration::from_millis(100) {
+            if socket.recv(&mut buf).is_ok() {
+                break 'warm;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        assert!(Instant::now() < deadline, "udp pong not reachable");
+    }
+    while socket.recv(&mut buf).is_ok() {}
+    let mut rtt = Vec::with_capacity(rounds);
+    for _ in 0..rounds + rounds / 10 {
+        let start = Instant::now();
+        socket.send(&payload).expect("udp send");
+        // Polled, as the controllers of the other rows poll.
+        while socket.recv(&mut buf).is_err() {
+            assert!(start.elapsed() < Duration::from_secs(5), "no udp pong");
+            core::hint::spin_loop();
+        }
+        rtt.push(start.elapsed().as_nanos() as f64);
+    }
+    pong.stop();
+    percentiles(&mut rtt[rounds / 10..])
+}
+
+/// The UDP pong process: every datagram back at once, from a blocking receive.
+fn udp_pong(port: &str) {
+    let socket = std::net::UdpSocket::bind(format!("127.0.0.1:{port}")).expect("udp pong bind");
+    let mut buf = [0_u8; 1500];
+    // Until the parent kills it.
+    loop {
+        if let Ok((n, from)) = socket.recv_from(&mut buf) {
+            let _ = socket.send_to(&buf[..n], from);
+        }
+    }
+}
+
+/// What a real-time run across the bridge measured.
+struct Realtime {
+    duration_s: f64,
+    states: u64,
+    stepped: u64,
+    input_age_ns: serde_json::Value,
+    expose: serde_json::Value,
+    attach: serde_json::Value,
+    drive_flags: serde_json::Value,
+}
+
+impl Realtime {
+    fn print(&self) {
+        let missing = self.stepped.saturating_sub(self.states);
+        let age = |k: &str| self.input_age_ns[k].as_f64().unwrap_or(f64::NAN) / 1e3;
+        let drops = |k: &str| {
+            format!(
+                "{}/{}",
+                self.expose[k].as_u64().unwrap_or(0),
+                self.attach[k].as_u64().unwrap_or(0)
+            )
+        };
+        println!();
+        println!(
+            "real time 10 kHz across the bridge ({} s of `vibroplant-drive sine`, attach + expose):",
+            self.duration_s
+        );
+        println!();
+        println!(
+            "| states delivered | missing | input age p50 µs | p99 µs | max µs | queue drops (expose/attach) | missing ticks | send failures |"
+        );
+        println!("|---:|---:|---:|---:|---:|---:|---:|---:|");
+        println!(
+            "| {:.3} % ({} of {}) | {missing} | {:.1} | {:.1} | {:.1} | {} | {} | {} |",
+            self.states as f64 / self.stepped.max(1) as f64 * 100.0,
+            self.states,
+            self.stepped,
+            age("p50"),
+            age("p99"),
+            age("max"),
+            drops("queue_drops"),
+            drops("missing_ticks"),
+            drops("send_failures"),
+        );
+        println!();
+        println!("drive flags: {}", self.drive_flags);
+    }
+}
+
+/// `vibroplant-drive sine` in real time through attach → zenoh → expose → a
+/// real-time server, for `duration_s` of simulated time.
+fn realtime_drive(bins: &Bins, duration_s: f64) -> Realtime {
+    let dir = std::env::temp_dir().join(format!(
+        "vibroplant-bench-rt-{}-{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    ));
+    fs::create_dir_all(&dir).expect("bench dir");
+    let server_stats = dir.join("server.json");
+    let expose_stats = dir.join("expose.json");
+    let attach_stats = dir.join("attach.json");
+    // A short input timeout: after the drive stops, few held ticks add their growing
+    // input age to the server's histogram.
+    let plant = Plant::start_with(
+        bins,
+        true,
+        &[
+            "server.mode=realtime",
+            "excitation.source=external",
+            "server.input_timeout_ms=5",
+        ],
+        &[
+            "--stats-json".as_ref(),
+            server_stats.as_os_str(),
+        ],
+        Some(&expose_stats),
+    );
+    let remote = RemoteDomain::new();
+    let mut command = Command::new(&bins.bridge);
+    remote.env(&mut command).args([
+        "attach",
+        "--quiet",
+        "--prefix",
+        &plant.prefix,
+        "--connect",
+        &format!("tcp/127.0.0.1:{}", plant.port),
+        "--stats-json",
+    ]);
+    command.arg(&attach_stats);
+    let mut attach = Proc::spawn(&mut command);
+    attach.wait_for_stderr("Ctrl-C to stop");
+    let mut command = Command::new(&bins.drive);
+    remote.env(&mut command);
+    let out = command
+        .args(["sine", "--quiet", "--json", "--prefix"])
+        .arg(&plant.prefix)
+        .arg("--duration")
+        .arg(duration_s.to_string())
+        .output()
+        .expect("run vibroplant-drive");
+    assert!(
+        out.status.success(),
+        "drive: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_slice(&out.stdout).expect("drive --json summary");
+    attach.stop();
+    let Plant {
+        mut server,
+        mut expose,
+        ..
+    } = plant;
+    if let Some(expose) = expose.as_mut() {
+        expose.stop();
+    }
+    server.stop();
+    let read = |path: &Path| -> serde_json::Value {
+        let text = fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        serde_json::from_str(&text).expect("stats json")
+    };
+    let get = |k: &str| summary[k].as_u64().expect("drive summary field");
+    let result = Realtime {
+        duration_s,
+        states: get("states"),
+        stepped: get("last_tick") - get("first_tick") + 1,
+        input_age_ns: read(&server_stats)["input_age_ns"].clone(),
+        expose: read(&expose_stats),
+        attach: read(&attach_stats),
+        drive_flags: summary["flags"].clone(),
+    };
+    let _ = fs::remove_dir_all(&dir);
+    result
+}
+
 /// A lockstep server and its expose bridge on a fresh prefix.
 struct Plant {
     prefix: String,
     port: u16,
-    _server: Proc,
-    _expose: Option<Proc>,
+    server: Proc,
+    expose: Option<Proc>,
 }
 
 impl Plant {
     fn start(bins: &Bins, expose: bool) -> Self {
+        Self::start_with(
+            bins,
+            expose,
+            &["server.mode=lockstep", "excitation.source=external"],
+            &[],
+            None,
+        )
+    }
+
+    /// A server with `sets` (`--set`) and `args`, and an expose bridge writing
+    /// `expose_stats` (`--stats-json`) if given.
+    fn start_with(
+        bins: &Bins,
+        expose: bool,
+        sets: &[&str],
+        args: &[&std::ffi::OsStr],
+        expose_stats: Option<&Path>,
+    ) -> Self {
         let prefix = format!(
             "vibroplant-bench/bridge-{}-{}",
             std::process::id(),
             COUNTER.fetch_add(1, Ordering::Relaxed)
         );
-        let mut server = Proc::spawn(Command::new(&bins.server).args([
-            "serve",
-            "--prefix",
-            &prefix,
-            "--set",
-            "server.mode=lockstep",
-            "--set",
-            "excitation.source=external",
-        ]));
+        let mut command = Command::new(&bins.server);
+        command.args(["serve", "--prefix", &prefix]);
+        for set in sets {
+            command.args(["--set", set]);
+        }
+        command.args(args);
+        let mut server = Proc::spawn(&mut command);
         server.wait_for_stderr("Ctrl-C to stop");
         let port = free_port();
         let expose = expose.then(|| {
-            let mut proc = Proc::spawn(Command::new(&bins.bridge).args([
+            let mut command = Command::new(&bins.bridge);
+            command.args([
                 "expose",
                 "--quiet",
                 "--prefix",
                 &prefix,
                 "--listen",
                 &format!("tcp/127.0.0.1:{port}"),
-            ]));
+            ]);
+            if let Some(path) = expose_stats {
+                command.arg("--stats-json").arg(path);
+            }
+            let mut proc = Proc::spawn(&mut command);
             proc.wait_for_stderr("Ctrl-C to stop");
             proc
         });
         Self {
             prefix,
             port,
-            _server: server,
-            _expose: expose,
+            server,
+            expose,
         }
     }
 }

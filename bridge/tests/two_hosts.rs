@@ -16,8 +16,10 @@ use support::{
     Csv, PATIENCE, Proc, RemoteDomain, STATE_COLUMNS, attach, drive_bin, expose, free_port,
     read_json, serial, server_bin,
 };
-use vibroplant_client::testing::{Resources, TestServer, remove_stale_resources_of, unique_prefix};
-use vibroplant_client::{ForceCommand, PlantMonitor, flags};
+use vibroplant_client::testing::{
+    Resources, TestServer, TestServerBuilder, remove_stale_resources_of, unique_prefix,
+};
+use vibroplant_client::{DriveLockIn, ForceCommand, PlantMonitor, flags};
 use zenoh::Wait;
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;
@@ -356,14 +358,18 @@ fn lockstep_coil_voltages_through_expose_and_attach_replay_bit_identically() -> 
 
 /// A real-time server with an external source and a short input timeout.
 fn realtime_server(prefix: &str) -> Result<TestServer, Box<dyn core::error::Error>> {
-    Ok(TestServer::builder()
+    Ok(realtime_server_builder(prefix).spawn()?)
+}
+
+/// [`realtime_server`]'s settings, for a test to add its own.
+fn realtime_server_builder(prefix: &str) -> TestServerBuilder {
+    TestServer::builder()
         .binary(server_bin())
         .prefix(prefix)
         .set("server.mode", "realtime")
         .set("excitation.source", "external")
         .set("server.input_timeout_ms", 50)
         .set("server.status_period_ms", 100)
-        .spawn()?)
 }
 
 /// Waits for a state of the server (seen on the plant host) that satisfies `done`.
@@ -520,6 +526,183 @@ fn a_restarted_server_is_exposed_again_and_remote_controllers_drive_it() -> Test
     assert!(exposer.terminate().success(), "{}", exposer.stderr());
     let exit = second.terminate()?;
     assert!(exit.status.success(), "{}", exit.stderr);
+    assert_no_residue(&resources, &[]);
+    Ok(())
+}
+
+/// Simulated time the real-time amplitude drive runs across the bridge, s.
+const REALTIME_DRIVE_S: f64 = 30.0;
+
+/// The last part of that drive over which the tray amplitude is measured, s:
+/// the PI settles within 1.5 s (`amplitude.rs`'s tests), the lock-in of whole
+/// drive periods over 5 s rejects the 4.5 Hz bounce mode to about 0.2 %.
+const REALTIME_MEASURE_S: f64 = 5.0;
+
+/// Issue #14's acceptance: real time across the bridge at 10 kHz for 30 s, at
+/// least 99.9 % of the states reach the remote controller (what is missing is
+/// counted), and the amplitude controller holds the tray at 0.7 mm ± 2 % on the
+/// damped plant (`plant.mu1 = 290`, as `tests/controllers.rs`), measured from the
+/// server's own recording.
+///
+/// Counted from the first state the drive received, not from tick 0 (the server
+/// runs before the bridges are up); its state subscriber has the largest buffer
+/// (0.1 s), so a descheduled drive loses nothing before the bridge does. No time
+/// is asserted: counts and physics.
+#[test]
+fn realtime_amplitude_drive_across_the_bridge_gets_999_permille_of_states_and_holds_0_7_mm()
+-> TestResult {
+    let _serial = serial();
+    let prefix = unique_prefix("bridge-rt-amplitude");
+    let remote = RemoteDomain::new();
+    let server = realtime_server_builder(&prefix)
+        .set("plant.mu1", 290)
+        .record()
+        .stats_json()
+        .spawn()?;
+    let mut resources = Resources::capture(&prefix);
+    let port = free_port();
+    let expose_stats = remote.dir.join("expose.json");
+    let attach_stats = remote.dir.join("attach.json");
+    let mut exposer = expose(&prefix, port, &expose_stats);
+    resources.add_now();
+    let mut attacher = attach(&remote, &prefix, port, &attach_stats);
+
+    let target_m = 0.7e-3;
+    let omega_rad_s = 314.0;
+    let mut controller = drive(
+        &remote,
+        &prefix,
+        &[
+            "amplitude",
+            "--target-mm",
+            "0.7",
+            "--omega-rad-s",
+            &omega_rad_s.to_string(),
+            "--duration",
+            &REALTIME_DRIVE_S.to_string(),
+        ],
+    );
+    // A hang guard, not a timing assertion: 30 s of simulated time in real time.
+    let status = controller.wait_within(PATIENCE + Duration::from_secs_f64(REALTIME_DRIVE_S));
+    assert!(status.success(), "drive: {status}\n{}", controller.stderr());
+    let summary: serde_json::Value = serde_json::from_str(controller.stdout().trim())?;
+    assert_eq!(summary["stop_reason"], "duration", "{summary:#}");
+
+    assert!(attacher.terminate().success(), "{}", attacher.stderr());
+    assert!(exposer.terminate().success(), "{}", exposer.stderr());
+    let (exposed, attached) = (read_json(&expose_stats), read_json(&attach_stats));
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    let served = read_json(exit.stats_json_path.as_deref().expect("stats"));
+
+    // States: every tick the server stepped from the drive's first state to its
+    // last (a real-time server numbers ticks by steps: a missed slot is no tick).
+    let (first, last) = (
+        summary["first_tick"].as_u64().ok_or("first_tick")?,
+        summary["last_tick"].as_u64().ok_or("last_tick")?,
+    );
+    let states = summary["states"].as_u64().ok_or("states")?;
+    let stepped = last - first + 1;
+    let missing = stepped.saturating_sub(states);
+    let delivered = states as f64 / stepped as f64;
+    eprintln!(
+        "realtime across the bridge: the drive got {states} of the {stepped} states of ticks \
+         {first}..={last} ({:.4} %), {missing} missing; {} commands, latency p50 {:.1} µs p99 \
+         {:.1} µs, worst impulse error {} N·s, flags {}",
+        delivered * 100.0,
+        summary["commands"],
+        summary["latency"]["p50_ns"].as_f64().unwrap_or(f64::NAN) / 1e3,
+        summary["latency"]["p99_ns"].as_f64().unwrap_or(f64::NAN) / 1e3,
+        summary["worst_impulse_error_n_s"],
+        summary["flags"],
+    );
+    for (side, stats) in [("expose", &exposed), ("attach", &attached)] {
+        eprintln!(
+            "  {side}: states {} forces {} queue_drops {} send_failures {} missing_ticks {} \
+             rejected {}/{} peer_losses {}",
+            stats["states"],
+            stats["forces"],
+            stats["queue_drops"],
+            stats["send_failures"],
+            stats["missing_ticks"],
+            stats["rejected_size"],
+            stats["rejected_version"],
+            stats["peer_losses"],
+        );
+    }
+    eprintln!(
+        "  server: ticks {} overruns {} missed_ticks {} input_loss_events {} telemetry_drops {}; \
+         input age p50 {} p99 {} max {} ns",
+        served["ticks"],
+        served["overruns"],
+        served["missed_ticks"],
+        served["input_loss_events"],
+        served["telemetry_drops"],
+        served["input_age_ns"]["p50"],
+        served["input_age_ns"]["p99"],
+        served["input_age_ns"]["max"],
+    );
+
+    // The server's recording: the tray at the drive frequency over the last
+    // REALTIME_MEASURE_S of the drive, and the flags of every tick it drove.
+    let record = Csv::read(exit.record_path.as_deref().expect("recorded"));
+    let measure_from = last.saturating_sub((REALTIME_MEASURE_S / 1e-4) as u64);
+    let mut lockin = DriveLockIn::new(omega_rad_s);
+    let (mut rows, mut faulted, mut stale, mut lost) = (0_u64, 0_u64, 0_u64, 0_u64);
+    let (mut force_sum_n, mut measured_rows) = (0.0, 0_u64);
+    for k in 0..record.rows.len() {
+        let tick = record.u64(k, "tick");
+        let bits = record.u64(k, "flags") as u32;
+        faulted += u64::from(bits & flags::FAULTED != 0);
+        if !(first..=last).contains(&tick) {
+            continue;
+        }
+        rows += 1;
+        stale += u64::from(bits & flags::INPUT_STALE != 0);
+        lost += u64::from(bits & flags::INPUT_LOST != 0);
+        if tick > measure_from {
+            let x = |c| record.f64(k, c);
+            lockin.push(record.f64(k, "t_s"), [x("x1_m"), x("x2_m"), x("x3_m")]);
+            force_sum_n += record.f64(k, "force_n");
+            measured_rows += 1;
+        }
+    }
+    let [tray, frame, armature] = lockin.components().ok_or("no whole drive period")?;
+    let error = tray.amplitude_m / target_m - 1.0;
+    eprintln!(
+        "  recording: {rows} rows in the drive's ticks (stale {stale}, lost {lost}), faulted \
+         {faulted}; over the last {REALTIME_MEASURE_S} s ({} periods): tray {:.4} mm ({:+.2} % \
+         of 0.7 mm), frame {:.4} mm, armature {:.4} mm drifting {:.3e} m/s, mean force {:+.3} N; \
+         the drive's own estimate {:.4} mm at P {:.1} N",
+        lockin.periods(),
+        tray.amplitude_m * 1e3,
+        error * 100.0,
+        frame.amplitude_m * 1e3,
+        armature.amplitude_m * 1e3,
+        armature.drift_m_s,
+        force_sum_n / measured_rows.max(1) as f64,
+        summary["tray_amplitude_m"].as_f64().unwrap_or(f64::NAN) * 1e3,
+        summary["drive_amplitude_n"].as_f64().unwrap_or(f64::NAN),
+    );
+
+    assert!(
+        delivered >= 0.999,
+        "{missing} of {stepped} states did not reach the remote drive ({:.4} % delivered): \
+         {summary:#}\nexpose {exposed}\nattach {attached}",
+        delivered * 100.0
+    );
+    assert!(
+        error.abs() <= 0.02,
+        "tray {:.4} mm, not 0.7 mm ± 2 %",
+        tray.amplitude_m * 1e3
+    );
+    assert_eq!(faulted, 0, "FAULTED ticks in the recording");
+    assert_eq!(summary["flags"]["faulted"], 0, "{summary:#}");
+    for stats in [&exposed, &attached] {
+        for key in ["rejected_size", "rejected_version", "send_failures"] {
+            assert_eq!(stats[key], 0, "{key}: {stats}");
+        }
+    }
     assert_no_residue(&resources, &[]);
     Ok(())
 }

@@ -224,7 +224,13 @@ impl Proc {
 
     /// Waits for the exit, up to [`PATIENCE`] (then kills and panics).
     pub fn wait(&mut self) -> ExitStatus {
-        let deadline = Instant::now() + PATIENCE;
+        self.wait_within(PATIENCE)
+    }
+
+    /// Waits for the exit, up to `patience` (then kills and panics): for a process
+    /// that runs longer than [`PATIENCE`] by design (a real-time drive of 30 s).
+    pub fn wait_within(&mut self, patience: Duration) -> ExitStatus {
+        let deadline = Instant::now() + patience;
         loop {
             if let Some(status) = self.try_exit() {
                 return status;
@@ -232,7 +238,7 @@ impl Proc {
             if Instant::now() >= deadline {
                 self.signal(libc::SIGKILL);
                 panic!(
-                    "{} did not exit within {PATIENCE:?}:\n{}",
+                    "{} did not exit within {patience:?}:\n{}",
                     self.name,
                     self.stderr()
                 );
@@ -318,7 +324,7 @@ impl Csv {
         Self { header, rows }
     }
 
-    fn column(&self, name: &str) -> usize {
+    pub fn column(&self, name: &str) -> usize {
         self.header
             .iter()
             .position(|h| h == name)
@@ -334,6 +340,10 @@ impl Csv {
 
     pub fn u64(&self, row: usize, name: &str) -> u64 {
         self.rows[row][self.column(name)].parse().expect("integer")
+    }
+
+    pub fn f64(&self, row: usize, name: &str) -> f64 {
+        self.rows[row][self.column(name)].parse().expect("f64")
     }
 }
 
