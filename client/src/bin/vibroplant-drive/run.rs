@@ -542,19 +542,19 @@ fn wait_for_server(client: &mut PlantClient) -> Result<bool, ClientError> {
 
 /// Real time: take every queued state in order (the controller sees each
 /// tick), answer the newest with the force for the next tick. The server
-/// applies it at the first tick that starts after it arrived; late commands are
-/// paid back by the [`ImpulseBalance`].
+/// applies it at the first tick that starts after it arrived; holds and skips of
+/// late commands are paid back by the [`ImpulseBalance`].
 fn realtime(client: &mut PlantClient, book: &mut Book<'_>) -> Result<(), ClientError> {
     let mut balance = ImpulseBalance::new(book.dt_s);
     while !book.done() {
         let mut state = client.next_state(book.options.timeout)?;
-        let intended = loop {
+        let (tick, intended) = loop {
             balance.observe(&state);
             let intended = book.on_state(&state);
             balance.intend(state.tick + 1, intended);
             match client.next_state(Duration::ZERO) {
                 Ok(newer) => state = newer,
-                Err(ClientError::Timeout(_)) => break intended,
+                Err(ClientError::Timeout(_)) => break (state.tick + 1, intended),
                 Err(e) => return Err(e),
             }
         };
@@ -566,7 +566,8 @@ fn realtime(client: &mut PlantClient, book: &mut Book<'_>) -> Result<(), ClientE
             continue;
         }
         let force = balance.command(intended);
-        client.send_force(force)?;
+        let seq = client.send_force(force)?;
+        balance.sent(seq, tick);
         book.commands += 1;
         book.last_force_n = force;
         book.worst_impulse_error_n_s = balance.worst_n_s();
