@@ -308,10 +308,7 @@ fn realtime_drive(bins: &Bins, duration_s: f64) -> Realtime {
             "excitation.source=external",
             "server.input_timeout_ms=5",
         ],
-        &[
-            "--stats-json".as_ref(),
-            server_stats.as_os_str(),
-        ],
+        &["--stats-json".as_ref(), server_stats.as_os_str()],
         Some(&expose_stats),
     );
     let remote = RemoteDomain::new();

@@ -40,7 +40,7 @@ use zenoh::sample::SampleKind;
 use crate::expose::push;
 use crate::keys::BridgeKeys;
 use crate::pump::{
-    CONTROL_QUEUE, CONTROL_TIMEOUT, IDLE_SLICE, Pacer, PumpOptions, Reporter, STATE_QUEUE,
+    CONTROL_QUEUE, CONTROL_TIMEOUT, IDLE_SLICE, Notice, Pacer, PumpOptions, Reporter, STATE_QUEUE,
     STATUS_QUEUE, stop_requested,
 };
 use crate::session::SessionOptions;
@@ -298,19 +298,20 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     let mut next_id = 0_u64;
     let mut pacer = Pacer::new(options.pump.spin);
     let control_key = keys.control.clone();
-    // Set when local forces arrive without a `force_event` notification (a
-    // controller that does not notify): the pacer's spinning then takes over.
-    let mut unnotified = false;
+    // Whether the local controllers notify `force_event` after their forces (a
+    // controller that does not is polled, spinning while it runs lockstep).
+    let mut notice = Notice::default();
     let mut timed_out = false;
 
     while !stop_requested() {
-        let mut busy = false;
         let mut forces_now = false;
+        // Forwarded lockstep commands: they, not states, keep the pacer spinning.
+        let mut lockstep_now = false;
         // Reset the wake-ups before draining what they stand for.
         waker.drain();
-        if let Some(ports) = local.as_ref() {
-            let _ = ports.force_event.try_wait(|_| {});
-        }
+        let notified = local
+            .as_ref()
+            .is_some_and(|ports| ports.force_event.try_wait(|_| {}).unwrap_or(0) > 0);
         while let Ok(alive) = alive_rx.try_recv() {
             if alive && local.is_none() {
                 local = Some(Local::create(&node, &services)?);
@@ -329,8 +330,8 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
         if let Some(ports) = local.as_ref() {
             // Forces: local iceoryx2 → zenoh, the controller's bytes unchanged.
             while let Ok(Some(sample)) = ports.force.receive() {
-                busy = true;
                 forces_now = true;
+                lockstep_now |= sample.payload().target_tick != ForceCommand::NOT_LOCKSTEP;
                 match force_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
                     Ok(()) => Counters::bump(&counters.forces),
                     Err(_) => Counters::bump(&counters.send_failures),
@@ -338,8 +339,8 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             }
             // Voltages: the same, for an electromagnet plant's controllers.
             while let Ok(Some(sample)) = ports.voltage.receive() {
-                busy = true;
                 forces_now = true;
+                lockstep_now |= sample.payload().target_tick != ForceCommand::NOT_LOCKSTEP;
                 match voltage_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
                     Ok(()) => Counters::bump(&counters.voltages),
                     Err(_) => Counters::bump(&counters.send_failures),
@@ -348,7 +349,6 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             // States: zenoh → local iceoryx2, then one wake-up.
             let mut published = false;
             while let Ok(state) = state_rx.try_recv() {
-                busy = true;
                 let missing = gaps.observe(state.tick, state.flags);
                 if missing > 0 {
                     counters
@@ -367,7 +367,6 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                 let _ = ports.state_event.notify();
             }
             while let Ok(status) = status_rx.try_recv() {
-                busy = true;
                 match ports.status.send_copy(status) {
                     Ok(_) => Counters::bump(&counters.statuses),
                     Err(_) => Counters::bump(&counters.send_failures),
@@ -375,7 +374,6 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             }
             // Control: local requests → zenoh queries.
             while let Ok(Some(active)) = ports.control.receive() {
-                busy = true;
                 Counters::bump(&counters.control_requests);
                 next_id += 1;
                 let id = next_id;
@@ -417,7 +415,6 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             }
         }
         while let Ok((id, result)) = reply_rx.try_recv() {
-            busy = true;
             if let Some(i) = in_flight.iter().position(|f| f.id == id) {
                 let flight = in_flight.swap_remove(i);
                 let response = result.unwrap_or_else(|message| {
@@ -439,9 +436,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             false
         });
         reporter.tick();
-        if timed_out && forces_now {
-            unnotified = true;
-        }
+        notice.observe(notified, timed_out && forces_now);
         let force_fd = local.as_ref().map(|ports| {
             use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
             // SAFETY: polled below while `local` (the listener) lives.
@@ -451,9 +446,11 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             // Sleep in the kernel until a local controller notifies `force_event` or
             // zenoh hands a state, status or reply over; local control requests (not
             // notified) are picked up within one slice.
-            Some(fd) if !unnotified => !wait_readable(&[fd, waker.raw_fd()], IDLE_SLICE),
+            Some(fd) if !notice.unnotified() => !wait_readable(&[fd, waker.raw_fd()], IDLE_SLICE),
             _ => {
-                let sleep = pacer.after_poll(busy);
+                // Real-time commands are picked up at the next state's wake-up (one
+                // tick at most); only lockstep ones are worth a core of spinning.
+                let sleep = pacer.after_poll(lockstep_now);
                 if !sleep.is_zero() {
                     let _ = wait_readable(&[waker.raw_fd()], sleep);
                 }

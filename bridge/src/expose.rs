@@ -40,8 +40,8 @@ use zenoh::sample::SampleKind;
 
 use crate::keys::BridgeKeys;
 use crate::pump::{
-    CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, IDLE_SLICE, Pacer, PumpOptions,
-    Reporter, stop_requested,
+    CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, IDLE_SLICE, Notice, Pacer,
+    PumpOptions, Reporter, stop_requested,
 };
 use crate::session::SessionOptions;
 use crate::stats::{Counters, TickGaps};
@@ -350,9 +350,9 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let mut gaps = TickGaps::default();
     let mut in_flight: Vec<InFlight> = Vec::new();
     let mut pacer = Pacer::new(options.pump.spin);
-    // Set when states arrive without `state_event` notifications (`server.state_notify
-    // = "off"`): the pacer's spinning then takes over until the server changes.
-    let mut unnotified = false;
+    // Whether states come with `state_event` notifications (not with
+    // `server.state_notify = "off"`): else 0.5 ms slices until the server notifies.
+    let mut notice = Notice::default();
     let mut timed_out = false;
     let mut drain_wakes = true;
     let mut states_now = false;
@@ -362,6 +362,8 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let control_key = keys.control.clone();
 
     while !stop_requested() {
+        // Forwarded lockstep commands (and control queries): they, not states, keep
+        // the pacer spinning; a real-time server's states wake the poll(2) below.
         let mut busy = false;
         // Reset the wake-ups before draining what they stand for (after a blocking
         // wait; anything handed over later makes a descriptor readable again), and
@@ -370,10 +372,11 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
         if drain_wakes {
             waker.drain();
         }
+        let mut notified = false;
         if (drain_wakes || states_now)
             && let Some(listener) = upstream_slot.as_ref().and_then(|u| u.state_event.as_ref())
         {
-            let _ = listener.try_wait(|_| {});
+            notified = listener.try_wait(|_| {}).unwrap_or(0) > 0;
         }
         drain_wakes = false;
         states_now = false;
@@ -401,6 +404,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     Some(Ok(_)) => {
                         Counters::bump(&counters.forces);
                         sent = true;
+                        busy |= command.target_tick != ForceCommand::NOT_LOCKSTEP;
                     }
                     _ => Counters::bump(&counters.send_failures),
                 }
@@ -414,19 +418,18 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     Some(Ok(_)) => {
                         Counters::bump(&counters.voltages);
                         sent = true;
+                        busy |= command.target_tick != ForceCommand::NOT_LOCKSTEP;
                     }
                     _ => Counters::bump(&counters.send_failures),
                 }
             }
             if sent {
-                busy = true;
                 if let Some(notifier) = &up.force_event {
                     let _ = notifier.notify();
                 }
             }
             // States and status: iceoryx2 → zenoh.
             while let Ok(Some(sample)) = up.state.receive() {
-                busy = true;
                 states_now = true;
                 let state = *sample.payload();
                 drop(sample);
@@ -443,7 +446,6 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             }
             if let Some(status) = &up.status {
                 while let Ok(Some(sample)) = status.receive() {
-                    busy = true;
                     match status_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
                         Ok(()) => Counters::bump(&counters.statuses),
                         Err(_) => Counters::bump(&counters.send_failures),
@@ -540,7 +542,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                             up.voltage = None;
                         }
                         upstream_slot = Some(up);
-                        unnotified = false;
+                        notice = Notice::default();
                         token = session
                             .liveliness()
                             .declare_token(keys.expose_alive.clone())
@@ -553,9 +555,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             }
         }
         reporter.tick();
-        if timed_out && states_now {
-            unnotified = true;
-        }
+        notice.observe(notified, timed_out && states_now);
         let state_fd = upstream_slot.as_ref().and_then(Upstream::state_event_fd);
         // Spin (yield) while samples flow, as before; once idle, sleep in the kernel
         // until zenoh hands a command or query over or the server notifies a state,
@@ -566,7 +566,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
         if !sleep.is_zero() {
             drain_wakes = true;
             match state_fd {
-                Some(fd) if !unnotified => {
+                Some(fd) if !notice.unnotified() => {
                     let timeout = if in_flight.is_empty() {
                         CHECK_INTERVAL
                     } else {

@@ -90,6 +90,40 @@ impl Pacer {
     }
 }
 
+/// Whether the other side notifies its samples (a controller `force_event`, the
+/// server `state_event`), so the bridge may sleep in `poll(2)` until one is there.
+///
+/// A sample found after a wait that timed out, with no notification since, is a
+/// hint; [`Notice::SILENT_TIMES`] of them in a row mean it does not notify. A
+/// notification means it does again. (One hint is not enough: a sample can
+/// arrive between the timeout and the next look, its notification just after.)
+#[derive(Debug, Default)]
+pub struct Notice {
+    silent: u32,
+    unnotified: bool,
+}
+
+impl Notice {
+    /// Hints in a row that switch to polling.
+    pub const SILENT_TIMES: u32 = 3;
+
+    /// One iteration: whether a notification was taken, and whether samples came
+    /// after a wait that timed out.
+    pub fn observe(&mut self, notified: bool, samples_after_timeout: bool) {
+        if notified {
+            *self = Self::default();
+        } else if samples_after_timeout {
+            self.silent += 1;
+            self.unnotified |= self.silent >= Self::SILENT_TIMES;
+        }
+    }
+
+    /// Samples come without notifications: poll for them.
+    pub fn unnotified(&self) -> bool {
+        self.unnotified
+    }
+}
+
 /// The status line once a second and the exit report.
 #[derive(Debug)]
 pub struct Reporter {
@@ -162,5 +196,26 @@ impl Reporter {
             std::fs::write(path, format!("{json}\n"))?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_sample_after_a_timeout_is_not_a_silent_peer_but_three_are() {
+        let mut notice = Notice::default();
+        // The race: a sample between the timeout and the next look, then its notification.
+        notice.observe(false, true);
+        notice.observe(true, false);
+        notice.observe(false, true);
+        notice.observe(false, true);
+        assert!(!notice.unnotified());
+        notice.observe(false, true);
+        assert!(notice.unnotified());
+        // Once it notifies again, the bridge sleeps in poll(2) again.
+        notice.observe(true, false);
+        assert!(!notice.unnotified());
     }
 }

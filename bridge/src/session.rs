@@ -18,6 +18,10 @@ pub struct SessionOptions {
     pub connect: Vec<String>,
 }
 
+/// Batches of zenoh's RealTime priority queue (zenoh allows 1 to 16, default 2),
+/// unless `--zenoh-config` sets them.
+pub const REALTIME_QUEUE_BATCHES: u32 = 16;
+
 /// Why the session could not be opened.
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
@@ -48,6 +52,16 @@ pub fn config(options: &SessionOptions, mode: &str) -> Result<zenoh::Config, Ses
                 .insert_json5("scouting/gossip/enabled", "false")
                 .map_err(bad)?;
             config.insert_json5("listen/endpoints", "[]").map_err(bad)?;
+            // Room for 16 express (unbatched) RealTime messages in flight instead of
+            // zenoh's 2: with 2, a put of a state or force blocks (`Block`) whenever
+            // zenoh's sending thread has not run for two samples — on a busy 2-core host
+            // the bridge then stalled long enough to drop states and commands.
+            config
+                .insert_json5(
+                    "transport/link/tx/queue/size/real_time",
+                    &REALTIME_QUEUE_BATCHES.to_string(),
+                )
+                .map_err(bad)?;
             config
         }
     };
@@ -98,6 +112,10 @@ mod tests {
         let config = config(&options, "peer").unwrap();
         let text = format!("{config}");
         assert!(text.contains("tcp/127.0.0.1:17447"), "{text}");
+        let queue = config
+            .get_json("transport/link/tx/queue/size/real_time")
+            .unwrap();
+        assert_eq!(queue, REALTIME_QUEUE_BATCHES.to_string());
     }
 
     #[test]

@@ -650,6 +650,9 @@ fn realtime_amplitude_drive_across_the_bridge_gets_999_permille_of_states_and_ho
     let mut lockin = DriveLockIn::new(omega_rad_s);
     let (mut rows, mut faulted, mut stale, mut lost) = (0_u64, 0_u64, 0_u64, 0_u64);
     let (mut force_sum_n, mut measured_rows) = (0.0, 0_u64);
+    // The net impulse of the whole drive and the armature's velocity at its end:
+    // a DC force (c2 = 0: the armature is free) shows here, not in the tray.
+    let (mut impulse_n_s, mut armature_v_m_s) = (0.0, f64::NAN);
     for k in 0..record.rows.len() {
         let tick = record.u64(k, "tick");
         let bits = record.u64(k, "flags") as u32;
@@ -658,6 +661,8 @@ fn realtime_amplitude_drive_across_the_bridge_gets_999_permille_of_states_and_ho
             continue;
         }
         rows += 1;
+        impulse_n_s += record.f64(k, "force_n") * 1e-4;
+        armature_v_m_s = record.f64(k, "v3_m_s");
         stale += u64::from(bits & flags::INPUT_STALE != 0);
         lost += u64::from(bits & flags::INPUT_LOST != 0);
         if tick > measure_from {
@@ -683,6 +688,10 @@ fn realtime_amplitude_drive_across_the_bridge_gets_999_permille_of_states_and_ho
         force_sum_n / measured_rows.max(1) as f64,
         summary["tray_amplitude_m"].as_f64().unwrap_or(f64::NAN) * 1e3,
         summary["drive_amplitude_n"].as_f64().unwrap_or(f64::NAN),
+    );
+    eprintln!(
+        "  net impulse of the drive {impulse_n_s:+.3} N·s, armature velocity at its end \
+         {armature_v_m_s:+.3} m/s"
     );
 
     assert!(
