@@ -69,7 +69,10 @@ fn main() {
     println!("|---|---:|---:|---:|");
     for (name, (p50, p99)) in [
         ("zenoh ping-pong (floor)", raw),
-        ("UDP ping-pong (std::net, no zenoh: the kernel's floor)", udp),
+        (
+            "UDP ping-pong (std::net, no zenoh: the kernel's floor)",
+            udp,
+        ),
         ("local lockstep (iceoryx2, no bridge)", local),
         ("bridged lockstep (attach + expose)", bridged),
         ("zenoh controller (expose only)", zenoh_only),

@@ -608,11 +608,12 @@ fn realtime_amplitude_drive_across_the_bridge_gets_999_permille_of_states_and_ho
     eprintln!(
         "realtime across the bridge: the drive got {states} of the {stepped} states of ticks \
          {first}..={last} ({:.4} %), {missing} missing; {} commands, latency p50 {:.1} µs p99 \
-         {:.1} µs, worst impulse error {} N·s, flags {}",
+         {:.1} µs max {:.1} µs, worst impulse error {} N·s, flags {}",
         delivered * 100.0,
         summary["commands"],
         summary["latency"]["p50_ns"].as_f64().unwrap_or(f64::NAN) / 1e3,
         summary["latency"]["p99_ns"].as_f64().unwrap_or(f64::NAN) / 1e3,
+        summary["latency"]["max_ns"].as_f64().unwrap_or(f64::NAN) / 1e3,
         summary["worst_impulse_error_n_s"],
         summary["flags"],
     );
