@@ -423,10 +423,8 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     _ => Counters::bump(&counters.send_failures),
                 }
             }
-            if sent {
-                if let Some(notifier) = &up.force_event {
-                    let _ = notifier.notify();
-                }
+            if sent && let Some(notifier) = &up.force_event {
+                let _ = notifier.notify();
             }
             // States and status: iceoryx2 → zenoh.
             while let Ok(Some(sample)) = up.state.receive() {
