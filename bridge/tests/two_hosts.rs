@@ -546,8 +546,9 @@ const REALTIME_MEASURE_S: f64 = 5.0;
 ///
 /// Counted from the first state the drive received, not from tick 0 (the server
 /// runs before the bridges are up); its state subscriber has the largest buffer
-/// (0.1 s), so a descheduled drive loses nothing before the bridge does. No time
-/// is asserted: counts and physics.
+/// `<P>/state` allows (`STATE_MAX_BUFFER`, 0.1 s): only a drive descheduled for
+/// longer loses states itself (seen once: 7 states after a 104 ms stall, neither
+/// bridge dropping any). No time is asserted: counts and physics.
 #[test]
 fn realtime_amplitude_drive_across_the_bridge_gets_999_permille_of_states_and_holds_0_7_mm()
 -> TestResult {
