@@ -792,22 +792,19 @@ fn the_supervisor_counts_and_watches_voltage_publishers_beside_force_publishers(
         .publisher_builder()
         .create()
         .unwrap();
-    let voltage = services
-        .voltage(&voltage_node)
-        .open()
-        .unwrap()
-        .publisher_builder()
-        .create()
-        .unwrap();
+    let voltage_publisher = |node: &Node<ipc::Service>| {
+        services
+            .voltage(node)
+            .open()
+            .unwrap()
+            .publisher_builder()
+            .create()
+            .unwrap()
+    };
+    let voltage = voltage_publisher(&voltage_node);
     assert_eq!(electromagnet.connected_controllers(), 2);
     // One client with both publishers is one controller.
-    let both = services
-        .voltage(&force_node)
-        .open()
-        .unwrap()
-        .publisher_builder()
-        .create()
-        .unwrap();
+    let both = voltage_publisher(&force_node);
     assert_eq!(electromagnet.connected_controllers(), 2);
     drop(both);
     assert_eq!(force_only.connected_controllers(), 1);
