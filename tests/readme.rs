@@ -37,6 +37,7 @@
 //! |---|---|---|
 //! | `<!-- readme-test: skip="REASON" -->` | sh | not run: printed and counted with its reason (the reason names who runs it instead) |
 //! | `<!-- readme-test: skip-cmd="PREFIX" reason="REASON" -->` | sh | the commands starting with `PREFIX` are not run (printed and counted) |
+//! | `<!-- readme-test: skip-test-command reason="REASON" -->` | sh | the block's [`TEST_COMMAND`] is not run (this test is one of its tests); the block must contain it and `.ci/run` must run it, as a line of its own |
 //! | `<!-- readme-test: python -->` | sh | needs the Python venv: runs when `VIBROPLANT_README_VENV` names one (`bash python/ci.sh` does that), the line creating `.venv` becoming a link to it; otherwise skipped, printed and counted |
 //! | `<!-- readme-test: id=NAME interrupt-after=S -->` | sh | a name for the block's output, and its Ctrl-C time |
 //! | `<!-- readme-test: exact -->` | text | lines `$ CMD` are commands, the lines up to the next `$` their output (stdout and stderr), compared exactly |
@@ -644,6 +645,26 @@ struct Tally {
     failures: Vec<String>,
 }
 
+/// The quick start's test command: what README tells users to run, and `.ci/run` runs.
+const TEST_COMMAND: &str = "cargo test --workspace --no-fail-fast";
+
+/// For a block marked `skip-test-command`: the block shows [`TEST_COMMAND`] and
+/// `.ci/run` runs exactly it (a line of its own), so CI runs what README tells users to.
+fn check_test_command(h: &Harness, block: &Block) -> Result<(), String> {
+    if !commands(&block.body).iter().any(|c| c.text == TEST_COMMAND) {
+        return Err(format!(
+            "marked skip-test-command but `{TEST_COMMAND}` is not in the block"
+        ));
+    }
+    let ci = fs::read_to_string(h.repo.join(".ci/run")).map_err(|e| format!(".ci/run: {e}"))?;
+    if !ci.lines().any(|l| l.trim() == TEST_COMMAND) {
+        return Err(format!(
+            ".ci/run does not run `{TEST_COMMAND}` (a line of its own)"
+        ));
+    }
+    Ok(())
+}
+
 /// Runs a shell block; the outputs of its commands.
 fn run_sh(
     h: &mut Harness,
@@ -661,10 +682,17 @@ fn run_sh(
     let mut background: Vec<Running> = Vec::new();
     let mut outputs = Vec::new();
     let mut result = Ok(());
+    let skip_test_command = block.marker.contains_key("skip-test-command");
+    if skip_test_command {
+        check_test_command(h, block)?;
+    }
     for cmd in commands(&block.body) {
-        if let Some(prefix) = block.marker.get("skip-cmd")
-            && cmd.text.starts_with(prefix.as_str())
-        {
+        let skipped = block
+            .marker
+            .get("skip-cmd")
+            .is_some_and(|prefix| cmd.text.starts_with(prefix.as_str()))
+            || (skip_test_command && cmd.text == TEST_COMMAND);
+        if skipped {
             tally.skipped.push(format!(
                 "README.md:{} command `{}`: {}",
                 block.line,
