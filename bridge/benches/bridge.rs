@@ -330,20 +330,8 @@ fn realtime_drive(bins: &Bins, duration_s: f64) -> Realtime {
     attach.wait_for_stderr("Ctrl-C to stop");
     let mut command = Command::new(&bins.drive);
     remote.env(&mut command);
-    let out = command
-        .args(["sine", "--quiet", "--json", "--prefix"])
-        .arg(&plant.prefix)
-        .arg("--duration")
-        .arg(duration_s.to_string())
-        .output()
-        .expect("run vibroplant-drive");
-    assert!(
-        out.status.success(),
-        "drive: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let summary: serde_json::Value =
-        serde_json::from_slice(&out.stdout).expect("drive --json summary");
+    command.args(["sine", "--quiet", "--json", "--prefix"]);
+    let summary = drive_summary(&mut command, &plant.prefix, duration_s);
     attach.stop();
     let Plant {
         mut server,
@@ -462,28 +450,16 @@ fn lockstep_drive(bins: &Bins, rounds: usize, bridged: bool) -> (f64, f64) {
     if let Some(remote) = &remote {
         remote.env(&mut command);
     }
-    let out = command
-        .args([
-            "sine",
-            "--lockstep",
-            "--wait",
-            "spin",
-            "--quiet",
-            "--json",
-            "--prefix",
-        ])
-        .arg(&plant.prefix)
-        .arg("--duration")
-        .arg(duration_s.to_string())
-        .output()
-        .expect("run vibroplant-drive");
-    assert!(
-        out.status.success(),
-        "drive: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let summary: serde_json::Value =
-        serde_json::from_slice(&out.stdout).expect("drive --json summary");
+    command.args([
+        "sine",
+        "--lockstep",
+        "--wait",
+        "spin",
+        "--quiet",
+        "--json",
+        "--prefix",
+    ]);
+    let summary = drive_summary(&mut command, &plant.prefix, duration_s);
     let latency = &summary["latency"];
     let get = |k: &str| latency[k].as_f64().expect("latency field");
     (get("p50_ns"), get("p99_ns"))
@@ -550,6 +526,23 @@ impl Bins {
             bridge: PathBuf::from(env!("CARGO_BIN_EXE_vibroplant-bridge")),
         }
     }
+}
+
+/// Runs `vibroplant-drive` (`command`, its arguments up to `--prefix`) on `prefix` for
+/// `duration_s`; its `--json` summary.
+fn drive_summary(command: &mut Command, prefix: &str, duration_s: f64) -> serde_json::Value {
+    let out = command
+        .arg(prefix)
+        .arg("--duration")
+        .arg(duration_s.to_string())
+        .output()
+        .expect("run vibroplant-drive");
+    assert!(
+        out.status.success(),
+        "drive: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("drive --json summary")
 }
 
 fn free_port() -> u16 {

@@ -331,7 +331,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             // Forces: local iceoryx2 → zenoh, the controller's bytes unchanged.
             while let Ok(Some(sample)) = ports.force.receive() {
                 forces_now = true;
-                lockstep_now |= sample.payload().target_tick != ForceCommand::NOT_LOCKSTEP;
+                lockstep_now |= sample.payload().is_lockstep();
                 match force_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
                     Ok(()) => Counters::bump(&counters.forces),
                     Err(_) => Counters::bump(&counters.send_failures),
@@ -340,7 +340,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             // Voltages: the same, for an electromagnet plant's controllers.
             while let Ok(Some(sample)) = ports.voltage.receive() {
                 forces_now = true;
-                lockstep_now |= sample.payload().target_tick != ForceCommand::NOT_LOCKSTEP;
+                lockstep_now |= sample.payload().is_lockstep();
                 match voltage_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
                     Ok(()) => Counters::bump(&counters.voltages),
                     Err(_) => Counters::bump(&counters.send_failures),

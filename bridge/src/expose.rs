@@ -404,7 +404,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     Some(Ok(_)) => {
                         Counters::bump(&counters.forces);
                         sent = true;
-                        busy |= command.target_tick != ForceCommand::NOT_LOCKSTEP;
+                        busy |= command.is_lockstep();
                     }
                     _ => Counters::bump(&counters.send_failures),
                 }
@@ -418,7 +418,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     Some(Ok(_)) => {
                         Counters::bump(&counters.voltages);
                         sent = true;
-                        busy |= command.target_tick != ForceCommand::NOT_LOCKSTEP;
+                        busy |= command.is_lockstep();
                     }
                     _ => Counters::bump(&counters.send_failures),
                 }

@@ -13,8 +13,8 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use support::{
-    Csv, PATIENCE, Proc, RemoteDomain, STATE_COLUMNS, attach, drive_bin, expose, free_port,
-    read_json, serial, server_bin,
+    Bridged, Csv, PATIENCE, Proc, RemoteDomain, STATE_COLUMNS, attach, bridge, drive_bin, expose,
+    free_port, read_json, serial, server_bin,
 };
 use vibroplant_client::testing::{
     Resources, TestServer, TestServerBuilder, remove_stale_resources_of, unique_prefix,
@@ -77,12 +77,13 @@ fn lockstep_through_expose_and_attach_replays_bit_identically() -> TestResult {
         blind.stderr()
     );
 
-    let port = free_port();
-    let expose_stats = remote.dir.join("expose.json");
-    let attach_stats = remote.dir.join("attach.json");
-    let mut exposer = expose(&prefix, port, &expose_stats);
-    resources.add_now();
-    let mut attacher = attach(&remote, &prefix, port, &attach_stats);
+    let Bridged {
+        port,
+        mut exposer,
+        mut attacher,
+        expose_stats,
+        attach_stats,
+    } = bridge(&remote, &prefix, &mut resources);
 
     // 2000 ticks = 0.2 s simulated, one command per tick across the bridge.
     let mut controller = drive(
@@ -235,12 +236,13 @@ fn lockstep_coil_voltages_through_expose_and_attach_replay_bit_identically() -> 
         .record()
         .spawn()?;
     let mut resources = Resources::capture(&prefix);
-    let port = free_port();
-    let expose_stats = remote.dir.join("expose.json");
-    let attach_stats = remote.dir.join("attach.json");
-    let mut exposer = expose(&prefix, port, &expose_stats);
-    resources.add_now();
-    let mut attacher = attach(&remote, &prefix, port, &attach_stats);
+    let Bridged {
+        port,
+        mut exposer,
+        mut attacher,
+        expose_stats,
+        attach_stats,
+    } = bridge(&remote, &prefix, &mut resources);
 
     // A raw lockstep voltage controller on the remote domain: one VoltageCommand
     // per tick, a force_event wake-up, then the state of that tick.
@@ -561,12 +563,13 @@ fn realtime_amplitude_drive_across_the_bridge_gets_999_permille_of_states_and_ho
         .stats_json()
         .spawn()?;
     let mut resources = Resources::capture(&prefix);
-    let port = free_port();
-    let expose_stats = remote.dir.join("expose.json");
-    let attach_stats = remote.dir.join("attach.json");
-    let mut exposer = expose(&prefix, port, &expose_stats);
-    resources.add_now();
-    let mut attacher = attach(&remote, &prefix, port, &attach_stats);
+    let Bridged {
+        port: _,
+        mut exposer,
+        mut attacher,
+        expose_stats,
+        attach_stats,
+    } = bridge(&remote, &prefix, &mut resources);
 
     let target_m = 0.7e-3;
     let omega_rad_s = 314.0;

@@ -185,6 +185,11 @@ impl VoltageCommand {
         self.target_tick = target_tick;
         self
     }
+
+    /// Whether the command is bound to a tick (lockstep, or sent ahead in real time).
+    pub const fn is_lockstep(&self) -> bool {
+        self.target_tick != ForceCommand::NOT_LOCKSTEP
+    }
 }
 
 impl Default for VoltageCommand {

@@ -296,6 +296,38 @@ pub fn attach(remote: &RemoteDomain, prefix: &str, port: u16, stats: &Path) -> P
     proc
 }
 
+/// expose on the plant host and attach on `remote`, joined over a free loopback port.
+pub struct Bridged {
+    pub port: u16,
+    pub exposer: Proc,
+    pub attacher: Proc,
+    /// Their `--stats-json` files, in `remote.dir`.
+    pub expose_stats: PathBuf,
+    pub attach_stats: PathBuf,
+}
+
+/// Starts [`Bridged`] for `prefix`; the exposer's iceoryx2 resources join `resources`
+/// (the attacher's live on the remote domain).
+pub fn bridge(
+    remote: &RemoteDomain,
+    prefix: &str,
+    resources: &mut vibroplant_client::testing::Resources,
+) -> Bridged {
+    let port = free_port();
+    let expose_stats = remote.dir.join("expose.json");
+    let attach_stats = remote.dir.join("attach.json");
+    let exposer = expose(prefix, port, &expose_stats);
+    resources.add_now();
+    let attacher = attach(remote, prefix, port, &attach_stats);
+    Bridged {
+        port,
+        exposer,
+        attacher,
+        expose_stats,
+        attach_stats,
+    }
+}
+
 /// The JSON in `path`.
 pub fn read_json(path: &Path) -> serde_json::Value {
     let text = fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));

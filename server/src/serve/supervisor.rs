@@ -44,10 +44,11 @@ pub(crate) fn supervise(
     while !loop_thread.is_finished() {
         std::thread::sleep(POLL_PERIOD);
         let Ok(watch) = &mut watch else { continue };
-        let controllers = watch.connected_controllers();
-        if let Some(detail) =
-            watch.serve_control(|request| control.handle(request, counters, controllers))
-        {
+        // Counted only when a request is answered: it walks both publisher lists.
+        let ports = &*watch;
+        if let Some(detail) = ports.serve_control(|request| {
+            control.handle(request, counters, ports.connected_controllers())
+        }) {
             say!("vibroplant serve: control: could not answer a request ({detail})");
         }
         if Instant::now() >= next_watch {

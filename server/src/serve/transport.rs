@@ -406,11 +406,13 @@ impl CommandServices {
         }
     }
 
-    /// The dead nodes among the services' users.
+    /// The dead nodes among the services' users, each once.
     fn dead_nodes(&self) -> Vec<DeadNodeView<ipc::Service>> {
-        let mut dead = Vec::new();
+        let mut dead: Vec<DeadNodeView<ipc::Service>> = Vec::new();
         let mut each = |state: NodeState<ipc::Service>| {
-            if let NodeState::Dead(view) = state {
+            if let NodeState::Dead(view) = state
+                && !dead.iter().any(|d| d.id().value() == view.id().value())
+            {
                 dead.push(view);
             }
             CallbackProgression::Continue

@@ -576,31 +576,7 @@ fn realtime(client: &mut PlantClient, book: &mut Book<'_>) -> Result<(), ClientE
         };
         if let Some(voltage_v) = book.controller.voltages_v() {
             // Voltages are sent as they are: the impulse balance is a force's.
-            let lead = book.controller.lead_ticks();
-            if lead == 0 {
-                client.send_voltage(voltage_v)?;
-                book.commands += 1;
-                book.last_voltage_v = Some(voltage_v);
-                continue;
-            }
-            // Sent ahead: each tick up to `lead` ticks after the next one, once (the
-            // server files them by target tick); a tick that has run is not sent.
-            let next = state.tick + 1;
-            if sent_through.is_some_and(|t| t > next + lead) {
-                sent_through = None; // the server's tick count restarted (a reset)
-            }
-            let from = sent_through.map_or(next, |t| t + 1).max(next);
-            for tick in from..=next + lead {
-                let v = if tick == next {
-                    voltage_v
-                } else {
-                    book.controller.voltages_at_v(tick)
-                };
-                client.send_voltage_for_tick(tick, v)?;
-                book.commands += 1;
-                book.last_voltage_v = Some(v);
-            }
-            sent_through = Some(next + lead);
+            send_voltages(client, book, tick, voltage_v, &mut sent_through)?;
             continue;
         }
         let force = balance.command(intended);
@@ -610,6 +586,41 @@ fn realtime(client: &mut PlantClient, book: &mut Book<'_>) -> Result<(), ClientE
         book.last_force_n = force;
         book.worst_impulse_error_n_s = balance.worst_n_s();
     }
+    Ok(())
+}
+
+/// Real time: a voltage drive's command for tick `next`. With a lead, each tick up to
+/// `lead` ticks after `next` is sent once, bound to its tick (the server files it until
+/// then); a tick that has run is not sent. `sent_through`: the last tick sent.
+fn send_voltages(
+    client: &mut PlantClient,
+    book: &mut Book<'_>,
+    next: u64,
+    voltage_v: [f64; 2],
+    sent_through: &mut Option<u64>,
+) -> Result<(), ClientError> {
+    let lead = book.controller.lead_ticks();
+    if lead == 0 {
+        client.send_voltage(voltage_v)?;
+        book.commands += 1;
+        book.last_voltage_v = Some(voltage_v);
+        return Ok(());
+    }
+    if sent_through.is_some_and(|t| t > next + lead) {
+        *sent_through = None; // the server's tick count restarted (a reset)
+    }
+    let from = sent_through.map_or(next, |t| t + 1).max(next);
+    for tick in from..=next + lead {
+        let v = if tick == next {
+            voltage_v
+        } else {
+            book.controller.voltages_at_v(tick)
+        };
+        client.send_voltage_for_tick(tick, v)?;
+        book.commands += 1;
+        book.last_voltage_v = Some(v);
+    }
+    *sent_through = Some(next + lead);
     Ok(())
 }
 
