@@ -11,6 +11,7 @@
 //! | `zenoh ping-pong` | 40 bytes put → a pong process's callback puts them back (two sessions, TCP 127.0.0.1), polled: the floor |
 //! | `local lockstep` | `vibroplant-drive sine --lockstep --wait spin` on the plant host: iceoryx2 only, no bridge |
 //! | `bridged lockstep` | the same drive on a second iceoryx2 domain, through `attach` → zenoh → `expose` → server and back |
+//! | `bridged lockstep, bridge threads only` | the same with `--no-callback-answers` on both bridges: every sample through the bridge thread (how the bridge worked before lockstep answers from zenoh's callback) |
 //! | `zenoh controller` | [`ZenohPlant`] (zenoh only, polling) → `expose` → server and back |
 //! | `UDP ping-pong` | 40 bytes `send` → a pong process's blocking `recv_from` sends them back (`std::net::UdpSocket`, 127.0.0.1), polled: the kernel's floor under zenoh's TCP |
 //!
@@ -59,8 +60,9 @@ fn main() {
 
     let raw = ping_pong(rounds);
     let udp = udp_ping_pong(rounds);
-    let local = lockstep_drive(&bins, rounds, false);
-    let bridged = lockstep_drive(&bins, rounds, true);
+    let local = lockstep_drive(&bins, rounds, None);
+    let bridged = lockstep_drive(&bins, rounds, Some(&[]));
+    let threads_only = lockstep_drive(&bins, rounds, Some(&["--no-callback-answers"]));
     let zenoh_only = zenoh_controller(&bins, rounds);
     let realtime = realtime_drive(&bins, if quick { 2.0 } else { 10.0 });
 
@@ -75,6 +77,10 @@ fn main() {
         ),
         ("local lockstep (iceoryx2, no bridge)", local),
         ("bridged lockstep (attach + expose)", bridged),
+        (
+            "bridged lockstep, bridge threads only (--no-callback-answers)",
+            threads_only,
+        ),
         ("zenoh controller (expose only)", zenoh_only),
     ] {
         println!(
@@ -305,7 +311,7 @@ fn realtime_drive(bins: &Bins, duration_s: f64) -> Realtime {
     // input age to the server's histogram.
     let plant = Plant::start_with(
         bins,
-        true,
+        Some(&[]),
         &[
             "server.mode=realtime",
             "excitation.source=external",
@@ -369,7 +375,8 @@ struct Plant {
 }
 
 impl Plant {
-    fn start(bins: &Bins, expose: bool) -> Self {
+    /// A lockstep server, and an expose bridge with `expose` arguments if given.
+    fn start(bins: &Bins, expose: Option<&[&str]>) -> Self {
         Self::start_with(
             bins,
             expose,
@@ -379,11 +386,11 @@ impl Plant {
         )
     }
 
-    /// A server with `sets` (`--set`) and `args`, and an expose bridge writing
-    /// `expose_stats` (`--stats-json`) if given.
+    /// A server with `sets` (`--set`) and `args`, and an expose bridge with `expose`
+    /// arguments if given, writing `expose_stats` (`--stats-json`) if given.
     fn start_with(
         bins: &Bins,
-        expose: bool,
+        expose: Option<&[&str]>,
         sets: &[&str],
         args: &[&std::ffi::OsStr],
         expose_stats: Option<&Path>,
@@ -402,7 +409,7 @@ impl Plant {
         let mut server = Proc::spawn(&mut command);
         server.wait_for_stderr("Ctrl-C to stop");
         let port = free_port();
-        let expose = expose.then(|| {
+        let expose = expose.map(|expose_args| {
             let mut command = Command::new(&bins.bridge);
             command.args([
                 "expose",
@@ -412,6 +419,7 @@ impl Plant {
                 "--listen",
                 &format!("tcp/127.0.0.1:{port}"),
             ]);
+            command.args(expose_args);
             if let Some(path) = expose_stats {
                 command.arg("--stats-json").arg(path);
             }
@@ -428,9 +436,12 @@ impl Plant {
     }
 }
 
-fn lockstep_drive(bins: &Bins, rounds: usize, bridged: bool) -> (f64, f64) {
-    let plant = Plant::start(bins, bridged);
-    let remote = bridged.then(RemoteDomain::new);
+/// `vibroplant-drive sine --lockstep --wait spin`: on the plant's domain
+/// (`bridge_args` `None`), or on a second one through attach and expose, both
+/// started with `bridge_args`.
+fn lockstep_drive(bins: &Bins, rounds: usize, bridge_args: Option<&[&str]>) -> (f64, f64) {
+    let plant = Plant::start(bins, bridge_args);
+    let remote = bridge_args.map(|_| RemoteDomain::new());
     let _attach = remote.as_ref().map(|remote| {
         let mut command = Command::new(&bins.bridge);
         remote.env(&mut command).args([
@@ -441,6 +452,7 @@ fn lockstep_drive(bins: &Bins, rounds: usize, bridged: bool) -> (f64, f64) {
             "--connect",
             &format!("tcp/127.0.0.1:{}", plant.port),
         ]);
+        command.args(bridge_args.unwrap_or_default());
         let mut proc = Proc::spawn(&mut command);
         proc.wait_for_stderr("Ctrl-C to stop");
         proc
@@ -466,7 +478,7 @@ fn lockstep_drive(bins: &Bins, rounds: usize, bridged: bool) -> (f64, f64) {
 }
 
 fn zenoh_controller(bins: &Bins, rounds: usize) -> (f64, f64) {
-    let plant = Plant::start(bins, true);
+    let plant = Plant::start(bins, Some(&[]));
     let mut client = ZenohPlant::connect(&plant.prefix, &[format!("tcp/127.0.0.1:{}", plant.port)])
         .expect("zenoh controller");
     client.set_spin(true);

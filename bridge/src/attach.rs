@@ -13,15 +13,21 @@
 //! | liveliness subscriber `…/alive/expose` | the services exist while the expose bridge holds a live server |
 //! | liveliness token `…/alive/controller/<zenoh id>` | (the expose bridge releases its force publisher when the last one goes) |
 //!
+//! Zenoh's callbacks hand states, status and replies to the bridge thread
+//! over bounded channels, except in lockstep: the state callback takes the
+//! local ports ([`Link`], one lock), publishes the state, and when it answers
+//! the lockstep command forwarded last, waits up to [`ANSWER_WAIT`] for the
+//! controller's next command and forwards it from zenoh's thread.
+//!
 //! While the expose side is gone (bridge killed, link cut, server stopped)
 //! the local services are removed, so local clients report
 //! `ClientError::ServerGone` as for a stopped server, and reconnect by
 //! themselves once it is back.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::bounded;
+use crossbeam_channel::{Receiver, bounded};
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -40,14 +46,14 @@ use zenoh::sample::SampleKind;
 use crate::expose::push;
 use crate::keys::BridgeKeys;
 use crate::pump::{
-    CONTROL_QUEUE, CONTROL_TIMEOUT, IDLE_SLICE, Notice, Pacer, PumpOptions, Reporter, STATE_QUEUE,
-    STATUS_QUEUE, stop_requested,
+    ANSWER_WAIT, CONTROL_QUEUE, CONTROL_TIMEOUT, IDLE_SLICE, Notice, Pacer, PumpOptions, Reporter,
+    STATE_QUEUE, STATUS_QUEUE, stop_requested,
 };
 use crate::session::SessionOptions;
 use crate::stats::{Counters, TickGaps};
 use crate::wake::{Waker, wait_readable};
 use crate::wire::{encoding, from_bytes, to_bytes};
-use crate::{BridgeError, create_node};
+use crate::{BridgeError, Ipc, create_node};
 
 /// `vibroplant-bridge attach` options.
 #[derive(Debug, Clone)]
@@ -64,22 +70,22 @@ pub struct AttachOptions {
     pub pump: PumpOptions,
 }
 
-type Active = ActiveRequest<ipc::Service, ControlRequest, (), ControlResponse, ()>;
+type Active = ActiveRequest<Ipc, ControlRequest, (), ControlResponse, ()>;
 
 /// The local services, as the server would hold them.
 #[derive(Debug)]
 struct Local {
-    state: Publisher<ipc::Service, PlantState, ()>,
-    state_event: Notifier<ipc::Service>,
-    status: Publisher<ipc::Service, ServerStatus, ()>,
-    force: Subscriber<ipc::Service, ForceCommand, ()>,
-    voltage: Subscriber<ipc::Service, VoltageCommand, ()>,
-    force_event: Listener<ipc::Service>,
-    control: Server<ipc::Service, ControlRequest, (), ControlResponse, ()>,
+    state: Publisher<Ipc, PlantState, ()>,
+    state_event: Notifier<Ipc>,
+    status: Publisher<Ipc, ServerStatus, ()>,
+    force: Subscriber<Ipc, ForceCommand, ()>,
+    voltage: Subscriber<Ipc, VoltageCommand, ()>,
+    force_event: Listener<Ipc>,
+    control: Server<Ipc, ControlRequest, (), ControlResponse, ()>,
 }
 
 impl Local {
-    fn create(node: &Node<ipc::Service>, services: &PlantServices) -> Result<Self, BridgeError> {
+    fn create(node: &Node<Ipc>, services: &PlantServices) -> Result<Self, BridgeError> {
         let names = services.names();
         let fail = |what: &str, name: &str, e: &dyn core::fmt::Debug| {
             BridgeError::Runtime(format!("iceoryx2: {what} `{name}`: {e:?}"))
@@ -163,6 +169,160 @@ impl Local {
     }
 }
 
+/// What zenoh's state callback and the bridge thread share, under one lock.
+struct Link {
+    local: Option<Local>,
+    gaps: TickGaps,
+    /// States zenoh's callback queued (it publishes itself only when this is empty).
+    states: Receiver<PlantState>,
+    /// The tick whose state answers the lockstep command forwarded last.
+    awaiting: Option<u64>,
+    /// When zenoh's callback last forwarded a lockstep command. While that is recent
+    /// the bridge thread does not wait on `force_event` (the callback takes those
+    /// notifications); a callback that gives up clears it and wakes it.
+    answered_at: Option<Instant>,
+}
+
+/// The lock of a [`Link`] (a panicked holder left consistent ports: go on).
+fn lock(link: &Mutex<Link>) -> MutexGuard<'_, Link> {
+    link.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// The zenoh publishers of the local controllers' commands.
+struct Outbound {
+    force: zenoh::pubsub::Publisher<'static>,
+    voltage: zenoh::pubsub::Publisher<'static>,
+}
+
+/// What [`forward_commands`] forwarded.
+#[derive(Debug, Default, Clone, Copy)]
+struct Forwarded {
+    any: bool,
+    /// The target tick of the last lockstep command among them.
+    lockstep: Option<u64>,
+}
+
+/// The local controllers' new commands → zenoh, their bytes unchanged.
+fn forward_commands(ports: &Local, out: &Outbound, counters: &Counters) -> Forwarded {
+    let mut forwarded = Forwarded::default();
+    while let Ok(Some(sample)) = ports.force.receive() {
+        forwarded.any = true;
+        if sample.payload().is_lockstep() {
+            forwarded.lockstep = Some(sample.payload().target_tick);
+        }
+        match out.force.put(to_bytes(sample.payload()).to_vec()).wait() {
+            Ok(()) => Counters::bump(&counters.forces),
+            Err(_) => Counters::bump(&counters.send_failures),
+        }
+    }
+    // Voltages: the same, for an electromagnet plant's controllers.
+    while let Ok(Some(sample)) = ports.voltage.receive() {
+        forwarded.any = true;
+        if sample.payload().is_lockstep() {
+            forwarded.lockstep = Some(sample.payload().target_tick);
+        }
+        match out.voltage.put(to_bytes(sample.payload()).to_vec()).wait() {
+            Ok(()) => Counters::bump(&counters.voltages),
+            Err(_) => Counters::bump(&counters.send_failures),
+        }
+    }
+    forwarded
+}
+
+/// Publishes `state` to the local controllers (the caller notifies); whether it went out.
+fn publish_state(
+    ports: &Local,
+    gaps: &mut TickGaps,
+    state: PlantState,
+    counters: &Counters,
+) -> bool {
+    let missing = gaps.observe(state.tick, state.flags);
+    if missing > 0 {
+        counters
+            .missing_ticks
+            .fetch_add(missing, std::sync::atomic::Ordering::Relaxed);
+    }
+    match ports.state.send_copy(state) {
+        Ok(_) => {
+            Counters::bump(&counters.states);
+            true
+        }
+        Err(_) => {
+            Counters::bump(&counters.send_failures);
+            false
+        }
+    }
+}
+
+/// How long the state callback spins for a lockstep controller's next command before
+/// it sleeps on `force_event`: a controller polling on another core answers in
+/// ≈ 1–2 µs; a wake-up after its notification costs 15–30 µs on a 2-core VM (the
+/// callback's wait, `cargo bench -p vibroplant-bridge`).
+const CONTROLLER_SPIN: Duration = Duration::from_micros(20);
+
+/// From zenoh's callback thread: publishes `state` to the local controllers, and
+/// when it answers the lockstep command forwarded last, forwards the controller's
+/// next command from here, waiting up to [`ANSWER_WAIT`] for it. `false` when the
+/// bridge thread holds the ports, states are queued before this one, or there are
+/// no local ports: the caller queues the state.
+fn deliver(
+    link: &Mutex<Link>,
+    waker: &Waker,
+    state: PlantState,
+    out: &Outbound,
+    counters: &Counters,
+) -> bool {
+    let Ok(mut guard) = link.try_lock() else {
+        return false;
+    };
+    let Link {
+        local: Some(ports),
+        gaps,
+        states,
+        awaiting,
+        answered_at,
+    } = &mut *guard
+    else {
+        return false;
+    };
+    if !states.is_empty() {
+        return false;
+    }
+    if publish_state(ports, gaps, state, counters) {
+        let _ = ports.state_event.notify();
+    }
+    if *awaiting != Some(state.tick) {
+        return true;
+    }
+    *awaiting = None;
+    let start = Instant::now();
+    let (spin_until, deadline) = (start + CONTROLLER_SPIN, start + ANSWER_WAIT);
+    loop {
+        let forwarded = forward_commands(ports, out, counters);
+        if forwarded.any {
+            *awaiting = forwarded.lockstep;
+            *answered_at = Some(Instant::now());
+            Counters::bump(&counters.answered_in_callback);
+            // The controller's notification of that command is taken here.
+            let _ = ports.force_event.try_wait(|_| {});
+            return true;
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            // The bridge thread forwards it.
+            *answered_at = None;
+            waker.wake();
+            return true;
+        }
+        if now < spin_until {
+            std::hint::spin_loop();
+            continue;
+        }
+        // Then sleep: on a host with few cores the controller may need this one.
+        let _ = ports.force_event.timed_wait(|_| {}, deadline - now);
+    }
+}
+
 /// A local control request waiting for its zenoh reply.
 struct InFlight {
     id: u64,
@@ -199,34 +359,49 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     let (reply_tx, reply_rx) = bounded::<(u64, ReplyResult)>(CONTROL_QUEUE);
     let (alive_tx, alive_rx) = bounded::<bool>(64);
 
-    let force_pub = session
-        .declare_publisher(keys.force.clone())
-        .encoding(encoding::<ForceCommand>())
-        .congestion_control(CongestionControl::Block)
-        .priority(Priority::RealTime)
-        .express(true)
-        .wait()
-        .map_err(runtime)?;
-    let voltage_pub = session
-        .declare_publisher(keys.voltage.clone())
-        .encoding(encoding::<VoltageCommand>())
-        .congestion_control(CongestionControl::Block)
-        .priority(Priority::RealTime)
-        .express(true)
-        .wait()
-        .map_err(runtime)?;
+    let out = Arc::new(Outbound {
+        force: session
+            .declare_publisher(keys.force.clone())
+            .encoding(encoding::<ForceCommand>())
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(runtime)?,
+        voltage: session
+            .declare_publisher(keys.voltage.clone())
+            .encoding(encoding::<VoltageCommand>())
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(runtime)?,
+    });
+    let link = Arc::new(Mutex::new(Link {
+        local: None,
+        gaps: TickGaps::default(),
+        states: state_rx,
+        awaiting: None,
+        answered_at: None,
+    }));
+    let callback_answers = options.pump.callback_answers;
     let _state_sub = {
         let counters = counters.clone();
         let wake = waker.clone();
+        let (link, out) = (link.clone(), out.clone());
         session
             .declare_subscriber(keys.state.clone())
-            .callback(move |sample| {
-                match from_bytes::<PlantState>(&sample.payload().to_bytes()) {
-                    Ok(state) => push(&state_tx, state, &counters),
+            .callback(
+                move |sample| match from_bytes::<PlantState>(&sample.payload().to_bytes()) {
+                    Ok(state)
+                        if callback_answers && deliver(&link, &wake, state, &out, &counters) => {}
+                    Ok(state) => {
+                        push(&state_tx, state, &counters);
+                        wake.wake();
+                    }
                     Err(e) => counters.rejected(e),
-                }
-                wake.wake();
-            })
+                },
+            )
             .wait()
             .map_err(runtime)?
     };
@@ -283,7 +458,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             expose_alive = alive;
         }
     }
-    let mut local = Some(Local::create(&node, &services)?);
+    lock(&link).local = Some(Local::create(&node, &services)?);
     reporter.say(format!(
         "prefix `{prefix}`: zenoh {} ⇄ local iceoryx2 {} (state, status, force, voltage, \
          control); \
@@ -293,7 +468,6 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
         options.session.connect,
     ));
 
-    let mut gaps = TickGaps::default();
     let mut in_flight: Vec<InFlight> = Vec::new();
     let mut next_id = 0_u64;
     let mut pacer = Pacer::new(options.pump.spin);
@@ -304,8 +478,16 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     let mut timed_out = false;
 
     while !stop_requested() {
-        let mut forces_now = false;
-        // Forwarded lockstep commands: they, not states, keep the pacer spinning.
+        let mut guard = lock(&link);
+        let Link {
+            local,
+            gaps,
+            states: state_rx,
+            awaiting,
+            answered_at,
+        } = &mut *guard;
+        // Forwarded lockstep commands: they, not states, keep the pacer spinning
+        // (unless zenoh's callback answers them).
         let mut lockstep_now = false;
         // Reset the wake-ups before draining what they stand for.
         waker.drain();
@@ -314,11 +496,12 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             .is_some_and(|ports| ports.force_event.try_wait(|_| {}).unwrap_or(0) > 0);
         while let Ok(alive) = alive_rx.try_recv() {
             if alive && local.is_none() {
-                local = Some(Local::create(&node, &services)?);
+                *local = Some(Local::create(&node, &services)?);
                 gaps.clear();
                 reporter.say("the exposed server is back: local services recreated");
             } else if !alive && local.is_some() {
-                local = None;
+                *local = None;
+                *awaiting = None;
                 while state_rx.try_recv().is_ok() {}
                 Counters::bump(&counters.peer_losses);
                 reporter.say(
@@ -327,41 +510,18 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                 );
             }
         }
+        let mut forces_now = false;
         if let Some(ports) = local.as_ref() {
-            // Forces: local iceoryx2 → zenoh, the controller's bytes unchanged.
-            while let Ok(Some(sample)) = ports.force.receive() {
-                forces_now = true;
-                lockstep_now |= sample.payload().is_lockstep();
-                match force_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
-                    Ok(()) => Counters::bump(&counters.forces),
-                    Err(_) => Counters::bump(&counters.send_failures),
-                }
-            }
-            // Voltages: the same, for an electromagnet plant's controllers.
-            while let Ok(Some(sample)) = ports.voltage.receive() {
-                forces_now = true;
-                lockstep_now |= sample.payload().is_lockstep();
-                match voltage_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
-                    Ok(()) => Counters::bump(&counters.voltages),
-                    Err(_) => Counters::bump(&counters.send_failures),
-                }
+            let forwarded = forward_commands(ports, &out, &counters);
+            forces_now = forwarded.any;
+            if forwarded.lockstep.is_some() {
+                *awaiting = forwarded.lockstep;
+                lockstep_now = !callback_answers;
             }
             // States: zenoh → local iceoryx2, then one wake-up.
             let mut published = false;
             while let Ok(state) = state_rx.try_recv() {
-                let missing = gaps.observe(state.tick, state.flags);
-                if missing > 0 {
-                    counters
-                        .missing_ticks
-                        .fetch_add(missing, std::sync::atomic::Ordering::Relaxed);
-                }
-                match ports.state.send_copy(state) {
-                    Ok(_) => {
-                        Counters::bump(&counters.states);
-                        published = true;
-                    }
-                    Err(_) => Counters::bump(&counters.send_failures),
-                }
+                published |= publish_state(ports, gaps, state, &counters);
             }
             if published {
                 let _ = ports.state_event.notify();
@@ -439,10 +599,19 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
         notice.observe(notified, timed_out && forces_now);
         let force_fd = local.as_ref().map(|ports| {
             use iceoryx2_bb_posix::file_descriptor::FileDescriptorBased;
-            // SAFETY: polled below while `local` (the listener) lives.
+            // SAFETY: polled below while `local` (the listener) lives: only this
+            // thread replaces it.
             unsafe { ports.force_event.file_descriptor().native_handle() }
         });
+        // Lockstep answered in zenoh's callback: its notifications are the callback's.
+        let callback_lockstep =
+            answered_at.is_some_and(|at| at.elapsed() < crate::pump::CHECK_INTERVAL);
+        drop(guard);
         timed_out = match force_fd {
+            Some(_) if callback_lockstep => {
+                let _ = wait_readable(&[waker.raw_fd()], IDLE_SLICE);
+                false
+            }
             // Sleep in the kernel until a local controller notifies `force_event` or
             // zenoh hands a state, status or reply over; local control requests (not
             // notified) are picked up within one slice.
@@ -459,7 +628,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
         };
     }
     in_flight.clear();
-    drop(local);
+    lock(&link).local = None;
     let _ = session.close().wait();
     reporter
         .finish("SIGINT/SIGTERM")

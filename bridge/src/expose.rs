@@ -10,17 +10,24 @@
 //! | `<P>/control` client | queryable `vibroplant/<P>/control` |
 //! | (the server is alive) | liveliness token `vibroplant/<P>/alive/expose` |
 //!
-//! Every iceoryx2 port lives on the calling thread; zenoh's callbacks hand
+//! The iceoryx2 ports are used by the calling thread; zenoh's callbacks hand
 //! commands and queries over bounded channels (a full one is a counted drop)
 //! and ring a wake-up channel. States go out from the iceoryx2 thread with
 //! the zenoh publisher, which is `Send` and does not wait on the network
 //! for longer than zenoh's own bounded queues allow.
+//!
+//! A lockstep command is the exception: its callback takes the ports ([`Link`],
+//! one lock), hands the command to the server and forwards the state of its tick
+//! itself, waiting up to [`ANSWER_WAIT`] — no thread switch between the network
+//! and the server. When the bridge thread holds the lock or commands are queued
+//! before it, the command is queued like any other.
 
 use std::collections::BTreeSet;
-use std::sync::Arc;
+use std::sync::atomic::AtomicU64;
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::Instant;
 
-use crossbeam_channel::{Sender, TrySendError, bounded};
+use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::client::Client;
 use iceoryx2::port::listener::Listener;
@@ -40,14 +47,14 @@ use zenoh::sample::SampleKind;
 
 use crate::keys::BridgeKeys;
 use crate::pump::{
-    CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, IDLE_SLICE, Notice, Pacer,
-    PumpOptions, Reporter, stop_requested,
+    ANSWER_WAIT, CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, IDLE_SLICE, Notice,
+    Pacer, PumpOptions, Reporter, stop_requested,
 };
 use crate::session::SessionOptions;
 use crate::stats::{Counters, TickGaps};
 use crate::wake::{Waker, wait_readable};
 use crate::wire::{encoding, from_bytes, to_bytes};
-use crate::{BridgeError, create_node};
+use crate::{BridgeError, Ipc, create_node};
 
 /// `vibroplant-bridge expose` options.
 #[derive(Debug, Clone)]
@@ -62,39 +69,38 @@ pub struct ExposeOptions {
     pub pump: PumpOptions,
 }
 
-type PubSub<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
-type ControlService =
-    request_response::PortFactory<ipc::Service, ControlRequest, (), ControlResponse, ()>;
-type ControlPort = Client<ipc::Service, ControlRequest, (), ControlResponse, ()>;
-type Pending = PendingResponse<ipc::Service, ControlRequest, (), ControlResponse, ()>;
+type PubSub<T> = publish_subscribe::PortFactory<Ipc, T, ()>;
+type ControlService = request_response::PortFactory<Ipc, ControlRequest, (), ControlResponse, ()>;
+type ControlPort = Client<Ipc, ControlRequest, (), ControlResponse, ()>;
+type Pending = PendingResponse<Ipc, ControlRequest, (), ControlResponse, ()>;
 
 /// The server's services, opened as a client opens them.
 #[derive(Debug)]
 struct Upstream {
-    state: Subscriber<ipc::Service, PlantState, ()>,
-    status: Option<Subscriber<ipc::Service, ServerStatus, ()>>,
+    state: Subscriber<Ipc, PlantState, ()>,
+    status: Option<Subscriber<Ipc, ServerStatus, ()>>,
     /// Created at the first command, dropped when the last controller token goes:
     /// the server then sees its controller leave at once.
-    force: Option<Publisher<ipc::Service, ForceCommand, ()>>,
+    force: Option<Publisher<Ipc, ForceCommand, ()>>,
     /// Like `force`, for an electromagnet server's `voltage` service (opened
     /// at the first voltage command: only such a server creates it).
-    voltage: Option<Publisher<ipc::Service, VoltageCommand, ()>>,
+    voltage: Option<Publisher<Ipc, VoltageCommand, ()>>,
     voltage_service: Option<PubSub<VoltageCommand>>,
-    force_event: Option<Notifier<ipc::Service>>,
+    force_event: Option<Notifier<Ipc>>,
     /// The server's `state_event`: its fd wakes the bridge's wait for each state.
-    state_event: Option<Listener<ipc::Service>>,
-    state_event_service: Option<event::PortFactory<ipc::Service>>,
+    state_event: Option<Listener<Ipc>>,
+    state_event_service: Option<event::PortFactory<Ipc>>,
     control: Option<ControlPort>,
     state_service: PubSub<PlantState>,
     force_service: PubSub<ForceCommand>,
     status_service: Option<PubSub<ServerStatus>>,
     control_service: Option<ControlService>,
-    event_service: Option<event::PortFactory<ipc::Service>>,
+    event_service: Option<event::PortFactory<Ipc>>,
 }
 
 impl Upstream {
     /// `None` when the server's `state` or `force` service does not exist.
-    fn open(node: &Node<ipc::Service>, services: &PlantServices) -> Option<Self> {
+    fn open(node: &Node<Ipc>, services: &PlantServices) -> Option<Self> {
         let state_service = services.state(node).open().ok()?;
         let force_service = services.force(node).open().ok()?;
         if !server_alive(&state_service) {
@@ -127,7 +133,7 @@ impl Upstream {
     }
 
     /// Opens what the server creates after `state` (status, control, events).
-    fn open_optional(&mut self, node: &Node<ipc::Service>, services: &PlantServices) {
+    fn open_optional(&mut self, node: &Node<Ipc>, services: &PlantServices) {
         if self.status.is_none()
             && let Ok(service) = services.status(node).open()
             && let Ok(port) = service.subscriber_builder().create()
@@ -171,9 +177,9 @@ impl Upstream {
     /// `voltage` service (not an electromagnet plant).
     fn voltage_port(
         &mut self,
-        node: &Node<ipc::Service>,
+        node: &Node<Ipc>,
         services: &PlantServices,
-    ) -> Option<&Publisher<ipc::Service, VoltageCommand, ()>> {
+    ) -> Option<&Publisher<Ipc, VoltageCommand, ()>> {
         if self.voltage_service.is_none() {
             self.voltage_service = services.voltage(node).open().ok();
         }
@@ -221,6 +227,121 @@ fn server_alive(service: &PubSub<PlantState>) -> bool {
     alive || listed.is_err()
 }
 
+/// What zenoh's command callbacks and the bridge thread share, under one lock: the
+/// server's ports, the queued commands, the tick count of the states forwarded.
+struct Link {
+    upstream: Option<Upstream>,
+    gaps: TickGaps,
+    forces: Receiver<ForceCommand>,
+    voltages: Receiver<VoltageCommand>,
+    /// When zenoh's callback last answered a lockstep command. While that is recent
+    /// the bridge thread does not wait on the server's `state_event` (the callback
+    /// takes those notifications); a callback that gives up clears it and wakes it.
+    answered_at: Option<Instant>,
+}
+
+/// Forwards the server's new states to zenoh; the newest tick forwarded.
+fn forward_states(
+    up: &Upstream,
+    gaps: &mut TickGaps,
+    state_pub: &zenoh::pubsub::Publisher<'_>,
+    counters: &Counters,
+) -> Option<u64> {
+    let mut newest = None;
+    while let Ok(Some(sample)) = up.state.receive() {
+        let state = *sample.payload();
+        drop(sample);
+        let missing = gaps.observe(state.tick, state.flags);
+        if missing > 0 {
+            counters
+                .missing_ticks
+                .fetch_add(missing, std::sync::atomic::Ordering::Relaxed);
+        }
+        match state_pub.put(to_bytes(&state).to_vec()).wait() {
+            Ok(()) => Counters::bump(&counters.states),
+            Err(_) => Counters::bump(&counters.send_failures),
+        }
+        newest = Some(state.tick);
+    }
+    newest
+}
+
+/// The lock of a [`Link`] (a panicked holder left consistent ports: go on).
+fn lock(link: &Mutex<Link>) -> MutexGuard<'_, Link> {
+    link.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// From zenoh's callback thread, for a lockstep command for `tick`: `send` hands
+/// it to the server (`None`: its publisher is not open yet), then the state of
+/// `tick` is forwarded from here, waiting up to [`ANSWER_WAIT`] for it. `false`
+/// when the bridge thread holds the ports, `tick` is not the next one, commands
+/// are queued before this one, or no publisher is open: the caller queues it.
+fn answer(
+    link: &Mutex<Link>,
+    waker: &Waker,
+    tick: u64,
+    send: impl FnOnce(&Upstream) -> Option<bool>,
+    sent: &AtomicU64,
+    state_pub: &zenoh::pubsub::Publisher<'_>,
+    counters: &Counters,
+) -> bool {
+    let Ok(mut guard) = link.try_lock() else {
+        return false;
+    };
+    let Link {
+        upstream: Some(up),
+        gaps,
+        forces,
+        voltages,
+        answered_at,
+    } = &mut *guard
+    else {
+        return false;
+    };
+    // Only the command for the tick the server runs next: a lockstep server's, or a
+    // real-time controller's one tick ahead; not one sent further ahead (its state
+    // is milliseconds away) nor after queued commands (order).
+    if gaps.last().is_none_or(|last| tick != last + 1) || !forces.is_empty() || !voltages.is_empty()
+    {
+        return false;
+    }
+    match send(up) {
+        None => return false,
+        Some(true) => Counters::bump(sent),
+        Some(false) => Counters::bump(&counters.send_failures),
+    }
+    if let Some(notifier) = &up.force_event {
+        let _ = notifier.notify();
+    }
+    let deadline = Instant::now() + ANSWER_WAIT;
+    loop {
+        if forward_states(up, gaps, state_pub, counters).is_some_and(|newest| newest >= tick) {
+            *answered_at = Some(Instant::now());
+            Counters::bump(&counters.answered_in_callback);
+            // The server's notification of that state need not wake the bridge thread.
+            if let Some(listener) = &up.state_event {
+                let _ = listener.try_wait(|_| {});
+            }
+            return true;
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            // The bridge thread forwards it.
+            *answered_at = None;
+            waker.wake();
+            return true;
+        }
+        // Sleep, not spin: on a host with few cores the server needs this one (a
+        // 20 µs spin here added ≈ 25 µs to the round trip on 2 cores).
+        match &up.state_event {
+            Some(listener) => {
+                let _ = listener.timed_wait(|_| {}, deadline - now);
+            }
+            None => std::thread::yield_now(),
+        }
+    }
+}
+
 /// A control query waiting for the server's answer.
 struct InFlight {
     pending: Pending,
@@ -256,14 +377,24 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let (peer_tx, peer_rx) = bounded::<(bool, String)>(64);
     let runtime = |e: zenoh::Error| BridgeError::Runtime(format!("zenoh: {e}"));
 
-    let state_pub = session
-        .declare_publisher(keys.state.clone())
-        .encoding(encoding::<PlantState>())
-        .congestion_control(CongestionControl::Block)
-        .priority(Priority::RealTime)
-        .express(true)
-        .wait()
-        .map_err(runtime)?;
+    let state_pub = Arc::new(
+        session
+            .declare_publisher(keys.state.clone())
+            .encoding(encoding::<PlantState>())
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(runtime)?,
+    );
+    let link = Arc::new(Mutex::new(Link {
+        upstream: Some(upstream),
+        gaps: TickGaps::default(),
+        forces: force_rx,
+        voltages: voltage_rx,
+        answered_at: None,
+    }));
+    let callback_answers = options.pump.callback_answers;
     let status_pub = session
         .declare_publisher(keys.status.clone())
         .encoding(encoding::<ServerStatus>())
@@ -274,14 +405,29 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let _force_sub = {
         let counters = counters.clone();
         let wake = waker.clone();
+        let (link, state_pub) = (link.clone(), state_pub.clone());
         session
             .declare_subscriber(keys.force.clone())
             .callback(move |sample| {
                 match from_bytes::<ForceCommand>(&sample.payload().to_bytes()) {
-                    Ok(command) => push(&force_tx, command, &counters),
+                    Ok(command)
+                        if callback_answers
+                            && command.is_lockstep()
+                            && answer(
+                                &link,
+                                &wake,
+                                command.target_tick,
+                                |up| up.force.as_ref().map(|p| p.send_copy(command).is_ok()),
+                                &counters.forces,
+                                &state_pub,
+                                &counters,
+                            ) => {}
+                    Ok(command) => {
+                        push(&force_tx, command, &counters);
+                        wake.wake();
+                    }
                     Err(e) => counters.rejected(e),
                 }
-                wake.wake();
             })
             .wait()
             .map_err(runtime)?
@@ -289,14 +435,29 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let _voltage_sub = {
         let counters = counters.clone();
         let wake = waker.clone();
+        let (link, state_pub) = (link.clone(), state_pub.clone());
         session
             .declare_subscriber(keys.voltage.clone())
             .callback(move |sample| {
                 match from_bytes::<VoltageCommand>(&sample.payload().to_bytes()) {
-                    Ok(command) => push(&voltage_tx, command, &counters),
+                    Ok(command)
+                        if callback_answers
+                            && command.is_lockstep()
+                            && answer(
+                                &link,
+                                &wake,
+                                command.target_tick,
+                                |up| up.voltage.as_ref().map(|p| p.send_copy(command).is_ok()),
+                                &counters.voltages,
+                                &state_pub,
+                                &counters,
+                            ) => {}
+                    Ok(command) => {
+                        push(&voltage_tx, command, &counters);
+                        wake.wake();
+                    }
                     Err(e) => counters.rejected(e),
                 }
-                wake.wake();
             })
             .wait()
             .map_err(runtime)?
@@ -347,7 +508,6 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     ));
 
     let mut controllers = BTreeSet::new();
-    let mut gaps = TickGaps::default();
     let mut in_flight: Vec<InFlight> = Vec::new();
     let mut pacer = Pacer::new(options.pump.spin);
     // Whether states come with `state_event` notifications (not with
@@ -357,11 +517,18 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let mut drain_wakes = true;
     let mut states_now = false;
     let mut last_check = Instant::now();
-    let mut upstream_slot = Some(upstream);
     let mut reopen_tried = Instant::now();
     let control_key = keys.control.clone();
 
     while !stop_requested() {
+        let mut guard = lock(&link);
+        let Link {
+            upstream: upstream_slot,
+            gaps,
+            forces: force_rx,
+            voltages: voltage_rx,
+            answered_at,
+        } = &mut *guard;
         // Forwarded lockstep commands (and control queries): they, not states, keep
         // the pacer spinning; a real-time server's states wake the poll(2) below.
         let mut busy = false;
@@ -404,7 +571,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     Some(Ok(_)) => {
                         Counters::bump(&counters.forces);
                         sent = true;
-                        busy |= command.is_lockstep();
+                        busy |= command.is_lockstep() && !callback_answers;
                     }
                     _ => Counters::bump(&counters.send_failures),
                 }
@@ -418,7 +585,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     Some(Ok(_)) => {
                         Counters::bump(&counters.voltages);
                         sent = true;
-                        busy |= command.is_lockstep();
+                        busy |= command.is_lockstep() && !callback_answers;
                     }
                     _ => Counters::bump(&counters.send_failures),
                 }
@@ -427,21 +594,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                 let _ = notifier.notify();
             }
             // States and status: iceoryx2 → zenoh.
-            while let Ok(Some(sample)) = up.state.receive() {
-                states_now = true;
-                let state = *sample.payload();
-                drop(sample);
-                let missing = gaps.observe(state.tick, state.flags);
-                if missing > 0 {
-                    counters
-                        .missing_ticks
-                        .fetch_add(missing, std::sync::atomic::Ordering::Relaxed);
-                }
-                match state_pub.put(to_bytes(&state).to_vec()).wait() {
-                    Ok(()) => Counters::bump(&counters.states),
-                    Err(_) => Counters::bump(&counters.send_failures),
-                }
-            }
+            states_now = forward_states(up, gaps, &state_pub, &counters).is_some();
             if let Some(status) = &up.status {
                 while let Ok(Some(sample)) = status.receive() {
                     match status_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
@@ -523,7 +676,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                 Some(up) => {
                     if !server_alive(&up.state_service) {
                         up.state_service.try_cleanup_dead_nodes();
-                        upstream_slot = None;
+                        *upstream_slot = None;
                         token = None;
                         gaps.clear();
                         Counters::bump(&counters.peer_losses);
@@ -539,7 +692,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                             up.force = None;
                             up.voltage = None;
                         }
-                        upstream_slot = Some(up);
+                        *upstream_slot = Some(up);
                         notice = Notice::default();
                         token = session
                             .liveliness()
@@ -554,7 +707,11 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
         }
         reporter.tick();
         notice.observe(notified, timed_out && states_now);
+        // Only this thread replaces the ports: the descriptor outlives the unlocked wait.
         let state_fd = upstream_slot.as_ref().and_then(Upstream::state_event_fd);
+        // Lockstep answered in zenoh's callback: its notifications are the callback's.
+        let callback_lockstep = answered_at.is_some_and(|at| now - at < CHECK_INTERVAL);
+        drop(guard);
         // Spin (yield) while samples flow, as before; once idle, sleep in the kernel
         // until zenoh hands a command or query over or the server notifies a state,
         // waking for the liveness check, and often while a control answer (not
@@ -563,13 +720,16 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
         timed_out = false;
         if !sleep.is_zero() {
             drain_wakes = true;
+            let timeout = if in_flight.is_empty() {
+                CHECK_INTERVAL
+            } else {
+                IDLE_SLICE
+            };
             match state_fd {
+                Some(_) if callback_lockstep => {
+                    let _ = wait_readable(&[waker.raw_fd()], timeout);
+                }
                 Some(fd) if !notice.unnotified() => {
-                    let timeout = if in_flight.is_empty() {
-                        CHECK_INTERVAL
-                    } else {
-                        IDLE_SLICE
-                    };
                     timed_out = !wait_readable(&[fd, waker.raw_fd()], timeout);
                 }
                 _ => {
@@ -587,7 +747,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
         );
     }
     let _ = session.close().wait();
-    drop(upstream_slot);
+    lock(&link).upstream = None;
     reporter
         .finish("SIGINT/SIGTERM")
         .map_err(|e| BridgeError::Runtime(format!("writing --stats-json: {e}")))

@@ -25,9 +25,12 @@
 //! ```
 //!
 //! The bridge is its own process: it never runs on, or blocks, the server's
-//! loop. Each bridge keeps every iceoryx2 port on one thread (they are
-//! `!Send`); zenoh's callbacks reach it through bounded channels, and what
-//! does not fit is dropped and counted ([`stats::Counters`]).
+//! loop. Each bridge has one thread for its iceoryx2 ports; zenoh's callbacks
+//! reach it through bounded channels, and what does not fit is dropped and
+//! counted ([`stats::Counters`]). A lockstep sample is the exception: its
+//! callback takes the ports (thread-safe [`Ipc`] ports behind one lock) and
+//! answers from zenoh's thread, as zenoh's own ping-pong does
+//! ([`pump::ANSWER_WAIT`]).
 //!
 //! # Exit codes
 //!
@@ -50,6 +53,11 @@ pub mod zenoh_plant;
 pub use keys::BridgeKeys;
 
 use iceoryx2::prelude::*;
+
+/// The iceoryx2 service type of the bridge's ports: the thread-safe variant of
+/// `ipc::Service` (the same services, so the server and its clients see no
+/// difference), so zenoh's callback threads may use them.
+pub type Ipc = ipc_threadsafe::Service;
 
 /// Why a bridge stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -91,9 +99,9 @@ impl From<session::SessionError> for BridgeError {
 pub(crate) fn create_node(
     domain: &vibroplant_client::Domain,
     name: &str,
-) -> Result<Node<ipc::Service>, BridgeError> {
+) -> Result<Node<Ipc>, BridgeError> {
     let mut dead = Vec::new();
-    let _ = Node::<ipc::Service>::list(domain.config(), |state| {
+    let _ = Node::<Ipc>::list(domain.config(), |state| {
         if let NodeState::Dead(view) = state {
             dead.push(view);
         }
@@ -108,7 +116,7 @@ pub(crate) fn create_node(
         .node_builder()
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
+        .create::<Ipc>()
         .map_err(|e| match domain.permission_problem() {
             Some(problem) => {
                 BridgeError::Runtime(format!("iceoryx2: creating the node: {problem}"))

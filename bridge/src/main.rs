@@ -67,6 +67,10 @@ struct Common {
     /// No status line per second.
     #[arg(long)]
     quiet: bool,
+    /// Hand every sample to the bridge thread, lockstep ones too (by default zenoh's
+    /// callback answers them itself: see ANSWER_WAIT in the docs). Slower; for comparison.
+    #[arg(long)]
+    no_callback_answers: bool,
 }
 
 impl Common {
@@ -74,6 +78,7 @@ impl Common {
         PumpOptions {
             spin: Duration::from_micros(self.spin_us),
             quiet: self.quiet,
+            callback_answers: !self.no_callback_answers,
             stats_json: self.stats_json.clone(),
         }
     }

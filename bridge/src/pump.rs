@@ -20,6 +20,15 @@ pub const CONTROL_QUEUE: usize = 16;
 pub const CONTROL_TIMEOUT: Duration = Duration::from_secs(3);
 /// How often the other side's liveness is checked and missing ports reopened.
 pub const CHECK_INTERVAL: Duration = Duration::from_millis(20);
+/// Lockstep, on zenoh's callback thread: how long the callback that forwarded a
+/// lockstep sample waits for its answer — expose: the server's state of the command's
+/// tick; attach: the controller's next command after the state of its last one — to
+/// forward it from the same thread, as zenoh's ping-pong answers from its callback.
+/// Handing it to the bridge thread instead costs two thread switches per hop (on a
+/// busy 2-core host ≈ 100 µs each way: `cargo bench -p vibroplant-bridge`). What comes
+/// later goes the bridge thread's way; zenoh's receive task for that link waits
+/// meanwhile (lockstep only: nothing else is due on it then).
+pub const ANSWER_WAIT: Duration = Duration::from_millis(1);
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -51,6 +60,9 @@ pub struct PumpOptions {
     pub spin: Duration,
     /// No status line.
     pub quiet: bool,
+    /// Answer lockstep samples from zenoh's callback ([`ANSWER_WAIT`]); `false`
+    /// (`--no-callback-answers`): every sample through the bridge thread, for comparison.
+    pub callback_answers: bool,
     /// `--stats-json FILE`, written at exit.
     pub stats_json: Option<PathBuf>,
 }

@@ -35,6 +35,10 @@ pub struct Counters {
     pub missing_ticks: AtomicU64,
     /// Times the other side went away (expose: the server; attach: the expose bridge).
     pub peer_losses: AtomicU64,
+    /// Lockstep answers forwarded from zenoh's callback thread (expose: the state of
+    /// the command's tick; attach: the controller's next command), without the bridge
+    /// thread: see [`crate::pump::ANSWER_WAIT`].
+    pub answered_in_callback: AtomicU64,
 }
 
 /// A point-in-time copy of [`Counters`].
@@ -64,6 +68,8 @@ pub struct Snapshot {
     pub missing_ticks: u64,
     /// See [`Counters::peer_losses`].
     pub peer_losses: u64,
+    /// See [`Counters::answered_in_callback`].
+    pub answered_in_callback: u64,
 }
 
 impl Counters {
@@ -96,6 +102,7 @@ impl Counters {
             send_failures: get(&self.send_failures),
             missing_ticks: get(&self.missing_ticks),
             peer_losses: get(&self.peer_losses),
+            answered_in_callback: get(&self.answered_in_callback),
         }
     }
 }
@@ -111,7 +118,8 @@ impl Snapshot {
         let rate = (self.states - previous.states) as f64 / elapsed_s.max(1e-9);
         format!(
             "states {} ({rate:.0}/s), forces {}, status {}, control {} ({} failed) | rejected {}, \
-             queue drops {}, send failures {}, missing ticks {}, peer losses {}, voltages {}",
+             queue drops {}, send failures {}, missing ticks {}, peer losses {}, voltages {}, \
+             answered in callback {}",
             self.states,
             self.forces,
             self.statuses,
@@ -123,6 +131,7 @@ impl Snapshot {
             self.missing_ticks,
             self.peer_losses,
             self.voltages,
+            self.answered_in_callback,
         )
     }
 
@@ -144,6 +153,7 @@ impl Snapshot {
             "missing_ticks": self.missing_ticks,
             "peer_losses": self.peer_losses,
             "voltages": self.voltages,
+            "answered_in_callback": self.answered_in_callback,
         })
     }
 }
@@ -167,6 +177,11 @@ impl TickGaps {
         };
         self.last = Some(tick);
         missing
+    }
+
+    /// The tick of the newest state observed.
+    pub fn last(&self) -> Option<u64> {
+        self.last
     }
 
     /// Forgets the last tick (a new connection).

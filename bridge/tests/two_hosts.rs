@@ -50,6 +50,19 @@ fn assert_no_residue(resources: &Resources, pids: &[u32]) {
 
 #[test]
 fn lockstep_through_expose_and_attach_replays_bit_identically() -> TestResult {
+    lockstep_replays_bit_identically(&[])
+}
+
+/// The bridges with every sample through their threads (`--no-callback-answers`,
+/// the bench's comparison row): the same bytes, the same run.
+#[test]
+fn lockstep_with_bridge_threads_only_replays_bit_identically() -> TestResult {
+    lockstep_replays_bit_identically(&["--no-callback-answers"])
+}
+
+/// `vibroplant-drive sine --lockstep` on the remote domain through expose and
+/// attach, both started with `bridge_args`.
+fn lockstep_replays_bit_identically(bridge_args: &[&str]) -> TestResult {
     let _serial = serial();
     let prefix = unique_prefix("bridge-lockstep");
     let remote = RemoteDomain::new();
@@ -83,7 +96,7 @@ fn lockstep_through_expose_and_attach_replays_bit_identically() -> TestResult {
         mut attacher,
         expose_stats,
         attach_stats,
-    } = bridge(&remote, &prefix, &mut resources);
+    } = bridge(&remote, &prefix, &mut resources, bridge_args);
 
     // 2000 ticks = 0.2 s simulated, one command per tick across the bridge.
     let mut controller = drive(
@@ -161,6 +174,17 @@ fn lockstep_through_expose_and_attach_replays_bit_identically() -> TestResult {
     }
     // Every state of the run crossed the bridge (and the attach side saw them all).
     assert!(attached["states"].as_u64() >= Some(commands), "{attached}");
+    // Lockstep answers from zenoh's callbacks (a few may go the bridge thread's way:
+    // the first command, a held lock, a server slower than ANSWER_WAIT); none with
+    // --no-callback-answers.
+    for stats in [&exposed, &attached] {
+        let answered = stats["answered_in_callback"].as_u64().expect("a counter");
+        if bridge_args.is_empty() {
+            assert!(answered > 0 && answered <= commands, "{stats}");
+        } else {
+            assert_eq!(answered, 0, "{stats}");
+        }
+    }
 
     let exit = server.terminate()?;
     assert!(exit.status.success(), "{}", exit.stderr);
@@ -242,7 +266,7 @@ fn lockstep_coil_voltages_through_expose_and_attach_replay_bit_identically() -> 
         mut attacher,
         expose_stats,
         attach_stats,
-    } = bridge(&remote, &prefix, &mut resources);
+    } = bridge(&remote, &prefix, &mut resources, &[]);
 
     // A raw lockstep voltage controller on the remote domain: one VoltageCommand
     // per tick, a force_event wake-up, then the state of that tick.
@@ -343,6 +367,8 @@ fn lockstep_coil_voltages_through_expose_and_attach_replay_bit_identically() -> 
         for key in ["queue_drops", "send_failures", "missing_ticks"] {
             assert_eq!(stats[key], 0, "{key}: {stats}");
         }
+        // Lockstep voltages are answered from zenoh's callbacks as forces are.
+        assert!(stats["answered_in_callback"].as_u64() > Some(0), "{stats}");
     }
 
     let exit = server.terminate()?;
@@ -404,10 +430,16 @@ fn killing_the_attach_bridge_trips_the_watchdog_and_a_restarted_one_resumes() ->
     let mut resources = Resources::capture(&prefix);
     let mut monitor = PlantMonitor::builder().prefix(&prefix).create()?;
     let port = free_port();
-    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"));
+    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
     resources.add_now();
 
-    let mut attacher = attach(&remote, &prefix, port, &remote.dir.join("attach1.json"));
+    let mut attacher = attach(
+        &remote,
+        &prefix,
+        port,
+        &remote.dir.join("attach1.json"),
+        &[],
+    );
     let mut controller = drive(&remote, &prefix, &["sine", "--duration", "60"]);
     state_where(&mut monitor, "a fresh remote command", fresh);
     let losses_before = monitor.latest_status()?.map_or(0, |s| s.input_loss_events);
@@ -431,7 +463,13 @@ fn killing_the_attach_bridge_trips_the_watchdog_and_a_restarted_one_resumes() ->
     drop(controller);
 
     // A restarted bridge and controller resume driving the same server.
-    let mut attacher = attach(&remote, &prefix, port, &remote.dir.join("attach2.json"));
+    let mut attacher = attach(
+        &remote,
+        &prefix,
+        port,
+        &remote.dir.join("attach2.json"),
+        &[],
+    );
     let mut controller = drive(&remote, &prefix, &["sine", "--duration", "60"]);
     state_where(&mut monitor, "a fresh command after the restart", fresh);
     assert!(server.is_running(), "{}", server.stderr());
@@ -454,10 +492,10 @@ fn killing_the_expose_bridge_tells_remote_clients_the_server_is_gone() -> TestRe
     let server = realtime_server(&prefix)?;
     let mut resources = Resources::capture(&prefix);
     let port = free_port();
-    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"));
+    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
     resources.add_now();
     let attach_stats = remote.dir.join("attach.json");
-    let mut attacher = attach(&remote, &prefix, port, &attach_stats);
+    let mut attacher = attach(&remote, &prefix, port, &attach_stats, &[]);
     let mut controller = drive(
         &remote,
         &prefix,
@@ -494,10 +532,10 @@ fn a_restarted_server_is_exposed_again_and_remote_controllers_drive_it() -> Test
     let first = realtime_server(&prefix)?;
     let mut resources = Resources::capture(&prefix);
     let port = free_port();
-    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"));
+    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
     resources.add_now();
     let attach_stats = remote.dir.join("attach.json");
-    let mut attacher = attach(&remote, &prefix, port, &attach_stats);
+    let mut attacher = attach(&remote, &prefix, port, &attach_stats, &[]);
     let mut controller = drive(&remote, &prefix, &["sine", "--duration", "60"]);
     let mut monitor = PlantMonitor::builder().prefix(&prefix).create()?;
     state_where(&mut monitor, "a fresh remote command", fresh);
@@ -569,7 +607,7 @@ fn realtime_amplitude_drive_across_the_bridge_gets_999_permille_of_states_and_ho
         mut attacher,
         expose_stats,
         attach_stats,
-    } = bridge(&remote, &prefix, &mut resources);
+    } = bridge(&remote, &prefix, &mut resources, &[]);
 
     let target_m = 0.7e-3;
     let omega_rad_s = 314.0;
@@ -716,6 +754,8 @@ fn realtime_amplitude_drive_across_the_bridge_gets_999_permille_of_states_and_ho
         for key in ["rejected_size", "rejected_version", "send_failures"] {
             assert_eq!(stats[key], 0, "{key}: {stats}");
         }
+        // Real-time commands (no target tick) never hold zenoh's callback.
+        assert_eq!(stats["answered_in_callback"], 0, "{stats}");
     }
     assert_no_residue(&resources, &[]);
     Ok(())

@@ -10,6 +10,7 @@
 use std::sync::Arc;
 
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::builder::{event, publish_subscribe, request_response};
 use iceoryx2::service::service_name::ServiceNameError;
@@ -44,10 +45,12 @@ pub const STATUS_MAX_BUFFER: usize = 16;
 pub const EVENT_MAX_PORTS: usize = 16;
 
 /// A configured publish–subscribe builder: call `open()` or `open_or_create()`.
-pub type PubSubBuilder<T> = publish_subscribe::Builder<T, (), ipc::Service>;
+/// `S`: the iceoryx2 service type of the node (`ipc_threadsafe::Service` for
+/// ports shared between threads, as the zenoh bridge's are).
+pub type PubSubBuilder<T, S = ipc::Service> = publish_subscribe::Builder<T, (), S>;
 /// A configured request–response builder of the `control` service.
-pub type ControlBuilder =
-    request_response::Builder<ControlRequest, (), ControlResponse, (), ipc::Service>;
+pub type ControlBuilder<S = ipc::Service> =
+    request_response::Builder<ControlRequest, (), ControlResponse, (), S>;
 
 /// A prefix whose service names iceoryx2 refuses.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -116,7 +119,7 @@ impl PlantServices {
 
     /// `<prefix>/voltage`: [`VoltageCommand`]s of an electromagnet plant,
     /// controllers → server; the same properties as [`PlantServices::force`].
-    pub fn voltage(&self, node: &Node<ipc::Service>) -> PubSubBuilder<VoltageCommand> {
+    pub fn voltage<S: Service>(&self, node: &Node<S>) -> PubSubBuilder<VoltageCommand, S> {
         node.service_builder(&self.voltage)
             .publish_subscribe::<VoltageCommand>()
             .max_publishers(FORCE_MAX_PUBLISHERS)
@@ -129,7 +132,7 @@ impl PlantServices {
     /// `<prefix>/force`: [`ForceCommand`]s, controllers → server. No history
     /// (a command is for now or for one tick), safe overflow (a lockstep
     /// controller running ahead overwrites its oldest commands).
-    pub fn force(&self, node: &Node<ipc::Service>) -> PubSubBuilder<ForceCommand> {
+    pub fn force<S: Service>(&self, node: &Node<S>) -> PubSubBuilder<ForceCommand, S> {
         node.service_builder(&self.force)
             .publish_subscribe::<ForceCommand>()
             .max_publishers(FORCE_MAX_PUBLISHERS)
@@ -142,7 +145,7 @@ impl PlantServices {
     /// `<prefix>/state`: one [`PlantState`] per tick, server → everyone. One
     /// publisher (the server: a second one marks a duplicate server), history
     /// 1 so a late subscriber gets the newest state at once.
-    pub fn state(&self, node: &Node<ipc::Service>) -> PubSubBuilder<PlantState> {
+    pub fn state<S: Service>(&self, node: &Node<S>) -> PubSubBuilder<PlantState, S> {
         node.service_builder(&self.state)
             .publish_subscribe::<PlantState>()
             .max_publishers(1)
@@ -154,7 +157,7 @@ impl PlantServices {
 
     /// `<prefix>/status`: one [`ServerStatus`] per status period, server →
     /// monitors; history 1 like `state`.
-    pub fn status(&self, node: &Node<ipc::Service>) -> PubSubBuilder<ServerStatus> {
+    pub fn status<S: Service>(&self, node: &Node<S>) -> PubSubBuilder<ServerStatus, S> {
         node.service_builder(&self.status)
             .publish_subscribe::<ServerStatus>()
             .max_publishers(1)
@@ -168,7 +171,7 @@ impl PlantServices {
     /// by the server's supervisor alone, with room for [`CONTROL_MAX_CLIENTS`]
     /// clients at once (iceoryx2's default of 8 let one busy process lock
     /// `vibroplant ctl` out).
-    pub fn control(&self, node: &Node<ipc::Service>) -> ControlBuilder {
+    pub fn control<S: Service>(&self, node: &Node<S>) -> ControlBuilder<S> {
         node.service_builder(&self.control)
             .request_response::<ControlRequest, ControlResponse>()
             .max_servers(1)
@@ -179,7 +182,7 @@ impl PlantServices {
 
     /// `<prefix>/state_event`: the server notifies after each state, so
     /// controllers can sleep instead of polling.
-    pub fn state_event(&self, node: &Node<ipc::Service>) -> event::Builder<ipc::Service> {
+    pub fn state_event<S: Service>(&self, node: &Node<S>) -> event::Builder<S> {
         node.service_builder(&self.state_event)
             .event()
             .max_notifiers(2)
@@ -188,7 +191,7 @@ impl PlantServices {
 
     /// `<prefix>/force_event`: controllers notify after each command, so a
     /// lockstep server wakes on input.
-    pub fn force_event(&self, node: &Node<ipc::Service>) -> event::Builder<ipc::Service> {
+    pub fn force_event<S: Service>(&self, node: &Node<S>) -> event::Builder<S> {
         node.service_builder(&self.force_event)
             .event()
             .max_notifiers(EVENT_MAX_PORTS)

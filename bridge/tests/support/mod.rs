@@ -275,22 +275,28 @@ impl Drop for Proc {
 }
 
 /// `vibroplant-bridge expose` on the plant host, listening on `port`.
-pub fn expose(prefix: &str, port: u16, stats: &Path) -> Proc {
+pub fn expose(prefix: &str, port: u16, stats: &Path, extra: &[&str]) -> Proc {
     let mut command = Command::new(bridge_bin());
     command.args(["expose", "--prefix", prefix, "--listen"]);
     command.arg(format!("tcp/127.0.0.1:{port}"));
-    command.arg("--stats-json").arg(stats);
+    command.arg("--stats-json").arg(stats).args(extra);
     let mut proc = Proc::spawn("expose", command);
     proc.wait_for_stderr("Ctrl-C to stop");
     proc
 }
 
 /// `vibroplant-bridge attach` in the remote domain, connected to `port`.
-pub fn attach(remote: &RemoteDomain, prefix: &str, port: u16, stats: &Path) -> Proc {
+pub fn attach(
+    remote: &RemoteDomain,
+    prefix: &str,
+    port: u16,
+    stats: &Path,
+    extra: &[&str],
+) -> Proc {
     let mut command = remote.command(&bridge_bin());
     command.args(["attach", "--prefix", prefix, "--connect"]);
     command.arg(format!("tcp/127.0.0.1:{port}"));
-    command.arg("--stats-json").arg(stats);
+    command.arg("--stats-json").arg(stats).args(extra);
     let mut proc = Proc::spawn("attach", command);
     proc.wait_for_stderr("Ctrl-C to stop");
     proc
@@ -306,19 +312,21 @@ pub struct Bridged {
     pub attach_stats: PathBuf,
 }
 
-/// Starts [`Bridged`] for `prefix`; the exposer's iceoryx2 resources join `resources`
-/// (the attacher's live on the remote domain).
+/// Starts [`Bridged`] for `prefix`, both bridges with the `extra` arguments; the
+/// exposer's iceoryx2 resources join `resources` (the attacher's live on the remote
+/// domain).
 pub fn bridge(
     remote: &RemoteDomain,
     prefix: &str,
     resources: &mut vibroplant_client::testing::Resources,
+    extra: &[&str],
 ) -> Bridged {
     let port = free_port();
     let expose_stats = remote.dir.join("expose.json");
     let attach_stats = remote.dir.join("attach.json");
-    let exposer = expose(prefix, port, &expose_stats);
+    let exposer = expose(prefix, port, &expose_stats, extra);
     resources.add_now();
-    let attacher = attach(remote, prefix, port, &attach_stats);
+    let attacher = attach(remote, prefix, port, &attach_stats, extra);
     Bridged {
         port,
         exposer,

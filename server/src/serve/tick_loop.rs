@@ -30,6 +30,11 @@ use vibroplant_plant::{Rig, Tick};
 /// Lockstep: how long the loop spins on the subscriber before it sleeps on
 /// `force_event` (a controller that answers within this wakes no one).
 const LOCKSTEP_SPIN_NS: u64 = 50_000;
+/// Lockstep: after this much of [`LOCKSTEP_SPIN_NS`] the spin yields the CPU at each
+/// poll. A local controller answers sooner (the latency bench: ≈ 2 µs); one behind a
+/// bridge needs the processes that carry its command — on a host with fewer cores
+/// than busy threads, a pure spin kept them from running for its whole 50 µs.
+const LOCKSTEP_PURE_SPIN_NS: u64 = 5_000;
 /// Lockstep: the longest sleep on `force_event` between checks for a stop request, a
 /// control command, and commands sent without a notification.
 const LOCKSTEP_SLEEP: Duration = Duration::from_millis(1);
@@ -401,7 +406,11 @@ fn wait_for_command(
             return Next::End(LoopEnd::LockstepTimeout { tick, waited_ns });
         }
         if now < spin_until_ns {
-            std::hint::spin_loop();
+            if now < spin_until_ns - (LOCKSTEP_SPIN_NS - LOCKSTEP_PURE_SPIN_NS) {
+                std::hint::spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
             continue;
         }
         inbox.ports.wait_for_force(LOCKSTEP_SLEEP);
