@@ -16,7 +16,9 @@
 //! | `UDP ping-pong` | 40 bytes `send` → a pong process's blocking `recv_from` sends them back (`std::net::UdpSocket`, 127.0.0.1), polled: the kernel's floor under zenoh's TCP |
 //!
 //! Round trip = command sent → state of its tick received, by the
-//! controller's clock. The bench is its own pong process (re-executed with
+//! controller's clock. The floor and both bridged rows run in 5 alternating
+//! blocks (their servers and bridges stay up, a drive per block); their p50 and
+//! p99 are the medians over the blocks, and the ratio is printed block by block. The bench is its own pong process (re-executed with
 //! `VIBROPLANT_BENCH_PONG=<port>`, or `VIBROPLANT_BENCH_UDP_PONG=<port>`).
 //!
 //! A second table runs a real-time 10 kHz server across the bridge:
@@ -39,6 +41,8 @@ use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
 const PONG_ENV: &str = "VIBROPLANT_BENCH_PONG";
+/// Alternating blocks of the floor and the bridged rows.
+const BLOCKS: usize = 5;
 const UDP_PONG_ENV: &str = "VIBROPLANT_BENCH_UDP_PONG";
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 
@@ -58,11 +62,27 @@ fn main() {
         "vibroplant-bridge bench: {rounds} lockstep round trips per row (round trip = command sent → its state received)"
     );
 
-    let raw = ping_pong(rounds);
+    // The floor and the two bridged rows alternate in BLOCKS blocks, so a change of
+    // the machine's pace (this 2-vCPU VM's ping-pong p50 moved from 100 to 160 µs
+    // between two runs) falls on all three; each row's p50 and p99 are the medians
+    // of its blocks'.
+    let floor = PingPong::start();
+    let bridged_rig = BridgedRig::start(&bins, &[]);
+    let threads_rig = BridgedRig::start(&bins, &["--no-callback-answers"]);
+    let (mut raw_blocks, mut bridged_blocks, mut threads_blocks) = (vec![], vec![], vec![]);
+    for _ in 0..BLOCKS {
+        raw_blocks.push(floor.run(rounds / BLOCKS));
+        bridged_blocks.push(bridged_rig.drive(&bins, rounds / BLOCKS));
+        threads_blocks.push(threads_rig.drive(&bins, rounds / BLOCKS));
+    }
+    drop((floor, bridged_rig, threads_rig));
+    let (raw, bridged, threads_only) = (
+        medians(&raw_blocks),
+        medians(&bridged_blocks),
+        medians(&threads_blocks),
+    );
     let udp = udp_ping_pong(rounds);
-    let local = lockstep_drive(&bins, rounds, None);
-    let bridged = lockstep_drive(&bins, rounds, Some(&[]));
-    let threads_only = lockstep_drive(&bins, rounds, Some(&["--no-callback-answers"]));
+    let local = lockstep_drive(&bins, rounds);
     let zenoh_only = zenoh_controller(&bins, rounds);
     let realtime = realtime_drive(&bins, if quick { 2.0 } else { 10.0 });
 
@@ -92,9 +112,15 @@ fn main() {
     }
     let ratio = bridged.0 / raw.0;
     println!();
+    let ratios: Vec<String> = raw_blocks
+        .iter()
+        .zip(&bridged_blocks)
+        .map(|(r, b)| format!("{:.2}", b.0 / r.0))
+        .collect();
     println!(
-        "bridged / raw p50 = {ratio:.2}× (goal ≤ 1.3×: {})",
-        if ratio <= 1.3 { "met" } else { "missed" }
+        "bridged / raw p50 = {ratio:.2}× (goal ≤ 1.3×: {}); block by block: {}×",
+        if ratio <= 1.3 { "met" } else { "missed" },
+        ratios.join(", ")
     );
     realtime.print();
 }
@@ -106,63 +132,96 @@ fn percentiles(values: &mut [f64]) -> (f64, f64) {
     (at(0.5), at(0.99))
 }
 
-fn ping_pong(rounds: usize) -> (f64, f64) {
-    let port = free_port();
-    let exe = std::env::current_exe().expect("current exe");
-    let mut pong = Proc::spawn(Command::new(exe).env(PONG_ENV, port.to_string()));
-    let options = SessionOptions {
-        connect: vec![format!("tcp/127.0.0.1:{port}")],
-        ..SessionOptions::default()
-    };
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let session = loop {
-        match session::open(&options, "client") {
-            Ok(session) => break session,
-            Err(e) if Instant::now() < deadline => {
-                let _ = e;
-                std::thread::sleep(Duration::from_millis(50));
+/// The medians of the blocks' p50s and p99s.
+fn medians(blocks: &[(f64, f64)]) -> (f64, f64) {
+    let mut p50: Vec<f64> = blocks.iter().map(|b| b.0).collect();
+    let mut p99: Vec<f64> = blocks.iter().map(|b| b.1).collect();
+    (percentiles(&mut p50).0, percentiles(&mut p99).0)
+}
+
+/// zenoh's ping-pong: this process pings, a pong process answers from its callback.
+struct PingPong {
+    session: zenoh::Session,
+    ping: zenoh::pubsub::Publisher<'static>,
+    pongs: crossbeam_channel::Receiver<()>,
+    _sub: zenoh::pubsub::Subscriber<()>,
+    _pong: Proc,
+}
+
+impl PingPong {
+    fn start() -> Self {
+        let port = free_port();
+        let exe = std::env::current_exe().expect("current exe");
+        let pong = Proc::spawn(Command::new(exe).env(PONG_ENV, port.to_string()));
+        let options = SessionOptions {
+            connect: vec![format!("tcp/127.0.0.1:{port}")],
+            ..SessionOptions::default()
+        };
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let session = loop {
+            match session::open(&options, "client") {
+                Ok(session) => break session,
+                Err(e) if Instant::now() < deadline => {
+                    let _ = e;
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                Err(e) => panic!("pong not reachable: {e}"),
             }
-            Err(e) => panic!("pong not reachable: {e}"),
+        };
+        let (tx, rx) = crossbeam_channel::bounded::<()>(16);
+        let sub = session
+            .declare_subscriber("vibroplant-bench/pong")
+            .callback(move |_| {
+                let _ = tx.try_send(());
+            })
+            .wait()
+            .expect("subscriber");
+        let ping = session
+            .declare_publisher("vibroplant-bench/ping")
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .expect("publisher");
+        // Until the pong side's subscriber is matched, pings are lost: warm up.
+        loop {
+            ping.put(vec![0_u8; 40]).wait().expect("put");
+            if rx.recv_timeout(Duration::from_millis(100)).is_ok() {
+                break;
+            }
         }
-    };
-    let (tx, rx) = crossbeam_channel::bounded::<()>(16);
-    let _sub = session
-        .declare_subscriber("vibroplant-bench/pong")
-        .callback(move |_| {
-            let _ = tx.try_send(());
-        })
-        .wait()
-        .expect("subscriber");
-    let ping = session
-        .declare_publisher("vibroplant-bench/ping")
-        .congestion_control(CongestionControl::Block)
-        .priority(Priority::RealTime)
-        .express(true)
-        .wait()
-        .expect("publisher");
-    let payload = vec![0_u8; 40];
-    // Until the pong side's subscriber is matched, pings are lost: warm up.
-    loop {
-        ping.put(payload.clone()).wait().expect("put");
-        if rx.recv_timeout(Duration::from_millis(100)).is_ok() {
-            break;
+        while rx.try_recv().is_ok() {}
+        Self {
+            session,
+            ping,
+            pongs: rx,
+            _sub: sub,
+            _pong: pong,
         }
     }
-    while rx.try_recv().is_ok() {}
-    let mut rtt = Vec::with_capacity(rounds);
-    for _ in 0..rounds + rounds / 10 {
-        let start = Instant::now();
-        ping.put(payload.clone()).wait().expect("put");
-        // Polled, as the controllers of the other rows poll (`--wait spin`).
-        while rx.try_recv().is_err() {
-            assert!(start.elapsed() < Duration::from_secs(5), "no pong");
-            core::hint::spin_loop();
+
+    /// `rounds` round trips after a tenth more to warm up: p50, p99.
+    fn run(&self, rounds: usize) -> (f64, f64) {
+        let payload = vec![0_u8; 40];
+        let mut rtt = Vec::with_capacity(rounds);
+        for _ in 0..rounds + rounds / 10 {
+            let start = Instant::now();
+            self.ping.put(payload.clone()).wait().expect("put");
+            // Polled, as the controllers of the other rows poll (`--wait spin`).
+            while self.pongs.try_recv().is_err() {
+                assert!(start.elapsed() < Duration::from_secs(5), "no pong");
+                core::hint::spin_loop();
+            }
+            rtt.push(start.elapsed().as_nanos() as f64);
         }
-        rtt.push(start.elapsed().as_nanos() as f64);
+        percentiles(&mut rtt[rounds / 10..])
     }
-    let _ = session.close().wait();
-    pong.stop();
-    percentiles(&mut rtt[rounds / 10..])
+}
+
+impl Drop for PingPong {
+    fn drop(&mut self) {
+        let _ = self.session.close().wait();
+    }
 }
 
 /// The pong process: every ping back at once, from zenoh's callback.
@@ -380,7 +439,12 @@ impl Plant {
         Self::start_with(
             bins,
             expose,
-            &["server.mode=lockstep", "excitation.source=external"],
+            &[
+                "server.mode=lockstep",
+                "excitation.source=external",
+                // Drives follow each other on one server, other rows between them.
+                "server.lockstep_timeout_ms=600000",
+            ],
             &[],
             None,
         )
@@ -436,13 +500,18 @@ impl Plant {
     }
 }
 
-/// `vibroplant-drive sine --lockstep --wait spin`: on the plant's domain
-/// (`bridge_args` `None`), or on a second one through attach and expose, both
-/// started with `bridge_args`.
-fn lockstep_drive(bins: &Bins, rounds: usize, bridge_args: Option<&[&str]>) -> (f64, f64) {
-    let plant = Plant::start(bins, bridge_args);
-    let remote = bridge_args.map(|_| RemoteDomain::new());
-    let _attach = remote.as_ref().map(|remote| {
+/// A lockstep server with expose, and attach on a second domain, both bridges
+/// started with the same extra arguments: drives run on it one after the other.
+struct BridgedRig {
+    plant: Plant,
+    remote: RemoteDomain,
+    _attach: Proc,
+}
+
+impl BridgedRig {
+    fn start(bins: &Bins, bridge_args: &[&str]) -> Self {
+        let plant = Plant::start(bins, Some(bridge_args));
+        let remote = RemoteDomain::new();
         let mut command = Command::new(&bins.bridge);
         remote.env(&mut command).args([
             "attach",
@@ -452,16 +521,34 @@ fn lockstep_drive(bins: &Bins, rounds: usize, bridge_args: Option<&[&str]>) -> (
             "--connect",
             &format!("tcp/127.0.0.1:{}", plant.port),
         ]);
-        command.args(bridge_args.unwrap_or_default());
-        let mut proc = Proc::spawn(&mut command);
-        proc.wait_for_stderr("Ctrl-C to stop");
-        proc
-    });
-    let duration_s = rounds as f64 * 1e-4;
-    let mut command = Command::new(&bins.drive);
-    if let Some(remote) = &remote {
-        remote.env(&mut command);
+        command.args(bridge_args);
+        let mut attach = Proc::spawn(&mut command);
+        attach.wait_for_stderr("Ctrl-C to stop");
+        Self {
+            plant,
+            remote,
+            _attach: attach,
+        }
     }
+
+    /// One `vibroplant-drive sine --lockstep --wait spin` of `rounds` ticks on the
+    /// remote domain: its p50 and p99.
+    fn drive(&self, bins: &Bins, rounds: usize) -> (f64, f64) {
+        let mut command = Command::new(&bins.drive);
+        self.remote.env(&mut command);
+        spin_drive(&mut command, &self.plant.prefix, rounds)
+    }
+}
+
+/// `vibroplant-drive sine --lockstep --wait spin` on the plant's own domain.
+fn lockstep_drive(bins: &Bins, rounds: usize) -> (f64, f64) {
+    let plant = Plant::start(bins, None);
+    spin_drive(&mut Command::new(&bins.drive), &plant.prefix, rounds)
+}
+
+/// Runs `command` (the drive) as `sine --lockstep --wait spin` for `rounds` ticks:
+/// the p50 and p99 of its round trips.
+fn spin_drive(command: &mut Command, prefix: &str, rounds: usize) -> (f64, f64) {
     command.args([
         "sine",
         "--lockstep",
@@ -471,7 +558,7 @@ fn lockstep_drive(bins: &Bins, rounds: usize, bridge_args: Option<&[&str]>) -> (
         "--json",
         "--prefix",
     ]);
-    let summary = drive_summary(&mut command, &plant.prefix, duration_s);
+    let summary = drive_summary(command, prefix, rounds as f64 * 1e-4);
     let latency = &summary["latency"];
     let get = |k: &str| latency[k].as_f64().expect("latency field");
     (get("p50_ns"), get("p99_ns"))

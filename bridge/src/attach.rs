@@ -34,6 +34,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use vibroplant_client::{FORCE_BUFFER, PlantServices};
 use vibroplant_schemas::{
@@ -526,6 +527,11 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             if published {
                 let _ = ports.state_event.notify();
             }
+            // New local subscribers get the newest state now (history), not at the next
+            // one: a lockstep controller that joins a server that already ran needs it
+            // to find the next tick, and no state comes before its command.
+            let _ = ports.state.update_connections();
+            let _ = ports.status.update_connections();
             while let Ok(status) = status_rx.try_recv() {
                 match ports.status.send_copy(status) {
                     Ok(_) => Counters::bump(&counters.statuses),

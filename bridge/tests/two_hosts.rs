@@ -107,8 +107,24 @@ fn lockstep_replays_bit_identically(bridge_args: &[&str]) -> TestResult {
     let status = controller.wait();
     assert!(status.success(), "drive: {status}\n{}", controller.stderr());
     let summary: serde_json::Value = serde_json::from_str(controller.stdout().trim())?;
-    let commands = summary["commands"].as_u64().expect("commands");
-    assert!(commands >= 2000, "{summary}");
+    let first_commands = summary["commands"].as_u64().expect("commands");
+    assert!(first_commands >= 2000, "{summary}");
+    // A second controller continues the same server through the same bridges: it
+    // finds the next tick in attach's state history (no state comes before its command).
+    let mut again = drive(
+        &remote,
+        &prefix,
+        &["sine", "--lockstep", "--duration", "0.01"],
+    );
+    let status = again.wait();
+    assert!(
+        status.success(),
+        "second drive: {status}\n{}",
+        again.stderr()
+    );
+    let summary: serde_json::Value = serde_json::from_str(again.stdout().trim())?;
+    assert!(summary["commands"].as_u64() >= Some(100), "{summary}");
+    let commands = first_commands + summary["commands"].as_u64().expect("commands");
 
     // The control plane through the bridge: `vibroplant ctl` on the remote host, unchanged.
     let ctl = remote
