@@ -15,7 +15,7 @@
 //!
 //! Zenoh's callbacks hand states, status and replies to the bridge thread
 //! over bounded channels, except in lockstep: the state callback takes the
-//! local ports ([`Link`], one lock), publishes the state, and when it answers
+//! local ports (`Link`, one lock), publishes the state, and when it answers
 //! the lockstep command forwarded last, waits up to [`ANSWER_WAIT`] for the
 //! controller's next command and forwards it from zenoh's thread.
 //!

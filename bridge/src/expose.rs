@@ -16,7 +16,7 @@
 //! the zenoh publisher, which is `Send` and does not wait on the network
 //! for longer than zenoh's own bounded queues allow.
 //!
-//! A lockstep command is the exception: its callback takes the ports ([`Link`],
+//! A lockstep command is the exception: its callback takes the ports (`Link`,
 //! one lock), hands the command to the server and forwards the state of its tick
 //! itself, waiting up to [`ANSWER_WAIT`] — no thread switch between the network
 //! and the server. When the bridge thread holds the lock or commands are queued
