@@ -6,6 +6,7 @@
 //! | zenoh | iceoryx2 (created like the server) |
 //! |---|---|
 //! | subscriber `vibroplant/<P>/state` | `<P>/state` publisher + `<P>/state_event` notifier |
+//! | `get` on `vibroplant/<P>/state` when the services are created | the first sample of `<P>/state`'s history |
 //! | subscriber `vibroplant/<P>/status` | `<P>/status` publisher |
 //! | publisher `vibroplant/<P>/force` | `<P>/force` subscriber, `<P>/force_event` listener |
 //! | publisher `vibroplant/<P>/voltage` | `<P>/voltage` subscriber (an electromagnet plant's controllers) |
@@ -255,6 +256,36 @@ fn publish_state(
     }
 }
 
+/// Seeds the state history of freshly created local ports with the newest state
+/// the expose bridge forwarded (a `get` on the state key; zenoh keeps no history):
+/// a lockstep controller that starts now finds the server's tick there, since no
+/// state comes before its command. Not when states are queued already (they are
+/// newer: a real-time server).
+fn seed_history(
+    ports: &Local,
+    gaps: &mut TickGaps,
+    queued: &Receiver<PlantState>,
+    session: &zenoh::Session,
+    key: &str,
+    counters: &Counters,
+) {
+    let Ok(replies) = session.get(key).timeout(CONTROL_TIMEOUT).wait() else {
+        return;
+    };
+    while let Ok(reply) = replies.recv() {
+        let Ok(sample) = reply.result() else {
+            continue;
+        };
+        match from_bytes::<PlantState>(&sample.payload().to_bytes()) {
+            Ok(state) if queued.is_empty() => {
+                publish_state(ports, gaps, state, counters);
+            }
+            Ok(_) => {}
+            Err(e) => counters.rejected(e),
+        }
+    }
+}
+
 /// How long the state callback spins for a lockstep controller's next command before
 /// it sleeps on `force_event`: a controller polling on another core answers in
 /// ≈ 1–2 µs; a wake-up after its notification costs 15–30 µs on a 2-core VM (the
@@ -459,7 +490,13 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             expose_alive = alive;
         }
     }
-    lock(&link).local = Some(Local::create(&node, &services)?);
+    {
+        let mut guard = lock(&link);
+        let Link { gaps, states, .. } = &mut *guard;
+        let ports = Local::create(&node, &services)?;
+        seed_history(&ports, gaps, states, &session, &keys.state, &counters);
+        guard.local = Some(ports);
+    }
     reporter.say(format!(
         "prefix `{prefix}`: zenoh {} ⇄ local iceoryx2 {} (state, status, force, voltage, \
          control); \
@@ -497,8 +534,10 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             .is_some_and(|ports| ports.force_event.try_wait(|_| {}).unwrap_or(0) > 0);
         while let Ok(alive) = alive_rx.try_recv() {
             if alive && local.is_none() {
-                *local = Some(Local::create(&node, &services)?);
+                let ports = Local::create(&node, &services)?;
                 gaps.clear();
+                seed_history(&ports, gaps, state_rx, &session, &keys.state, &counters);
+                *local = Some(ports);
                 reporter.say("the exposed server is back: local services recreated");
             } else if !alive && local.is_some() {
                 *local = None;

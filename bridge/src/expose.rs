@@ -3,7 +3,7 @@
 //!
 //! | iceoryx2 (opened like a client) | zenoh |
 //! |---|---|
-//! | `<P>/state` subscriber | publisher `vibroplant/<P>/state` |
+//! | `<P>/state` subscriber | publisher `vibroplant/<P>/state`, and a queryable on it answering the newest state |
 //! | `<P>/status` subscriber | publisher `vibroplant/<P>/status` |
 //! | `<P>/force` publisher + `<P>/force_event` notifier | subscriber `vibroplant/<P>/force` |
 //! | `<P>/voltage` publisher + `<P>/force_event` notifier (an electromagnet server) | subscriber `vibroplant/<P>/voltage` |
@@ -240,11 +240,20 @@ struct Link {
     answered_at: Option<Instant>,
 }
 
+/// The zenoh side of the server's states: their publisher, and the newest one
+/// for a `get` on the same key (zenoh keeps no history: an attach bridge that
+/// starts while a lockstep server waits would see no state before its
+/// controller's command, and that controller needs the server's tick).
+struct StateOut {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    newest: Mutex<Option<PlantState>>,
+}
+
 /// Forwards the server's new states to zenoh; the newest tick forwarded.
 fn forward_states(
     up: &Upstream,
     gaps: &mut TickGaps,
-    state_pub: &zenoh::pubsub::Publisher<'_>,
+    out: &StateOut,
     counters: &Counters,
 ) -> Option<u64> {
     let mut newest = None;
@@ -257,13 +266,16 @@ fn forward_states(
                 .missing_ticks
                 .fetch_add(missing, std::sync::atomic::Ordering::Relaxed);
         }
-        match state_pub.put(to_bytes(&state).to_vec()).wait() {
+        match out.publisher.put(to_bytes(&state).to_vec()).wait() {
             Ok(()) => Counters::bump(&counters.states),
             Err(_) => Counters::bump(&counters.send_failures),
         }
-        newest = Some(state.tick);
+        newest = Some(state);
     }
-    newest
+    if let Some(state) = newest {
+        *out.newest.lock().unwrap_or_else(PoisonError::into_inner) = Some(state);
+    }
+    newest.map(|state| state.tick)
 }
 
 /// The lock of a [`Link`] (a panicked holder left consistent ports: go on).
@@ -282,7 +294,7 @@ fn answer(
     tick: u64,
     send: impl FnOnce(&Upstream) -> Option<bool>,
     sent: &AtomicU64,
-    state_pub: &zenoh::pubsub::Publisher<'_>,
+    state_out: &StateOut,
     counters: &Counters,
 ) -> bool {
     let Ok(mut guard) = link.try_lock() else {
@@ -315,7 +327,7 @@ fn answer(
     }
     let deadline = Instant::now() + ANSWER_WAIT;
     loop {
-        if forward_states(up, gaps, state_pub, counters).is_some_and(|newest| newest >= tick) {
+        if forward_states(up, gaps, state_out, counters).is_some_and(|newest| newest >= tick) {
             *answered_at = Some(Instant::now());
             Counters::bump(&counters.answered_in_callback);
             // The server's notification of that state need not wake the bridge thread.
@@ -377,8 +389,8 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let (peer_tx, peer_rx) = bounded::<(bool, String)>(64);
     let runtime = |e: zenoh::Error| BridgeError::Runtime(format!("zenoh: {e}"));
 
-    let state_pub = Arc::new(
-        session
+    let state_out = Arc::new(StateOut {
+        publisher: session
             .declare_publisher(keys.state.clone())
             .encoding(encoding::<PlantState>())
             .congestion_control(CongestionControl::Block)
@@ -386,7 +398,29 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             .express(true)
             .wait()
             .map_err(runtime)?,
-    );
+        newest: Mutex::new(None),
+    });
+    // A `get` on the state key: the newest state forwarded (none while no server).
+    let _newest_state = {
+        let state_out = state_out.clone();
+        let key = keys.state.clone();
+        session
+            .declare_queryable(keys.state.clone())
+            .callback(move |query| {
+                let newest = *state_out
+                    .newest
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner);
+                if let Some(state) = newest {
+                    let _ = query
+                        .reply(key.clone(), to_bytes(&state).to_vec())
+                        .encoding(encoding::<PlantState>())
+                        .wait();
+                }
+            })
+            .wait()
+            .map_err(runtime)?
+    };
     let link = Arc::new(Mutex::new(Link {
         upstream: Some(upstream),
         gaps: TickGaps::default(),
@@ -405,7 +439,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let _force_sub = {
         let counters = counters.clone();
         let wake = waker.clone();
-        let (link, state_pub) = (link.clone(), state_pub.clone());
+        let (link, state_out) = (link.clone(), state_out.clone());
         session
             .declare_subscriber(keys.force.clone())
             .callback(move |sample| {
@@ -419,7 +453,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                                 command.target_tick,
                                 |up| up.force.as_ref().map(|p| p.send_copy(command).is_ok()),
                                 &counters.forces,
-                                &state_pub,
+                                &state_out,
                                 &counters,
                             ) => {}
                     Ok(command) => {
@@ -435,7 +469,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let _voltage_sub = {
         let counters = counters.clone();
         let wake = waker.clone();
-        let (link, state_pub) = (link.clone(), state_pub.clone());
+        let (link, state_out) = (link.clone(), state_out.clone());
         session
             .declare_subscriber(keys.voltage.clone())
             .callback(move |sample| {
@@ -449,7 +483,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                                 command.target_tick,
                                 |up| up.voltage.as_ref().map(|p| p.send_copy(command).is_ok()),
                                 &counters.voltages,
-                                &state_pub,
+                                &state_out,
                                 &counters,
                             ) => {}
                     Ok(command) => {
@@ -594,7 +628,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                 let _ = notifier.notify();
             }
             // States and status: iceoryx2 → zenoh.
-            states_now = forward_states(up, gaps, &state_pub, &counters).is_some();
+            states_now = forward_states(up, gaps, &state_out, &counters).is_some();
             if let Some(status) = &up.status {
                 while let Ok(Some(sample)) = status.receive() {
                     match status_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
@@ -677,6 +711,10 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     if !server_alive(&up.state_service) {
                         up.state_service.try_cleanup_dead_nodes();
                         *upstream_slot = None;
+                        *state_out
+                            .newest
+                            .lock()
+                            .unwrap_or_else(PoisonError::into_inner) = None;
                         token = None;
                         gaps.clear();
                         Counters::bump(&counters.peer_losses);

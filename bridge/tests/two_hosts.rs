@@ -218,6 +218,72 @@ fn lockstep_replays_bit_identically(bridge_args: &[&str]) -> TestResult {
     Ok(())
 }
 
+/// A lockstep server waits for its next command and publishes nothing meanwhile;
+/// zenoh keeps no history. A restarted attach bridge seeds its local state history
+/// with the newest state expose forwarded (a `get` on the state key), so a new
+/// controller continues after the server's tick instead of waiting for tick 0.
+#[test]
+fn a_restarted_attach_bridge_continues_a_lockstep_run_at_the_servers_tick() -> TestResult {
+    let _serial = serial();
+    let prefix = unique_prefix("bridge-reattach");
+    let remote = RemoteDomain::new();
+    let server = TestServer::builder()
+        .binary(server_bin())
+        .prefix(&prefix)
+        .set("excitation.source", "external")
+        .record()
+        .spawn()?;
+    let mut resources = Resources::capture(&prefix);
+    let port = free_port();
+    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
+    resources.add_now();
+
+    let mut ticks = Vec::new();
+    let mut commands = 0;
+    for run in 1..=2 {
+        let stats = remote.dir.join(format!("attach{run}.json"));
+        let mut attacher = attach(&remote, &prefix, port, &stats, &[]);
+        let mut controller = drive(
+            &remote,
+            &prefix,
+            &["sine", "--lockstep", "--duration", "0.02"],
+        );
+        let status = controller.wait();
+        assert!(
+            status.success(),
+            "drive {run}: {status}\n{}",
+            controller.stderr()
+        );
+        let summary: serde_json::Value = serde_json::from_str(controller.stdout().trim())?;
+        let tick = |k: &str| summary[k].as_u64().expect("a tick");
+        ticks.push((tick("first_tick"), tick("last_tick")));
+        commands += summary["commands"].as_u64().expect("commands");
+        assert!(attacher.terminate().success(), "{}", attacher.stderr());
+    }
+    // The second controller's first state is the tick after the first one's last.
+    assert_eq!(
+        ticks[1].0,
+        ticks[0].1 + 1,
+        "ticks of the two drives: {ticks:?}"
+    );
+    assert!(exposer.terminate().success(), "{}", exposer.stderr());
+
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    let record_path = exit.record_path.as_deref().expect("recorded");
+    let rows = assert_replays_bit_identically(
+        record_path,
+        &exit.work_dir().join("replay.csv"),
+        &["force_n"],
+    );
+    assert_eq!(
+        rows as u64, commands,
+        "one recorded tick per bridged command"
+    );
+    assert_no_residue(&resources, &[]);
+    Ok(())
+}
+
 /// `simulate --force-from` of the recording equals it bit for bit (the state
 /// columns and `extra`).
 fn assert_replays_bit_identically(record_path: &Path, replay_path: &Path, extra: &[&str]) -> usize {

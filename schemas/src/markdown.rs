@@ -238,8 +238,8 @@ fn write_zenoh_keys(
         ),
         (
             format!("{ZENOH_ROOT}/{}", names.state),
-            "put",
-            "server → expose → controllers",
+            "put; queryable (expose)",
+            "server → expose → controllers; a `get` answers the newest state expose forwarded (zenoh keeps no history: attach seeds its local state history with it, so a lockstep controller finds the server's tick)",
             ty("PlantState"),
         ),
         (
