@@ -20,14 +20,18 @@ fn main() -> Result<(), Box<dyn core::error::Error>> {
     let (amplitude_n, omega_rad_s, dt_s) = (480.0, 314.0, 1e-4);
 
     let mut plant = ZenohPlant::connect(&prefix, &[endpoint])?;
+    // A server that already ran: continue after its newest state (none: tick 0).
+    let first = plant
+        .newest_state(Duration::from_secs(5))?
+        .map_or(0, |state| state.tick + 1);
     let mut rtt_ns = Vec::with_capacity(ticks as usize);
-    for tick in 0..ticks {
+    for tick in first..first + ticks {
         let force_n = amplitude_n * (omega_rad_s * tick as f64 * dt_s).sin();
         let sent = vibroplant_schemas::monotonic_ns();
         plant.send_force_for_tick(tick, force_n)?;
         let state = plant.state_of_tick(tick, Duration::from_secs(5))?;
         rtt_ns.push(vibroplant_schemas::monotonic_ns() - sent);
-        if tick + 1 == ticks {
+        if tick + 1 == first + ticks {
             println!(
                 "tick {}: tray {:.6} mm, force {:.3} N",
                 state.tick,

@@ -187,6 +187,29 @@ impl ZenohPlant {
         }
     }
 
+    /// The newest state the expose bridge forwarded (a `get` on the state key),
+    /// `None` while its server has published none (a fresh lockstep server waits
+    /// for tick 0) or after `timeout`. A lockstep controller that joins a server
+    /// that already ran continues at its `tick + 1`: no state comes before a command.
+    pub fn newest_state(&self, timeout: Duration) -> Result<Option<PlantState>, ZenohPlantError> {
+        let replies = self
+            .session
+            .get(self.keys.state.clone())
+            .timeout(timeout)
+            .wait()
+            .map_err(z)?;
+        let mut newest = None;
+        while let Ok(reply) = replies.recv() {
+            if let Ok(sample) = reply.result() {
+                match from_bytes::<PlantState>(&sample.payload().to_bytes()) {
+                    Ok(state) => newest = Some(state),
+                    Err(e) => self.counters.rejected(e),
+                }
+            }
+        }
+        Ok(newest)
+    }
+
     /// Closes the session.
     pub fn close(self) {
         let _ = self.session.close().wait();

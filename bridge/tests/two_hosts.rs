@@ -16,6 +16,7 @@ use support::{
     Bridged, Csv, PATIENCE, Proc, RemoteDomain, STATE_COLUMNS, attach, bridge, drive_bin, expose,
     free_port, read_json, serial, server_bin,
 };
+use vibroplant_bridge::zenoh_plant::ZenohPlant;
 use vibroplant_client::testing::{
     Resources, TestServer, TestServerBuilder, remove_stale_resources_of, unique_prefix,
 };
@@ -266,6 +267,29 @@ fn a_restarted_attach_bridge_continues_a_lockstep_run_at_the_servers_tick() -> T
         ticks[0].1 + 1,
         "ticks of the two drives: {ticks:?}"
     );
+    // A pure-zenoh controller finds the tick the same way and drives on from it.
+    let mut zenoh_only = ZenohPlant::connect(&prefix, &[format!("tcp/127.0.0.1:{port}")])?;
+    let newest = zenoh_only
+        .newest_state(PATIENCE)?
+        .ok_or("no newest state from expose")?;
+    assert_eq!(
+        newest.tick, ticks[1].1,
+        "the newest state is the last drive's last"
+    );
+    for tick in newest.tick + 1..=newest.tick + 50 {
+        // Until expose has matched this controller's publisher, a command may be lost.
+        let state = loop {
+            zenoh_only.send_force_for_tick(tick, 0.0)?;
+            match zenoh_only.state_of_tick(tick, Duration::from_millis(200)) {
+                Ok(state) => break state,
+                Err(_) if tick == newest.tick + 1 => continue,
+                Err(e) => return Err(e.into()),
+            }
+        };
+        assert_eq!(state.tick, tick);
+        commands += 1;
+    }
+    zenoh_only.close();
     assert!(exposer.terminate().success(), "{}", exposer.stderr());
 
     let exit = server.terminate()?;

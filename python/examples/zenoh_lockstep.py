@@ -10,9 +10,11 @@
 
 Sends `ForceCommand` for tick k (p = P·sin(ω k dt)) on `vibroplant/<prefix>/force`,
 waits for the `PlantState` of tick k on `vibroplant/<prefix>/state`: the same
-`#[repr(C)]` bytes as on shared memory (schemas/LAYOUT.md, "zenoh keys"). Prints
-one JSON line: ticks, the last state, the round trip p50/p99 (µs), and the
-forces sent (for bit-identity checks against the server's recording).
+`#[repr(C)]` bytes as on shared memory (schemas/LAYOUT.md, "zenoh keys"). Starts
+after the newest state the expose bridge answers a `get` on the state key with
+(a server that already ran), else at tick 0. Prints one JSON line: ticks, the
+first and last tick, the last state, the round trip p50/p99 (µs), and the forces
+sent (for bit-identity checks against the server's recording).
 """
 
 from __future__ import annotations
@@ -95,20 +97,29 @@ def main() -> int:
         def send(seq: int, tick: int, force_n: float) -> None:
             publisher.put(FORCE.pack(SCHEMA_VERSION, 0, seq, time.monotonic_ns(), force_n, tick))
 
+        # A lockstep server sends no state before a command, and zenoh keeps no
+        # history: ask the expose bridge for the newest state (none: a fresh server).
+        first = 0
+        for reply in session.get(f"{base}/state", timeout=args.timeout_s):
+            data = reply.ok.payload.to_bytes() if reply.ok is not None else b""
+            if len(data) == STATE.size and struct.unpack_from("<I", data)[0] == SCHEMA_VERSION:
+                first = STATE.unpack(data)[2] + 1
+
         forces, rtt_ns = [], []
-        # Until the expose bridge has matched our publisher, tick 0 may be lost: resend it.
+        # Until the expose bridge has matched our publisher, the first command may be
+        # lost: resend it.
         force0 = 0.0
         for attempt in range(50):
-            send(attempt + 1, 0, force0)
-            if state_of_tick(0, 0.2) is not None:
+            send(attempt + 1, first, force0)
+            if state_of_tick(first, 0.2) is not None:
                 break
         else:
-            print("no state of tick 0: is `vibroplant-bridge expose` running?", file=sys.stderr)
+            print(f"no state of tick {first}: is `vibroplant-bridge expose` running?", file=sys.stderr)
             return 2
         forces.append(force0)
         seq = 50
         last = None
-        for tick in range(1, args.ticks):
+        for tick in range(first + 1, first + args.ticks):
             force_n = args.amplitude_n * math.sin(args.omega_rad_s * tick * args.dt_s)
             seq += 1
             start = time.monotonic_ns()
@@ -130,7 +141,8 @@ def main() -> int:
 
     print(json.dumps({
         "ticks": args.ticks,
-        "last_tick": last[2] if last else 0,
+        "first_tick": first,
+        "last_tick": last[2] if last else first,
         "tray_x_m": last[4] if last else 0.0,
         "rtt_p50_us": at(0.5),
         "rtt_p99_us": at(0.99),

@@ -1,6 +1,7 @@
 """The pure-zenoh Python controller (examples/zenoh_lockstep.py: eclipse-zenoh,
 no iceoryx2) through `vibroplant-bridge expose`: every tick carries the force the
-controller sent, and the recording replays bit-identically with
+controller sent, a second run continues at the server's tick (the expose bridge
+answers a `get` on the state key), and the recording replays bit-identically with
 `vibroplant simulate --force-from`."""
 
 from __future__ import annotations
@@ -71,13 +72,18 @@ def test_pure_zenoh_lockstep_through_expose_replays_bit_identically(serve, vibro
             assert expose.poll() is None, stderr_path.read_text()
             assert time.monotonic() < deadline, stderr_path.read_text()
             time.sleep(0.01)
-        done = run_example(
-            "zenoh_lockstep.py", "--prefix", server.prefix,
-            "--connect", f"tcp/127.0.0.1:{port}", "--ticks", str(TICKS),
-        )
-        assert done.returncode == 0, done.stderr
-        out = json.loads(done.stdout)
-        assert out["last_tick"] == TICKS - 1 and out["rejected"] == 0, out
+        forces = []
+        for run in range(2):
+            done = run_example(
+                "zenoh_lockstep.py", "--prefix", server.prefix,
+                "--connect", f"tcp/127.0.0.1:{port}", "--ticks", str(TICKS),
+            )
+            assert done.returncode == 0, done.stderr
+            out = json.loads(done.stdout)
+            # The second run starts after the first one's last tick.
+            assert out["first_tick"] == run * TICKS, out
+            assert out["last_tick"] == (run + 1) * TICKS - 1 and out["rejected"] == 0, out
+            forces += out["forces"]
     finally:
         expose.send_signal(signal.SIGTERM)
         code = expose.wait(timeout=30)
@@ -89,10 +95,10 @@ def test_pure_zenoh_lockstep_through_expose_replays_bit_identically(serve, vibro
     exit = server.terminate()
     assert exit.returncode == 0, exit.stderr
     recording = read_csv(exit.record_path)
-    assert len(recording) == TICKS
+    assert len(recording) == 2 * TICKS
     for k, row in enumerate(recording):
         assert int(row["tick"]) == k
-        assert bits(float(row["force_n"])) == bits(out["forces"][k]), f"tick {k}"
+        assert bits(float(row["force_n"])) == bits(forces[k]), f"tick {k}"
     replay = tmp_path / "replay.csv"
     subprocess.run(
         [str(vibroplant_bin), "simulate", "--force-from", str(exit.record_path), "--csv", str(replay)],
