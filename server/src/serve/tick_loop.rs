@@ -372,8 +372,8 @@ impl Clock {
     }
 }
 
-/// Lockstep: waits until the command for `tick` has arrived. Spins briefly, then sleeps
-/// on `force_event` in short slices.
+/// Lockstep: waits until the command for `tick` has arrived. Spins briefly (yielding the
+/// CPU after [`LOCKSTEP_PURE_SPIN_NS`]), then sleeps on `force_event` in short slices.
 fn wait_for_command(
     inbox: &Inbox,
     input: &mut Input,
