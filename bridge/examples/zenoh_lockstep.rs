@@ -28,8 +28,23 @@ fn main() -> Result<(), Box<dyn core::error::Error>> {
     for tick in first..first + ticks {
         let force_n = amplitude_n * (omega_rad_s * tick as f64 * dt_s).sin();
         let sent = vibroplant_schemas::monotonic_ns();
-        plant.send_force_for_tick(tick, force_n)?;
-        let state = plant.state_of_tick(tick, Duration::from_secs(5))?;
+        // Until expose has matched this publisher, the first command may be lost:
+        // it is resent every 0.2 s, up to 50 times.
+        let (tries, timeout) = if tick == first {
+            (50, Duration::from_millis(200))
+        } else {
+            (1, Duration::from_secs(5))
+        };
+        let mut state =
+            Err(vibroplant_bridge::zenoh_plant::ZenohPlantError::Timeout { tick, timeout });
+        for _ in 0..tries {
+            plant.send_force_for_tick(tick, force_n)?;
+            state = plant.state_of_tick(tick, timeout);
+            if state.is_ok() {
+                break;
+            }
+        }
+        let state = state?;
         rtt_ns.push(vibroplant_schemas::monotonic_ns() - sent);
         if tick + 1 == first + ticks {
             println!(
