@@ -12,6 +12,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+use support::link::DelayLink;
 use support::{
     Bridged, Csv, PATIENCE, Proc, RemoteDomain, STATE_COLUMNS, attach, bridge, drive_bin, expose,
     free_port, read_json, serial, server_bin,
@@ -525,6 +526,122 @@ fn state_where(monitor: &mut PlantMonitor, what: &str, mut done: impl FnMut(u32)
 
 fn fresh(flags: u32) -> bool {
     flags & (flags::INPUT_STALE | flags::INPUT_LOST) == 0
+}
+
+/// Lockstep over a slow network: attach → a relay holding every chunk 2–3 ms each
+/// way → expose. The round trips are that much longer; the recording is bit for bit
+/// what `simulate --force-from` computes, as on one host.
+#[test]
+fn lockstep_over_a_link_of_2_to_3_ms_each_way_replays_bit_identically() -> TestResult {
+    let _serial = serial();
+    let prefix = unique_prefix("bridge-delay");
+    let remote = RemoteDomain::new();
+    let server = TestServer::builder()
+        .binary(server_bin())
+        .prefix(&prefix)
+        .set("excitation.source", "external")
+        .record()
+        .spawn()?;
+    let mut resources = Resources::capture(&prefix);
+    let port = free_port();
+    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
+    resources.add_now();
+    let link = DelayLink::start(port, Duration::from_millis(2), Duration::from_millis(1));
+    let mut attacher = attach(
+        &remote,
+        &prefix,
+        link.port,
+        &remote.dir.join("attach.json"),
+        &[],
+    );
+
+    let mut controller = drive(
+        &remote,
+        &prefix,
+        &["sine", "--lockstep", "--duration", "0.03"],
+    );
+    let status = controller.wait();
+    assert!(status.success(), "drive: {status}\n{}", controller.stderr());
+    let summary: serde_json::Value = serde_json::from_str(controller.stdout().trim())?;
+    let commands = summary["commands"].as_u64().expect("commands");
+    assert!(commands >= 300, "{summary}");
+    // Each round trip crossed the link twice: at least 4 ms.
+    let p50_ns = summary["latency"]["p50_ns"].as_f64().expect("latency");
+    assert!(
+        p50_ns >= 4e6,
+        "round trip p50 {p50_ns} ns through a 2 ms link: {summary}"
+    );
+    assert!(attacher.terminate().success(), "{}", attacher.stderr());
+    drop(link);
+    assert!(exposer.terminate().success(), "{}", exposer.stderr());
+
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    let rows = assert_replays_bit_identically(
+        exit.record_path.as_deref().expect("recorded"),
+        &exit.work_dir().join("replay.csv"),
+        &["force_n"],
+    );
+    assert_eq!(
+        rows as u64, commands,
+        "one recorded tick per bridged command"
+    );
+    assert_no_residue(&resources, &[]);
+    Ok(())
+}
+
+/// Real time over a link that goes silent (nothing crosses, the connection stays
+/// up): the server's watchdog sees the silence as input loss, keeps running, and
+/// the remote controller's commands are fresh again once the link carries them.
+#[test]
+fn a_silent_link_trips_the_watchdog_and_the_drive_resumes_when_it_is_back() -> TestResult {
+    let _serial = serial();
+    let prefix = unique_prefix("bridge-silence");
+    let remote = RemoteDomain::new();
+    let mut server = realtime_server(&prefix)?;
+    let mut resources = Resources::capture(&prefix);
+    let mut monitor = PlantMonitor::builder().prefix(&prefix).create()?;
+    let port = free_port();
+    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
+    resources.add_now();
+    let link = DelayLink::start(port, Duration::ZERO, Duration::ZERO);
+    let mut attacher = attach(
+        &remote,
+        &prefix,
+        link.port,
+        &remote.dir.join("attach.json"),
+        &[],
+    );
+    let mut controller = drive(&remote, &prefix, &["sine", "--duration", "60"]);
+    state_where(&mut monitor, "a fresh remote command", fresh);
+    let losses_before = monitor.latest_status()?.map_or(0, |s| s.input_loss_events);
+
+    // Shorter than the drive's 1 s server timeout: it waits, as a controller would
+    // through a stall of its network.
+    link.silence(true);
+    state_where(&mut monitor, "INPUT_LOST", |f| f & flags::INPUT_LOST != 0);
+    link.silence(false);
+    assert!(server.is_running(), "{}", server.stderr());
+    state_where(&mut monitor, "a fresh command after the silence", fresh);
+    let deadline = Instant::now() + PATIENCE;
+    while monitor
+        .latest_status()?
+        .is_none_or(|s| s.input_loss_events <= losses_before)
+    {
+        let _ = monitor.wait_state(PATIENCE)?;
+        assert!(Instant::now() < deadline, "input_loss_events did not grow");
+    }
+    assert!(controller.is_running(), "drive: {}", controller.stderr());
+
+    controller.kill();
+    assert!(attacher.terminate().success(), "{}", attacher.stderr());
+    drop(link);
+    assert!(exposer.terminate().success(), "{}", exposer.stderr());
+    drop(monitor);
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert_no_residue(&resources, &[]);
+    Ok(())
 }
 
 #[test]

@@ -5,6 +5,8 @@
 
 #![allow(dead_code)]
 
+pub mod link;
+
 use std::fs::{self, File};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
