@@ -38,7 +38,6 @@ use std::time::{Duration, Instant};
 use vibroplant_bridge::session::{self, SessionOptions};
 use vibroplant_bridge::zenoh_plant::ZenohPlant;
 use zenoh::Wait;
-use zenoh::qos::{CongestionControl, Priority};
 
 const PONG_ENV: &str = "VIBROPLANT_BENCH_PONG";
 /// Alternating blocks of the floor and the bridged rows.
@@ -176,13 +175,9 @@ impl PingPong {
             })
             .wait()
             .expect("subscriber");
-        let ping = session
-            .declare_publisher("vibroplant-bench/ping")
-            .congestion_control(CongestionControl::Block)
-            .priority(Priority::RealTime)
-            .express(true)
-            .wait()
-            .expect("publisher");
+        let ping =
+            session::sample_publisher(&session, "vibroplant-bench/ping".into(), Default::default())
+                .expect("publisher");
         // Until the pong side's subscriber is matched, pings are lost: warm up.
         loop {
             ping.put(vec![0_u8; 40]).wait().expect("put");
@@ -231,13 +226,9 @@ fn pong(port: &str) {
         ..SessionOptions::default()
     };
     let session = session::open(&options, "peer").expect("pong session");
-    let publisher = session
-        .declare_publisher("vibroplant-bench/pong")
-        .congestion_control(CongestionControl::Block)
-        .priority(Priority::RealTime)
-        .express(true)
-        .wait()
-        .expect("publisher");
+    let publisher =
+        session::sample_publisher(&session, "vibroplant-bench/pong".into(), Default::default())
+            .expect("publisher");
     let _sub = session
         .declare_subscriber("vibroplant-bench/ping")
         .callback(move |sample| {

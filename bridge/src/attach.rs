@@ -25,6 +25,7 @@
 //! `ClientError::ServerGone` as for a stopped server, and reconnect by
 //! themselves once it is back.
 
+use std::sync::atomic::AtomicU64;
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
@@ -42,7 +43,6 @@ use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, VoltageCommand,
 };
 use zenoh::Wait;
-use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
 
 use crate::expose::push;
@@ -51,10 +51,10 @@ use crate::pump::{
     ANSWER_WAIT, CONTROL_QUEUE, CONTROL_TIMEOUT, IDLE_SLICE, Notice, Pacer, PumpOptions, Reporter,
     STATE_QUEUE, STATUS_QUEUE, stop_requested,
 };
-use crate::session::SessionOptions;
+use crate::session::{SessionOptions, sample_publisher};
 use crate::stats::{Counters, TickGaps};
 use crate::wake::{Waker, wait_readable};
-use crate::wire::{encoding, from_bytes, to_bytes};
+use crate::wire::{Command, encoding, from_bytes, to_bytes};
 use crate::{BridgeError, Ipc, create_node};
 
 /// `vibroplant-bridge attach` options.
@@ -207,28 +207,40 @@ struct Forwarded {
 /// The local controllers' new commands → zenoh, their bytes unchanged.
 fn forward_commands(ports: &Local, out: &Outbound, counters: &Counters) -> Forwarded {
     let mut forwarded = Forwarded::default();
-    while let Ok(Some(sample)) = ports.force.receive() {
-        forwarded.any = true;
-        if sample.payload().is_lockstep() {
-            forwarded.lockstep = Some(sample.payload().target_tick);
-        }
-        match out.force.put(to_bytes(sample.payload()).to_vec()).wait() {
-            Ok(()) => Counters::bump(&counters.forces),
-            Err(_) => Counters::bump(&counters.send_failures),
-        }
-    }
+    forward(
+        &ports.force,
+        &out.force,
+        &counters.forces,
+        counters,
+        &mut forwarded,
+    );
     // Voltages: the same, for an electromagnet plant's controllers.
-    while let Ok(Some(sample)) = ports.voltage.receive() {
+    forward(
+        &ports.voltage,
+        &out.voltage,
+        &counters.voltages,
+        counters,
+        &mut forwarded,
+    );
+    forwarded
+}
+
+/// One command service's new samples → `publisher`, counted in `sent`.
+fn forward<T: Command>(
+    subscriber: &Subscriber<Ipc, T, ()>,
+    publisher: &zenoh::pubsub::Publisher<'_>,
+    sent: &AtomicU64,
+    counters: &Counters,
+    forwarded: &mut Forwarded,
+) {
+    while let Ok(Some(sample)) = subscriber.receive() {
         forwarded.any = true;
-        if sample.payload().is_lockstep() {
-            forwarded.lockstep = Some(sample.payload().target_tick);
-        }
-        match out.voltage.put(to_bytes(sample.payload()).to_vec()).wait() {
-            Ok(()) => Counters::bump(&counters.voltages),
+        forwarded.lockstep = sample.payload().lockstep_tick().or(forwarded.lockstep);
+        match publisher.put(to_bytes(sample.payload()).to_vec()).wait() {
+            Ok(()) => Counters::bump(sent),
             Err(_) => Counters::bump(&counters.send_failures),
         }
     }
-    forwarded
 }
 
 /// Publishes `state` to the local controllers (the caller notifies); whether it went out.
@@ -392,21 +404,9 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     let (alive_tx, alive_rx) = bounded::<bool>(64);
 
     let out = Arc::new(Outbound {
-        force: session
-            .declare_publisher(keys.force.clone())
-            .encoding(encoding::<ForceCommand>())
-            .congestion_control(CongestionControl::Block)
-            .priority(Priority::RealTime)
-            .express(true)
-            .wait()
+        force: sample_publisher(&session, keys.force.clone(), encoding::<ForceCommand>())
             .map_err(runtime)?,
-        voltage: session
-            .declare_publisher(keys.voltage.clone())
-            .encoding(encoding::<VoltageCommand>())
-            .congestion_control(CongestionControl::Block)
-            .priority(Priority::RealTime)
-            .express(true)
-            .wait()
+        voltage: sample_publisher(&session, keys.voltage.clone(), encoding::<VoltageCommand>())
             .map_err(runtime)?,
     });
     let link = Arc::new(Mutex::new(Link {

@@ -50,10 +50,10 @@ use crate::pump::{
     ANSWER_WAIT, CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, IDLE_SLICE, Notice,
     Pacer, PumpOptions, Reporter, stop_requested,
 };
-use crate::session::SessionOptions;
+use crate::session::{SessionOptions, sample_publisher};
 use crate::stats::{Counters, TickGaps};
 use crate::wake::{Waker, wait_readable};
-use crate::wire::{encoding, from_bytes, to_bytes};
+use crate::wire::{Command, encoding, from_bytes, to_bytes};
 use crate::{BridgeError, Ipc, create_node};
 
 /// `vibroplant-bridge expose` options.
@@ -354,6 +354,49 @@ fn answer(
     }
 }
 
+/// What zenoh's callbacks for the command keys (`force`, `voltage`) share.
+#[derive(Clone)]
+struct CommandLink {
+    link: Arc<Mutex<Link>>,
+    wake: Arc<Waker>,
+    state_out: Arc<StateOut>,
+    counters: Arc<Counters>,
+    callback_answers: bool,
+}
+
+impl CommandLink {
+    /// The callback of one command key: a lockstep command is answered from zenoh's
+    /// thread when [`answer`] can, any other is queued on `queue` for the bridge
+    /// thread. `send` hands a command to the server's port, `sent` is its counter.
+    fn callback<T: Command>(
+        self,
+        queue: Sender<T>,
+        send: fn(&Upstream, T) -> Option<bool>,
+        sent: fn(&Counters) -> &AtomicU64,
+    ) -> impl Fn(zenoh::sample::Sample) + Send + Sync + 'static {
+        move |sample| match from_bytes::<T>(&sample.payload().to_bytes()) {
+            Ok(command)
+                if self.callback_answers
+                    && command.lockstep_tick().is_some_and(|tick| {
+                        answer(
+                            &self.link,
+                            &self.wake,
+                            tick,
+                            |up| send(up, command),
+                            sent(&self.counters),
+                            &self.state_out,
+                            &self.counters,
+                        )
+                    }) => {}
+            Ok(command) => {
+                push(&queue, command, &self.counters);
+                self.wake.wake();
+            }
+            Err(e) => self.counters.rejected(e),
+        }
+    }
+}
+
 /// A control query waiting for the server's answer.
 struct InFlight {
     pending: Pending,
@@ -390,13 +433,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let runtime = |e: zenoh::Error| BridgeError::Runtime(format!("zenoh: {e}"));
 
     let state_out = Arc::new(StateOut {
-        publisher: session
-            .declare_publisher(keys.state.clone())
-            .encoding(encoding::<PlantState>())
-            .congestion_control(CongestionControl::Block)
-            .priority(Priority::RealTime)
-            .express(true)
-            .wait()
+        publisher: sample_publisher(&session, keys.state.clone(), encoding::<PlantState>())
             .map_err(runtime)?,
         newest: Mutex::new(None),
     });
@@ -436,66 +473,31 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
         .priority(Priority::Data)
         .wait()
         .map_err(runtime)?;
-    let _force_sub = {
-        let counters = counters.clone();
-        let wake = waker.clone();
-        let (link, state_out) = (link.clone(), state_out.clone());
-        session
-            .declare_subscriber(keys.force.clone())
-            .callback(move |sample| {
-                match from_bytes::<ForceCommand>(&sample.payload().to_bytes()) {
-                    Ok(command)
-                        if callback_answers
-                            && command.is_lockstep()
-                            && answer(
-                                &link,
-                                &wake,
-                                command.target_tick,
-                                |up| up.force.as_ref().map(|p| p.send_copy(command).is_ok()),
-                                &counters.forces,
-                                &state_out,
-                                &counters,
-                            ) => {}
-                    Ok(command) => {
-                        push(&force_tx, command, &counters);
-                        wake.wake();
-                    }
-                    Err(e) => counters.rejected(e),
-                }
-            })
-            .wait()
-            .map_err(runtime)?
+    let command_link = CommandLink {
+        link: link.clone(),
+        wake: waker.clone(),
+        state_out: state_out.clone(),
+        counters: counters.clone(),
+        callback_answers,
     };
-    let _voltage_sub = {
-        let counters = counters.clone();
-        let wake = waker.clone();
-        let (link, state_out) = (link.clone(), state_out.clone());
-        session
-            .declare_subscriber(keys.voltage.clone())
-            .callback(move |sample| {
-                match from_bytes::<VoltageCommand>(&sample.payload().to_bytes()) {
-                    Ok(command)
-                        if callback_answers
-                            && command.is_lockstep()
-                            && answer(
-                                &link,
-                                &wake,
-                                command.target_tick,
-                                |up| up.voltage.as_ref().map(|p| p.send_copy(command).is_ok()),
-                                &counters.voltages,
-                                &state_out,
-                                &counters,
-                            ) => {}
-                    Ok(command) => {
-                        push(&voltage_tx, command, &counters);
-                        wake.wake();
-                    }
-                    Err(e) => counters.rejected(e),
-                }
-            })
-            .wait()
-            .map_err(runtime)?
-    };
+    let _force_sub = session
+        .declare_subscriber(keys.force.clone())
+        .callback(command_link.clone().callback(
+            force_tx,
+            |up, command| up.force.as_ref().map(|p| p.send_copy(command).is_ok()),
+            |counters| &counters.forces,
+        ))
+        .wait()
+        .map_err(runtime)?;
+    let _voltage_sub = session
+        .declare_subscriber(keys.voltage.clone())
+        .callback(command_link.callback(
+            voltage_tx,
+            |up, command| up.voltage.as_ref().map(|p| p.send_copy(command).is_ok()),
+            |counters| &counters.voltages,
+        ))
+        .wait()
+        .map_err(runtime)?;
     let _queryable = {
         let counters = counters.clone();
         let wake = waker.clone();

@@ -22,6 +22,24 @@ pub struct SessionOptions {
 /// unless `--zenoh-config` sets them.
 pub const REALTIME_QUEUE_BATCHES: u32 = 16;
 
+/// A publisher of lockstep samples (commands, states) on `key`: zenoh's `RealTime`
+/// priority, `express` (no batching) and `CongestionControl::Block` (lockstep must
+/// lose neither a command nor a state). The bench's ping-pong publishes the same way,
+/// so its floor is zenoh's for these samples.
+pub fn sample_publisher(
+    session: &zenoh::Session,
+    key: String,
+    encoding: zenoh::bytes::Encoding,
+) -> zenoh::Result<zenoh::pubsub::Publisher<'static>> {
+    session
+        .declare_publisher(key)
+        .encoding(encoding)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .priority(zenoh::qos::Priority::RealTime)
+        .express(true)
+        .wait()
+}
+
 /// Why the session could not be opened.
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {

@@ -52,6 +52,25 @@ unsafe impl WireSample for ControlResponse {
     const TYPE_NAME: &'static str = "vibroplant::ControlResponse";
 }
 
+/// A controller's command, force or coil voltages: what the bridges forward
+/// towards the server, each for one tick (lockstep) or for now.
+pub trait Command: WireSample + fmt::Debug + Send + iceoryx2::prelude::ZeroCopySend {
+    /// The tick it is for; `None`: apply it now (real time).
+    fn lockstep_tick(&self) -> Option<u64>;
+}
+
+impl Command for ForceCommand {
+    fn lockstep_tick(&self) -> Option<u64> {
+        self.is_lockstep().then_some(self.target_tick)
+    }
+}
+
+impl Command for VoltageCommand {
+    fn lockstep_tick(&self) -> Option<u64> {
+        self.is_lockstep().then_some(self.target_tick)
+    }
+}
+
 /// Why a payload was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum WireError {

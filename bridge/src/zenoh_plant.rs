@@ -25,7 +25,6 @@ use vibroplant_schemas::{ForceCommand, PlantState, flags, monotonic_ns};
 use zenoh::Wait;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::{Publisher, Subscriber};
-use zenoh::qos::{CongestionControl, Priority};
 
 use crate::keys::BridgeKeys;
 use crate::pump::STATE_QUEUE;
@@ -91,14 +90,9 @@ impl ZenohPlant {
                 .wait()
                 .map_err(z)?
         };
-        let force = session
-            .declare_publisher(keys.force.clone())
-            .encoding(encoding::<ForceCommand>())
-            .congestion_control(CongestionControl::Block)
-            .priority(Priority::RealTime)
-            .express(true)
-            .wait()
-            .map_err(z)?;
+        let force =
+            session::sample_publisher(&session, keys.force.clone(), encoding::<ForceCommand>())
+                .map_err(z)?;
         let token = session
             .liveliness()
             .declare_token(keys.controller_token(&session.zid().to_string()))

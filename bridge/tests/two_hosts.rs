@@ -68,12 +68,7 @@ fn lockstep_replays_bit_identically(bridge_args: &[&str]) -> TestResult {
     let _serial = serial();
     let prefix = unique_prefix("bridge-lockstep");
     let remote = RemoteDomain::new();
-    let server = TestServer::builder()
-        .binary(server_bin())
-        .prefix(&prefix)
-        .set("excitation.source", "external")
-        .record()
-        .spawn()?;
+    let server = recording_lockstep_server(&prefix)?;
     let mut resources = Resources::capture(&prefix);
 
     // The remote domain does not see the plant host's services.
@@ -204,18 +199,7 @@ fn lockstep_replays_bit_identically(bridge_args: &[&str]) -> TestResult {
         }
     }
 
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
-    let record_path = exit.record_path.as_deref().expect("recorded");
-    let rows = assert_replays_bit_identically(
-        record_path,
-        &exit.work_dir().join("replay.csv"),
-        &["force_n"],
-    );
-    assert_eq!(
-        rows as u64, commands,
-        "one recorded tick per bridged command"
-    );
+    assert_run_replays_bit_identically(server, commands, &["force_n"])?;
     assert_no_residue(&resources, &[]);
     Ok(())
 }
@@ -229,12 +213,7 @@ fn a_restarted_attach_bridge_continues_a_lockstep_run_at_the_servers_tick() -> T
     let _serial = serial();
     let prefix = unique_prefix("bridge-reattach");
     let remote = RemoteDomain::new();
-    let server = TestServer::builder()
-        .binary(server_bin())
-        .prefix(&prefix)
-        .set("excitation.source", "external")
-        .record()
-        .spawn()?;
+    let server = recording_lockstep_server(&prefix)?;
     let mut resources = Resources::capture(&prefix);
     let port = free_port();
     let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
@@ -293,19 +272,40 @@ fn a_restarted_attach_bridge_continues_a_lockstep_run_at_the_servers_tick() -> T
     zenoh_only.close();
     assert!(exposer.terminate().success(), "{}", exposer.stderr());
 
+    assert_run_replays_bit_identically(server, commands, &["force_n"])?;
+    assert_no_residue(&resources, &[]);
+    Ok(())
+}
+
+/// A lockstep server (the default mode) on `prefix` taking external commands,
+/// recording every tick.
+fn recording_lockstep_server(prefix: &str) -> Result<TestServer, Box<dyn core::error::Error>> {
+    Ok(TestServer::builder()
+        .binary(server_bin())
+        .prefix(prefix)
+        .set("excitation.source", "external")
+        .record()
+        .spawn()?)
+}
+
+/// Stops `server` (it must exit cleanly) and checks its recording: one row per
+/// bridged command (`commands`), replayed bit for bit by `simulate --force-from`.
+fn assert_run_replays_bit_identically(
+    server: TestServer,
+    commands: u64,
+    extra: &[&str],
+) -> TestResult {
     let exit = server.terminate()?;
     assert!(exit.status.success(), "{}", exit.stderr);
-    let record_path = exit.record_path.as_deref().expect("recorded");
     let rows = assert_replays_bit_identically(
-        record_path,
+        exit.record_path.as_deref().expect("recorded"),
         &exit.work_dir().join("replay.csv"),
-        &["force_n"],
+        extra,
     );
     assert_eq!(
         rows as u64, commands,
         "one recorded tick per bridged command"
     );
-    assert_no_residue(&resources, &[]);
     Ok(())
 }
 
@@ -478,15 +478,11 @@ fn lockstep_coil_voltages_through_expose_and_attach_replay_bit_identically() -> 
         assert!(stats["answered_in_callback"].as_u64() > Some(0), "{stats}");
     }
 
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
-    let record_path = exit.record_path.as_deref().expect("recorded");
-    let rows = assert_replays_bit_identically(
-        record_path,
-        &exit.work_dir().join("replay.csv"),
+    assert_run_replays_bit_identically(
+        server,
+        TICKS,
         &["force_n", "u_a_v", "u_b_v", "i_a_a", "i_b_a"],
-    );
-    assert_eq!(rows as u64, TICKS, "one recorded tick per bridged command");
+    )?;
     assert_no_residue(&resources, &[]);
     Ok(())
 }
@@ -536,12 +532,7 @@ fn lockstep_over_a_link_of_2_to_3_ms_each_way_replays_bit_identically() -> TestR
     let _serial = serial();
     let prefix = unique_prefix("bridge-delay");
     let remote = RemoteDomain::new();
-    let server = TestServer::builder()
-        .binary(server_bin())
-        .prefix(&prefix)
-        .set("excitation.source", "external")
-        .record()
-        .spawn()?;
+    let server = recording_lockstep_server(&prefix)?;
     let mut resources = Resources::capture(&prefix);
     let port = free_port();
     let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
@@ -575,17 +566,7 @@ fn lockstep_over_a_link_of_2_to_3_ms_each_way_replays_bit_identically() -> TestR
     drop(link);
     assert!(exposer.terminate().success(), "{}", exposer.stderr());
 
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
-    let rows = assert_replays_bit_identically(
-        exit.record_path.as_deref().expect("recorded"),
-        &exit.work_dir().join("replay.csv"),
-        &["force_n"],
-    );
-    assert_eq!(
-        rows as u64, commands,
-        "one recorded tick per bridged command"
-    );
+    assert_run_replays_bit_identically(server, commands, &["force_n"])?;
     assert_no_residue(&resources, &[]);
     Ok(())
 }
