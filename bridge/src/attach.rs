@@ -26,7 +26,7 @@
 //! themselves once it is back.
 
 use std::sync::atomic::AtomicU64;
-use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, bounded};
@@ -49,7 +49,7 @@ use crate::expose::push;
 use crate::keys::BridgeKeys;
 use crate::pump::{
     ANSWER_WAIT, CONTROL_QUEUE, CONTROL_TIMEOUT, IDLE_SLICE, Notice, Pacer, PumpOptions, Reporter,
-    STATE_QUEUE, STATUS_QUEUE, stop_requested,
+    STATE_QUEUE, STATUS_QUEUE, lock, stop_requested,
 };
 use crate::session::{SessionOptions, sample_publisher};
 use crate::stats::{Counters, TickGaps};
@@ -183,11 +183,6 @@ struct Link {
     /// the bridge thread does not wait on `force_event` (the callback takes those
     /// notifications); a callback that gives up clears it and wakes it.
     answered_at: Option<Instant>,
-}
-
-/// The lock of a [`Link`] (a panicked holder left consistent ports: go on).
-fn lock(link: &Mutex<Link>) -> MutexGuard<'_, Link> {
-    link.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
 /// The zenoh publishers of the local controllers' commands.

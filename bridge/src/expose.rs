@@ -24,7 +24,7 @@
 
 use std::collections::BTreeSet;
 use std::sync::atomic::AtomicU64;
-use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use crossbeam_channel::{Receiver, Sender, TrySendError, bounded};
@@ -48,7 +48,7 @@ use zenoh::sample::SampleKind;
 use crate::keys::BridgeKeys;
 use crate::pump::{
     ANSWER_WAIT, CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, IDLE_SLICE, Notice,
-    Pacer, PumpOptions, Reporter, stop_requested,
+    Pacer, PumpOptions, Reporter, lock, stop_requested,
 };
 use crate::session::{SessionOptions, sample_publisher};
 use crate::stats::{Counters, TickGaps};
@@ -273,14 +273,9 @@ fn forward_states(
         newest = Some(state);
     }
     if let Some(state) = newest {
-        *out.newest.lock().unwrap_or_else(PoisonError::into_inner) = Some(state);
+        *lock(&out.newest) = Some(state);
     }
     newest.map(|state| state.tick)
-}
-
-/// The lock of a [`Link`] (a panicked holder left consistent ports: go on).
-fn lock(link: &Mutex<Link>) -> MutexGuard<'_, Link> {
-    link.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
 /// From zenoh's callback thread, for a lockstep command for `tick`: `send` hands
@@ -444,10 +439,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
         session
             .declare_queryable(keys.state.clone())
             .callback(move |query| {
-                let newest = *state_out
-                    .newest
-                    .lock()
-                    .unwrap_or_else(PoisonError::into_inner);
+                let newest = *lock(&state_out.newest);
                 if let Some(state) = newest {
                     let _ = query
                         .reply(key.clone(), to_bytes(&state).to_vec())
@@ -713,10 +705,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     if !server_alive(&up.state_service) {
                         up.state_service.try_cleanup_dead_nodes();
                         *upstream_slot = None;
-                        *state_out
-                            .newest
-                            .lock()
-                            .unwrap_or_else(PoisonError::into_inner) = None;
+                        *lock(&state_out.newest) = None;
                         token = None;
                         gaps.clear();
                         Counters::bump(&counters.peer_losses);

@@ -2,8 +2,8 @@
 //! the once-a-second status line, the exit report.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use crate::stats::{Counters, Snapshot};
@@ -44,6 +44,12 @@ pub fn install_signal_handlers() {
         libc::signal(libc::SIGINT, handler);
         libc::signal(libc::SIGTERM, handler);
     }
+}
+
+/// The lock of what a bridge's thread and zenoh's callbacks share; a holder that
+/// panicked left it consistent (ports, queues, the newest state): go on.
+pub(crate) fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
+    mutex.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
 /// Whether SIGINT or SIGTERM arrived.
