@@ -15,9 +15,9 @@
 //! | liveliness token `…/alive/controller/<zenoh id>` | (the expose bridge releases its force publisher when the last one goes) |
 //!
 //! Zenoh's callbacks hand states, status and replies to the bridge thread
-//! over bounded channels, except in lockstep: the state callback takes the
-//! local ports (`Link`, one lock), publishes the state, and when it answers
-//! the lockstep command forwarded last, waits up to [`ANSWER_WAIT`] for the
+//! over bounded channels, except in lockstep: for the state that answers the
+//! lockstep command forwarded last, the state callback takes the local ports
+//! (`Link`, one lock), publishes it, waits up to [`ANSWER_WAIT`] for the
 //! controller's next command and forwards it from zenoh's thread.
 //!
 //! While the expose side is gone (bridge killed, link cut, server stopped)
@@ -299,11 +299,11 @@ fn seed_history(
 /// callback's wait, `cargo bench -p vibroplant-bridge`).
 const CONTROLLER_SPIN: Duration = Duration::from_micros(20);
 
-/// From zenoh's callback thread: publishes `state` to the local controllers, and
-/// when it answers the lockstep command forwarded last, forwards the controller's
-/// next command from here, waiting up to [`ANSWER_WAIT`] for it. `false` when the
-/// bridge thread holds the ports, states are queued before this one, or there are
-/// no local ports: the caller queues the state.
+/// From zenoh's callback thread, for the state that answers the lockstep command
+/// forwarded last: publishes it to the local controllers and forwards the
+/// controller's next command from here, waiting up to [`ANSWER_WAIT`] for it.
+/// `false` for any other state, or when the bridge thread holds the ports, states
+/// are queued before this one, or there are no local ports: the caller queues it.
 fn deliver(
     link: &Mutex<Link>,
     waker: &Waker,
@@ -324,14 +324,13 @@ fn deliver(
     else {
         return false;
     };
-    if !states.is_empty() {
+    // Only the state that answers the lockstep command forwarded last; a real-time
+    // server's states go the bridge thread's way, as before callback answers.
+    if *awaiting != Some(state.tick) || !states.is_empty() {
         return false;
     }
     if publish_state(ports, gaps, state, counters) {
         let _ = ports.state_event.notify();
-    }
-    if *awaiting != Some(state.tick) {
-        return true;
     }
     *awaiting = None;
     let start = Instant::now();
