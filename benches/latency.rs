@@ -29,7 +29,7 @@
 //! asserted. The full run takes about two minutes.
 //!
 //! The plant server is `target/release/vibroplant` (or `$VIBROPLANT_BIN`); the harness runs
-//! `cargo build --release -p vibroplant-server --bin vibroplant` first (see [`server_bin`]).
+//! `cargo build --release -p vibroplant-cli --bin vibroplant` first (see [`server_bin`]).
 
 #[path = "latency/affinity.rs"]
 mod affinity;

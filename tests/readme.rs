@@ -12,8 +12,8 @@
 //! skipped, `\` continues a line) runs through `bash -c` in its own process group, in
 //! order, and must exit 0:
 //!
-//! - `cargo run --release -p vibroplant-server --` is run as `vibroplant`, and
-//!   `cargo run --release -p vibroplant-client --bin X --` as `X` (README says they are the
+//! - `cargo run --release -p vibroplant-cli --` is run as `vibroplant`, and
+//!   `cargo run --release -p vibroplant-cli --bin X --` as `X` (README says they are the
 //!   same thing); the binaries are this build's.
 //! - A command that runs until Ctrl-C — `vibroplant [serve]` without `--duration`,
 //!   `vibroplant-drive` or a Python example without `--duration`, `vibroplant-monitor`
@@ -229,14 +229,14 @@ fn commands(body: &[String]) -> Vec<Cmd> {
 fn substitute(command: &str) -> String {
     const FORMS: [(&str, &str); 3] = [
         (
-            "cargo run --release -p vibroplant-client --bin vibroplant-drive --",
+            "cargo run --release -p vibroplant-cli --bin vibroplant-drive --",
             "vibroplant-drive",
         ),
         (
-            "cargo run --release -p vibroplant-client --bin vibroplant-monitor --",
+            "cargo run --release -p vibroplant-cli --bin vibroplant-monitor --",
             "vibroplant-monitor",
         ),
-        ("cargo run --release -p vibroplant-server --", "vibroplant"),
+        ("cargo run --release -p vibroplant-cli --", "vibroplant"),
     ];
     let mut s = command.to_owned();
     for (form, binary) in FORMS {
@@ -966,7 +966,7 @@ fn commands_that_run_until_ctrl_c_are_recognised() {
         assert_eq!(runs_until_stopped(cmd), until_stopped, "{cmd}");
     }
     assert_eq!(
-        substitute("cargo run --release -p vibroplant-server -- serve --set a=b"),
+        substitute("cargo run --release -p vibroplant-cli -- serve --set a=b"),
         "vibroplant serve --set a=b"
     );
     let cmds = commands(&[

@@ -2,7 +2,7 @@
 //!
 //! `$VIBROPLANT_BIN` if set; otherwise `vibroplant` in this bench's profile directory
 //! (`target/release/` for `cargo bench`), brought up to date first with
-//! `cargo build --release -p vibroplant-server --bin vibroplant` (a no-op when it is fresh),
+//! `cargo build --release -p vibroplant-cli --bin vibroplant` (a no-op when it is fresh),
 //! because cargo does not build another package's binaries for a bench.
 
 use std::path::PathBuf;
@@ -42,7 +42,7 @@ pub fn vibroplant_binary() -> Result<PathBuf, String> {
             "build",
             "--quiet",
             "-p",
-            "vibroplant-server",
+            "vibroplant-cli",
             "--bin",
             "vibroplant",
         ])
@@ -75,7 +75,7 @@ pub fn vibroplant_binary() -> Result<PathBuf, String> {
     }
     if !output.status.success() {
         return Err(format!(
-            "`cargo build --release -p vibroplant-server --bin vibroplant` failed ({}); \
+            "`cargo build --release -p vibroplant-cli --bin vibroplant` failed ({}); \
              build it yourself or set {BINARY_ENV}:\n{}",
             output.status,
             String::from_utf8_lossy(&output.stderr)

@@ -600,8 +600,8 @@ impl Bins {
             .to_path_buf();
         let release = dir.file_name().is_some_and(|n| n == "release");
         for (package, bin) in [
-            ("vibroplant-server", "vibroplant"),
-            ("vibroplant-client", "vibroplant-drive"),
+            ("vibroplant-cli", "vibroplant"),
+            ("vibroplant-cli", "vibroplant-drive"),
         ] {
             let mut cmd = Command::new(env!("CARGO"));
             cmd.args(["build", "-q", "-p", package, "--bin", bin]);

@@ -38,7 +38,7 @@ use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use vibroplant_client::{FORCE_BUFFER, PlantServices};
+use vibroplant_ipc::{FORCE_BUFFER, PlantServices};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, VoltageCommand,
 };
@@ -63,7 +63,7 @@ pub struct AttachOptions {
     /// The server's prefix (the same on both hosts).
     pub prefix: String,
     /// The iceoryx2 domain of this host's controllers (`--domain`).
-    pub domain: vibroplant_client::Domain,
+    pub domain: vibroplant_ipc::Domain,
     /// Where the expose bridge listens, and `--zenoh-config`.
     pub session: SessionOptions,
     /// How long to wait at start for an expose bridge with a live server.

@@ -36,7 +36,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
-use vibroplant_client::{PlantServices, STATE_MAX_BUFFER};
+use vibroplant_ipc::{PlantServices, STATE_MAX_BUFFER};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, VoltageCommand,
 };
@@ -62,7 +62,7 @@ pub struct ExposeOptions {
     /// The server's prefix.
     pub prefix: String,
     /// The iceoryx2 domain of this host's server (`--domain`).
-    pub domain: vibroplant_client::Domain,
+    pub domain: vibroplant_ipc::Domain,
     /// Where to listen (default `tcp/127.0.0.1:7447`) and `--zenoh-config`.
     pub session: SessionOptions,
     /// Spin, status line, stats file.

@@ -97,7 +97,7 @@ impl From<session::SessionError> for BridgeError {
 /// controller), as the server does at start, so a restarted bridge finds
 /// clean services.
 pub(crate) fn create_node(
-    domain: &vibroplant_client::Domain,
+    domain: &vibroplant_ipc::Domain,
     name: &str,
 ) -> Result<Node<Ipc>, BridgeError> {
     let mut dead = Vec::new();

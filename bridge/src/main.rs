@@ -93,7 +93,7 @@ fn main() -> ExitCode {
     let common = match &cli.command {
         Command::Expose { common, .. } | Command::Attach { common, .. } => common,
     };
-    let domain = match vibroplant_client::Domain::from_arg(common.domain.as_deref()) {
+    let domain = match vibroplant_ipc::Domain::from_arg(common.domain.as_deref()) {
         Ok(domain) => domain,
         Err(e) => {
             eprintln!("vibroplant-bridge: {e}");

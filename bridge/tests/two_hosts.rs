@@ -21,7 +21,8 @@ use vibroplant_bridge::zenoh_plant::ZenohPlant;
 use vibroplant_client::testing::{
     Resources, TestServer, TestServerBuilder, remove_stale_resources_of, unique_prefix,
 };
-use vibroplant_client::{DriveLockIn, ForceCommand, PlantMonitor, flags};
+use vibroplant_client::{ForceCommand, PlantMonitor, flags};
+use vibroplant_plant::lockin::DriveLockIn;
 use zenoh::Wait;
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;

@@ -14,10 +14,11 @@ use vibroplant_schemas::{
     VoltageCommand, monotonic_ns,
 };
 
-use crate::domain::Domain;
 use crate::error::{ClientError, GoneReason};
-use crate::liveness::{Liveness, PubSub, liveness};
-use crate::services::{PlantServices, open_pub_sub};
+use crate::open::open_pub_sub;
+use vibroplant_ipc::Domain;
+use vibroplant_ipc::PlantServices;
+use vibroplant_ipc::{Liveness, PubSub, liveness};
 
 /// How [`PlantClient::wait_state`] waits for the next state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -9,8 +9,8 @@ use iceoryx2::service::builder::request_response::RequestResponseOpenError;
 use iceoryx2::service::port_factory::client::ClientCreateError;
 use vibroplant_schemas::{ControlRequest, ControlResponse, DEFAULT_PREFIX, TextError, op};
 
-use crate::domain::Domain;
-use crate::services::PlantServices;
+use vibroplant_ipc::Domain;
+use vibroplant_ipc::PlantServices;
 
 /// Default of [`ControlClientBuilder::timeout`].
 pub const DEFAULT_CONTROL_TIMEOUT: Duration = Duration::from_secs(3);
@@ -142,7 +142,7 @@ impl ControlClientBuilder {
         let service = services.control(&node).open().map_err(|e| match e {
             RequestResponseOpenError::ExceedsMaxNumberOfNodes => ControlError::Busy {
                 prefix: self.prefix.clone(),
-                max: crate::services::CONTROL_MAX_CLIENTS,
+                max: vibroplant_ipc::CONTROL_MAX_CLIENTS,
             },
             _ => permission(&domain).unwrap_or(ControlError::ServerNotRunning {
                 prefix: self.prefix.clone(),
@@ -152,7 +152,7 @@ impl ControlClientBuilder {
         let client = service.client_builder().create().map_err(|e| match e {
             ClientCreateError::ExceedsMaxSupportedClients => ControlError::Busy {
                 prefix: self.prefix.clone(),
-                max: crate::services::CONTROL_MAX_CLIENTS,
+                max: vibroplant_ipc::CONTROL_MAX_CLIENTS,
             },
             e => ControlError::Client(format!("{e:?}")),
         })?;

@@ -99,12 +99,12 @@
 //!
 //! # Wire-side helpers
 //!
-//! Every process of a rig reads the same definitions from here:
-//! [`PlantServices`] (each iceoryx2 service with the settings the server
-//! creates it with; the server itself uses it), [`monotonic_ns`] (the clock
-//! of every `*_at_ns` field), and [`new_histogram`] / [`LatencySummary`]
-//! (the bounds and percentiles of every latency histogram, the server's
-//! telemetry included).
+//! Every process of a rig reads the same definitions from `vibroplant-ipc`,
+//! re-exported here so a controller needs one dependency: [`PlantServices`]
+//! (each iceoryx2 service with the settings the server creates it with),
+//! [`monotonic_ns`] (the clock of every `*_at_ns` field), and
+//! [`new_histogram`] / [`LatencySummary`] (the bounds and percentiles of
+//! every latency histogram, the server's telemetry included).
 //!
 //! # The iceoryx2 domain
 //!
@@ -120,7 +120,6 @@
 //! | feature | default | what it adds |
 //! |---|---|---|
 //! | `testing` | on | [`testing`]: a real `vibroplant serve` per test (brings `toml`) |
-//! | `cli` | on | the `vibroplant-drive` and `vibroplant-monitor` binaries (brings `clap`, `serde`, `serde_json`) |
 //!
 //! A controller that only needs the library depends on it with
 //! `default-features = false`.
@@ -150,14 +149,10 @@
 
 mod client;
 mod control;
-mod domain;
 mod error;
-mod histogram;
-mod liveness;
-mod lockin;
 mod monitor;
+mod open;
 mod round_trip;
-mod services;
 #[cfg(feature = "testing")]
 pub mod testing;
 
@@ -165,22 +160,17 @@ pub use client::{
     DEFAULT_NODE_NAME, DEFAULT_SERVER_TIMEOUT, PlantClient, PlantClientBuilder, WaitMode,
 };
 pub use control::{ControlClient, ControlClientBuilder, ControlError, DEFAULT_CONTROL_TIMEOUT};
-pub use domain::{
-    DEFAULT_DOMAIN, DEFAULT_ROOT_PARENT, DOMAIN_ENV, DOMAIN_ROOT_ENV, Domain, DomainCheck,
-    DomainError, SHM_DIR, effective_uid,
-};
 pub use error::{ClientError, GoneReason};
-pub use histogram::{
-    HISTOGRAM_HIGHEST_NS, HISTOGRAM_LOWEST_NS, HISTOGRAM_SIGNIFICANT_DIGITS, LatencySummary,
-    new_histogram,
-};
-pub use lockin::{DriveComponent, DriveLockIn};
 pub use monitor::{DEFAULT_MONITOR_NODE_NAME, PlantMonitor, PlantMonitorBuilder};
 pub use round_trip::RoundTrip;
-pub use services::{
-    CONTROL_MAX_CLIENTS, ControlBuilder, EVENT_MAX_PORTS, FORCE_BUFFER, FORCE_MAX_PUBLISHERS,
-    FORCE_MAX_SUBSCRIBERS, InvalidServiceName, PlantServices, PubSubBuilder, STATE_MAX_BUFFER,
-    STATE_MAX_SUBSCRIBERS, STATUS_MAX_BUFFER, STATUS_MAX_SUBSCRIBERS,
+// The wire side, re-exported so a controller needs one dependency.
+pub use vibroplant_ipc::{
+    CONTROL_MAX_CLIENTS, ControlBuilder, DEFAULT_DOMAIN, DEFAULT_ROOT_PARENT, DOMAIN_ENV,
+    DOMAIN_ROOT_ENV, Domain, DomainCheck, DomainError, EVENT_MAX_PORTS, FORCE_BUFFER,
+    FORCE_MAX_PUBLISHERS, FORCE_MAX_SUBSCRIBERS, HISTOGRAM_HIGHEST_NS, HISTOGRAM_LOWEST_NS,
+    HISTOGRAM_SIGNIFICANT_DIGITS, InvalidServiceName, LatencySummary, PlantServices, PubSubBuilder,
+    SHM_DIR, STATE_MAX_BUFFER, STATE_MAX_SUBSCRIBERS, STATUS_MAX_BUFFER, STATUS_MAX_SUBSCRIBERS,
+    effective_uid, new_histogram,
 };
 pub use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, SCHEMA_VERSION, ServerStatus,

@@ -8,10 +8,11 @@ use iceoryx2::prelude::*;
 use vibroplant_schemas::{DEFAULT_PREFIX, PlantState, SCHEMA_VERSION, ServerStatus};
 
 use crate::client::DEFAULT_SERVER_TIMEOUT;
-use crate::domain::Domain;
 use crate::error::{ClientError, GoneReason};
-use crate::liveness::{Liveness, PubSub, liveness};
-use crate::services::{PlantServices, open_pub_sub};
+use crate::open::open_pub_sub;
+use vibroplant_ipc::Domain;
+use vibroplant_ipc::PlantServices;
+use vibroplant_ipc::{Liveness, PubSub, liveness};
 
 /// Name of the monitor's iceoryx2 node unless [`PlantMonitorBuilder::node_name`] is set.
 pub const DEFAULT_MONITOR_NODE_NAME: &str = "vibroplant-monitor";

@@ -4,7 +4,7 @@
 use hdrhistogram::Histogram;
 use vibroplant_schemas::{PlantState, monotonic_ns};
 
-use crate::histogram::{LatencySummary, new_histogram};
+use vibroplant_ipc::{LatencySummary, new_histogram};
 
 /// Records command → state latency: the time from sending a
 /// [`ForceCommand`](vibroplant_schemas::ForceCommand) (its `sent_at_ns`) to

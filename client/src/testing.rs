@@ -30,7 +30,7 @@
 //! `vibroplant` next to the test executable's directory (cargo puts test
 //! executables in `target/<profile>/deps/` and binaries in
 //! `target/<profile>/`), else `vibroplant` on `PATH`. Build it first:
-//! `cargo build -p vibroplant-server` (cargo does not build the binaries of
+//! `cargo build -p vibroplant-cli` (cargo does not build the binaries of
 //! other packages before running a package's tests).
 //!
 //! # Failure modes
@@ -79,7 +79,7 @@ pub enum TestServerError {
     /// No `vibroplant` binary was found.
     #[error(
         "no `vibroplant` binary found (looked at: {looked_at}); build it with \
-         `cargo build -p vibroplant-server`, or set {BINARY_ENV}=/path/to/vibroplant"
+         `cargo build -p vibroplant-cli`, or set {BINARY_ENV}=/path/to/vibroplant"
     )]
     BinaryNotFound {
         /// The places searched, in order.

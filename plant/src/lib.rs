@@ -46,6 +46,7 @@ pub mod coupled;
 pub mod design;
 pub mod exciter;
 mod expm;
+pub mod lockin;
 pub mod model;
 pub mod params;
 pub mod rig;

@@ -246,7 +246,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     server_bin = binary("VIBROPLANT_BIN", "target/debug/vibroplant")
     if server_bin is None:
-        print("lockstep_rtt: no vibroplant binary (cargo build -p vibroplant-server --bin vibroplant)", file=sys.stderr)
+        print("lockstep_rtt: no vibroplant binary (cargo build -p vibroplant-cli --bin vibroplant)", file=sys.stderr)
         return 2
     drive_bin = binary("VIBROPLANT_DRIVE_BIN", "target/debug/vibroplant-drive")
     if drive_bin is not None and not drive_has_sine_lockstep(drive_bin):

@@ -40,7 +40,7 @@ def vibroplant_bin() -> Path:
     path = _binary("VIBROPLANT_BIN", "vibroplant")
     if path is None or not path.is_file():
         pytest.fail(
-            "no vibroplant binary: build it with `cargo build -p vibroplant-server --bin "
+            "no vibroplant binary: build it with `cargo build -p vibroplant-cli --bin "
             "vibroplant` or set VIBROPLANT_BIN (python/ci.sh does both)"
         )
     return path

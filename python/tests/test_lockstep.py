@@ -88,7 +88,7 @@ def test_python_lockstep_is_bit_identical_to_the_rust_drive(serve, tmp_path, dri
     if drive_bin is None:
         pytest.skip(
             "no vibroplant-drive binary with `sine --lockstep` (build it with `cargo build "
-            "-p vibroplant-client --bin vibroplant-drive` or set VIBROPLANT_DRIVE_BIN)"
+            "-p vibroplant-cli --bin vibroplant-drive` or set VIBROPLANT_DRIVE_BIN)"
         )
     _, _, python_recording, _ = python_sine_run(serve, tmp_path)
     server = serve(sets={"excitation.source": "external"}, record=True)

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use clap::{Parser, Subcommand};
 use iceoryx2::prelude::*;
-use vibroplant_client::PlantServices;
+use vibroplant_ipc::PlantServices;
 use vibroplant_schemas::{ControlRequest, ForceCommand, SCHEMA_VERSION, flags, op as ops};
 use vibroplant_server::rt::{Timing, now_ns};
 
@@ -80,7 +80,7 @@ enum Cmd {
 }
 
 fn node() -> Node<ipc::Service> {
-    vibroplant_client::Domain::from_env()
+    vibroplant_ipc::Domain::from_env()
         .unwrap()
         .node_builder()
         .name(&NodeName::new("serve_peer").unwrap())

@@ -15,7 +15,7 @@ use std::path::Path;
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 
-pub use vibroplant_client::{
+pub use vibroplant_ipc::{
     HISTOGRAM_HIGHEST_NS, HISTOGRAM_LOWEST_NS, HISTOGRAM_SIGNIFICANT_DIGITS, LatencySummary,
     new_histogram,
 };

@@ -3,7 +3,6 @@
 //! (`config`), real-time pacing and knobs (`rt`), telemetry and plots.
 
 pub mod config;
-pub mod ctl;
 pub mod doctor;
 pub mod histogram;
 pub mod plot;

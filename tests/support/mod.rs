@@ -14,26 +14,26 @@ use vibroplant_client::testing::{
 use vibroplant_client::{ClientError, Domain, PlantClient, PlantState};
 
 /// The `vibroplant` binary of this build profile, built on demand: it belongs
-/// to the `vibroplant-server` package, which cargo does not build for the
+/// to the `vibroplant-cli` package, which cargo does not build for the
 /// tests of this package (`cargo build --workspace --bins` beforehand makes
 /// this a no-op).
 pub fn bin() -> PathBuf {
     static BUILT: Once = Once::new();
-    built_bin(&BUILT, "vibroplant-server", "vibroplant")
+    built_bin(&BUILT, "vibroplant-cli", "vibroplant")
 }
 
 /// The `vibroplant-drive` binary of this build profile, built on demand like
-/// [`bin`] (it belongs to `vibroplant-client`).
+/// [`bin`] (it belongs to `vibroplant-cli`).
 pub fn drive_bin() -> PathBuf {
     static BUILT: Once = Once::new();
-    built_bin(&BUILT, "vibroplant-client", "vibroplant-drive")
+    built_bin(&BUILT, "vibroplant-cli", "vibroplant-drive")
 }
 
 /// The `vibroplant-monitor` binary of this build profile, built on demand like
-/// [`bin`] (it belongs to `vibroplant-client`).
+/// [`bin`] (it belongs to `vibroplant-cli`).
 pub fn monitor_bin() -> PathBuf {
     static BUILT: Once = Once::new();
-    built_bin(&BUILT, "vibroplant-client", "vibroplant-monitor")
+    built_bin(&BUILT, "vibroplant-cli", "vibroplant-monitor")
 }
 
 /// `target/<profile>/<name>`, built once per test process with

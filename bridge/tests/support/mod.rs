@@ -51,13 +51,13 @@ fn built_bin(once: &Once, package: &str, name: &str) -> PathBuf {
 /// The `vibroplant` server binary.
 pub fn server_bin() -> PathBuf {
     static BUILT: Once = Once::new();
-    built_bin(&BUILT, "vibroplant-server", "vibroplant")
+    built_bin(&BUILT, "vibroplant-cli", "vibroplant")
 }
 
 /// The `vibroplant-drive` controller binary.
 pub fn drive_bin() -> PathBuf {
     static BUILT: Once = Once::new();
-    built_bin(&BUILT, "vibroplant-client", "vibroplant-drive")
+    built_bin(&BUILT, "vibroplant-cli", "vibroplant-drive")
 }
 
 /// This package's binary.

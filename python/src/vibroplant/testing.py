@@ -16,7 +16,7 @@ stopped and cleaned up afterwards — the Python twin of
     assert server.residue().is_empty()
 
 Finding the binary: ``binary=`` if given, else ``$VIBROPLANT_BIN``, else
-``vibroplant`` on ``PATH``. Build it with ``cargo build -p vibroplant-server
+``vibroplant`` on ``PATH``. Build it with ``cargo build -p vibroplant-cli
 --bin vibroplant``.
 
 ==========================  ======================================================
@@ -80,7 +80,7 @@ class BinaryNotFound(TestServerError):
     def __init__(self, looked_at: Sequence[str]):
         super().__init__(
             f"no `vibroplant` binary found (looked at: {', '.join(looked_at)}); build it with "
-            f"`cargo build -p vibroplant-server --bin vibroplant`, or set "
+            f"`cargo build -p vibroplant-cli --bin vibroplant`, or set "
             f"{BINARY_ENV}=/path/to/vibroplant"
         )
 

@@ -71,7 +71,7 @@ impl ServeOptions {
     /// The server these options describe.
     pub fn builder(&self) -> Result<ServerBuilder, ServeError> {
         let config = server::load_config(self.config.as_deref(), &self.sets)?;
-        let domain = vibroplant_client::Domain::from_arg(self.domain.as_deref())
+        let domain = vibroplant_ipc::Domain::from_arg(self.domain.as_deref())
             .map_err(TransportError::Domain)?;
         let mut builder = Server::builder()
             .config(config)

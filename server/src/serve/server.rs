@@ -23,7 +23,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crossbeam_channel::bounded;
-use vibroplant_client::Domain;
+use vibroplant_ipc::Domain;
 use vibroplant_plant::{MassState, RangeError, Rig};
 use vibroplant_schemas::{DEFAULT_PREFIX, ServiceNames, run_state};
 
@@ -775,7 +775,7 @@ fn domain_line(domain: &Domain) {
             say!(
                 "vibroplant serve: iceoryx2 domain \"{}\" (root {root}, files {files}): owned by uid {}, not writable by group or others{tightened}",
                 domain.name(),
-                vibroplant_client::effective_uid()
+                vibroplant_ipc::effective_uid()
             );
         }
         Err(e) => say!("vibroplant serve: WARNING: {e}"),

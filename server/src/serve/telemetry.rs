@@ -14,7 +14,7 @@ use std::time::Duration;
 use crossbeam_channel::{Receiver, TryRecvError};
 use hdrhistogram::Histogram;
 use serde::Serialize;
-use vibroplant_client::DriveLockIn;
+use vibroplant_plant::lockin::DriveLockIn;
 use vibroplant_schemas::{SCHEMA_VERSION, ServerStatus, flags, run_state};
 
 use super::channels::{Counters, DRAIN_PERIOD, TickSample};

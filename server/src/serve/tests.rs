@@ -108,7 +108,7 @@ impl Peer {
 
     fn try_open(prefix: &str) -> Result<Self, Box<dyn std::error::Error>> {
         let names = ServiceNames::new(prefix);
-        let node = vibroplant_client::Domain::from_env()
+        let node = vibroplant_ipc::Domain::from_env()
             .unwrap()
             .node_builder()
             .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -149,12 +149,8 @@ fn on_loop_thread<T: Send + 'static>(
     let (go_tx, go_rx) = bounded::<()>(1);
     let prefix = prefix.to_owned();
     let thread = std::thread::spawn(move || {
-        let ports = LoopPorts::open(
-            &vibroplant_client::Domain::from_env().unwrap(),
-            &prefix,
-            false,
-        )
-        .unwrap();
+        let ports =
+            LoopPorts::open(&vibroplant_ipc::Domain::from_env().unwrap(), &prefix, false).unwrap();
         ready_tx.send(()).unwrap();
         go_rx.recv().unwrap();
         body(&ports)
@@ -496,7 +492,7 @@ fn state_listener(
     Node<ipc::Service>,
 ) {
     let names = ServiceNames::new(prefix);
-    let node = vibroplant_client::Domain::from_env()
+    let node = vibroplant_ipc::Domain::from_env()
         .unwrap()
         .node_builder()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -565,7 +561,7 @@ fn run_voltage_controller(
     let server = builder.create().unwrap();
     let runner = std::thread::spawn(move || server.run());
     let names = ServiceNames::new(prefix);
-    let node = vibroplant_client::Domain::from_env()
+    let node = vibroplant_ipc::Domain::from_env()
         .unwrap()
         .node_builder()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -579,7 +575,7 @@ fn run_voltage_controller(
                 .open()?
                 .subscriber_builder()
                 .create()?;
-            let voltages = vibroplant_client::PlantServices::new(prefix)?
+            let voltages = vibroplant_ipc::PlantServices::new(prefix)?
                 .voltage(&node)
                 .open()?
                 .publisher_builder()
@@ -771,7 +767,7 @@ fn a_new_subscriber_is_connected_by_update_connections_not_by_the_send() {
 #[test]
 fn the_supervisor_counts_and_watches_voltage_publishers_beside_force_publishers() {
     let prefix = unique_prefix("watch-voltage");
-    let domain = vibroplant_client::Domain::from_env().unwrap();
+    let domain = vibroplant_ipc::Domain::from_env().unwrap();
     let mut electromagnet = SupervisorPorts::open(&domain, &prefix, true).unwrap();
     // A force plant's telemetry counts force publishers only (one control server per
     // prefix: the force plant's watch is not opened beside this one).
@@ -784,7 +780,7 @@ fn the_supervisor_counts_and_watches_voltage_publishers_beside_force_publishers(
             .unwrap()
     };
     let (force_node, voltage_node) = (node(), node());
-    let services = vibroplant_client::PlantServices::new(&prefix).unwrap();
+    let services = vibroplant_ipc::PlantServices::new(&prefix).unwrap();
     let force = services
         .force(&force_node)
         .open()

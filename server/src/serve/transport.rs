@@ -28,7 +28,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::dynamic_config::publish_subscribe::PublisherDetails;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;
-use vibroplant_client::{Domain, DomainError, FORCE_BUFFER, InvalidServiceName, PlantServices};
+use vibroplant_ipc::{Domain, DomainError, FORCE_BUFFER, InvalidServiceName, PlantServices};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, ServiceNames,
     VoltageCommand,

@@ -7,20 +7,14 @@
 //! service means "no server". Port settings (buffer sizes of one subscriber,
 //! backpressure of one publisher) stay with the port's owner.
 
-use std::sync::Arc;
-
 use iceoryx2::prelude::*;
 use iceoryx2::service::Service;
-use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::builder::{event, publish_subscribe, request_response};
 use iceoryx2::service::service_name::ServiceNameError;
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, ServiceNames,
     VoltageCommand,
 };
-
-use crate::error::ClientError;
-use crate::liveness::PubSub;
 
 /// Controllers that may publish forces at once.
 pub const FORCE_MAX_PUBLISHERS: usize = 8;
@@ -66,7 +60,7 @@ pub struct InvalidServiceName {
 ///
 /// ```
 /// use iceoryx2::prelude::*;
-/// use vibroplant_client::{Domain, PlantServices};
+/// use vibroplant_ipc::{Domain, PlantServices};
 ///
 /// # fn main() -> Result<(), Box<dyn core::error::Error>> {
 /// let services = PlantServices::new("doc/services")?;
@@ -197,42 +191,6 @@ impl PlantServices {
             .max_notifiers(EVENT_MAX_PORTS)
             .max_listeners(2)
     }
-}
-
-/// Opens a server's publish–subscribe service for a client: a missing one
-/// means no server, one of other types or weaker settings is incompatible.
-pub(crate) fn open_pub_sub<T: core::fmt::Debug + ZeroCopySend + 'static>(
-    builder: PubSubBuilder<T>,
-    service: &Arc<str>,
-    prefix: &Arc<str>,
-) -> Result<PubSub<T>, ClientError> {
-    use PublishSubscribeOpenError as E;
-    let incompatible = |detail| ClientError::IncompatibleService {
-        service: service.clone(),
-        detail,
-    };
-    builder.open().map_err(|e| match e {
-        E::DoesNotExist | E::IsMarkedForDestruction => ClientError::ServerNotRunning {
-            prefix: prefix.clone(),
-            service: service.clone(),
-        },
-        E::IncompatibleTypes => incompatible("IncompatibleTypes"),
-        E::IncompatibleMessagingPattern => incompatible("IncompatibleMessagingPattern"),
-        E::IncompatibleOverflowBehavior => incompatible("IncompatibleOverflowBehavior"),
-        E::DoesNotSupportRequestedMinBufferSize => {
-            incompatible("DoesNotSupportRequestedMinBufferSize")
-        }
-        E::DoesNotSupportRequestedMinHistorySize => {
-            incompatible("DoesNotSupportRequestedMinHistorySize")
-        }
-        E::DoesNotSupportRequestedAmountOfPublishers => {
-            incompatible("DoesNotSupportRequestedAmountOfPublishers")
-        }
-        E::DoesNotSupportRequestedAmountOfSubscribers => {
-            incompatible("DoesNotSupportRequestedAmountOfSubscribers")
-        }
-        e => ClientError::ipc("opening a service", e),
-    })
 }
 
 #[cfg(test)]

@@ -1,6 +1,6 @@
 //! Is the server of a prefix alive? Asked of the publishers of its
-//! `<prefix>/state` service, by [`PlantClient`](crate::PlantClient) and
-//! [`PlantMonitor`](crate::PlantMonitor) alike.
+//! `<prefix>/state` service, by the client library's `PlantClient` and
+//! `PlantMonitor` alike.
 
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe;
@@ -11,16 +11,20 @@ const MAX_TRACKED_PUBLISHERS: usize = 8;
 
 /// What a liveness check found on `<prefix>/state`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Liveness {
+pub enum Liveness {
+    /// A live process publishes states.
     Alive,
+    /// Nothing publishes: the server stopped.
     NoPublisher,
+    /// The publishing process died (dead iceoryx2 node).
     Dead,
 }
 
-pub(crate) type PubSub<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
+/// A publish–subscribe service as every vibroplant process opens it.
+pub type PubSub<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
 
 /// Whether a live process publishes on `<prefix>/state`.
-pub(crate) fn liveness(state_service: &PubSub<PlantState>) -> Liveness {
+pub fn liveness(state_service: &PubSub<PlantState>) -> Liveness {
     let mut ids = [None; MAX_TRACKED_PUBLISHERS];
     let mut count = 0;
     state_service.dynamic_config().list_publishers(|details| {

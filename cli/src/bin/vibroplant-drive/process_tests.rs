@@ -1,6 +1,6 @@
 //! Two-process tests: the controllers' run loop against a real `vibroplant
 //! serve` on a fresh prefix ([`TestServer`]). They need the server binary:
-//! `cargo build -p vibroplant-server` (or `VIBROPLANT_BIN`).
+//! `cargo build -p vibroplant-cli` (or `VIBROPLANT_BIN`).
 
 use std::process::Command;
 use std::time::Duration;

@@ -30,9 +30,9 @@ use clap::Parser;
 use iceoryx2::prelude::SignalHandlingMode;
 use serde::Serialize;
 use vibroplant_client::{
-    ClientError, Domain, DriveLockIn, PlantMonitor, PlantState, RoundTrip, SCHEMA_VERSION,
-    ServerStatus, flags,
+    ClientError, Domain, PlantMonitor, PlantState, RoundTrip, SCHEMA_VERSION, ServerStatus, flags,
 };
+use vibroplant_plant::lockin::DriveLockIn;
 use vibroplant_schemas::{DEFAULT_PREFIX, ServiceNames, run_state};
 
 #[derive(Parser, Debug)]

@@ -120,7 +120,7 @@ pub struct DomainCheck {
 /// read. [`Domain::check`] refuses a domain another user could tamper with.
 ///
 /// ```
-/// use vibroplant_client::Domain;
+/// use vibroplant_ipc::Domain;
 ///
 /// let domain = Domain::new("rig2").unwrap();
 /// assert_eq!(domain.file_prefix(), "iox2_rig2_");

@@ -6,13 +6,14 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
+mod ctl;
 mod replay;
 use vibroplant_plant::analysis::{self, FREE_ARMATURE_WARNING};
 use vibroplant_plant::simulate::{self, NoForce, Replay};
 use vibroplant_plant::{EstimatedPoint, Integrator, Stimulus, Sweep, design};
 use vibroplant_server::config::{Config, Source};
 use vibroplant_server::serve::{self, ServeOptions};
-use vibroplant_server::{ctl, doctor, plot};
+use vibroplant_server::{doctor, plot};
 
 #[derive(Parser, Debug)]
 #[command(

@@ -1,6 +1,6 @@
 //! The latency histogram of every vibroplant process, and its summary.
 //!
-//! [`RoundTrip`](crate::RoundTrip) and the server's telemetry (lateness,
+//! The client library's `RoundTrip` and the server's telemetry (lateness,
 //! period, step, input age) record into the same histogram, so their
 //! percentiles have the same precision and compare directly.
 
