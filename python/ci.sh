@@ -8,13 +8,13 @@ repo=$(pwd)
 
 cargo build -p vibroplant-cli --bin vibroplant
 # The Rust controllers (bit-identity and benchmark rows), where they exist yet.
-if [ -d client/src/bin/vibroplant-drive ]; then
+if [ -d cli/src/bin/vibroplant-drive ]; then
   cargo build -p vibroplant-cli --bin vibroplant-drive
 fi
 # The zenoh bridge, for tests/test_zenoh_bridge.py.
 cargo build -p vibroplant-bridge --bin vibroplant-bridge
 if [ -f server/examples/serve_peer.rs ]; then
-  cargo build -p vibroplant-cli --example serve_peer
+  cargo build -p vibroplant-server --example serve_peer
 fi
 
 venv=${VIBROPLANT_PY_VENV:-$repo/python/.venv}

@@ -12,10 +12,11 @@ mod support;
 use std::fs;
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
 
-use support::{assert_no_residue_in, bin, serial, server};
+use support::{assert_no_residue_in, bin, drive_bin, monitor_bin, serial, server};
 use vibroplant_client::testing::{Resources, unique_prefix};
 use vibroplant_client::{DOMAIN_ENV, DOMAIN_ROOT_ENV, Domain, effective_uid};
 
@@ -73,6 +74,46 @@ impl Drop for Scratch {
     }
 }
 
+impl Scratch {
+    /// `program ARGS` in this domain, killed after `limit` if it has not exited: a
+    /// hang fails the test (the limit is generous; nothing here is timed).
+    fn run_bounded(&self, program: &Path, args: &[&str], limit: Duration) -> Output {
+        let mut child = Command::new(program)
+            .args(args)
+            .env(DOMAIN_ENV, self.0.name())
+            .env(DOMAIN_ROOT_ENV, self.0.root())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn");
+        let start = Instant::now();
+        while child.try_wait().expect("wait").is_none() {
+            if start.elapsed() > limit {
+                let _ = child.kill();
+                let out = child.wait_with_output().expect("wait");
+                panic!(
+                    "{} {args:?} hung on the domain (killed after {limit:?}); stderr: {}",
+                    program.display(),
+                    stderr(&out)
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        child.wait_with_output().expect("output")
+    }
+
+    fn node_registry(&self) -> Vec<PathBuf> {
+        self.0
+            .shm_files()
+            .into_iter()
+            .filter(|p| p.to_string_lossy().ends_with(".global_mgmt"))
+            .collect()
+    }
+}
+
+/// Generous: every command below ends within a second or two when it works.
+const HANG_LIMIT: Duration = Duration::from_secs(60);
+
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
@@ -104,8 +145,8 @@ fn a_fresh_domain_is_created_private_and_its_node_registry_is_tightened() {
         "{err}"
     );
     assert!(err.contains("not writable by group or others"), "{err}");
-    // iceoryx2 creates the registry mode 0666; the server set it to 0600.
-    assert!(err.contains(".global_mgmt"), "{err}");
+    // iceoryx2 creates the registry mode 0666; the server's node creation set it
+    // to 0600 (checked below) before the domain check could report it.
     let mode = fs::metadata(scratch.0.root()).unwrap().mode();
     assert_eq!(mode & 0o777, 0o700, "root mode {mode:o}");
     let registry: Vec<PathBuf> = scratch
@@ -246,4 +287,76 @@ fn another_user_gets_a_permission_error_from_ctl_not_no_server() -> TestResult {
     assert!(exit.status.success(), "{}", exit.stderr);
     assert_no_residue_in(&scratch.0, &resources, &[pid]);
     Ok(())
+}
+
+/// A controller-only host: the first process of the domain is a client
+/// (`ctl`, the monitor, a drive), not the server. iceoryx2 creates the node
+/// registry mode 0666; a client that leaves it so lets any local user truncate
+/// it and hang every process of the domain. Each client leaves it 0600.
+#[test]
+fn a_client_that_creates_the_node_registry_leaves_it_0600() {
+    let prefix = unique_prefix("registry");
+    for (program, args) in [
+        (bin(), vec!["ctl", "--prefix", &prefix, "status"]),
+        (monitor_bin(), vec!["--once", "--prefix", &prefix]),
+        (
+            drive_bin(),
+            vec!["sine", "--prefix", &prefix, "--duration", "0.1"],
+        ),
+    ] {
+        let scratch = Scratch::new("client");
+        let out = scratch.run_bounded(&program, &args, HANG_LIMIT);
+        // No server: each exits 2 saying so; its node was created (and removed) first.
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        let registry = scratch.node_registry();
+        assert_eq!(registry.len(), 1, "{args:?}: {registry:?}");
+        let mode = fs::metadata(&registry[0]).unwrap().mode();
+        assert_eq!(
+            mode & 0o777,
+            0o600,
+            "{args:?}: {} mode {mode:o}",
+            registry[0].display()
+        );
+    }
+}
+
+/// A truncated (empty) node registry made `serve`, `ctl` and `vibroplant-drive`
+/// wait in iceoryx2 for ever, deaf to SIGINT. Each now refuses it at once with
+/// exit 2, naming the file and the fix.
+#[test]
+fn an_empty_node_registry_is_refused_by_every_process_instead_of_hanging() {
+    let scratch = Scratch::new("empty");
+    let prefix = unique_prefix("empty");
+    let out = scratch.run_bounded(&bin(), &["ctl", "--prefix", &prefix, "status"], HANG_LIMIT);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let registry = scratch.node_registry();
+    assert_eq!(registry.len(), 1, "{registry:?}");
+    fs::File::create(&registry[0]).unwrap(); // truncates it, as the intruder did
+    let path = registry[0].display().to_string();
+    for (program, args) in [
+        (bin(), vec!["ctl", "--prefix", &prefix, "status"]),
+        (
+            bin(),
+            vec![
+                "serve",
+                "--prefix",
+                &prefix,
+                "--set",
+                "server.mode=fast",
+                "--duration",
+                "0.01",
+            ],
+        ),
+        (
+            drive_bin(),
+            vec!["sine", "--prefix", &prefix, "--duration", "0.1"],
+        ),
+        (monitor_bin(), vec!["--once", "--prefix", &prefix]),
+    ] {
+        let out = scratch.run_bounded(&program, &args, HANG_LIMIT);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("node registry"), "{args:?}: {err}");
+        assert!(err.contains(&format!("rm {path}")), "{args:?}: {err}");
+    }
 }

@@ -112,17 +112,22 @@ pub(crate) fn create_node(
     }
     let node_name =
         NodeName::new(name).map_err(|e| BridgeError::Runtime(format!("iceoryx2: {e:?}")))?;
-    domain
+    let builder = domain
         .node_builder()
         .name(&node_name)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc>()
-        .map_err(|e| match domain.permission_problem() {
+        .signal_handling_mode(SignalHandlingMode::Disabled);
+    domain.create_node::<Ipc>(builder).map_err(|e| {
+        let problem = match e {
+            vibroplant_ipc::NodeError::Domain(ref problem) => Some(problem.clone()),
+            vibroplant_ipc::NodeError::Create(_) => domain.permission_problem(),
+        };
+        match problem {
             Some(problem) => {
                 BridgeError::Runtime(format!("iceoryx2: creating the node: {problem}"))
             }
-            None => BridgeError::Runtime(format!("iceoryx2: creating the node: {e:?}")),
-        })
+            None => BridgeError::Runtime(format!("iceoryx2: creating the node: {e}")),
+        }
+    })
 }
 
 /// Refuses a prefix whose keys are no valid zenoh key expressions.

@@ -148,16 +148,14 @@ impl PlantClientBuilder {
             operation: "choosing the iceoryx2 domain",
             detail: problem.to_string().into(),
         })?;
-        let node = domain
+        let builder = domain
             .node_builder()
             .name(&node_name)
             // A library must not take over the application's SIGINT/SIGTERM.
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|e| {
-                ClientError::ipc("creating the client node", e)
-                    .or_permission(&domain, "creating the client node")
-            })?;
+            .signal_handling_mode(SignalHandlingMode::Disabled);
+        let node = domain
+            .create_node::<ipc::Service>(builder)
+            .map_err(|e| ClientError::node(&domain, "creating the client node", e))?;
         let check_interval =
             (self.server_timeout / 10).clamp(MIN_CHECK_INTERVAL, MAX_CHECK_INTERVAL);
         let now = Instant::now();

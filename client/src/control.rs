@@ -133,12 +133,18 @@ impl ControlClientBuilder {
             Domain::given_or_env(self.domain).map_err(|e| ControlError::Node(e.to_string()))?;
         let permission =
             |domain: &Domain| domain.permission_problem().map(ControlError::Permission);
-        let node = domain
+        let builder = domain
             .node_builder()
             // A library must not take over the application's SIGINT/SIGTERM.
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|e| permission(&domain).unwrap_or(ControlError::Node(format!("{e:?}"))))?;
+            .signal_handling_mode(SignalHandlingMode::Disabled);
+        let node = domain
+            .create_node::<ipc::Service>(builder)
+            .map_err(|e| match e {
+                vibroplant_ipc::NodeError::Domain(problem) => ControlError::Permission(problem),
+                vibroplant_ipc::NodeError::Create(e) => {
+                    permission(&domain).unwrap_or(ControlError::Node(format!("{e:?}")))
+                }
+            })?;
         let service = services.control(&node).open().map_err(|e| match e {
             RequestResponseOpenError::ExceedsMaxNumberOfNodes => ControlError::Busy {
                 prefix: self.prefix.clone(),

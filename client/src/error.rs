@@ -145,6 +145,21 @@ impl ClientError {
         }
     }
 
+    /// A failed [`Domain::create_node`](crate::Domain::create_node): a guarded
+    /// registry says why itself, iceoryx2's failure gets the permission check.
+    pub(crate) fn node(
+        domain: &crate::Domain,
+        operation: &'static str,
+        error: vibroplant_ipc::NodeError,
+    ) -> Self {
+        match error {
+            vibroplant_ipc::NodeError::Domain(problem) => Self::Permission { operation, problem },
+            vibroplant_ipc::NodeError::Create(e) => {
+                Self::ipc(operation, e).or_permission(domain, operation)
+            }
+        }
+    }
+
     pub(crate) fn ipc(operation: &'static str, error: impl core::fmt::Debug) -> Self {
         Self::Ipc {
             operation,

@@ -101,15 +101,13 @@ impl PlantMonitorBuilder {
             operation: "choosing the iceoryx2 domain",
             detail: problem.to_string().into(),
         })?;
-        let node = domain
+        let builder = domain
             .node_builder()
             .name(&node_name)
-            .signal_handling_mode(self.signal_handling)
-            .create::<ipc::Service>()
-            .map_err(|e| {
-                ClientError::ipc("creating the monitor node", e)
-                    .or_permission(&domain, "creating the monitor node")
-            })?;
+            .signal_handling_mode(self.signal_handling);
+        let node = domain
+            .create_node::<ipc::Service>(builder)
+            .map_err(|e| ClientError::node(&domain, "creating the monitor node", e))?;
         let now = Instant::now();
         let mut monitor = PlantMonitor {
             ports: None,

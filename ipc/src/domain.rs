@@ -28,9 +28,12 @@ use std::io;
 use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use iceoryx2::config::Config;
+use iceoryx2::node::{Node, NodeCreationFailure};
 use iceoryx2::prelude::{FileName, FilePath, NodeBuilder, SemanticString};
+use iceoryx2::service::Service;
 
 /// Env variable naming the domain when no `--domain` is given.
 pub const DOMAIN_ENV: &str = "VIBROPLANT_DOMAIN";
@@ -90,6 +93,12 @@ pub enum DomainError {
         owner: u32,
         uid: u32,
     },
+    /// The node registry is empty (truncated, or left by a process killed while
+    /// creating it): iceoryx2 0.10 would wait for it for ever.
+    #[error(
+        "the node registry {path} of the iceoryx2 domain `{domain}` is empty (damaged, or its creator died): iceoryx2 would wait on it for ever; fix: stop every process of the domain and `rm {path}`"
+    )]
+    DamagedRegistry { domain: String, path: String },
     /// Another I/O error while checking or creating a path.
     #[error("iceoryx2 domain `{domain}`: {what} {path}: {detail}")]
     Io {
@@ -99,6 +108,22 @@ pub enum DomainError {
         detail: String,
     },
 }
+
+/// Why [`Domain::create_node`] failed.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum NodeError {
+    /// The domain's node registry is another user's or damaged.
+    #[error(transparent)]
+    Domain(#[from] DomainError),
+    /// iceoryx2 could not create the node.
+    #[error("iceoryx2: creating the node failed: {0:?}")]
+    Create(NodeCreationFailure),
+}
+
+/// How long an empty node registry may stay empty before it counts as damaged:
+/// iceoryx2 creates the file, then sizes it, so another process may be between
+/// the two.
+const REGISTRY_SETTLE: Duration = Duration::from_millis(500);
 
 /// What [`Domain::check`] changed.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -256,6 +281,64 @@ impl Domain {
     pub fn node_builder(&self) -> NodeBuilder {
         self.install_as_global();
         NodeBuilder::new().config(&self.config)
+    }
+
+    /// Creates `builder`'s node (from [`node_builder`](Self::node_builder)) with
+    /// the domain's node registry guarded, as every vibroplant process does:
+    ///
+    /// - before: a registry of another user is refused ([`DomainError::NotOwned`]:
+    ///   that user could truncate it and hang every process of the domain); an
+    ///   empty one, which iceoryx2 0.10 would wait on for ever, is refused after
+    ///   [`REGISTRY_SETTLE`] ([`DomainError::DamagedRegistry`]); our own one open
+    ///   to others is made 0600;
+    /// - after: the registry this process may just have created (iceoryx2 makes
+    ///   it 0666) is made 0600.
+    ///
+    /// ```no_run
+    /// use iceoryx2::prelude::*;
+    /// use vibroplant_ipc::Domain;
+    ///
+    /// let domain = Domain::with("doc-node", std::env::temp_dir().join("vp-doc-node")).unwrap();
+    /// let node = domain.create_node::<ipc::Service>(domain.node_builder()).unwrap();
+    /// # drop(node);
+    /// ```
+    pub fn create_node<S: Service>(&self, builder: NodeBuilder) -> Result<Node<S>, NodeError> {
+        self.guard_registry()?;
+        let node = builder.create::<S>().map_err(NodeError::Create)?;
+        self.guard_registry()?;
+        Ok(node)
+    }
+
+    /// The node-registry half of [`create_node`](Self::create_node), for a
+    /// process that creates its nodes otherwise.
+    pub fn guard_registry(&self) -> Result<(), DomainError> {
+        let uid = effective_uid();
+        for path in self.shm_files().into_iter().filter(|p| is_node_registry(p)) {
+            let settle = Instant::now() + REGISTRY_SETTLE;
+            loop {
+                let Ok(meta) = fs::symlink_metadata(&path) else {
+                    break; // removed meanwhile: iceoryx2 creates a new one
+                };
+                if meta.uid() != uid {
+                    return Err(self.not_owned(&path, meta.uid(), uid));
+                }
+                if meta.mode() & 0o077 != 0 {
+                    fs::set_permissions(&path, fs::Permissions::from_mode(0o600))
+                        .map_err(|e| self.io_error("tightening", &path, e))?;
+                }
+                if meta.len() > 0 {
+                    break;
+                }
+                if Instant::now() >= settle {
+                    return Err(DomainError::DamagedRegistry {
+                        domain: self.name.clone(),
+                        path: path.display().to_string(),
+                    });
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+        Ok(())
     }
 
     /// iceoryx2 cleans a dead node whose details are gone (a process killed while it

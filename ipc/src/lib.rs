@@ -28,7 +28,7 @@ mod services;
 
 pub use domain::{
     DEFAULT_DOMAIN, DEFAULT_ROOT_PARENT, DOMAIN_ENV, DOMAIN_ROOT_ENV, Domain, DomainCheck,
-    DomainError, SHM_DIR, effective_uid,
+    DomainError, NodeError, SHM_DIR, effective_uid,
 };
 pub use latency::{
     HISTOGRAM_HIGHEST_NS, HISTOGRAM_LOWEST_NS, HISTOGRAM_SIGNIFICANT_DIGITS, LatencySummary,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import os
+import time
 
 #: The iceoryx2 version of the Rust workspace (``Cargo.lock``) and of the
 #: ``iceoryx2==`` pin in ``python/pyproject.toml``. A test keeps the three equal.
@@ -134,6 +135,58 @@ def node_builder():
     return iox2.NodeBuilder.new().config(domain_config())
 
 
+#: How long an empty node registry may stay empty (its creator between creating
+#: and sizing it) before it counts as damaged; as the Rust processes wait.
+REGISTRY_SETTLE_S = 0.5
+
+
+def guard_registry():
+    """The node-registry guard every vibroplant process runs before and after
+    creating a node, as ``Domain::create_node`` on the Rust side: a registry of
+    another user is refused (that user could truncate it and hang the domain), an
+    empty one (iceoryx2 0.10 would wait on it for ever) is refused after
+    :data:`REGISTRY_SETTLE_S`, and our own one is made 0600 (iceoryx2 creates it
+    0666). Returns the problem as text (naming the file and the fix), else ``None``."""
+    try:
+        name = domain_name()
+        prefix = f"iox2_{name}_"
+        registries = [
+            f"/dev/shm/{f}" for f in os.listdir("/dev/shm") if f.startswith(prefix) and f.endswith(".global_mgmt")
+        ]
+    except (OSError, DomainError):
+        return None
+    uid = os.geteuid()
+    for path in registries:
+        settle = time.monotonic() + REGISTRY_SETTLE_S
+        while True:
+            try:
+                st = os.lstat(path)
+            except OSError:
+                break  # removed meanwhile: iceoryx2 creates a new one
+            if st.st_uid != uid:
+                return (
+                    f"permission: {path} belongs to uid {st.st_uid}, but this process runs as uid {uid}: "
+                    f"that user could squat or blind the domain `{name}`; remove it as its owner or root "
+                    f"(`rm -rf {path}`), or run every process of the rig as uid {st.st_uid}, or choose "
+                    f"another domain ({DOMAIN_ENV})"
+                )
+            if st.st_mode & 0o077:
+                try:
+                    os.chmod(path, 0o600)
+                except OSError as e:
+                    return f"permission: tightening {path} failed: {e}"
+            if st.st_size > 0:
+                break
+            if time.monotonic() >= settle:
+                return (
+                    f"the node registry {path} of the iceoryx2 domain `{name}` is empty (damaged, or its "
+                    f"creator died): iceoryx2 would wait on it for ever; fix: stop every process of the "
+                    f"domain and `rm {path}`"
+                )
+            time.sleep(0.01)
+    return None
+
+
 __all__ = [
     "DEFAULT_DOMAIN",
     "DOMAIN_ENV",
@@ -146,6 +199,7 @@ __all__ = [
     "domain_name",
     "domain_root",
     "iox2",
+    "guard_registry",
     "node_builder",
     "permission_problem",
 ]

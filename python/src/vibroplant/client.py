@@ -12,7 +12,7 @@ import os
 import time
 from typing import List, Optional
 
-from ._iox import iox2, node_builder, permission_problem
+from ._iox import guard_registry, iox2, node_builder, permission_problem
 from .errors import (
     GoneReason,
     IncompatibleService,
@@ -289,6 +289,9 @@ class PlantClient:
             name = iox2.NodeName.new(node_name)
         except iox2.SemanticStringError as e:
             raise IpcError("naming the client node", e) from None
+        problem = guard_registry()
+        if problem:
+            raise PermissionProblem("creating the client node", problem)
         try:
             self._node = (
                 node_builder()
@@ -302,6 +305,10 @@ class PlantClient:
             if problem:
                 raise PermissionProblem("creating the client node", problem) from None
             raise IpcError("creating the client node", e) from None
+        problem = guard_registry()
+        if problem:
+            self._node = None
+            raise PermissionProblem("creating the client node", problem)
         try:
             self._connect()
         except BaseException:

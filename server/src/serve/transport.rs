@@ -28,7 +28,9 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::dynamic_config::publish_subscribe::PublisherDetails;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;
-use vibroplant_ipc::{Domain, DomainError, FORCE_BUFFER, InvalidServiceName, PlantServices};
+use vibroplant_ipc::{
+    Domain, DomainError, FORCE_BUFFER, InvalidServiceName, NodeError, PlantServices,
+};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, ServiceNames,
     VoltageCommand,
@@ -172,16 +174,20 @@ fn create_node(domain: &Domain, name: &str) -> Result<Node<ipc::Service>, Transp
         detail,
     };
     let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
-    domain
+    let builder = domain
         .node_builder()
         .name(&node_name)
         // SIGINT/SIGTERM belong to the server (see `signals`).
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| match domain.permission_problem() {
+        .signal_handling_mode(SignalHandlingMode::Disabled);
+    domain
+        .create_node::<ipc::Service>(builder)
+        .map_err(|e| match e {
+            NodeError::Domain(problem) => TransportError::Domain(problem),
             // iceoryx2 says `InternalError`: name the real cause.
-            Some(problem) => TransportError::Domain(problem),
-            None => err(format!("{e:?}")),
+            NodeError::Create(e) => match domain.permission_problem() {
+                Some(problem) => TransportError::Domain(problem),
+                None => err(format!("{e:?}")),
+            },
         })
 }
 

@@ -493,12 +493,14 @@ fn run_controller(
                 ),
             }
         }
-        Some(e @ (ClientError::ServerNotRunning { .. } | ClientError::InvalidPrefix { .. })) => {
-            Ended::Failed {
-                code: 2,
-                message: e.to_string(),
-            }
-        }
+        Some(
+            e @ (ClientError::ServerNotRunning { .. }
+            | ClientError::InvalidPrefix { .. }
+            | ClientError::Permission { .. }),
+        ) => Ended::Failed {
+            code: 2,
+            message: e.to_string(),
+        },
         Some(e) => Ended::Failed {
             code: 1,
             message: e.to_string(),

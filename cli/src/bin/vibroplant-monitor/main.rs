@@ -83,6 +83,11 @@ enum MonitorError {
         operation: &'static str,
         detail: String,
     },
+    /// The domain's files are another user's or damaged: exit 2, as at start.
+    Permission {
+        operation: &'static str,
+        detail: String,
+    },
 }
 
 impl std::fmt::Display for MonitorError {
@@ -104,7 +109,9 @@ impl std::fmt::Display for MonitorError {
                 "schema version mismatch: the server sends SCHEMA_VERSION {server}, this monitor \
                  was built with {SCHEMA_VERSION}; rebuild both from the same vibroplant-schemas"
             ),
-            Self::Ipc { operation, detail } => write!(f, "iceoryx2: {operation} failed: {detail}"),
+            Self::Ipc { operation, detail } | Self::Permission { operation, detail } => {
+                write!(f, "iceoryx2: {operation} failed: {detail}")
+            }
         }
     }
 }
@@ -133,7 +140,7 @@ impl MonitorError {
                 operation,
                 detail: detail.to_string(),
             },
-            ClientError::Permission { operation, problem } => Self::Ipc {
+            ClientError::Permission { operation, problem } => Self::Permission {
                 operation,
                 detail: problem.to_string(),
             },
@@ -819,7 +826,7 @@ type Failure = (u8, String);
 
 fn failure(e: MonitorError) -> Failure {
     let code = match e {
-        MonitorError::NotRunning { .. } => 2,
+        MonitorError::NotRunning { .. } | MonitorError::Permission { .. } => 2,
         _ => 1,
     };
     (code, e.to_string())

@@ -26,7 +26,7 @@ from __future__ import annotations
 import time
 from typing import Union
 
-from .._iox import domain_config, iox2, node_builder, permission_problem
+from .._iox import domain_config, guard_registry, iox2, node_builder, permission_problem
 from ..errors import (
     ControlBusy,
     ControlRefused,
@@ -89,6 +89,9 @@ class Control:
         self._timeout = float(timeout)
         self._client = None
         self._service = None
+        problem = guard_registry()
+        if problem:
+            raise PermissionProblem("creating the control node", problem)
         try:
             self._node = (
                 node_builder()
@@ -104,6 +107,10 @@ class Control:
             if problem:
                 raise PermissionProblem("creating the control node", problem) from None
             raise IpcError("creating the control node", e) from None
+        problem = guard_registry()
+        if problem:
+            self._node = None
+            raise PermissionProblem("creating the control node", problem)
         try:
             self._open()
         except BaseException:
