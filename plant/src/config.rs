@@ -5,10 +5,11 @@
 //! The server adds its `[server]` section on top (`vibroplant_server::Config`);
 //! this crate never reads it.
 
-use crate::exciter::{EXCITER_KEYS, ExciterConfig};
-use crate::params::{PLANT_KEYS, PlantParams, RangeError, non_negative, positive};
+use crate::exciter::{EXCITER_KEYS, ExciterConfig, check_stability};
+use crate::model::MassState;
+use crate::params::{PLANT_KEYS, PlantParams, RangeError, clip, non_negative, within};
 use crate::sensors::{SENSOR_KEYS, SensorConfig};
-use crate::stepper::{Integrator, Sine, Stepper};
+use crate::stepper::{Integrator, START_CHECK_S, Sine, Stepper};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
@@ -65,11 +66,31 @@ impl Excitation {
         self.source != Source::External
     }
 
+    /// P in [0, [`MAX_AMPLITUDE_N`]], ω in [0, [`MAX_OMEGA_RAD_S`]].
     pub fn validate(&self) -> Result<(), RangeError> {
-        non_negative("excitation.amplitude_n", self.amplitude_n, "N")?;
-        non_negative("excitation.omega_rad_s", self.omega_rad_s, "rad/s")
+        non_negative(
+            "excitation.amplitude_n",
+            self.amplitude_n,
+            MAX_AMPLITUDE_N,
+            "N",
+        )?;
+        non_negative(
+            "excitation.omega_rad_s",
+            self.omega_rad_s,
+            MAX_OMEGA_RAD_S,
+            "rad/s",
+        )
     }
 }
+
+/// The largest built-in excitation amplitude P, N.
+pub const MAX_AMPLITUDE_N: f64 = 1e6;
+/// The largest drive frequency ω, rad/s (about 160 kHz).
+pub const MAX_OMEGA_RAD_S: f64 = 1e6;
+/// The shortest integration step, s (a 10 MHz tick).
+pub const MIN_DT_S: f64 = 1e-7;
+/// The longest integration step, s (a 100 Hz tick).
+pub const MAX_DT_S: f64 = 1e-2;
 
 /// `[integration]`: the fixed step.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -86,6 +107,13 @@ impl Default for Integration {
             dt_s: 1e-4,
             integrator: Integrator::Exact,
         }
+    }
+}
+
+impl Integration {
+    /// `dt_s` in [[`MIN_DT_S`], [`MAX_DT_S`]].
+    pub fn validate(&self) -> Result<(), RangeError> {
+        within("integration.dt_s", self.dt_s, MIN_DT_S, MAX_DT_S, "s")
     }
 }
 
@@ -106,7 +134,7 @@ impl PlantConfig {
     pub fn validate(&self) -> Result<(), RangeError> {
         self.plant.validate()?;
         self.excitation.validate()?;
-        positive("integration.dt_s", self.integration.dt_s, "s")?;
+        self.integration.validate()?;
         self.exciter.validate()?;
         self.sensors.validate()?;
         if self.exciter.is_electromagnet() && self.excitation.source == Source::Sum {
@@ -156,6 +184,74 @@ impl PlantConfig {
     }
 }
 
+// The constructor from a configuration lives beside the configuration, so that the
+// stepper knows only plain parameters and the modules depend one way (config → stepper).
+impl Stepper {
+    /// The configured plant, excitation and integrator, discretized. An
+    /// electromagnet plant must be statically stable ([`check_stability`]) and
+    /// survive its built-in supply switching on from rest ([`START_CHECK_S`]).
+    pub fn from_config(config: &PlantConfig) -> Result<Self, RangeError> {
+        config.integration.validate()?;
+        if config.exciter.is_electromagnet() {
+            check_stability(
+                &config.exciter,
+                &config.plant,
+                config.excitation.omega_rad_s,
+            )?;
+            let supply = config
+                .excitation
+                .uses_builtin()
+                .then_some(config.excitation.omega_rad_s);
+            let stepper = Self::electromagnet(
+                &config.plant,
+                config.integration.dt_s,
+                config.exciter,
+                supply,
+            )?;
+            if supply.is_some() {
+                check_start(&stepper, config)?;
+            }
+            return Ok(stepper);
+        }
+        Self::new(
+            &config.plant,
+            config.integration.dt_s,
+            config.integration.integrator,
+            config.excitation.sine(),
+        )
+    }
+}
+
+/// Refuses an electromagnet plant whose armature strikes the core when its built-in
+/// supply switches on at full voltage from rest: the static check
+/// ([`check_stability`]) holds in steady operation, but the start's transient swings
+/// the armature further (docs/exciter.md, "Hard start"). Runs [`START_CHECK_S`] of
+/// the plant (a few ms of work).
+fn check_start(stepper: &Stepper, config: &PlantConfig) -> Result<(), RangeError> {
+    let Some(coupled) = stepper.coupled() else {
+        return Ok(());
+    };
+    let mut state = MassState::default();
+    let ticks = (START_CHECK_S / config.integration.dt_s).ceil() as u64;
+    for _ in 0..ticks {
+        if let Err(strike) = coupled.step(&mut state, [0.0; 2]) {
+            return Err(RangeError::new(
+                "plant.c2",
+                config.plant.c2,
+                format!(
+                    "large enough that the armature does not strike the core when the built-in supply                      (exciter.voltage_amplitude_v = {} V) switches on from rest: it struck magnet group {}                      (gap {:.2e} m) at t = {:.1} ms; raise plant.c2 or damping, or lower the voltage                      (docs/exciter.md)",
+                    config.exciter.voltage_amplitude_v,
+                    ["A", "B"][strike.group],
+                    strike.gap_m,
+                    state.tick as f64 * config.integration.dt_s * 1e3
+                ),
+            ));
+        }
+        state.tick += 1;
+    }
+    Ok(())
+}
+
 /// The keys of each physics section, for "unknown key" errors.
 pub const PHYSICS_SECTIONS: [(&str, &[&str]); 5] = [
     ("plant", &PLANT_KEYS),
@@ -170,7 +266,7 @@ pub const PHYSICS_SECTIONS: [(&str, &[&str]); 5] = [
 pub enum ConfigError {
     #[error("{0}")]
     Range(#[from] RangeError),
-    #[error("{}unknown key `{key}`{}: valid keys are {valid}", where_(.origin), suggestion(.nearest))]
+    #[error("{}unknown key `{}`{}: valid keys are {valid}", where_(.origin), clip(.key), suggestion(.nearest))]
     UnknownKey {
         key: String,
         /// `FILE line N` or `--set`.
@@ -181,7 +277,7 @@ pub enum ConfigError {
     },
     #[error("{origin}: malformed TOML: {message}")]
     Malformed { origin: String, message: String },
-    #[error("--set {arg}: expected KEY=VALUE, e.g. plant.c2=1500")]
+    #[error("--set {}: expected KEY=VALUE, e.g. plant.c2=1500", clip(.arg))]
     SetSyntax { arg: String },
     #[error("{origin}: {key}: {message}")]
     Type {
@@ -242,7 +338,7 @@ fn line_of(text: &str, section: &str, field: &str) -> Option<usize> {
 /// Where a key's value came from: `FILE line N`, or the `--set` that gave it.
 fn origin_of(origin: &str, text: &str, section: &str, field: &str, set: Option<&str>) -> String {
     match set {
-        Some(arg) => format!("--set {arg}"),
+        Some(arg) => format!("--set {}", clip(arg)),
         None => match line_of(text, section, field) {
             Some(line) => format!("{origin} line {line}"),
             None => origin.to_owned(),
@@ -272,6 +368,22 @@ fn type_mismatch(default: &toml::Value, value: &toml::Value) -> Option<&'static 
 
 fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// `message` with every `quoted` part (a value serde or toml echoes) cut by [`clip`].
+fn clip_quoted(message: &str) -> String {
+    message
+        .split('`')
+        .enumerate()
+        .map(|(i, part)| {
+            if i % 2 == 1 {
+                clip(part)
+            } else {
+                part.to_owned()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("`")
 }
 
 /// One section's keys, `plant.m_a, plant.m_n, …`.
@@ -355,7 +467,7 @@ fn check_types(
             return Err(ConfigError::Type {
                 origin: origin_of(origin, text, section, field, set),
                 key: dotted,
-                message: format!("expected {expected}, got {value}"),
+                message: format!("expected {expected}, got {}", clip(&value.to_string())),
             });
         }
     }
@@ -385,9 +497,9 @@ pub fn parse_sections(
         message: match e.span() {
             Some(span) => {
                 let line = text[..span.start].matches('\n').count() + 1;
-                format!("line {line}: {}", one_line(e.message()))
+                format!("line {line}: {}", clip_quoted(&one_line(e.message())))
             }
-            None => one_line(e.message()),
+            None => clip_quoted(&one_line(e.message())),
         },
     })?;
     check_keys(origin, text, &table, sections)?;
@@ -450,6 +562,7 @@ pub fn deserialize_section<T: DeserializeOwned>(
         })
     });
     let (key, message) = culprit.unwrap_or((section.to_owned(), one_line(error.message())));
+    let message = clip_quoted(&message);
     Err(ConfigError::Type {
         origin: origin.to_owned(),
         key,

@@ -15,12 +15,15 @@
 //! not i). The equations are pinned: docs/exciter.md derives the defaults and the
 //! stability condition.
 
-use crate::params::{PlantParams, RangeError, non_negative, positive};
+use crate::params::{PlantParams, RangeError, non_negative, number, positive, within};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
 /// μ0, H/m.
 pub const MU0: f64 = 4.0e-7 * PI;
+
+/// The least `exciter.min_gap_m`, m: a strike threshold of 0.1 µm.
+pub const MIN_GAP_M: f64 = 1e-7;
 
 /// What drives the plant: a force (eq. 7 as the paper has it) or coil voltages.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -105,34 +108,60 @@ impl ExciterConfig {
         self.kind == ExciterKind::Electromagnet
     }
 
+    /// Every key within its range:
+    ///
+    /// | key | range |
+    /// |-----|-------|
+    /// | `turns` | [1, 1e5] |
+    /// | `pole_area_m2` | [1e-6, 1] m² |
+    /// | `air_gap_m` | [1e-5, 0.1] m |
+    /// | `resistance_ohm` | [1e-6, 1e6] Ω |
+    /// | `leakage_inductance_h` | [0, 100] H |
+    /// | `min_gap_m` | [1e-7 m, `air_gap_m`) |
+    /// | `max_voltage_v` | (0, 1e5] V |
+    /// | `voltage_amplitude_v` | [0, `max_voltage_v`] |
     pub fn validate(&self) -> Result<(), RangeError> {
-        positive("exciter.turns", self.turns, "turns")?;
-        positive("exciter.pole_area_m2", self.pole_area_m2, "m^2")?;
-        positive("exciter.air_gap_m", self.air_gap_m, "m")?;
-        positive("exciter.resistance_ohm", self.resistance_ohm, "ohm")?;
+        within("exciter.turns", self.turns, 1.0, 1e5, "turns")?;
+        within("exciter.pole_area_m2", self.pole_area_m2, 1e-6, 1.0, "m^2")?;
+        within("exciter.air_gap_m", self.air_gap_m, 1e-5, 0.1, "m")?;
+        within(
+            "exciter.resistance_ohm",
+            self.resistance_ohm,
+            1e-6,
+            1e6,
+            "ohm",
+        )?;
         non_negative(
             "exciter.leakage_inductance_h",
             self.leakage_inductance_h,
+            100.0,
             "H",
         )?;
-        if !(self.min_gap_m.is_finite() && self.min_gap_m > 0.0 && self.min_gap_m < self.air_gap_m)
+        if !(self.min_gap_m.is_finite()
+            && self.min_gap_m >= MIN_GAP_M
+            && self.min_gap_m < self.air_gap_m)
         {
             return Err(RangeError::new(
                 "exciter.min_gap_m",
                 self.min_gap_m,
                 format!(
-                    "finite, > 0 and < exciter.air_gap_m = {} (m)",
-                    self.air_gap_m
+                    "finite, >= {} and < exciter.air_gap_m = {} (m)",
+                    number(MIN_GAP_M),
+                    number(self.air_gap_m)
                 ),
             ));
         }
-        non_negative("exciter.voltage_amplitude_v", self.voltage_amplitude_v, "V")?;
-        positive("exciter.max_voltage_v", self.max_voltage_v, "V")?;
-        if self.voltage_amplitude_v > self.max_voltage_v {
+        positive("exciter.max_voltage_v", self.max_voltage_v, 1e5, "V")?;
+        if !(self.voltage_amplitude_v.is_finite()
+            && (0.0..=self.max_voltage_v).contains(&self.voltage_amplitude_v))
+        {
             return Err(RangeError::new(
                 "exciter.voltage_amplitude_v",
                 self.voltage_amplitude_v,
-                format!("<= exciter.max_voltage_v = {} (V)", self.max_voltage_v),
+                format!(
+                    "finite and >= 0 and <= exciter.max_voltage_v = {} (V)",
+                    number(self.max_voltage_v)
+                ),
             ));
         }
         Ok(())
@@ -495,7 +524,7 @@ mod tests {
         let err = e.validate().unwrap_err().to_string();
         assert!(
             err.starts_with(
-                "exciter.min_gap_m = 0.002 is invalid: must be finite, > 0 and < exciter.air_gap_m"
+                "exciter.min_gap_m = 0.002 is invalid: must be finite, >= 1e-7 and < exciter.air_gap_m"
             ),
             "{err}"
         );

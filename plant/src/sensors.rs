@@ -3,7 +3,7 @@
 //! generator keyed by (`seed`, tick, channel), so runs and replays stay
 //! bit-identical whatever order ticks are computed in.
 
-use crate::params::{RangeError, non_negative, positive};
+use crate::params::{RangeError, non_negative, within};
 use serde::{Deserialize, Serialize};
 
 /// Standard gravity, m/s².
@@ -56,11 +56,19 @@ pub struct Sensed {
 }
 
 impl SensorConfig {
+    /// `accel_v_per_g` in [1e-6, 1e3] V/g, `accel_range_v` in [1e-3, 1e3] V,
+    /// `accel_noise_v` in [0, 1e3] V, `current_noise_a` in [0, 1e4] A; `seed` any.
     pub fn validate(&self) -> Result<(), RangeError> {
-        positive("sensors.accel_v_per_g", self.accel_v_per_g, "V/g")?;
-        positive("sensors.accel_range_v", self.accel_range_v, "V")?;
-        non_negative("sensors.accel_noise_v", self.accel_noise_v, "V")?;
-        non_negative("sensors.current_noise_a", self.current_noise_a, "A")
+        within(
+            "sensors.accel_v_per_g",
+            self.accel_v_per_g,
+            1e-6,
+            1e3,
+            "V/g",
+        )?;
+        within("sensors.accel_range_v", self.accel_range_v, 1e-3, 1e3, "V")?;
+        non_negative("sensors.accel_noise_v", self.accel_noise_v, 1e3, "V")?;
+        non_negative("sensors.current_noise_a", self.current_noise_a, 1e4, "A")
     }
 
     /// The readings at `tick` of a tray acceleration and two coil currents.

@@ -371,7 +371,32 @@ impl ForceSource for Replay {
     }
 }
 
-/// The free-armature drift velocity `P/(m_p ω)` for sine forcing from rest, m/s.
+/// The free-armature drift velocity `P/(m_p ω)` for sine forcing from rest, m/s;
+/// 0 when the sine is zero (`P = 0` or `ω = 0`: no force, no drift).
 pub fn armature_drift_m_s(config: &PlantConfig) -> f64 {
-    config.excitation.amplitude_n / (config.plant.m_p * config.excitation.omega_rad_s)
+    let e = &config.excitation;
+    if e.amplitude_n == 0.0 || e.omega_rad_s == 0.0 {
+        return 0.0;
+    }
+    e.amplitude_n / (config.plant.m_p * e.omega_rad_s)
+}
+
+/// The most ticks an offline run takes: 1e12, days of work at ten million steps per
+/// second, and far inside `u64` (and exact as an `f64`).
+pub const MAX_TICKS: u64 = 1_000_000_000_000;
+
+/// The ticks of an offline run of `duration_s` at the step `dt_s` (`simulate
+/// --duration`): `duration_s` finite, >= 0 and at most [`MAX_TICKS`] steps.
+pub fn run_ticks(duration_s: f64, dt_s: f64) -> Result<u64, String> {
+    let ticks = (duration_s / dt_s).round();
+    if duration_s.is_finite() && duration_s >= 0.0 && ticks <= MAX_TICKS as f64 {
+        return Ok(ticks as u64);
+    }
+    Err(format!(
+        "--duration {} is invalid: must be finite and >= 0 and <= {} (s: at most {} ticks of integration.dt_s = {} s)",
+        crate::params::number(duration_s),
+        crate::params::number(MAX_TICKS as f64 * dt_s),
+        crate::params::number(MAX_TICKS as f64),
+        crate::params::number(dt_s),
+    ))
 }

@@ -12,12 +12,11 @@
 //! `sin(ω k dt)` every [`ANCHOR_TICKS`] ticks, so rounding drift stays bounded and
 //! identical inputs by tick give bit-identical states.
 
-use crate::config::PlantConfig;
 use crate::coupled::{CoilSample, Coupled, Strike};
-use crate::exciter::{ExciterConfig, check_stability};
+use crate::exciter::ExciterConfig;
 use crate::expm::{MAX_NORM, expm_dd, one_norm};
 use crate::model::{MassState, Model};
-use crate::params::{PlantParams, RangeError, non_negative, positive};
+use crate::params::{PlantParams, RangeError, finite_non_negative, finite_positive};
 use nalgebra::{Complex, Matrix2, Matrix6, Matrix6x2, SMatrix, Vector2, Vector6};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -139,14 +138,14 @@ impl Stepper {
         integrator: Integrator,
         sine: Option<Sine>,
     ) -> Result<Self, RangeError> {
-        params.validate()?;
-        positive("integration.dt_s", dt_s, "s")?;
+        params.check_physical()?;
+        finite_positive("integration.dt_s", dt_s, "s")?;
         if let Some(s) = sine {
             if !s.amplitude_n.is_finite() {
                 let e = RangeError::new("excitation.amplitude_n", s.amplitude_n, "finite (N)");
                 return Err(e);
             }
-            non_negative("excitation.omega_rad_s", s.omega_rad_s, "rad/s")?;
+            finite_non_negative("excitation.omega_rad_s", s.omega_rad_s, "rad/s")?;
         }
         let model = Model::new(params);
         check_discretizable(params, &model, dt_s, sine)?;
@@ -180,38 +179,6 @@ impl Stepper {
         })
     }
 
-    /// The configured plant, excitation and integrator, discretized. An
-    /// electromagnet plant must be statically stable ([`check_stability`]).
-    pub fn from_config(config: &PlantConfig) -> Result<Self, RangeError> {
-        if config.exciter.is_electromagnet() {
-            check_stability(
-                &config.exciter,
-                &config.plant,
-                config.excitation.omega_rad_s,
-            )?;
-            let supply = config
-                .excitation
-                .uses_builtin()
-                .then_some(config.excitation.omega_rad_s);
-            let stepper = Self::electromagnet(
-                &config.plant,
-                config.integration.dt_s,
-                config.exciter,
-                supply,
-            )?;
-            if supply.is_some() {
-                check_start(&stepper, config)?;
-            }
-            return Ok(stepper);
-        }
-        Self::new(
-            &config.plant,
-            config.integration.dt_s,
-            config.integration.integrator,
-            config.excitation.sine(),
-        )
-    }
-
     /// The electromagnet plant: `params`' mechanics driven by `exciter`'s magnets,
     /// fed by its built-in supply at `supply_omega_rad_s` (if any) plus a
     /// controller's voltages. Integrated by [`Coupled`] (RK4 substeps).
@@ -221,13 +188,13 @@ impl Stepper {
         exciter: ExciterConfig,
         supply_omega_rad_s: Option<f64>,
     ) -> Result<Self, RangeError> {
-        params.validate()?;
+        params.check_physical()?;
         exciter.validate()?;
-        positive("integration.dt_s", dt_s, "s")?;
+        finite_positive("integration.dt_s", dt_s, "s")?;
         let model = Model::new(params);
         check_discretizable(params, &model, dt_s, None)?;
         if let Some(w) = supply_omega_rad_s {
-            non_negative("excitation.omega_rad_s", w, "rad/s")?;
+            finite_non_negative("excitation.omega_rad_s", w, "rad/s")?;
         }
         let coupled = Coupled::new(&model, exciter, supply_omega_rad_s, dt_s);
         if Coupled::fastest_rate(&model, &exciter) * dt_s / crate::coupled::SUBSTEP_TURN
@@ -439,36 +406,6 @@ impl Rk4 {
 
 /// How long the start check of [`Stepper::from_config`] runs the built-in supply from rest, s.
 pub const START_CHECK_S: f64 = 0.3;
-
-/// Refuses an electromagnet plant whose armature strikes the core when its built-in
-/// supply switches on at full voltage from rest: the static check
-/// ([`check_stability`]) holds in steady operation, but the start's transient swings
-/// the armature further (docs/exciter.md, "Hard start"). Runs [`START_CHECK_S`] of
-/// the plant (a few ms of work).
-fn check_start(stepper: &Stepper, config: &PlantConfig) -> Result<(), RangeError> {
-    let Some(coupled) = stepper.coupled() else {
-        return Ok(());
-    };
-    let mut state = MassState::default();
-    let ticks = (START_CHECK_S / config.integration.dt_s).ceil() as u64;
-    for _ in 0..ticks {
-        if let Err(strike) = coupled.step(&mut state, [0.0; 2]) {
-            return Err(RangeError::new(
-                "plant.c2",
-                config.plant.c2,
-                format!(
-                    "large enough that the armature does not strike the core when the built-in supply                      (exciter.voltage_amplitude_v = {} V) switches on from rest: it struck magnet group {}                      (gap {:.2e} m) at t = {:.1} ms; raise plant.c2 or damping, or lower the voltage                      (docs/exciter.md)",
-                    config.exciter.voltage_amplitude_v,
-                    ["A", "B"][strike.group],
-                    strike.gap_m,
-                    state.tick as f64 * config.integration.dt_s * 1e3
-                ),
-            ));
-        }
-        state.tick += 1;
-    }
-    Ok(())
-}
 
 /// Refuses plants no fixed step can discretize, before any matrix exponential runs:
 /// a mass whose inverse overflows (a subnormal), a state matrix with non-finite

@@ -147,10 +147,9 @@ fn random_extreme_combinations_end_finite_or_refused() {
         let m = [pick(&mut rng), pick(&mut rng), pick(&mut rng)];
         let c = [pick(&mut rng), pick(&mut rng), pick(&mut rng)];
         let mu = [pick(&mut rng), pick(&mut rng), pick(&mut rng)];
+        // Beneath the configuration's ranges (which refuse nearly all of these), the
+        // stepper's own guards face every combination.
         let config = config_with(m, c, mu, pick(&mut rng), pick(&mut rng));
-        if config.validate().is_err() {
-            continue;
-        }
         if check(&config, 500) {
             accepted += 1;
         } else {
