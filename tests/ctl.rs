@@ -5,8 +5,8 @@
 mod support;
 
 use support::{
-    Csv, PATIENCE, STATE_COLUMNS, assert_no_residue, forces, run, run_ok, serial, server,
-    state_where,
+    Csv, HOSTILE_VALUES, PATIENCE, STATE_COLUMNS, assert_no_residue, forces, run, run_bounded,
+    run_ok, serial, server, state_where,
 };
 use vibroplant_client::flags;
 use vibroplant_client::testing::Resources;
@@ -158,6 +158,74 @@ fn ctl_set_of_a_subnormal_mass_is_refused_and_the_server_keeps_answering() -> Te
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
+    }
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert_no_residue(&resources, &[pid]);
+    Ok(())
+}
+
+/// `ctl set` of every numeric key a running server takes (`plant.*`, `excitation.*`)
+/// at every hostile value, on a lockstep server: each is applied (exit 0) or refused
+/// with one line naming the key (exit 1), never a panic, never a hang (the harness
+/// kills a `ctl` that outlives its limit); the server then still ticks.
+#[test]
+fn ctl_set_of_every_numeric_key_at_hostile_values_is_applied_or_refused_never_a_panic() -> TestResult
+{
+    let _serial = serial();
+    let server = server().set("excitation.source", "external").spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    let defaults = serde_json::to_value(vibroplant::Config::default())?;
+    let (mut applied, mut refused) = (0, 0);
+    let set = |pair: &str| {
+        let args = ["ctl", "--prefix", &prefix, "set", pair];
+        run_bounded(&args.map(str::to_owned))
+    };
+    for section in ["plant", "excitation"] {
+        for (field, default) in defaults[section].as_object().expect("a table") {
+            if !default.is_number() {
+                continue;
+            }
+            let key = format!("{section}.{field}");
+            for value in HOSTILE_VALUES {
+                let out = set(&format!("{key}={value}"));
+                let err = String::from_utf8_lossy(&out.stderr);
+                match out.status.code() {
+                    Some(0) => {
+                        applied += 1;
+                        // Back to the default, so each value is tried on the same plant.
+                        let back = set(&format!("{key}={default}"));
+                        assert!(
+                            back.status.success(),
+                            "{key}={default}: {}",
+                            String::from_utf8_lossy(&back.stderr)
+                        );
+                    }
+                    Some(1) => {
+                        refused += 1;
+                        assert_eq!(err.trim_end().lines().count(), 1, "{key}={value}: {err}");
+                        assert!(err.contains("refused") && err.contains(section), "{err}");
+                        assert!(err.len() < 600, "{key}={value}: {err}");
+                    }
+                    _ => panic!("{key}={value}: {:?}: {err}", out.status),
+                }
+            }
+        }
+        resources.add_now();
+    }
+    assert!(
+        applied > 10 && refused > 100,
+        "applied {applied}, refused {refused}"
+    );
+    {
+        // Not wedged: the lockstep plant still runs tick by tick.
+        let mut client = server.client()?;
+        resources.add_now();
+        for k in 0..100u64 {
+            client.send_force_for_tick(k, 100.0)?;
+            assert_eq!(client.next_state(PATIENCE)?.tick, k);
+        }
     }
     let exit = server.terminate()?;
     assert!(exit.status.success(), "{}", exit.stderr);

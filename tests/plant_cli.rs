@@ -6,7 +6,7 @@ mod support;
 use serde_json::Value;
 use std::path::PathBuf;
 use std::process::{Command, Output};
-use support::bin;
+use support::{HOSTILE_VALUES, bin, run_bounded};
 
 fn run(args: &[&str]) -> Output {
     Command::new(bin()).args(args).output().unwrap()
@@ -447,7 +447,7 @@ fn simulate_with_a_subnormal_mass_is_refused_not_a_hang() {
             "--set",
             "plant.m_a=1e-300",
             "--set",
-            "plant.c1=1e308",
+            "plant.c1=1e10",
         ],
         &["plant", "‖A·dt‖₁"],
     );
@@ -457,6 +457,18 @@ fn simulate_with_a_subnormal_mass_is_refused_not_a_hang() {
 fn simulate_with_huge_stiffness_or_drive_frequency_is_refused_not_nan_rows() {
     refused(
         &["simulate", "--set", "plant.c1=1e308", "--json"],
+        &["plant.c1 = 1e308", "<= 1e10 (N/m)"],
+    );
+    // In range, but far too stiff for its mass at this step.
+    refused(
+        &[
+            "simulate",
+            "--set",
+            "plant.c1=1e10",
+            "--set",
+            "plant.m_a=1e-3",
+            "--json",
+        ],
         &["plant", "‖A·dt‖₁"],
     );
     refused(
@@ -473,10 +485,16 @@ fn simulate_with_huge_stiffness_or_drive_frequency_is_refused_not_nan_rows() {
 #[test]
 fn simulate_that_overflows_stops_at_the_tick_and_writes_no_non_finite_row() {
     let csv = tmp("overflow.csv");
+    // A force no configuration allows (excitation.amplitude_n <= 1e6 N), given as a
+    // stimulus: the step at 10 ms overflows the armature at once.
     let out = run(&[
         "simulate",
-        "--set",
-        "excitation.amplitude_n=1e308",
+        "--stimulus",
+        "step",
+        "--stimulus-n",
+        "1e308",
+        "--step-at-s",
+        "0.01",
         "--set",
         "plant.m_p=1e-6",
         "--duration",
@@ -488,6 +506,10 @@ fn simulate_that_overflows_stops_at_the_tick_and_writes_no_non_finite_row() {
     assert!(!out.status.success(), "overflow accepted: {err}");
     assert!(err.contains("finite range"), "{err}");
     let text = std::fs::read_to_string(&csv).unwrap();
+    assert!(
+        text.lines().count() > 50,
+        "the rows before the step are written"
+    );
     for line in text.lines().skip(1) {
         assert!(
             line.split(',')
@@ -751,4 +773,280 @@ fn plot_draws_the_panels_of_a_simulate_csv_and_refuses_a_foreign_csv() {
     let foreign = tmp("plot_foreign.csv");
     std::fs::write(&foreign, "a,b\n1,2\n").unwrap();
     refused(&["plot", foreign.to_str().unwrap()], &["no column t_s"]);
+}
+
+/// Every numeric key of the configuration (`section.key`), found in the defaults
+/// so that a key added later is covered too.
+fn numeric_keys() -> Vec<String> {
+    let defaults = serde_json::to_value(vibroplant::Config::default()).unwrap();
+    let mut keys = Vec::new();
+    for (section, table) in defaults.as_object().unwrap() {
+        for (key, value) in table.as_object().unwrap() {
+            if value.is_number() {
+                keys.push(format!("{section}.{key}"));
+            }
+        }
+    }
+    keys
+}
+
+/// Refusals by a rule between keys, which name the rule's key instead of the one
+/// that was set: the discretization (`plant`), the electromagnet's stability
+/// (`plant.c2`), the tick rate, the exciter's voltage and gap, the sine's turn
+/// per step, the step's own limits; and a file TOML cannot read.
+const CROSS_KEY_RULES: [&str; 8] = [
+    "plant = ",
+    "plant.c2 = ",
+    "server.rate_hz = ",
+    "exciter.voltage_amplitude_v = ",
+    "exciter.min_gap_m = ",
+    "excitation.omega_rad_s = ",
+    "integration.dt_s = ",
+    "malformed TOML",
+];
+
+/// Exit 0 (true) or exit 2 with one short line naming `key` (false); anything else
+/// (a panic's 101, a signal) fails.
+fn accepted_or_refused(args: &[String], key: &str) -> bool {
+    let out = run_bounded(args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    match out.status.code() {
+        Some(0) => true,
+        Some(2) => {
+            let line = err.trim_end();
+            assert_eq!(line.lines().count(), 1, "{args:?}: not one line: {err}");
+            assert!(line.len() <= 600, "{args:?}: {} bytes: {line}", line.len());
+            assert!(
+                line.contains(key) || CROSS_KEY_RULES.iter().any(|r| line.contains(r)),
+                "{args:?}: does not name {key}: {line}"
+            );
+            false
+        }
+        _ => panic!(
+            "{args:?}: {:?} (never a panic or a signal): {err}",
+            out.status
+        ),
+    }
+}
+
+/// The bound after `marker` (`<= ` or `>= `) in a refusal, when it is a number.
+fn bound_after(message: &str, marker: &str) -> Option<String> {
+    let rest = &message[message.find(marker)? + marker.len()..];
+    let token: String = rest
+        .chars()
+        .take_while(|c| !c.is_whitespace() && *c != ')' && *c != ',')
+        .collect();
+    token.parse::<f64>().is_ok().then_some(token)
+}
+
+fn strings(args: &[&str]) -> Vec<String> {
+    args.iter().map(|a| a.to_string()).collect()
+}
+
+#[test]
+fn every_numeric_key_at_hostile_values_exits_0_or_2_never_panics_or_hangs() {
+    use vibroplant_client::testing::{residue, unique_prefix};
+    let keys = numeric_keys();
+    assert!(
+        keys.len() >= 39,
+        "only {} numeric keys: {keys:?}",
+        keys.len()
+    );
+    let file = tmp("hostile.toml");
+    let mut served = 0;
+    for key in &keys {
+        let (section, field) = key.split_once('.').unwrap();
+        // The exciter's keys matter most where the exciter runs.
+        let base: &[&str] = if section == "exciter" {
+            &[
+                "--set",
+                "exciter.kind=electromagnet",
+                "--set",
+                "plant.c2=1e6",
+            ]
+        } else {
+            &[]
+        };
+        let simulate = |extra: &[String]| {
+            let mut args = strings(&["simulate", "--duration", "0.01"]);
+            args.extend(strings(base));
+            args.extend_from_slice(extra);
+            args
+        };
+        for value in HOSTILE_VALUES {
+            let set = format!("{key}={value}");
+            let by_set = accepted_or_refused(&simulate(&strings(&["--set", &set])), key);
+            std::fs::write(&file, format!("[{section}]\n{field} = {value}\n")).unwrap();
+            let config = file.to_str().unwrap();
+            let by_file = accepted_or_refused(&simulate(&strings(&["--config", config])), key);
+            // TOML has no NaN spelled `NaN` and no integer above i64::MAX: a file
+            // with one is malformed where `--set` reads it as a word. Both refuse.
+            assert_eq!(by_set, by_file, "{set}: --set and the file disagree");
+            if by_set {
+                // Accepted: the server applies it too (timers, knobs, status period).
+                let prefix = unique_prefix("hostile");
+                let mut args = strings(&["serve", "--prefix", &prefix, "--duration", "0.01"]);
+                args.extend(strings(base));
+                args.extend(strings(&["--set", &set]));
+                accepted_or_refused(&args, key);
+                assert!(residue(&prefix).is_empty(), "{set}: {:?}", residue(&prefix));
+                served += 1;
+            }
+        }
+    }
+    assert!(
+        served > 20,
+        "only {served} hostile values were accepted and served"
+    );
+}
+
+#[test]
+fn every_numeric_key_has_a_finite_range_whose_ends_are_accepted() {
+    use vibroplant_client::testing::{residue, unique_prefix};
+    let mut ends = 0;
+    for key in numeric_keys() {
+        let integer = matches!(
+            key.as_str(),
+            "server.max_catch_up_ticks"
+                | "server.grace_ticks"
+                | "server.cpu"
+                | "server.fifo_priority"
+                | "server.timer_slack_ns"
+                | "server.max_overruns"
+                | "sensors.seed"
+        );
+        let (huge, tiny) = if integer {
+            ("9223372036854775807", "-9223372036854775808")
+        } else {
+            ("1e308", "-1e308")
+        };
+        let mut refusals = Vec::new();
+        for value in [huge, tiny] {
+            let args = strings(&[
+                "simulate",
+                "--duration",
+                "0",
+                "--set",
+                &format!("{key}={value}"),
+            ]);
+            let out = run_bounded(&args);
+            let err = String::from_utf8_lossy(&out.stderr).trim_end().to_owned();
+            if key == "sensors.seed" && value == huge {
+                // Any 64-bit seed is valid.
+                assert_eq!(out.status.code(), Some(0), "{args:?}: {err}");
+                continue;
+            }
+            assert_eq!(
+                out.status.code(),
+                Some(2),
+                "{args:?}: accepted: no finite range"
+            );
+            assert!(err.contains(&key), "{args:?}: {err}");
+            // No float prints as hundreds of digits.
+            assert!(!err.contains("00000000000"), "{args:?}: {err}");
+            refusals.push(err);
+        }
+        // The ends the message states are inside the range.
+        let stated = refusals
+            .iter()
+            .flat_map(|message| [bound_after(message, "<= "), bound_after(message, ">= ")]);
+        for end in stated.flatten() {
+            let set = format!("{key}={end}");
+            let args = strings(&["simulate", "--duration", "0.01", "--set", &set]);
+            let out = run_bounded(&args);
+            let err = String::from_utf8_lossy(&out.stderr);
+            // Accepted, or refused by a rule between keys (an air gap at its least
+            // is below the default strike gap): never by its own range.
+            let own = format!("{key} = {end} is invalid");
+            assert!(
+                out.status.code() == Some(0)
+                    || (out.status.code() == Some(2) && !err.contains(&own)),
+                "{set}: the stated end is refused: {err}"
+            );
+            if out.status.code() != Some(0) {
+                continue;
+            }
+            let prefix = unique_prefix("range-end");
+            let serve = strings(&[
+                "serve",
+                "--prefix",
+                &prefix,
+                "--duration",
+                "0.01",
+                "--set",
+                &set,
+            ]);
+            accepted_or_refused(&serve, &key);
+            assert!(residue(&prefix).is_empty(), "{set}: {:?}", residue(&prefix));
+            ends += 1;
+        }
+    }
+    assert!(ends > 40, "only {ends} range ends were stated and tried");
+}
+
+#[test]
+fn error_lines_cut_long_values_and_print_huge_floats_in_e_notation() {
+    // One command-line argument holds at most 128 KiB: 2 MB values come in a file.
+    let file = tmp("long_values.toml");
+    let path = file.to_str().unwrap();
+    let digits = "9".repeat(2 << 20);
+    let word = "x".repeat(2 << 20);
+    for (text, key) in [
+        (format!("[plant]\nm_a = {digits}\n"), "line 2"),
+        (format!("[plant]\nm_a = \"{word}\"\n"), "plant.m_a"),
+        (
+            format!("[excitation]\nsource = \"{word}\"\n"),
+            "excitation.source",
+        ),
+        (format!("[server]\nmode = \"{word}\"\n"), "server.mode"),
+    ] {
+        std::fs::write(&file, text).unwrap();
+        let out = run(&["simulate", "--config", path]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}", &err[..err.len().min(300)]);
+        assert!(err.len() < 600, "{key}: {} bytes echoed", err.len());
+        assert!(err.contains(key), "{err}");
+    }
+    let long = "x".repeat(100_000);
+    for set in [
+        format!("plant.m_a={long}"),
+        format!("excitation.source={long}"),
+        format!("plant.{long}=1"),
+        long.clone(),
+    ] {
+        let out = run(&["simulate", "--set", &set]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}", &err[..err.len().min(300)]);
+        assert!(err.len() < 2000, "{} bytes echoed", err.len());
+        assert!(err.contains('…'), "{err}");
+    }
+    refused(
+        &["simulate", "--set", "plant.c1=1e308"],
+        &["plant.c1 = 1e308 is invalid", "<= 1e10"],
+    );
+    refused(
+        &[
+            "simulate",
+            "--set",
+            "plant.c1=5e-324",
+            "--set",
+            "plant.c1=-5e-324",
+        ],
+        &["-5e-324"],
+    );
+}
+
+#[test]
+fn a_zero_drive_frequency_warns_of_no_drift_not_infinite_drift() {
+    let out = run(&[
+        "simulate",
+        "--duration",
+        "0.01",
+        "--set",
+        "excitation.omega_rad_s=0",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("(here 0.0000 m/s)"), "{err}");
+    assert!(!err.contains("inf"), "{err}");
 }

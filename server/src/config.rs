@@ -7,7 +7,9 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 pub use vibroplant_plant::config::{ConfigError, Excitation, Integration, PlantConfig, Source};
 use vibroplant_plant::config::{PHYSICS_SECTIONS, deserialize_section, parse_sections};
-use vibroplant_plant::params::{PlantParams, RangeError, non_negative, positive};
+use vibroplant_plant::params::{
+    PlantParams, RangeError, int_within, non_negative, number, positive, within,
+};
 use vibroplant_plant::{ExciterConfig, SensorConfig};
 
 /// How the server paces its ticks.
@@ -211,39 +213,116 @@ impl ServerConfig {
                 self.rate_hz,
                 format!(
                     "1 / integration.dt_s = {} Hz (set both, e.g. --set server.rate_hz=5000 --set integration.dt_s=2e-4)",
-                    1.0 / dt_s
+                    number(1.0 / dt_s)
                 ),
             ));
         }
         Ok(())
     }
 
+    /// Every key within its range (one hour is the longest time any of them takes):
+    ///
+    /// | key | range |
+    /// |-----|-------|
+    /// | `rate_hz` | [100, 1e7] Hz (and `1 / integration.dt_s`, [`Self::check_rate`]) |
+    /// | `hybrid_margin_us` | [0, 1e4] µs |
+    /// | `max_catch_up_ticks` | 0..=1000000 ticks |
+    /// | `grace_ticks` | 0..=1000000000 ticks |
+    /// | `input_timeout_ms` | [1e-3, 3.6e6] ms |
+    /// | `ramp_ms` | [0, 3.6e6] ms |
+    /// | `max_force_n` | (0, 1e6] N |
+    /// | `lockstep_timeout_ms` | [1, 3.6e6] ms |
+    /// | `status_period_ms` | [1, 3.6e6] ms |
+    /// | `cpu` | -1..=1023 |
+    /// | `fifo_priority` | 0..=99 |
+    /// | `timer_slack_ns` | 0..=[`MAX_TIMER_SLACK_NS`] ns |
+    /// | `max_overruns` | 0..=1000000000 |
+    /// | `overrun_window_s` | [1e-3, 3600] s |
     pub fn validate(&self) -> Result<(), RangeError> {
-        positive("server.rate_hz", self.rate_hz, "Hz")?;
-        non_negative("server.hybrid_margin_us", self.hybrid_margin_us, "us")?;
-        positive("server.input_timeout_ms", self.input_timeout_ms, "ms")?;
-        non_negative("server.ramp_ms", self.ramp_ms, "ms")?;
-        positive("server.max_force_n", self.max_force_n, "N")?;
-        positive("server.lockstep_timeout_ms", self.lockstep_timeout_ms, "ms")?;
-        positive("server.status_period_ms", self.status_period_ms, "ms")?;
-        positive("server.overrun_window_s", self.overrun_window_s, "s")?;
-        if self.cpu < -1 {
+        within("server.rate_hz", self.rate_hz, 100.0, 1e7, "Hz")?;
+        non_negative("server.hybrid_margin_us", self.hybrid_margin_us, 1e4, "us")?;
+        int_within(
+            "server.max_catch_up_ticks",
+            self.max_catch_up_ticks,
+            0,
+            1_000_000,
+            "ticks",
+        )?;
+        int_within(
+            "server.grace_ticks",
+            self.grace_ticks,
+            0,
+            1_000_000_000,
+            "ticks",
+        )?;
+        within(
+            "server.input_timeout_ms",
+            self.input_timeout_ms,
+            1e-3,
+            HOUR_MS,
+            "ms",
+        )?;
+        non_negative("server.ramp_ms", self.ramp_ms, HOUR_MS, "ms")?;
+        positive("server.max_force_n", self.max_force_n, 1e6, "N")?;
+        within(
+            "server.lockstep_timeout_ms",
+            self.lockstep_timeout_ms,
+            1.0,
+            HOUR_MS,
+            "ms",
+        )?;
+        within(
+            "server.status_period_ms",
+            self.status_period_ms,
+            1.0,
+            HOUR_MS,
+            "ms",
+        )?;
+        int_within(
+            "server.max_overruns",
+            self.max_overruns,
+            0,
+            1_000_000_000,
+            "overruns",
+        )?;
+        within(
+            "server.overrun_window_s",
+            self.overrun_window_s,
+            1e-3,
+            3600.0,
+            "s",
+        )?;
+        if !(-1..=MAX_CPU).contains(&self.cpu) {
             return Err(RangeError::new(
                 "server.cpu",
                 self.cpu,
-                "-1 (no pinning) or a CPU index >= 0",
+                format!("-1 (no pinning) or a CPU index >= 0 and <= {MAX_CPU}"),
             ));
         }
         if !(0..=99).contains(&self.fifo_priority) {
             return Err(RangeError::new(
                 "server.fifo_priority",
                 self.fifo_priority,
-                "0 (SCHED_OTHER) or a SCHED_FIFO priority 1..=99",
+                "0 (SCHED_OTHER) or a SCHED_FIFO priority >= 1 and <= 99",
             ));
         }
-        Ok(())
+        int_within(
+            "server.timer_slack_ns",
+            self.timer_slack_ns,
+            0,
+            MAX_TIMER_SLACK_NS,
+            "ns; 0 keeps the kernel's default",
+        )
     }
 }
+
+/// One hour, ms: the longest timeout, ramp or status period.
+const HOUR_MS: f64 = 3.6e6;
+
+/// The highest `server.cpu`: the last CPU a `cpu_set_t` holds.
+pub const MAX_CPU: i64 = 1023;
+
+pub use crate::rt::MAX_TIMER_SLACK_NS;
 
 /// The whole configuration. Every section and key is optional; missing ones
 /// take the paper's values.

@@ -878,7 +878,7 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
     }
     let ticks = match &replay {
         Some(r) => r.steps(),
-        None => (a.duration / dt).round() as u64,
+        None => simulate::run_ticks(a.duration, dt)?,
     };
     let physics_changes = replay::physics_changes(&config, &changes)?;
     let mut forces: Box<dyn simulate::ForceSource> = match replay.take() {
@@ -949,8 +949,11 @@ fn cmd_simulate(a: SimulateArgs) -> CmdResult {
     }
     if config.plant.armature_is_free() && config.excitation.source != Source::External {
         eprintln!(
-            "warning: {FREE_ARMATURE_WARNING} (here {:.4} m/s)",
-            simulate::armature_drift_m_s(&config.physics())
+            "warning: {FREE_ARMATURE_WARNING} (here {} m/s)",
+            vibroplant_plant::params::number_with(
+                simulate::armature_drift_m_s(&config.physics()),
+                4
+            )
         );
     }
     if a.json {

@@ -238,3 +238,70 @@ pub fn forces(n: usize, amplitude_n: f64) -> Vec<f64> {
         })
         .collect()
 }
+
+/// Values every numeric config key is tried at: zero, negatives, the ends of `f64`,
+/// subnormals, NaN (TOML's `nan`, and `NaN`, a word), infinities and the `i64`/`u64`
+/// extremes.
+pub const HOSTILE_VALUES: [&str; 18] = [
+    "0",
+    "-0.0",
+    "-1",
+    "1",
+    "1e-308",
+    "-1e-308",
+    "1e308",
+    "-1e308",
+    "5e-324",
+    "-5e-324",
+    "nan",
+    "inf",
+    "-inf",
+    "9223372036854775807",
+    "-9223372036854775808",
+    "18446744073709551615",
+    "4294967297",
+    "NaN",
+];
+
+/// How long [`run_bounded`] lets a run take before it kills it and fails: generous,
+/// since what it catches is a hang, not a slow machine.
+pub const HANG_LIMIT: Duration = Duration::from_secs(120);
+
+/// Runs the binary with `args` to its end; kills it and fails after [`HANG_LIMIT`].
+pub fn run_bounded(args: &[String]) -> Output {
+    use std::io::Read;
+    let mut child = Command::new(bin())
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run vibroplant");
+    // Both pipes drain on threads, so a chatty child never blocks on a full pipe.
+    let drain = |mut pipe: Box<dyn Read + Send>| {
+        std::thread::spawn(move || {
+            let mut buf = Vec::new();
+            let _ = pipe.read_to_end(&mut buf);
+            buf
+        })
+    };
+    let stdout = drain(Box::new(child.stdout.take().expect("piped")));
+    let stderr = drain(Box::new(child.stderr.take().expect("piped")));
+    let started = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().expect("wait for vibroplant") {
+            break status;
+        }
+        if started.elapsed() > HANG_LIMIT {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{args:?}: still running after {HANG_LIMIT:?}: killed (a hang)");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    Output {
+        status,
+        stdout: stdout.join().expect("stdout"),
+        stderr: stderr.join().expect("stderr"),
+    }
+}

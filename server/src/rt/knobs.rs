@@ -48,14 +48,27 @@ impl KnobReport {
     }
 }
 
-/// Sets the calling thread's timer slack (`prctl(PR_SET_TIMERSLACK)`), in ns.
+/// The largest timer slack [`set_timer_slack_ns`] sets, ns (10 ms, a whole tick at
+/// 100 Hz). Far inside what `PR_GET_TIMERSLACK` can report back (its result is a C `int`),
+/// so the read-back confirms every value set; a larger slack would only defer each wake-up
+/// further (at 2^63 ns, forever).
+pub const MAX_TIMER_SLACK_NS: u64 = 10_000_000;
+
+/// Sets the calling thread's timer slack (`prctl(PR_SET_TIMERSLACK)`), in ns, and reads it
+/// back: the report says applied only when the kernel's value is the one asked for.
 ///
 /// The kernel may defer a normal thread's timer expiry by up to its slack (default
 /// 50 µs) to batch wake-ups; that slack lands directly on every sleep's lateness. `1` is the
 /// minimum; `0` resets the thread to the default slack. Threads under `SCHED_FIFO` ignore
-/// the slack. Unprivileged.
+/// the slack. Unprivileged. A slack above [`MAX_TIMER_SLACK_NS`] is refused, not set.
 pub fn set_timer_slack_ns(slack_ns: u64) -> KnobReport {
     const KNOB: &str = "timer_slack_ns";
+    if slack_ns > MAX_TIMER_SLACK_NS {
+        return KnobReport::refused(
+            KNOB,
+            format!("{slack_ns} ns is above the largest slack, {MAX_TIMER_SLACK_NS} ns"),
+        );
+    }
     // SAFETY: PR_GET_TIMERSLACK takes no pointer arguments.
     let before = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
     // SAFETY: PR_SET_TIMERSLACK takes the slack by value; the other arguments are unused.
@@ -72,7 +85,8 @@ pub fn set_timer_slack_ns(slack_ns: u64) -> KnobReport {
     // SAFETY: as above.
     let after = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
     let detail = format!("timer slack {after} ns (was {before} ns)");
-    if slack_ns != 0 && after >= 0 && after as u64 != slack_ns {
+    // 0 asks for the thread's default slack, whatever it is.
+    if slack_ns != 0 && u64::try_from(after) != Ok(slack_ns) {
         return KnobReport::refused(KNOB, format!("asked for {slack_ns} ns, got {detail}"));
     }
     KnobReport::applied(KNOB, detail)
@@ -402,6 +416,41 @@ mod tests {
         assert_reported(&report, "timer_slack_ns");
         if report.applied {
             assert_eq!(slack, 1);
+        }
+    }
+
+    #[test]
+    fn timer_slack_reports_applied_exactly_when_the_kernel_holds_it() {
+        // 2^32 + 1 once read back as 1 ("NOT applied" though set); 2^63 - 1 as -1 with a
+        // loop that never woke up. Both are refused now, without touching the thread.
+        for huge in [
+            4_294_967_297,
+            i64::MAX as u64,
+            u64::MAX,
+            MAX_TIMER_SLACK_NS + 1,
+        ] {
+            let (report, slack) = on_own_thread(move || {
+                // SAFETY: PR_GET_TIMERSLACK takes no pointer arguments.
+                let before = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+                let report = set_timer_slack_ns(huge);
+                // SAFETY: as above.
+                let after = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+                (report, (before, after))
+            });
+            assert_reported(&report, "timer_slack_ns");
+            assert!(!report.applied, "{huge}: {report:?}");
+            assert_eq!(slack.0, slack.1, "{huge}: the slack changed");
+        }
+        for slack_ns in [1, 50_000, MAX_TIMER_SLACK_NS] {
+            let (report, after) = on_own_thread(move || {
+                let report = set_timer_slack_ns(slack_ns);
+                // SAFETY: PR_GET_TIMERSLACK takes no pointer arguments.
+                (report, unsafe {
+                    libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0)
+                })
+            });
+            assert_reported(&report, "timer_slack_ns");
+            assert_eq!(report.applied, after as u64 == slack_ns, "{report:?}");
         }
     }
 
