@@ -239,7 +239,10 @@ fn check_start(stepper: &Stepper, config: &PlantConfig) -> Result<(), RangeError
                 "plant.c2",
                 config.plant.c2,
                 format!(
-                    "large enough that the armature does not strike the core when the built-in supply                      (exciter.voltage_amplitude_v = {} V) switches on from rest: it struck magnet group {}                      (gap {:.2e} m) at t = {:.1} ms; raise plant.c2 or damping, or lower the voltage                      (docs/exciter.md)",
+                    "large enough that the armature does not strike the core when the built-in supply \
+                     (exciter.voltage_amplitude_v = {} V) switches on from rest: it struck magnet group {} \
+                     (gap {:.2e} m) at t = {:.1} ms; raise plant.c2 or damping, or lower the voltage \
+                     (docs/exciter.md)",
                     config.exciter.voltage_amplitude_v,
                     ["A", "B"][strike.group],
                     strike.gap_m,
