@@ -948,10 +948,12 @@ fn every_numeric_key_has_a_finite_range_whose_ends_are_accepted() {
             refusals.push(err);
         }
         // The ends the message states are inside the range.
-        let stated = refusals
+        let stated: std::collections::BTreeSet<String> = refusals
             .iter()
-            .flat_map(|message| [bound_after(message, "<= "), bound_after(message, ">= ")]);
-        for end in stated.flatten() {
+            .flat_map(|message| [bound_after(message, "<= "), bound_after(message, ">= ")])
+            .flatten()
+            .collect();
+        for end in stated {
             let set = format!("{key}={end}");
             let args = strings(&["simulate", "--duration", "0.01", "--set", &set]);
             let out = run_bounded(&args);
