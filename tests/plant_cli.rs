@@ -367,7 +367,7 @@ fn bad_input_is_refused_with_one_line_naming_the_field_and_range() {
     std::fs::write(&negative, "[plant]\nm_p = -3.858\n").unwrap();
     refused(
         &["modes", "--config", negative.to_str().unwrap()],
-        &["plant.m_p", "-3.858", "finite and > 0 (kg)"],
+        &["plant.m_p", "-3.858", "finite and > 0 and <= 1e6 (kg)"],
     );
     let wrong_type = tmp("wrong_type.toml");
     std::fs::write(&wrong_type, "[plant]\nm_p = \"heavy\"\n").unwrap();
