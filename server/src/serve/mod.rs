@@ -32,6 +32,7 @@ mod pacing;
 mod recorder;
 mod schedule;
 mod server;
+mod server_builder;
 mod signals;
 mod supervisor;
 mod telemetry;
@@ -46,7 +47,8 @@ use std::process::ExitCode;
 
 pub use recorder::{RECORD_HEADER, RecordError, meta_path};
 pub use schedule::ScheduleError;
-pub use server::{Report, ServeError, Server, ServerBuilder};
+pub use server::{Report, ServeError, Server};
+pub use server_builder::ServerBuilder;
 pub use transport::TransportError;
 
 /// Command-line options of `vibroplant serve`.
