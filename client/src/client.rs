@@ -14,8 +14,9 @@ use vibroplant_schemas::{
     VoltageCommand, monotonic_ns,
 };
 
-use crate::error::{ClientError, GoneReason};
+use crate::error::ClientError;
 use crate::open::open_pub_sub;
+use crate::silence::{RECONNECT_INTERVAL, SilenceWatch, drops_ports, gone_error};
 use vibroplant_ipc::Domain;
 use vibroplant_ipc::PlantServices;
 use vibroplant_ipc::{Liveness, PubSub, liveness};
@@ -40,12 +41,6 @@ pub const DEFAULT_SERVER_TIMEOUT: Duration = Duration::from_secs(1);
 /// Name of the client's iceoryx2 node unless [`PlantClientBuilder::node_name`] is set.
 pub const DEFAULT_NODE_NAME: &str = "vibroplant-client";
 
-/// Longest pause between two liveness checks of a silent server.
-const MAX_CHECK_INTERVAL: Duration = Duration::from_millis(100);
-/// Shortest pause between two liveness checks of a silent server.
-const MIN_CHECK_INTERVAL: Duration = Duration::from_millis(5);
-/// Pause between two attempts to reopen the services of a gone server.
-const RECONNECT_INTERVAL: Duration = Duration::from_millis(10);
 /// Pause between two attempts to open an optional service (status, events).
 const OPTIONAL_RETRY_INTERVAL: Duration = Duration::from_millis(100);
 /// [`WaitMode::Spin`]: empty polls of the state subscriber between two clock reads (the
@@ -158,8 +153,6 @@ impl PlantClientBuilder {
                 ClientError::ipc("creating the client node", e)
                     .or_permission(&domain, "creating the client node")
             })?;
-        let check_interval =
-            (self.server_timeout / 10).clamp(MIN_CHECK_INTERVAL, MAX_CHECK_INTERVAL);
         let now = Instant::now();
         let mut client = PlantClient {
             ports: None,
@@ -168,16 +161,11 @@ impl PlantClientBuilder {
             names,
             service_names,
             wait: self.wait,
-            server_timeout: self.server_timeout,
-            check_interval,
+            silence: SilenceWatch::new(self.server_timeout, now),
             state_buffer: self.state_buffer,
             seq: 0,
             lockstep_tick: None,
-            last_state_at: now,
             state_arrived: false,
-            last_check_at: now,
-            last_connect_at: now,
-            gone: None,
             status: None,
         };
         client.connect().map_err(|e| match e {
@@ -246,23 +234,16 @@ pub struct PlantClient {
     names: ServiceNames,
     service_names: Names,
     wait: WaitMode,
-    server_timeout: Duration,
-    check_interval: Duration,
+    /// The server's silence: when the last state arrived (or the connection opened), to
+    /// the next clock read after it (receiving a state reads no clock, it only sets
+    /// `state_arrived`), and why the server is gone, if it is.
+    silence: SilenceWatch,
     state_buffer: Option<usize>,
     seq: u64,
     /// `target_tick` of the last command sent, if it was a lockstep one.
     lockstep_tick: Option<u64>,
-    /// When the last state arrived (or the connection opened), to the next clock read
-    /// after it: receiving a state reads no clock, it only sets `state_arrived`.
-    last_state_at: Instant,
-    /// A state arrived since `last_state_at` was last set.
+    /// A state arrived since `silence.last_state_at` was last set.
     state_arrived: bool,
-    /// When the server's liveness was last checked.
-    last_check_at: Instant,
-    /// When the services were last (re)opened or tried.
-    last_connect_at: Instant,
-    /// Why the server is considered gone; `None` while it answers.
-    gone: Option<GoneReason>,
     /// The newest status received on this connection.
     status: Option<ServerStatus>,
 }
@@ -487,7 +468,7 @@ impl PlantClient {
         let start = Instant::now();
         self.stamp_arrival(start);
         let deadline = start + timeout;
-        let was_gone = self.gone.is_some();
+        let was_gone = self.silence.gone.is_some();
         loop {
             let error = match self.poll_state() {
                 Ok(Some(state)) => return Ok(state),
@@ -511,7 +492,7 @@ impl PlantClient {
                 None => std::thread::sleep(remaining.min(RECONNECT_INTERVAL)),
                 Some(ports) => match (self.wait, &ports.state_event) {
                     (WaitMode::Event, Some(listener)) => {
-                        let slice = remaining.min(self.check_interval);
+                        let slice = remaining.min(self.silence.check_interval());
                         listener
                             .timed_wait(|_| {}, slice)
                             .map_err(|e| ClientError::ipc("waiting on the state event", e))?;
@@ -531,12 +512,12 @@ impl PlantClient {
         }
     }
 
-    /// Sets `last_state_at` to `now` if a state arrived since it was last set.
+    /// Sets `silence.last_state_at` to `now` if a state arrived since it was last set.
     #[inline]
     fn stamp_arrival(&mut self, now: Instant) {
         if self.state_arrived {
             self.state_arrived = false;
-            self.last_state_at = now;
+            self.silence.last_state_at = now;
         }
     }
 
@@ -552,7 +533,7 @@ impl PlantClient {
                 let state = *sample;
                 drop(sample);
                 self.state_arrived = true;
-                self.gone = None;
+                self.silence.gone = None;
                 ports.seen_server = true;
                 if state.schema_version != SCHEMA_VERSION {
                     return Err(ClientError::SchemaMismatch {
@@ -585,35 +566,22 @@ impl PlantClient {
     fn check_silence(&mut self) -> Result<(), ClientError> {
         let now = Instant::now();
         self.stamp_arrival(now);
-        let silent_for = now - self.last_state_at;
-        if silent_for < self.check_interval || now - self.last_check_at < self.check_interval {
+        let Some(silent_for) = self.silence.check_due(now) else {
             return Ok(());
-        }
-        self.last_check_at = now;
+        };
         let ports = self.ports.as_mut().expect("connected");
         ports.retry_optional(&self.node, &self.service_names, true);
-        let reason = match liveness(&ports.state_service) {
-            Liveness::Alive => {
-                ports.seen_server = true;
-                if silent_for < self.server_timeout {
-                    return Ok(());
-                }
-                GoneReason::Silent
-            }
-            Liveness::Dead => GoneReason::NodeDead,
-            Liveness::NoPublisher if ports.seen_server || silent_for >= self.server_timeout => {
-                GoneReason::Stopped
-            }
-            Liveness::NoPublisher => return Ok(()),
+        let liveness = liveness(&ports.state_service);
+        let Some(reason) = self
+            .silence
+            .verdict(liveness, silent_for, &mut ports.seen_server)
+        else {
+            return Ok(());
         };
-        if reason != GoneReason::Silent {
-            self.disconnect(reason == GoneReason::NodeDead);
+        if let Some(clean_dead_nodes) = drops_ports(reason) {
+            self.disconnect(clean_dead_nodes);
         }
-        self.gone = Some(reason);
-        Err(ClientError::ServerGone {
-            prefix: self.prefix.clone(),
-            reason,
-        })
+        Err(gone_error(&self.prefix, reason))
     }
 
     /// Drops every port; first removes the stale resources of a dead server
@@ -627,37 +595,29 @@ impl PlantClient {
             drop(ports);
         }
         self.status = None;
-        self.last_connect_at = Instant::now();
+        self.silence.connecting(Instant::now());
     }
 
     fn ensure_connected(&mut self) -> Result<(), ClientError> {
         if self.ports.is_some() {
             return Ok(());
         }
-        let now = Instant::now();
-        if now - self.last_connect_at >= RECONNECT_INTERVAL {
+        if self.silence.reconnect_due(Instant::now()) {
             match self.connect() {
                 Ok(()) => return Ok(()),
-                Err(ClientError::ServerNotRunning { .. }) if self.gone.is_some() => {}
+                Err(ClientError::ServerNotRunning { .. }) if self.silence.gone.is_some() => {}
                 Err(e) => return Err(e),
             }
         }
-        Err(match self.gone {
-            Some(reason) => ClientError::ServerGone {
-                prefix: self.prefix.clone(),
-                reason,
-            },
-            None => ClientError::ServerNotRunning {
-                prefix: self.prefix.clone(),
-                service: self.service_names.state.clone(),
-            },
-        })
+        Err(self
+            .silence
+            .unreachable(&self.prefix, &self.service_names.state))
     }
 
     /// Opens every service and port; on success the client is connected.
     fn connect(&mut self) -> Result<(), ClientError> {
         let now = Instant::now();
-        self.last_connect_at = now;
+        self.silence.connecting(now);
         let ports = Ports::open(
             &self.node,
             &self.service_names,
@@ -675,10 +635,8 @@ impl PlantClient {
             });
         }
         self.ports = Some(ports);
-        self.last_state_at = now;
         self.state_arrived = false;
-        self.last_check_at = now;
-        self.gone = None;
+        self.silence.connected(now);
         Ok(())
     }
 }

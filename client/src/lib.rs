@@ -148,18 +148,21 @@
 //!   live node uses it).
 
 mod client;
-mod control;
+mod control_client;
 mod error;
 mod monitor;
 mod open;
 mod round_trip;
+mod silence;
 #[cfg(feature = "testing")]
 pub mod testing;
 
 pub use client::{
     DEFAULT_NODE_NAME, DEFAULT_SERVER_TIMEOUT, PlantClient, PlantClientBuilder, WaitMode,
 };
-pub use control::{ControlClient, ControlClientBuilder, ControlError, DEFAULT_CONTROL_TIMEOUT};
+pub use control_client::{
+    ControlClient, ControlClientBuilder, ControlError, DEFAULT_CONTROL_TIMEOUT,
+};
 pub use error::{ClientError, GoneReason};
 pub use monitor::{DEFAULT_MONITOR_NODE_NAME, PlantMonitor, PlantMonitorBuilder};
 pub use round_trip::RoundTrip;

@@ -8,8 +8,9 @@ use iceoryx2::prelude::*;
 use vibroplant_schemas::{DEFAULT_PREFIX, PlantState, SCHEMA_VERSION, ServerStatus};
 
 use crate::client::DEFAULT_SERVER_TIMEOUT;
-use crate::error::{ClientError, GoneReason};
+use crate::error::ClientError;
 use crate::open::open_pub_sub;
+use crate::silence::{SilenceWatch, drops_ports, gone_error};
 use vibroplant_ipc::Domain;
 use vibroplant_ipc::PlantServices;
 use vibroplant_ipc::{Liveness, PubSub, liveness};
@@ -17,12 +18,7 @@ use vibroplant_ipc::{Liveness, PubSub, liveness};
 /// Name of the monitor's iceoryx2 node unless [`PlantMonitorBuilder::node_name`] is set.
 pub const DEFAULT_MONITOR_NODE_NAME: &str = "vibroplant-monitor";
 
-/// Longest and shortest pause between two liveness checks of a silent server.
-const MAX_CHECK_INTERVAL: Duration = Duration::from_millis(100);
-const MIN_CHECK_INTERVAL: Duration = Duration::from_millis(5);
-/// Pause between two attempts to reopen the services of a gone server, and
-/// between two polls of [`PlantMonitor::wait_state`].
-const RETRY_INTERVAL: Duration = Duration::from_millis(10);
+/// Pause between two polls of [`PlantMonitor::wait_state`].
 const POLL_INTERVAL: Duration = Duration::from_millis(1);
 
 /// Builds a [`PlantMonitor`]: `PlantMonitor::builder().prefix("lab/rig2").create()?`.
@@ -117,13 +113,7 @@ impl PlantMonitorBuilder {
             state_name: services.names().state.as_str().into(),
             services,
             prefix,
-            server_timeout: self.server_timeout,
-            check_interval: (self.server_timeout / 10)
-                .clamp(MIN_CHECK_INTERVAL, MAX_CHECK_INTERVAL),
-            last_state_at: now,
-            last_check_at: now,
-            last_connect_at: now,
-            gone: None,
+            silence: SilenceWatch::new(self.server_timeout, now),
         };
         monitor.connect().map_err(|e| match e {
             e @ ClientError::ServerNotRunning { .. } => {
@@ -164,12 +154,8 @@ pub struct PlantMonitor {
     services: PlantServices,
     state_name: Arc<str>,
     prefix: Arc<str>,
-    server_timeout: Duration,
-    check_interval: Duration,
-    last_state_at: Instant,
-    last_check_at: Instant,
-    last_connect_at: Instant,
-    gone: Option<GoneReason>,
+    /// The server's silence, and why it is gone, if it is.
+    silence: SilenceWatch,
 }
 
 impl PlantMonitor {
@@ -202,8 +188,8 @@ impl PlantMonitor {
             Ok(Some(sample)) => {
                 let state = *sample;
                 drop(sample);
-                self.last_state_at = Instant::now();
-                self.gone = None;
+                self.silence.last_state_at = Instant::now();
+                self.silence.gone = None;
                 ports.seen_server = true;
                 check_schema(state.schema_version)?;
                 Ok(Some(state))
@@ -274,33 +260,21 @@ impl PlantMonitor {
 
     /// Every `check_interval` of silence: is the server still there?
     fn check_silence(&mut self) -> Result<(), ClientError> {
-        let now = Instant::now();
-        let silent_for = now - self.last_state_at;
-        if silent_for < self.check_interval || now - self.last_check_at < self.check_interval {
+        let Some(silent_for) = self.silence.check_due(Instant::now()) else {
             return Ok(());
-        }
-        self.last_check_at = now;
-        let ports = self.ports.as_mut().expect("connected");
-        let reason = match liveness(&ports.state_service) {
-            Liveness::Alive if silent_for < self.server_timeout => {
-                ports.seen_server = true;
-                return Ok(());
-            }
-            Liveness::Alive => GoneReason::Silent,
-            Liveness::Dead => GoneReason::NodeDead,
-            Liveness::NoPublisher if ports.seen_server || silent_for >= self.server_timeout => {
-                GoneReason::Stopped
-            }
-            Liveness::NoPublisher => return Ok(()),
         };
-        if reason != GoneReason::Silent {
-            self.disconnect(reason == GoneReason::NodeDead);
+        let ports = self.ports.as_mut().expect("connected");
+        let liveness = liveness(&ports.state_service);
+        let Some(reason) = self
+            .silence
+            .verdict(liveness, silent_for, &mut ports.seen_server)
+        else {
+            return Ok(());
+        };
+        if let Some(clean_dead_nodes) = drops_ports(reason) {
+            self.disconnect(clean_dead_nodes);
         }
-        self.gone = Some(reason);
-        Err(ClientError::ServerGone {
-            prefix: self.prefix.clone(),
-            reason,
-        })
+        Err(gone_error(&self.prefix, reason))
     }
 
     fn disconnect(&mut self, clean_dead_nodes: bool) {
@@ -312,32 +286,26 @@ impl PlantMonitor {
                 status.try_cleanup_dead_nodes();
             }
         }
-        self.last_connect_at = Instant::now();
+        self.silence.connecting(Instant::now());
     }
 
     fn ensure_connected(&mut self) -> Result<(), ClientError> {
         if self.ports.is_some() {
             return Ok(());
         }
-        if self.last_connect_at.elapsed() >= RETRY_INTERVAL {
+        if self.silence.reconnect_due(Instant::now()) {
             match self.connect() {
                 Ok(()) => return Ok(()),
-                Err(ClientError::ServerNotRunning { .. }) if self.gone.is_some() => {}
+                Err(ClientError::ServerNotRunning { .. }) if self.silence.gone.is_some() => {}
                 Err(e) => return Err(e),
             }
         }
-        Err(match self.gone {
-            Some(reason) => ClientError::ServerGone {
-                prefix: self.prefix.clone(),
-                reason,
-            },
-            None => self.not_running(),
-        })
+        Err(self.silence.unreachable(&self.prefix, &self.state_name))
     }
 
     fn connect(&mut self) -> Result<(), ClientError> {
         let now = Instant::now();
-        self.last_connect_at = now;
+        self.silence.connecting(now);
         let state_service = open_pub_sub(
             self.services.state(&self.node),
             &self.state_name,
@@ -364,9 +332,7 @@ impl PlantMonitor {
             status_service,
             seen_server: false,
         });
-        self.last_state_at = now;
-        self.last_check_at = now;
-        self.gone = None;
+        self.silence.connected(now);
         Ok(())
     }
 

@@ -59,14 +59,14 @@
 //! bumps it and regenerates LAYOUT.md (see its header).
 
 mod clock;
-mod control;
+mod control_messages;
 mod layout;
 mod markdown;
 mod services;
 mod types;
 
 pub use clock::monotonic_ns;
-pub use control::{ControlRequest, ControlResponse, TextError, op};
+pub use control_messages::{ControlRequest, ControlResponse, TextError, op};
 #[cfg(feature = "json")]
 pub use layout::layout_json;
 pub use layout::{FieldLayout, SchemaLayout, ServiceLayout, TypeLayout, layout};

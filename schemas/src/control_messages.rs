@@ -1,4 +1,4 @@
-//! The control plane: [`ControlRequest`] and [`ControlResponse`], exchanged
+//! The control plane's messages: [`ControlRequest`] and [`ControlResponse`], exchanged
 //! over iceoryx2 request–response on the `control` service.
 //!
 //! Text travels in fixed `[u8; N]` fields as NUL-padded UTF-8: the text fills
