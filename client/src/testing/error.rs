@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use super::BINARY_ENV;
 
-/// Why a [`TestServer`] could not be started or stopped.
+/// Why a [`TestServer`](super::TestServer) could not be started or stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum TestServerError {
     /// No `vibroplant` binary was found.
@@ -26,7 +26,9 @@ pub enum TestServerError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// The config given to [`TestServerBuilder::config_toml`] is not TOML.
+    /// The config given to
+    /// [`TestServerBuilder::config_toml`](super::TestServerBuilder::config_toml) is not
+    /// TOML.
     #[error("config_toml is not valid TOML: {0}")]
     Config(String),
     /// The process exited before its services appeared.

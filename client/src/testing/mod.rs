@@ -38,7 +38,7 @@
 //! | call | fails when |
 //! |---|---|
 //! | [`TestServerBuilder::spawn`] | no binary found, the process exits early (the error carries its stderr), or no service appears within the startup timeout |
-//! | [`TestServer::client`] | as [`PlantClientBuilder::create`] |
+//! | [`TestServer::client`] | as [`PlantClientBuilder::create`](crate::PlantClientBuilder::create) |
 //! | [`TestServer::terminate`], [`TestServer::wait_exit`] | the process does not exit within the timeout (it is then killed) |
 //!
 //! Dropping a [`TestServer`] never fails: it sends SIGTERM, kills the

@@ -58,7 +58,7 @@ impl Drop for WorkDir {
 
 /// A `vibroplant serve` process on its own prefix, for one test.
 ///
-/// See the [module docs](self).
+/// See the [module docs](super).
 pub struct TestServer {
     pub(super) child: Option<Child>,
     pub(super) pid: u32,

@@ -50,9 +50,9 @@ impl std::fmt::Display for MonitorError {
 }
 
 impl MonitorError {
-    /// The monitor's message for a [`PlantMonitor`] error on `prefix`; `None`
-    /// for a gone server, which the monitor reports only after its own
-    /// timeout (as [`MonitorError::Silent`]).
+    /// The monitor's message for a [`PlantMonitor`](vibroplant_client::PlantMonitor)
+    /// error on `prefix`; `None` for a gone server, which the monitor reports only
+    /// after its own timeout (as [`MonitorError::Silent`]).
     pub fn from_client(prefix: &str, e: ClientError) -> Option<Self> {
         Some(match e {
             ClientError::ServerGone { .. } => return None,

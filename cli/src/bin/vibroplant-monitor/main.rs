@@ -14,7 +14,7 @@
 //! force's amplitude and frequency (from its zero crossings), the command →
 //! state latency seen in the states' echo (`published_at_ns −
 //! applied_sent_at_ns`, one value per command), the flags, and the newest
-//! [`ServerStatus`].
+//! [`ServerStatus`](vibroplant_client::ServerStatus).
 //!
 //! Exit status (README, "Exit codes"): 0 after `--once` or Ctrl-C; 1 when the
 //! server goes silent or away (nothing arrives within `--timeout-ms`); 2 when no

@@ -3,8 +3,8 @@
 //!
 //! Pure logic, no iceoryx2 and no clock: the tick loop hands every received
 //! [`ForceCommand`](vibroplant_schemas::ForceCommand) or
-//! [`VoltageCommand`](vibroplant_schemas::VoltageCommand) (as a [`Received`]) to [`Input::receive`]
-//! with the tick's time, in every mode, and then asks for the input of the tick.
+//! [`VoltageCommand`](vibroplant_schemas::VoltageCommand) (as a [`Received`]) to
+//! [`Input::receive`] with the tick's time, in every mode, and then asks for the input of the tick.
 //! A force is the value `[force_n, 0]`; every rule below applies to each component
 //! of the value alike (the limit being `exciter.max_voltage_v` for voltages). In lockstep a command waits in a window
 //! keyed by its `target_tick` ([`LOCKSTEP_WINDOW`] ticks ahead) until its tick is

@@ -32,7 +32,7 @@ pub(crate) struct Applied {
     /// External coil voltages over this tick (groups A, B), V; `[force_n, 0]` for a
     /// force-driven plant.
     pub voltage_v: [f64; 2],
-    /// `INPUT_*` bits of [`flags`].
+    /// `INPUT_*` bits of [`flags`](vibroplant_schemas::flags).
     pub flags: u32,
     /// `seq` of the command the force came from; 0 if none.
     pub seq: u64,
