@@ -6,16 +6,13 @@ set -euo pipefail
 cd "$(dirname "$0")/.."            # the repository root
 repo=$(pwd)
 
-cargo build -p vibroplant-cli --bin vibroplant
-# The Rust controllers (bit-identity and benchmark rows), where they exist yet.
-if [ -d client/src/bin/vibroplant-drive ]; then
-  cargo build -p vibroplant-cli --bin vibroplant-drive
-fi
-# The zenoh bridge, for tests/test_zenoh_bridge.py.
-cargo build -p vibroplant-bridge --bin vibroplant-bridge
-if [ -f server/examples/serve_peer.rs ]; then
-  cargo build -p vibroplant-cli --example serve_peer
-fi
+# The binaries the tests drive: the server, the Rust controllers (bit-identity and
+# benchmark rows), the zenoh bridge (tests/test_zenoh_bridge.py) and the peer example.
+# The whole workspace and an example, as `.ci/run`'s build step: cargo resolves the
+# features of `cargo test --workspace`, so after that build this builds nothing (a
+# narrower `-p vibroplant-bridge` would build zenoh a second time).
+cargo build --workspace --bin vibroplant --bin vibroplant-drive --bin vibroplant-bridge \
+  --example serve_peer
 
 venv=${VIBROPLANT_PY_VENV:-$repo/python/.venv}
 python3 -m venv "$venv"
@@ -23,8 +20,9 @@ python3 -m venv "$venv"
 "$venv/bin/python" -m pip install --quiet -e "$repo/python[test]" "eclipse-zenoh==1.10.2"
 
 export VIBROPLANT_BIN=$repo/target/debug/vibroplant
-[ -x target/debug/vibroplant-drive ] && export VIBROPLANT_DRIVE_BIN=$repo/target/debug/vibroplant-drive
-[ -x target/debug/examples/serve_peer ] && export VIBROPLANT_PEER_BIN=$repo/target/debug/examples/serve_peer
+export VIBROPLANT_DRIVE_BIN=$repo/target/debug/vibroplant-drive
+export VIBROPLANT_PEER_BIN=$repo/target/debug/examples/serve_peer
+export VIBROPLANT_BRIDGE_BIN=$repo/target/debug/vibroplant-bridge
 
 set +e
 (cd python && "$venv/bin/python" -m pytest "$@")
@@ -37,4 +35,4 @@ fi
 [ "$status" -eq 0 ] || exit "$status"
 # README's Python blocks, as written, on this venv (the README test skips them without it).
 VIBROPLANT_README_VENV=$venv VIBROPLANT_README_ONLY=python \
-  cargo test -p vibroplant --test readme -- --nocapture every_readme_block
+  cargo test --workspace --test vibroplant -- --nocapture readme::every_readme_block

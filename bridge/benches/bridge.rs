@@ -37,6 +37,7 @@ use std::time::{Duration, Instant};
 
 use vibroplant_bridge::session::{self, SessionOptions};
 use vibroplant_bridge::zenoh_plant::ZenohPlant;
+use vibroplant_testkit::{cli_bin, free_port};
 use zenoh::Wait;
 
 const PONG_ENV: &str = "VIBROPLANT_BENCH_PONG";
@@ -592,27 +593,9 @@ struct Bins {
 
 impl Bins {
     fn build() -> Self {
-        let exe = std::env::current_exe().expect("current exe");
-        let dir = exe
-            .parent()
-            .and_then(Path::parent)
-            .expect("target/<profile>/deps")
-            .to_path_buf();
-        let release = dir.file_name().is_some_and(|n| n == "release");
-        for (package, bin) in [
-            ("vibroplant-cli", "vibroplant"),
-            ("vibroplant-cli", "vibroplant-drive"),
-        ] {
-            let mut cmd = Command::new(env!("CARGO"));
-            cmd.args(["build", "-q", "-p", package, "--bin", bin]);
-            if release {
-                cmd.arg("--release");
-            }
-            assert!(cmd.status().expect("cargo").success(), "building {bin}");
-        }
         Self {
-            server: dir.join("vibroplant"),
-            drive: dir.join("vibroplant-drive"),
+            server: cli_bin("vibroplant"),
+            drive: cli_bin("vibroplant-drive"),
             bridge: PathBuf::from(env!("CARGO_BIN_EXE_vibroplant-bridge")),
         }
     }
@@ -633,13 +616,6 @@ fn drive_summary(command: &mut Command, prefix: &str, duration_s: f64) -> serde_
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).expect("drive --json summary")
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("bind")
-        .port()
 }
 
 /// A second iceoryx2 domain: processes started in `dir` read its `config/iceoryx2.toml`.

@@ -14,13 +14,11 @@ use std::time::{Duration, Instant};
 
 use support::link::DelayLink;
 use support::{
-    Bridged, Csv, PATIENCE, Proc, RemoteDomain, STATE_COLUMNS, attach, bridge, drive_bin, expose,
-    free_port, read_json, serial, server_bin,
+    Bridged, Csv, PATIENCE, Proc, RemoteDomain, STATE_COLUMNS, assert_no_residue, attach, bridge,
+    drive_bin, expose, free_port, read_json, serial, server_bin,
 };
 use vibroplant_bridge::zenoh_plant::ZenohPlant;
-use vibroplant_client::testing::{
-    Resources, TestServer, TestServerBuilder, remove_stale_resources_of, unique_prefix,
-};
+use vibroplant_client::testing::{Resources, TestServer, TestServerBuilder, unique_prefix};
 use vibroplant_client::{ForceCommand, PlantMonitor, flags};
 use vibroplant_plant::lockin::DriveLockIn;
 use zenoh::Wait;
@@ -33,22 +31,6 @@ fn drive(remote: &RemoteDomain, prefix: &str, args: &[&str]) -> Proc {
         .args(args)
         .args(["--prefix", prefix, "--quiet", "--json"]);
     Proc::spawn("drive", command)
-}
-
-/// Fails unless the plant host's iceoryx2 resources of `prefix` are gone.
-fn assert_no_residue(resources: &Resources, pids: &[u32]) {
-    for &pid in pids {
-        remove_stale_resources_of(pid);
-    }
-    let deadline = Instant::now() + Duration::from_secs(5);
-    while !resources.left().is_empty() {
-        assert!(
-            Instant::now() < deadline,
-            "residue: {:#?}",
-            resources.left()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 #[test]
@@ -138,45 +120,13 @@ fn lockstep_replays_bit_identically(bridge_args: &[&str]) -> TestResult {
     assert!(said.contains("tick"), "ctl status said: {said}");
 
     // Payloads of the wrong size or schema_version are refused by expose and counted.
-    let garbage = vibroplant_bridge::session::open(
-        &vibroplant_bridge::session::SessionOptions {
-            connect: vec![format!("tcp/127.0.0.1:{port}")],
-            ..Default::default()
-        },
-        "client",
-    )?;
     let keys = vibroplant_bridge::BridgeKeys::new(&prefix);
-    garbage
-        .put(&keys.force, vec![1_u8, 2, 3])
-        .wait()
-        .expect("put");
     let mut wrong = ForceCommand::new(1, 0, 1.0).for_tick(commands);
     wrong.schema_version += 1;
-    garbage
-        .put(
-            &keys.force,
-            vibroplant_bridge::wire::to_bytes(&wrong).to_vec(),
-        )
-        .wait()
-        .expect("put");
-    garbage.close().wait().expect("close");
-    let deadline = Instant::now() + PATIENCE;
-    while !exposer.stderr().contains("rejected 2") {
-        assert!(Instant::now() < deadline, "{}", exposer.stderr());
-        std::thread::sleep(Duration::from_millis(20));
-    }
-
-    assert!(attacher.terminate().success(), "{}", attacher.stderr());
-    assert!(exposer.terminate().success(), "{}", exposer.stderr());
-    let (exposed, attached) = (read_json(&expose_stats), read_json(&attach_stats));
-    assert_eq!(
-        (
-            exposed["rejected_size"].as_u64(),
-            exposed["rejected_version"].as_u64()
-        ),
-        (Some(1), Some(1)),
-        "{exposed}"
-    );
+    let wrong = vibroplant_bridge::wire::to_bytes(&wrong).to_vec();
+    put_refused(port, &keys.force, [vec![1_u8, 2, 3], wrong], &mut exposer)?;
+    let (exposed, attached) =
+        stop_counting_refusals(&mut exposer, &mut attacher, &expose_stats, &attach_stats);
     assert_eq!(exposed["control_requests"], 1, "{exposed}");
     assert_eq!(attached["control_requests"], 1, "{attached}");
     for stats in [&exposed, &attached] {
@@ -203,6 +153,50 @@ fn lockstep_replays_bit_identically(bridge_args: &[&str]) -> TestResult {
     assert_run_replays_bit_identically(server, commands, &["force_n"])?;
     assert_no_residue(&resources, &[]);
     Ok(())
+}
+
+/// Puts the two `payloads` on `key` through expose on `port` (a zenoh client session
+/// of the test's own) and waits until expose says it refused both.
+fn put_refused(port: u16, key: &str, payloads: [Vec<u8>; 2], exposer: &mut Proc) -> TestResult {
+    let garbage = vibroplant_bridge::session::open(
+        &vibroplant_bridge::session::SessionOptions {
+            connect: vec![format!("tcp/127.0.0.1:{port}")],
+            ..Default::default()
+        },
+        "client",
+    )?;
+    for payload in payloads {
+        garbage.put(key, payload).wait().expect("put");
+    }
+    garbage.close().wait().expect("close");
+    let deadline = Instant::now() + PATIENCE;
+    while !exposer.stderr().contains("rejected 2") {
+        assert!(Instant::now() < deadline, "{}", exposer.stderr());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Ok(())
+}
+
+/// Stops attach, then expose (each must exit 0): their `--stats-json`, expose's
+/// counting one refusal of the wrong size and one of the wrong schema version.
+fn stop_counting_refusals(
+    exposer: &mut Proc,
+    attacher: &mut Proc,
+    expose_stats: &Path,
+    attach_stats: &Path,
+) -> (serde_json::Value, serde_json::Value) {
+    assert!(attacher.terminate().success(), "{}", attacher.stderr());
+    assert!(exposer.terminate().success(), "{}", exposer.stderr());
+    let (exposed, attached) = (read_json(expose_stats), read_json(attach_stats));
+    assert_eq!(
+        (
+            exposed["rejected_size"].as_u64(),
+            exposed["rejected_version"].as_u64()
+        ),
+        (Some(1), Some(1)),
+        "{exposed}"
+    );
+    (exposed, attached)
 }
 
 /// A lockstep server waits for its next command and publishes nothing meanwhile;
@@ -426,49 +420,17 @@ fn lockstep_coil_voltages_through_expose_and_attach_replay_bit_identically() -> 
     }
 
     // Voltage payloads of the wrong size or schema_version are refused and counted.
-    let garbage = vibroplant_bridge::session::open(
-        &vibroplant_bridge::session::SessionOptions {
-            connect: vec![format!("tcp/127.0.0.1:{port}")],
-            ..Default::default()
-        },
-        "client",
-    )?;
     let keys = vibroplant_bridge::BridgeKeys::new(&prefix);
     let force = ForceCommand::new(1, 0, 1.0).for_tick(TICKS);
-    garbage
-        .put(
-            &keys.voltage,
-            vibroplant_bridge::wire::to_bytes(&force).to_vec(),
-        )
-        .wait()
-        .expect("put");
     let mut wrong = VoltageCommand::new(TICKS + 1, 0, [1.0, 0.0]).for_tick(TICKS);
     wrong.schema_version += 1;
-    garbage
-        .put(
-            &keys.voltage,
-            vibroplant_bridge::wire::to_bytes(&wrong).to_vec(),
-        )
-        .wait()
-        .expect("put");
-    garbage.close().wait().expect("close");
-    let deadline = Instant::now() + PATIENCE;
-    while !exposer.stderr().contains("rejected 2") {
-        assert!(Instant::now() < deadline, "{}", exposer.stderr());
-        std::thread::sleep(Duration::from_millis(20));
-    }
-
-    assert!(attacher.terminate().success(), "{}", attacher.stderr());
-    assert!(exposer.terminate().success(), "{}", exposer.stderr());
-    let (exposed, attached) = (read_json(&expose_stats), read_json(&attach_stats));
-    assert_eq!(
-        (
-            exposed["rejected_size"].as_u64(),
-            exposed["rejected_version"].as_u64()
-        ),
-        (Some(1), Some(1)),
-        "{exposed}"
-    );
+    let payloads = [
+        vibroplant_bridge::wire::to_bytes(&force).to_vec(),
+        vibroplant_bridge::wire::to_bytes(&wrong).to_vec(),
+    ];
+    put_refused(port, &keys.voltage, payloads, &mut exposer)?;
+    let (exposed, attached) =
+        stop_counting_refusals(&mut exposer, &mut attacher, &expose_stats, &attach_stats);
     for stats in [&exposed, &attached] {
         assert_eq!(stats["voltages"], TICKS, "{stats}");
         assert_eq!(stats["forces"], 0, "{stats}");

@@ -8,69 +8,33 @@
 pub mod link;
 
 use std::fs::{self, File};
-use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Mutex, MutexGuard, Once};
 use std::time::{Duration, Instant};
+
+use vibroplant_testkit::cli_bin;
+/// Bridge tests run one at a time (real servers, two cores): [`serial`].
+pub use vibroplant_testkit::{Csv, STATE_COLUMNS, assert_no_residue, free_port, serial};
 
 /// Generous: waits that only end early when things work.
 pub const PATIENCE: Duration = Duration::from_secs(30);
 
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 
-/// Bridge tests run one at a time (real servers, two cores).
-pub fn serial() -> MutexGuard<'static, ()> {
-    static LOCK: Mutex<()> = Mutex::new(());
-    LOCK.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-/// `target/<profile>/<name>` of another package, built once per test process.
-fn built_bin(once: &Once, package: &str, name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("current exe");
-    let dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("target/<profile>/deps/<test>")
-        .to_path_buf();
-    once.call_once(|| {
-        let mut cmd = Command::new(env!("CARGO"));
-        cmd.args(["build", "-q", "-p", package, "--bin", name]);
-        if dir.file_name().is_some_and(|n| n == "release") {
-            cmd.arg("--release");
-        }
-        assert!(
-            cmd.status().expect("run cargo").success(),
-            "building {name} failed"
-        );
-    });
-    dir.join(name)
-}
-
 /// The `vibroplant` server binary.
 pub fn server_bin() -> PathBuf {
-    static BUILT: Once = Once::new();
-    built_bin(&BUILT, "vibroplant-cli", "vibroplant")
+    cli_bin("vibroplant")
 }
 
 /// The `vibroplant-drive` controller binary.
 pub fn drive_bin() -> PathBuf {
-    static BUILT: Once = Once::new();
-    built_bin(&BUILT, "vibroplant-cli", "vibroplant-drive")
+    cli_bin("vibroplant-drive")
 }
 
 /// This package's binary.
 pub fn bridge_bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_vibroplant-bridge"))
-}
-
-/// A free TCP port on 127.0.0.1 (free when asked; the bridge binds it next).
-pub fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("bind 127.0.0.1:0")
-        .port()
 }
 
 /// The "remote host": its own iceoryx2 domain (`VIBROPLANT_DOMAIN`) and working
@@ -343,51 +307,3 @@ pub fn read_json(path: &Path) -> serde_json::Value {
     let text = fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}: {text}", path.display()))
 }
-
-/// One CSV file.
-pub struct Csv {
-    pub header: Vec<String>,
-    pub rows: Vec<Vec<String>>,
-}
-
-impl Csv {
-    pub fn read(path: &Path) -> Self {
-        let text = fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let mut lines = text.lines();
-        let header = lines
-            .next()
-            .expect("header")
-            .split(',')
-            .map(str::to_owned)
-            .collect();
-        let rows = lines
-            .map(|l| l.split(',').map(str::to_owned).collect())
-            .collect();
-        Self { header, rows }
-    }
-
-    pub fn column(&self, name: &str) -> usize {
-        self.header
-            .iter()
-            .position(|h| h == name)
-            .unwrap_or_else(|| panic!("no {name}"))
-    }
-
-    pub fn bits(&self, row: usize, name: &str) -> u64 {
-        self.rows[row][self.column(name)]
-            .parse::<f64>()
-            .expect("f64")
-            .to_bits()
-    }
-
-    pub fn u64(&self, row: usize, name: &str) -> u64 {
-        self.rows[row][self.column(name)].parse().expect("integer")
-    }
-
-    pub fn f64(&self, row: usize, name: &str) -> f64 {
-        self.rows[row][self.column(name)].parse().expect("f64")
-    }
-}
-
-/// The state columns of `serve --record` and `simulate --csv`.
-pub const STATE_COLUMNS: [&str; 6] = ["x1_m", "x2_m", "x3_m", "v1_m_s", "v2_m_s", "v3_m_s"];

@@ -5,7 +5,6 @@
 
 #![allow(dead_code)]
 
-use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use iceoryx2::port::notifier::Notifier;
@@ -15,6 +14,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use vibroplant_client::PlantServices;
 use vibroplant_schemas::{ForceCommand, PlantState, ServerStatus, ServiceNames};
+pub use vibroplant_testkit::ChildGuard;
 
 pub type TestResult = Result<(), Box<dyn core::error::Error>>;
 
@@ -125,38 +125,11 @@ pub fn fake_server_child_entry() {
     }
 }
 
-/// A child process, killed (SIGKILL) and reaped on drop, so a failing test
-/// leaves no helper behind.
-#[derive(Debug)]
-pub struct ChildGuard(pub Child);
-
-impl ChildGuard {
-    /// SIGKILL and reap; returns the pid.
-    pub fn kill(&mut self) -> u32 {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-        self.0.id()
-    }
-}
-
-impl Drop for ChildGuard {
-    fn drop(&mut self) {
-        self.kill();
-    }
-}
-
 /// Starts this test executable as a fake server child on `prefix`, running
 /// `entry_test` (a test that calls [`fake_server_child_entry`]); returns
 /// once its state service exists.
 pub fn spawn_fake_server_child(prefix: &str, entry_test: &str) -> ChildGuard {
-    let child = Command::new(std::env::current_exe().expect("current exe"))
-        .args(["--exact", entry_test, "--nocapture", "--test-threads=1"])
-        .env(CHILD_ENV, prefix)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("spawn fake server child");
-    let child = ChildGuard(child);
+    let child = vibroplant_testkit::spawn_self(entry_test, CHILD_ENV, prefix);
     let name = ServiceName::new(&ServiceNames::new(prefix).status).expect("service name");
     for _ in 0..2000 {
         if ipc::Service::does_exist(

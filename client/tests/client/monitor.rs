@@ -19,6 +19,17 @@ fn realtime_server() -> TestServer {
         .expect("vibroplant serve")
 }
 
+/// A real-time server and a monitor of it that has received a state.
+fn monitored_realtime_server() -> Result<(TestServer, PlantMonitor), ClientError> {
+    let server = realtime_server();
+    let mut monitor = PlantMonitor::builder()
+        .prefix(server.prefix())
+        .server_timeout(PATIENCE)
+        .create()?;
+    monitor.wait_state(PATIENCE)?;
+    Ok((server, monitor))
+}
+
 /// Polls `monitor` until the server is reported gone; returns why.
 fn gone_reason(monitor: &mut PlantMonitor) -> GoneReason {
     let deadline = Instant::now() + PATIENCE;
@@ -85,12 +96,7 @@ fn receives_consecutive_states_and_the_status_without_being_a_controller() -> Te
 
 #[test]
 fn a_stopped_server_is_reported_gone() -> TestResult {
-    let server = realtime_server();
-    let mut monitor = PlantMonitor::builder()
-        .prefix(server.prefix())
-        .server_timeout(PATIENCE)
-        .create()?;
-    monitor.wait_state(PATIENCE)?;
+    let (server, mut monitor) = monitored_realtime_server()?;
     let exit = server.terminate()?;
     assert!(exit.status.success(), "{}", exit.stderr);
     assert_eq!(gone_reason(&mut monitor), GoneReason::Stopped);
@@ -100,12 +106,7 @@ fn a_stopped_server_is_reported_gone() -> TestResult {
 
 #[test]
 fn a_killed_server_is_reported_gone() -> TestResult {
-    let server = realtime_server();
-    let mut monitor = PlantMonitor::builder()
-        .prefix(server.prefix())
-        .server_timeout(PATIENCE)
-        .create()?;
-    monitor.wait_state(PATIENCE)?;
+    let (server, mut monitor) = monitored_realtime_server()?;
     server.kill();
     // NodeDead, or Stopped when another process's node creation (iceoryx2
     // cleans dead nodes then) removed the dead node before we looked.

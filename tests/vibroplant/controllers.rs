@@ -15,14 +15,13 @@
 //! No test asserts a maximum runtime: durations are simulated time (a
 //! real-time run takes about as long in wall time).
 
-mod support;
-
+use crate::support;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use support::{assert_no_residue, run_ok, serial, server};
+use crate::support::{assert_no_residue, run_ok, serial, server};
 use vibroplant_client::testing::{Resources, unique_prefix};
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;

@@ -2,7 +2,7 @@
 //! between its markers. Regenerate it with
 //!
 //! ```sh
-//! VIBROPLANT_BLESS=1 cargo test -p vibroplant-schemas --test layout_md
+//! VIBROPLANT_BLESS=1 cargo test -p vibroplant-schemas --test schemas layout_md
 //! ```
 
 use std::path::Path;
@@ -33,7 +33,7 @@ fn layout_md_matches_layout_markdown() {
     panic!(
         "schemas/LAYOUT.md is out of date with layout_markdown().\n\
          Regenerate it with:\n\n    \
-         VIBROPLANT_BLESS=1 cargo test -p vibroplant-schemas --test layout_md\n\n\
+         VIBROPLANT_BLESS=1 cargo test -p vibroplant-schemas --test schemas layout_md\n\n\
          then review and commit the diff (bump SCHEMA_VERSION if the wire layout changed)."
     );
 }

@@ -5,12 +5,13 @@
 //! (or stops, with `--record-required`); output paths are checked at start; a doubled
 //! SIGINT (`timeout -s INT`) is one clean stop. Real servers, real files, real signals.
 
-mod support;
-
+use crate::support;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
-use support::{Csv, PATIENCE, STATE_COLUMNS, assert_no_residue, bin, forces, run, serial, server};
+use crate::support::{
+    Csv, PATIENCE, assert_bit_identical, assert_no_residue, bin, forces, run, serial, server,
+};
 use vibroplant_client::testing::{Resources, unique_prefix};
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;
@@ -54,18 +55,6 @@ fn replay(recording: &Path, out: &Path, extra: &[&str]) -> Output {
     ];
     args.extend_from_slice(extra);
     run(&args)
-}
-
-/// Every row of `replayed` equals the row of the same tick in `recorded`.
-fn assert_bit_identical(recorded: &Path, replayed: &Path) {
-    let (a, b) = (Csv::read(recorded), Csv::read(replayed));
-    assert_eq!(a.rows.len(), b.rows.len(), "row counts");
-    for k in 0..a.rows.len() {
-        assert_eq!(a.u64(k, "tick"), b.u64(k, "tick"));
-        for c in STATE_COLUMNS.iter().chain(&["force_n"]) {
-            assert_eq!(a.bits(k, c), b.bits(k, c), "row {k} {c}");
-        }
-    }
 }
 
 #[test]
@@ -132,20 +121,22 @@ fn kill_9_during_record_leaves_a_file_that_replays_up_to_its_last_complete_row()
     Ok(())
 }
 
+/// `simulate EXTRA --duration 0.01 --csv run.csv` in `dir`, which must succeed: the
+/// CSV's path and that of a replay beside it.
+fn simulate_briefly(dir: &Scratch, extra: &[&str]) -> (PathBuf, PathBuf) {
+    let (csv, out) = (dir.path("run.csv"), dir.path("replay.csv"));
+    let mut args = vec!["simulate"];
+    args.extend_from_slice(extra);
+    args.extend(["--duration", "0.01", "--csv", csv.to_str().unwrap()]);
+    let made = run(&args);
+    assert!(made.status.success(), "{}", text(&made.stderr));
+    (csv, out)
+}
+
 #[test]
 fn replay_of_a_cut_last_line_stops_before_it_and_says_so() {
     let dir = Scratch::new("cut");
-    let (csv, out) = (dir.path("run.csv"), dir.path("replay.csv"));
-    let made = run(&[
-        "simulate",
-        "--set",
-        "excitation.source=external",
-        "--duration",
-        "0.01",
-        "--csv",
-        csv.to_str().unwrap(),
-    ]);
-    assert!(made.status.success(), "{}", text(&made.stderr));
+    let (csv, out) = simulate_briefly(&dir, &["--set", "excitation.source=external"]);
     let whole = std::fs::read_to_string(&csv).unwrap();
     let rows = whole.lines().count() - 1;
     // A killed writer's last line: "-43" of a longer number, no newline.
@@ -171,15 +162,7 @@ fn replay_of_a_cut_last_line_stops_before_it_and_says_so() {
 #[test]
 fn replay_of_a_damaged_row_is_refused_with_its_line_number() {
     let dir = Scratch::new("damaged");
-    let (csv, out) = (dir.path("run.csv"), dir.path("replay.csv"));
-    let made = run(&[
-        "simulate",
-        "--duration",
-        "0.01",
-        "--csv",
-        csv.to_str().unwrap(),
-    ]);
-    assert!(made.status.success());
+    let (csv, out) = simulate_briefly(&dir, &[]);
     let whole = std::fs::read_to_string(&csv).unwrap();
     let damaged: Vec<String> = whole
         .lines()
@@ -202,15 +185,7 @@ fn replay_of_a_damaged_row_is_refused_with_its_line_number() {
 #[test]
 fn replay_without_its_meta_toml_is_refused_unless_assume_defaults() {
     let dir = Scratch::new("nometa");
-    let (csv, out) = (dir.path("run.csv"), dir.path("replay.csv"));
-    let made = run(&[
-        "simulate",
-        "--duration",
-        "0.01",
-        "--csv",
-        csv.to_str().unwrap(),
-    ]);
-    assert!(made.status.success());
+    let (csv, out) = simulate_briefly(&dir, &[]);
     let refused = replay(&csv, &out, &[]);
     let err = text(&refused.stderr);
     assert_eq!(refused.status.code(), Some(2), "{err}");

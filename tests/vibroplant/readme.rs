@@ -68,8 +68,7 @@
 //! `VIBROPLANT_README_CAPTURE=DIR` writes every real output the harness compared into
 //! `DIR` (to re-capture a block).
 
-mod support;
-
+use crate::support;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::fs;

@@ -1,25 +1,28 @@
 //! `vibroplant design | response | modes | simulate`: the paper reproduced through
 //! the real binary, pinned output formats, determinism, and bad input.
 
-mod support;
-
+use crate::support::bin;
 use serde_json::Value;
 use std::path::PathBuf;
 use std::process::{Command, Output};
-use support::bin;
 
 fn run(args: &[&str]) -> Output {
     Command::new(bin()).args(args).output().unwrap()
 }
 
-fn json(args: &[&str]) -> Value {
+/// Runs the binary and fails with its stderr unless it exits 0.
+fn run_ok(args: &[&str]) -> Output {
     let out = run(args);
     assert!(
         out.status.success(),
         "{args:?}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    serde_json::from_slice(&out.stdout).unwrap()
+    out
+}
+
+fn json(args: &[&str]) -> Value {
+    serde_json::from_slice(&run_ok(args).stdout).unwrap()
 }
 
 fn tmp_dir() -> PathBuf {
@@ -186,14 +189,13 @@ fn design_exciter_gives_the_operating_point_and_the_verdict_serve_would_give() {
 fn simulate_csv_is_byte_identical_across_runs_and_starts_at_rest() {
     let (a, b) = (tmp("det_a.csv"), tmp("det_b.csv"));
     for p in [&a, &b] {
-        let out = run(&[
+        run_ok(&[
             "simulate",
             "--duration",
             "0.3",
             "--csv",
             p.to_str().unwrap(),
         ]);
-        assert!(out.status.success());
     }
     let (ta, tb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     assert_eq!(ta, tb);
@@ -213,7 +215,7 @@ fn replaying_a_simulate_csv_with_an_external_source_is_bit_identical() {
     // NOT the internal sine (that is integrated exactly), so replay an external
     // staircase instead: simulate → replay → same bits.
     let src = tmp("replay_src.csv");
-    let out = run(&[
+    run_ok(&[
         "simulate",
         "--set",
         "excitation.source=\"external\"",
@@ -222,11 +224,6 @@ fn replaying_a_simulate_csv_with_an_external_source_is_bit_identical() {
         "--csv",
         src.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     // Write a force column by hand: a staircase of held forces.
     let text = std::fs::read_to_string(&src).unwrap();
     let mut forced = String::from("tick,force_n\n");
@@ -237,7 +234,7 @@ fn replaying_a_simulate_csv_with_an_external_source_is_bit_identical() {
     std::fs::write(&forces, forced).unwrap();
     let (a, b) = (tmp("replay_a.csv"), tmp("replay_b.csv"));
     for p in [&a, &b] {
-        let out = run(&[
+        run_ok(&[
             "simulate",
             "--set",
             "excitation.source=external",
@@ -247,17 +244,12 @@ fn replaying_a_simulate_csv_with_an_external_source_is_bit_identical() {
             "--csv",
             p.to_str().unwrap(),
         ]);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
     }
     let a_text = std::fs::read_to_string(&a).unwrap();
     assert_eq!(a_text, std::fs::read_to_string(&b).unwrap());
     // Replaying the replay's own output reproduces it bit for bit.
     let c = tmp("replay_c.csv");
-    let out = run(&[
+    run_ok(&[
         "simulate",
         "--set",
         "excitation.source=external",
@@ -267,7 +259,6 @@ fn replaying_a_simulate_csv_with_an_external_source_is_bit_identical() {
         "--csv",
         c.to_str().unwrap(),
     ]);
-    assert!(out.status.success());
     let c_text = std::fs::read_to_string(&c).unwrap();
     let states = |t: &str| {
         t.lines()
@@ -710,30 +701,20 @@ fn chirp_step_and_multisine_runs_replay_bit_identically() {
 #[test]
 fn plot_draws_the_panels_of_a_simulate_csv_and_refuses_a_foreign_csv() {
     let csv = tmp("plot_run.csv");
-    let out = run(&[
+    run_ok(&[
         "simulate",
         "--duration",
         "0.2",
         "--csv",
         csv.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let svg = tmp("plot_run.svg");
-    let out = run(&[
+    run_ok(&[
         "plot",
         csv.to_str().unwrap(),
         "--out",
         svg.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let text = std::fs::read_to_string(&svg).unwrap();
     for panel in [
         "1 tray (m_a)",

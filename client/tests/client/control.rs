@@ -35,8 +35,9 @@ fn no_server_names_the_control_service_and_the_command() {
     );
 }
 
-#[test]
-fn pause_resume_reset_status_and_set_are_answered_and_seen_in_the_states() -> TestResult {
+/// A real-time server and a control client of it.
+fn controlled_realtime_server() -> Result<(TestServer, ControlClient), Box<dyn core::error::Error>>
+{
     let server = TestServer::builder()
         .set("server.mode", "realtime")
         .spawn()?;
@@ -44,6 +45,12 @@ fn pause_resume_reset_status_and_set_are_answered_and_seen_in_the_states() -> Te
         .prefix(server.prefix())
         .timeout(PATIENCE)
         .create()?;
+    Ok((server, control))
+}
+
+#[test]
+fn pause_resume_reset_status_and_set_are_answered_and_seen_in_the_states() -> TestResult {
+    let (server, control) = controlled_realtime_server()?;
     let mut client = server.client_builder().server_timeout(PATIENCE).create()?;
     let mut state_where = |what: &str, pred: &dyn Fn(&vibroplant_client::PlantState) -> bool| {
         for _ in 0..1_000_000 {
@@ -88,13 +95,7 @@ fn pause_resume_reset_status_and_set_are_answered_and_seen_in_the_states() -> Te
 
 #[test]
 fn an_invalid_set_is_refused_with_the_servers_reason() -> TestResult {
-    let server = TestServer::builder()
-        .set("server.mode", "realtime")
-        .spawn()?;
-    let control = ControlClient::builder()
-        .prefix(server.prefix())
-        .timeout(PATIENCE)
-        .create()?;
+    let (_server, control) = controlled_realtime_server()?;
     let err = control.set("plant.m_a", "-5").expect_err("a negative mass");
     let ControlError::Refused { message } = &err else {
         panic!("{err:?}");

@@ -6,16 +6,14 @@
 //! server runs at a time. No test asserts a maximum runtime: bounds on the
 //! server's reaction (the watchdog) are measured in simulated ticks.
 
-mod support;
-
-use std::process::Child;
+use crate::support;
 use std::time::{Duration, Instant};
 
-use iceoryx2::prelude::*;
-use support::{
-    Csv, PATIENCE, STATE_COLUMNS, assert_no_residue, child_role, forces, run, run_ok, serial,
-    server, spawn_child, state_where,
+use crate::support::{
+    Csv, PATIENCE, STATE_COLUMNS, Served, assert_no_residue, assert_replays_bit_identically,
+    child_role, forces, run, run_ok, serial, server, spawn_child, state_where,
 };
+use iceoryx2::prelude::*;
 use vibroplant_client::testing::{Resources, TestServer};
 use vibroplant_client::{
     ClientError, ForceCommand, GoneReason, PlantClient, SCHEMA_VERSION, flags, monotonic_ns,
@@ -26,16 +24,6 @@ type TestResult = Result<(), Box<dyn core::error::Error>>;
 
 /// The server's tick: 10 kHz.
 const DT_S: f64 = 1e-4;
-
-/// Kills the child on drop, so a failing test leaves no helper behind.
-struct ChildGuard(Child);
-
-impl Drop for ChildGuard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 /// Not a test: the body of the `force_publisher` helper process. Run as a
 /// child (`CHILD_ENV = "<prefix>|<force_n>"`), it sends `force_n` every
@@ -101,15 +89,9 @@ fn samples_flow_in_real_time_in_tick_order_with_their_time() -> TestResult {
 
 #[test]
 fn lockstep_states_are_bit_identical_to_simulate_force_from_of_the_same_forces() -> TestResult {
-    let _serial = serial();
     let n = 5000;
     let sent = forces(n, 800.0);
-    let server = server()
-        .set("excitation.source", "external")
-        .record()
-        .spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
+    let mut server = Served::start(server().set("excitation.source", "external").record())?;
     let mut states = Vec::with_capacity(n);
     {
         let mut client = server.client()?;
@@ -117,7 +99,7 @@ fn lockstep_states_are_bit_identical_to_simulate_force_from_of_the_same_forces()
             let seq = client.send_force_for_tick(k as u64, force_n)?;
             let state = client.next_state(PATIENCE)?;
             if k == 0 {
-                resources.add_now();
+                server.resources.add_now();
             }
             assert_eq!(state.tick, k as u64);
             assert_eq!(state.flags, 0, "tick {k}");
@@ -130,8 +112,7 @@ fn lockstep_states_are_bit_identical_to_simulate_force_from_of_the_same_forces()
             states.push(state);
         }
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    let exit = server.stop(&[])?;
 
     // The same forces, offline: one row per tick plus the final state.
     let forces_csv = exit.work_dir().join("forces.csv");
@@ -179,42 +160,7 @@ fn lockstep_states_are_bit_identical_to_simulate_force_from_of_the_same_forces()
             );
         }
     }
-    assert_no_residue(&resources, &[pid]);
     Ok(())
-}
-
-/// `simulate --force-from` of a recording (with its `.meta.toml`) equals the
-/// recording bit for bit: every state column and the force of every row.
-fn assert_replays_bit_identically(exit: &vibroplant_client::testing::ServerExit) -> usize {
-    let record_path = exit.record_path.as_deref().expect("recorded");
-    let record = Csv::read(record_path);
-    let replay_path = exit.work_dir().join("replay.csv");
-    run_ok(&[
-        "simulate",
-        "--force-from",
-        record_path.to_str().expect("path"),
-        "--csv",
-        replay_path.to_str().expect("path"),
-    ]);
-    let replay = Csv::read(&replay_path);
-    assert_eq!(replay.rows.len(), record.rows.len());
-    for k in 0..record.rows.len() {
-        assert_eq!(record.u64(k, "tick"), k as u64, "the recording has no gaps");
-        assert_eq!(replay.u64(k, "tick"), k as u64);
-        for column in STATE_COLUMNS {
-            assert_eq!(
-                record.bits(k, column),
-                replay.bits(k, column),
-                "tick {k} {column}"
-            );
-        }
-        assert_eq!(
-            record.bits(k, "force_n"),
-            replay.bits(k, "force_n"),
-            "tick {k} force_n"
-        );
-    }
-    record.rows.len()
 }
 
 #[test]
@@ -303,18 +249,17 @@ fn send_foreign_schema_command(prefix: &str, target_tick: u64) -> TestResult {
 #[test]
 fn non_finite_huge_and_foreign_schema_forces_are_rejected_or_saturated_counted_and_flagged()
 -> TestResult {
-    let _serial = serial();
-    let server = server()
-        .set("excitation.source", "external")
-        .set("server.max_force_n", 1000)
-        .set("server.status_period_ms", 50)
-        .stats_json()
-        .spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
+    let mut server = Served::start(
+        server()
+            .set("excitation.source", "external")
+            .set("server.max_force_n", 1000)
+            .set("server.status_period_ms", 50)
+            .stats_json(),
+    )?;
+    let prefix = server.prefix().to_owned();
     {
         let mut client = server.client()?;
-        resources.add_now();
+        server.resources.add_now();
         let plan = [
             (10.0, 0, 10.0),
             (f64::NAN, flags::INPUT_REJECTED, 10.0),
@@ -371,42 +316,36 @@ fn non_finite_huge_and_foreign_schema_forces_are_rejected_or_saturated_counted_a
             std::thread::sleep(Duration::from_millis(10));
         }
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    let exit = server.stop(&[])?;
     let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
         exit.stats_json_path.as_ref().ok_or("stats")?,
     )?)?;
     assert_eq!(stats["rejected_inputs"], 4, "{stats}");
     assert_eq!(stats["saturated_inputs"], 2, "{stats}");
     assert_eq!(stats["ticks"], 8, "{stats}");
-    assert_no_residue(&resources, &[pid]);
     Ok(())
 }
 
 #[test]
 fn a_killed_publisher_trips_the_watchdog_and_the_server_keeps_ticking() -> TestResult {
-    let _serial = serial();
     let (input_timeout_ms, status_period_ms) = (10.0, 100.0);
-    let server = server()
-        .set("server.mode", "realtime")
-        .set("excitation.source", "external")
-        .set("server.input_timeout_ms", input_timeout_ms)
-        .set("server.status_period_ms", status_period_ms)
-        .stats_json()
-        .spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
-    let mut publisher = ChildGuard(spawn_child(
-        "child_force_publisher",
-        &format!("{prefix}|100"),
-    ));
+    let mut server = Served::start(
+        server()
+            .set("server.mode", "realtime")
+            .set("excitation.source", "external")
+            .set("server.input_timeout_ms", input_timeout_ms)
+            .set("server.status_period_ms", status_period_ms)
+            .stats_json(),
+    )?;
+    let prefix = server.prefix().to_owned();
+    let mut publisher = spawn_child("serve::child_force_publisher", &format!("{prefix}|100"));
     let publisher_pid = publisher.0.id();
     {
         let mut client = server.client()?;
         state_where(&mut client, |s| {
             s.force_applied_n == 100.0 && s.flags & flags::INPUT_LOST == 0
         })?;
-        resources.add_now(); // the publisher's node and ports too
+        server.resources.add_now(); // the publisher's node and ports too
 
         let killed_at_ns = monotonic_ns();
         publisher.0.kill()?; // SIGKILL
@@ -451,22 +390,18 @@ fn a_killed_publisher_trips_the_watchdog_and_the_server_keeps_ticking() -> TestR
             );
         }
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    let exit = server.stop(&[publisher_pid])?;
     let stats: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
         exit.stats_json_path.as_ref().ok_or("stats")?,
     )?)?;
     assert!(stats["input_loss_events"].as_u64() >= Some(1), "{stats}");
-    assert_no_residue(&resources, &[pid, publisher_pid]);
     Ok(())
 }
 
 #[test]
 fn a_second_server_on_the_same_prefix_is_refused() -> TestResult {
-    let _serial = serial();
-    let server = server().set("excitation.source", "external").spawn()?;
+    let mut server = Served::start(server().set("excitation.source", "external"))?;
     let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
     let second = run(&[
         "serve",
         "--prefix",
@@ -485,11 +420,9 @@ fn a_second_server_on_the_same_prefix_is_refused() -> TestResult {
         client.send_force_for_tick(0, 5.0)?;
         let state = client.next_state(PATIENCE)?;
         assert_eq!((state.tick, state.force_applied_n), (0, 5.0));
-        resources.add_now();
+        server.resources.add_now();
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
-    assert_no_residue(&resources, &[pid]);
+    server.stop(&[])?;
     Ok(())
 }
 
@@ -659,13 +592,8 @@ fn a_plant_in_the_loop_test_in_ten_lines() {
 #[test]
 fn lockstep_stray_far_future_command_from_a_second_publisher_never_stalls_the_due_tick()
 -> TestResult {
-    let _serial = serial();
-    let server = server()
-        .set("excitation.source", "external")
-        .stats_json()
-        .spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
+    let mut server = Served::start(server().set("excitation.source", "external").stats_json())?;
+    let prefix = server.prefix().to_owned();
     {
         // A second publisher's stray command for tick 1e9, sent before the controller
         // starts, and kept alive (with its publisher) for the whole run.
@@ -688,13 +616,12 @@ fn lockstep_stray_far_future_command_from_a_second_publisher_never_stalls_the_du
             client.send_force_for_tick(tick, 1.5)?;
             let state = client.next_state(PATIENCE)?;
             if tick == 0 {
-                resources.add_now();
+                server.resources.add_now();
             }
             assert_eq!((state.tick, state.force_applied_n), (tick, 1.5));
         }
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    let exit = server.stop(&[])?;
     let stats = std::fs::read_to_string(exit.stats_json_path.as_deref().ok_or("no stats")?)?;
     let stats: serde_json::Value = serde_json::from_str(&stats)?;
     assert_eq!(stats["rejected_inputs"], 1, "{stats}");
@@ -703,7 +630,6 @@ fn lockstep_stray_far_future_command_from_a_second_publisher_never_stalls_the_du
         "{}",
         exit.stderr
     );
-    assert_no_residue(&resources, &[pid]);
     Ok(())
 }
 
@@ -711,10 +637,7 @@ fn lockstep_stray_far_future_command_from_a_second_publisher_never_stalls_the_du
 fn the_readme_controller_damps_the_frame_and_holds_the_tray_bounded() -> TestResult {
     // README's snippet, in lockstep: p = 2000 · v_frame on top of the paper's
     // 480 N sine (source = sum), answering state k with the force of tick k + 1.
-    let _serial = serial();
-    let server = server().set("excitation.source", "sum").spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
+    let mut server = Served::start(server().set("excitation.source", "sum"))?;
     let mut tray_peak_m = 0.0f64;
     {
         let mut client = server.client()?;
@@ -723,7 +646,7 @@ fn the_readme_controller_damps_the_frame_and_holds_the_tray_bounded() -> TestRes
             client.send_force_for_tick(tick, force)?;
             let state = client.next_state(PATIENCE)?;
             if tick == 0 {
-                resources.add_now();
+                server.resources.add_now();
             }
             assert_eq!(state.flags & flags::INPUT_SATURATED, 0, "tick {tick}");
             force = 2000.0 * state.v_m_s[1];
@@ -732,8 +655,7 @@ fn the_readme_controller_damps_the_frame_and_holds_the_tray_bounded() -> TestRes
             }
         }
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    server.stop(&[])?;
     eprintln!(
         "tray peak over the last second: {:.4} mm",
         tray_peak_m * 1e3
@@ -742,7 +664,6 @@ fn the_readme_controller_damps_the_frame_and_holds_the_tray_bounded() -> TestRes
         (0.3e-3..0.6e-3).contains(&tray_peak_m),
         "tray peak {tray_peak_m} m"
     );
-    assert_no_residue(&resources, &[pid]);
     Ok(())
 }
 

@@ -7,15 +7,13 @@
 //! the other tests' servers. The tests that need a second user (chown, setpriv)
 //! run only as root and say so otherwise.
 
-mod support;
-
 use std::fs;
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicU32, Ordering};
 
-use support::{assert_no_residue_in, bin, serial, server};
+use crate::support::{assert_no_residue_in, bin, serial, server};
 use vibroplant_client::testing::{Resources, unique_prefix};
 use vibroplant_client::{DOMAIN_ENV, DOMAIN_ROOT_ENV, Domain, effective_uid};
 

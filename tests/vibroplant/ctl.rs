@@ -2,14 +2,10 @@
 //! changes nothing; `pause`, `resume` and `reset` behave as documented, seen in
 //! the state stream.
 
-mod support;
-
-use support::{
-    Csv, PATIENCE, STATE_COLUMNS, assert_no_residue, forces, run, run_ok, serial, server,
-    state_where,
+use crate::support::{
+    PATIENCE, Served, assert_replays_bit_identically, forces, run, server, state_where,
 };
 use vibroplant_client::flags;
-use vibroplant_client::testing::Resources;
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;
 
@@ -21,15 +17,10 @@ fn ctl(prefix: &str, args: &[&str]) -> std::process::Output {
 
 #[test]
 fn an_invalid_set_is_refused_and_changes_nothing() -> TestResult {
-    let _serial = serial();
     let n = 2000;
     let sent = forces(n, 600.0);
-    let server = server()
-        .set("excitation.source", "external")
-        .record()
-        .spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
+    let mut server = Served::start(server().set("excitation.source", "external").record())?;
+    let prefix = server.prefix().to_owned();
     {
         let mut client = server.client()?;
         for (k, &f) in sent.iter().enumerate() {
@@ -46,44 +37,25 @@ fn an_invalid_set_is_refused_and_changes_nothing() -> TestResult {
             client.send_force_for_tick(k as u64, f)?;
             let state = client.next_state(PATIENCE)?;
             if k == 0 {
-                resources.add_now();
+                server.resources.add_now();
             }
             assert_eq!(state.tick, k as u64);
         }
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    let exit = server.stop(&[])?;
     // Nothing changed: the whole run replays bit for bit on the original plant.
-    let record_path = exit.record_path.clone().expect("recorded");
-    let replay_path = exit.work_dir().join("replay.csv");
-    run_ok(&[
-        "simulate",
-        "--force-from",
-        record_path.to_str().expect("path"),
-        "--csv",
-        replay_path.to_str().expect("path"),
-    ]);
-    let (record, replay) = (Csv::read(&record_path), Csv::read(&replay_path));
-    assert_eq!(record.rows.len(), replay.rows.len());
-    for k in 0..record.rows.len() {
-        for c in STATE_COLUMNS {
-            assert_eq!(record.bits(k, c), replay.bits(k, c), "tick {k} {c}");
-        }
-    }
-    assert_no_residue(&resources, &[pid]);
+    assert_replays_bit_identically(&exit);
     Ok(())
 }
 
 #[test]
 fn pause_resume_and_reset_are_seen_in_the_state_stream() -> TestResult {
-    let _serial = serial();
-    let server = server().set("server.mode", "realtime").spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
+    let mut server = Served::start(server().set("server.mode", "realtime"))?;
+    let prefix = server.prefix().to_owned();
     {
         let mut client = server.client()?;
         let first = state_where(&mut client, |s| s.tick > 2000)?;
-        resources.add_now();
+        server.resources.add_now();
         assert_eq!(first.flags & flags::PAUSED, 0);
 
         let out = ctl(&prefix, &["pause"]);
@@ -114,9 +86,7 @@ fn pause_resume_and_reset_are_seen_in_the_state_stream() -> TestResult {
         assert!(out.status.success());
         assert!(String::from_utf8_lossy(&out.stdout).contains("running"));
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
-    assert_no_residue(&resources, &[pid]);
+    server.stop(&[])?;
     Ok(())
 }
 
@@ -133,14 +103,12 @@ fn ctl_without_a_server_names_the_service_and_exits_2() {
 
 #[test]
 fn ctl_set_of_a_subnormal_mass_is_refused_and_the_server_keeps_answering() -> TestResult {
-    let _serial = serial();
-    let server = server().set("server.mode", "realtime").spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
+    let mut server = Served::start(server().set("server.mode", "realtime"))?;
+    let prefix = server.prefix().to_owned();
     {
         let mut client = server.client()?;
         client.wait_state(PATIENCE)?;
-        resources.add_now();
+        server.resources.add_now();
         for set in ["plant.m_a=1e-310", "plant.m_p=4e-324", "plant.c1=1e308"] {
             let out = ctl(&prefix, &["set", set]);
             let err = String::from_utf8_lossy(&out.stderr);
@@ -159,9 +127,7 @@ fn ctl_set_of_a_subnormal_mass_is_refused_and_the_server_keeps_answering() -> Te
             String::from_utf8_lossy(&out.stderr)
         );
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
-    assert_no_residue(&resources, &[pid]);
+    server.stop(&[])?;
     Ok(())
 }
 
@@ -176,14 +142,12 @@ fn serve_with_a_subnormal_mass_is_refused_at_start() {
 #[test]
 fn ctl_has_room_while_other_clients_hold_connections_and_says_busy_when_full() -> TestResult {
     use vibroplant_client::{CONTROL_MAX_CLIENTS, ControlClient};
-    let _serial = serial();
-    let server = server().set("server.mode", "realtime").spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
+    let mut server = Served::start(server().set("server.mode", "realtime"))?;
+    let prefix = server.prefix().to_owned();
     {
         let mut client = server.client()?;
         client.wait_state(PATIENCE)?;
-        resources.add_now();
+        server.resources.add_now();
         // One process holding 8 control clients (iceoryx2's default limit) locked
         // `vibroplant ctl` out before.
         let mut held = Vec::new();
@@ -200,7 +164,7 @@ fn ctl_has_room_while_other_clients_hold_connections_and_says_busy_when_full() -
         while held.len() < CONTROL_MAX_CLIENTS {
             held.push(ControlClient::builder().prefix(&prefix).create()?);
         }
-        resources.add_now();
+        server.resources.add_now();
         let out = ctl(&prefix, &["status"]);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{err}");
@@ -210,9 +174,7 @@ fn ctl_has_room_while_other_clients_hold_connections_and_says_busy_when_full() -
             assert!(c.status()?.is_ok());
         }
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
-    assert_no_residue(&resources, &[pid]);
+    server.stop(&[])?;
     Ok(())
 }
 
@@ -224,16 +186,14 @@ fn ctl_has_room_while_other_clients_hold_connections_and_says_busy_when_full() -
 #[test]
 fn a_thousand_rapid_control_requests_are_each_answered() -> TestResult {
     use vibroplant_client::ControlClient;
-    let _serial = serial();
     // Real time: the loop competes with the supervisor for the CPUs.
-    let server = server().set("server.mode", "realtime").spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
+    let mut server = Served::start(server().set("server.mode", "realtime"))?;
+    let prefix = server.prefix().to_owned();
     let mut unanswered = Vec::new();
     let mut answered = 0;
     {
         let control = ControlClient::builder().prefix(&prefix).create()?;
-        resources.add_now();
+        server.resources.add_now();
         for i in 0..1000 {
             match control.status() {
                 Ok(r) if r.message().is_ok_and(|m| m.contains("tick")) => answered += 1,
@@ -262,9 +222,7 @@ fn a_thousand_rapid_control_requests_are_each_answered() -> TestResult {
     }
     assert!(unanswered.is_empty(), "{unanswered:#?}");
     assert_eq!(answered, 1220);
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    let exit = server.stop(&[])?;
     assert!(!exit.stderr.contains("could not answer"), "{}", exit.stderr);
-    assert_no_residue(&resources, &[pid]);
     Ok(())
 }

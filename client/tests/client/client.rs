@@ -2,11 +2,9 @@
 //! services on unique prefixes): connection errors, schema checks, both wait
 //! modes, round-trip timing, server death and reconnection, no residue.
 
-mod common;
-
 use std::time::{Duration, Instant};
 
-use common::{FakeServer, TestResult, fake_server_child_entry, spawn_fake_server_child};
+use crate::common::{FakeServer, TestResult, fake_server_child_entry, spawn_fake_server_child};
 use vibroplant_client::testing::{
     Resources, nodes_of_process, remove_stale_resources_of, unique_prefix,
 };
@@ -255,7 +253,7 @@ fn stopped_server_is_gone_and_a_new_one_is_picked_up() -> TestResult {
 fn killed_server_is_reported_gone_and_the_client_continues_after_a_restart() -> TestResult {
     let prefix = unique_prefix("killed");
     let mut resources = Resources::capture(&prefix);
-    let mut child = spawn_fake_server_child(&prefix, "fake_server_child");
+    let mut child = spawn_fake_server_child(&prefix, "client::fake_server_child");
     let first_pid = child.0.id();
     {
         let mut client = PlantClient::builder()
@@ -302,7 +300,7 @@ fn killed_server_is_reported_gone_and_the_client_continues_after_a_restart() -> 
             std::thread::sleep(Duration::from_millis(10));
         }
 
-        child = spawn_fake_server_child(&prefix, "fake_server_child");
+        child = spawn_fake_server_child(&prefix, "client::fake_server_child");
         let state = client.wait_state(Duration::from_secs(10))?;
         assert!(state.tick >= 1);
         let seq = client.send_force(4.0)?;
