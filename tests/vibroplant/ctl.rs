@@ -15,6 +15,17 @@ fn ctl(prefix: &str, args: &[&str]) -> std::process::Output {
     run(&all)
 }
 
+/// `vibroplant ctl status` on `prefix` exits 0.
+fn ctl_status_answers(prefix: &str) {
+    let out = ctl(prefix, &["status"]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 #[test]
 fn an_invalid_set_is_refused_and_changes_nothing() -> TestResult {
     let n = 2000;
@@ -119,13 +130,7 @@ fn ctl_set_of_a_subnormal_mass_is_refused_and_the_server_keeps_answering() -> Te
             );
         }
         // The supervisor did not hang: the control plane still answers.
-        let out = ctl(&prefix, &["status"]);
-        assert_eq!(
-            out.status.code(),
-            Some(0),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        ctl_status_answers(&prefix);
     }
     server.stop(&[])?;
     Ok(())
@@ -154,13 +159,7 @@ fn ctl_has_room_while_other_clients_hold_connections_and_says_busy_when_full() -
         for _ in 0..8 {
             held.push(ControlClient::builder().prefix(&prefix).create()?);
         }
-        let out = ctl(&prefix, &["status"]);
-        assert_eq!(
-            out.status.code(),
-            Some(0),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        ctl_status_answers(&prefix);
         while held.len() < CONTROL_MAX_CLIENTS {
             held.push(ControlClient::builder().prefix(&prefix).create()?);
         }
