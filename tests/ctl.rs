@@ -104,12 +104,21 @@ fn pause_resume_and_reset_are_seen_in_the_state_stream() -> TestResult {
         assert!(out.status.success());
         let resumed = state_where(&mut client, |s| s.flags & flags::PAUSED == 0)?;
         assert!(resumed.tick >= paused.tick);
-        state_where(&mut client, |s| s.tick > resumed.tick + 100)?;
+        // 1 s of ticks before the reset: the stream's restart shows in the ticks even
+        // if the one `RESET` sample left the client's 0.1 s queue while `ctl` ran.
+        let before = state_where(&mut client, |s| s.tick > (resumed.tick + 100).max(10_000))?;
 
         let out = ctl(&prefix, &["reset"]);
         assert!(out.status.success());
-        let reset = state_where(&mut client, |s| s.flags & flags::RESET != 0)?;
-        assert!(reset.tick < 1000, "reset sample at tick {}", reset.tick);
+        let reset = state_where(&mut client, |s| {
+            s.flags & flags::RESET != 0 || s.tick < before.tick
+        })?;
+        assert!(
+            reset.tick < before.tick,
+            "reset sample at tick {}, after tick {}",
+            reset.tick,
+            before.tick
+        );
         let out = ctl(&prefix, &["status"]);
         assert!(out.status.success());
         assert!(String::from_utf8_lossy(&out.stdout).contains("running"));

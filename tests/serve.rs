@@ -278,8 +278,12 @@ fn a_recorded_real_time_run_with_an_external_controller_replays_bit_identically(
 }
 
 /// Sends a `ForceCommand` of another schema version with a raw iceoryx2
-/// publisher, as a peer built from other schemas would.
-fn send_foreign_schema_command(prefix: &str, target_tick: u64) -> TestResult {
+/// publisher, as a peer built from other schemas would. The sample lives as long as
+/// its publisher: keep the returned node and publisher until the server has answered.
+fn send_foreign_schema_command(
+    prefix: &str,
+    target_tick: u64,
+) -> Result<impl Sized, Box<dyn core::error::Error>> {
     let names = ServiceNames::new(prefix);
     let node = vibroplant_client::Domain::from_env()
         .unwrap()
@@ -295,9 +299,7 @@ fn send_foreign_schema_command(prefix: &str, target_tick: u64) -> TestResult {
     let mut command = ForceCommand::new(1, monotonic_ns(), 50.0).for_tick(target_tick);
     command.schema_version = SCHEMA_VERSION + 1;
     publisher.send_copy(command)?;
-    // Keep the publisher until the server has read the sample.
-    std::thread::sleep(Duration::from_millis(200));
-    Ok(())
+    Ok((node, service, publisher))
 }
 
 #[test]
@@ -347,9 +349,10 @@ fn non_finite_huge_and_foreign_schema_forces_are_rejected_or_saturated_counted_a
 
         // Tick 7: a command of another schema version first, then a valid one.
         let tick = plan.len() as u64;
-        send_foreign_schema_command(&prefix, tick)?;
+        let foreign = send_foreign_schema_command(&prefix, tick)?;
         client.send_force_for_tick(tick, 30.0)?;
         let state = client.next_state(PATIENCE)?;
+        drop(foreign);
         assert_eq!(state.tick, tick);
         assert_ne!(state.flags & flags::INPUT_REJECTED, 0, "{state:?}");
         assert_eq!(state.force_applied_n, 30.0);

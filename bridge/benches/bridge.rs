@@ -22,12 +22,17 @@
 //! `VIBROPLANT_BENCH_PONG=<port>`, or `VIBROPLANT_BENCH_UDP_PONG=<port>`).
 //!
 //! A second table runs a real-time 10 kHz server across the bridge:
-//! `vibroplant-drive sine` on the remote domain for 2 s (`--quick`) or 10 s of
-//! simulated time, attach + expose between them. It reports the share of the
-//! server's states the drive received (from its first one on; what is missing
-//! is counted), the input age at the server (tick start − `sent_at_ns` of the
-//! applied command, the server's `--stats-json`) and the bridges' drops
-//! (`queue_drops`, `missing_ticks`, `send_failures` of both `--stats-json`).
+//! `vibroplant-drive amplitude --target-mm 0.7` on the remote domain against the
+//! damped plant (`plant.mu1 = 290`) for 4 s (`--quick`) or 30 s of simulated time,
+//! attach + expose between them. It reports the share of the server's states the
+//! drive received (from its first one on; what is missing is counted), the tray
+//! amplitude the drive held (lock-in of x1 at the drive frequency over the last
+//! 2 s or 5 s of the server's recording), the input age at the server (tick start −
+//! `sent_at_ns` of the applied command, the server's `--stats-json`) and the
+//! bridges' drops (`queue_drops`, `missing_ticks`, `send_failures` of both
+//! `--stats-json`). Both depend on how the machine schedules the processes: they
+//! are measured here, not asserted by a test (the two-host test holds the bridge to
+//! what no load changes; `tests/controllers.rs` proves the regulator in lockstep).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -83,7 +88,11 @@ fn main() {
     let udp = udp_ping_pong(rounds);
     let local = lockstep_drive(&bins, rounds);
     let zenoh_only = zenoh_controller(&bins, rounds);
-    let realtime = realtime_drive(&bins, if quick { 2.0 } else { 10.0 });
+    let realtime = if quick {
+        realtime_drive(&bins, 4.0, 2.0)
+    } else {
+        realtime_drive(&bins, 30.0, 5.0)
+    };
 
     println!();
     println!("| path | p50 µs | p99 µs | p50 / zenoh ping-pong p50 |");
@@ -301,6 +310,10 @@ struct Realtime {
     duration_s: f64,
     states: u64,
     stepped: u64,
+    /// The tray's amplitude at the drive frequency over the measured end, m.
+    tray_m: Option<f64>,
+    /// The end of the drive it was measured over, s.
+    measured_s: f64,
     input_age_ns: serde_json::Value,
     expose: serde_json::Value,
     attach: serde_json::Value,
@@ -320,16 +333,19 @@ impl Realtime {
         };
         println!();
         println!(
-            "real time 10 kHz across the bridge ({} s of `vibroplant-drive sine`, attach + expose):",
-            self.duration_s
+            "real time 10 kHz across the bridge ({} s of `vibroplant-drive amplitude --target-mm 0.7`, plant.mu1 = 290, attach + expose; tray over the last {} s of the recording):",
+            self.duration_s, self.measured_s
         );
         println!();
         println!(
-            "| states delivered | missing | input age p50 µs | p99 µs | max µs | queue drops (expose/attach) | missing ticks | send failures |"
+            "| states delivered | missing | tray mm (target 0.7) | input age p50 µs | p99 µs | max µs | queue drops (expose/attach) | missing ticks | send failures |"
         );
-        println!("|---:|---:|---:|---:|---:|---:|---:|---:|");
+        println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+        let tray = self.tray_m.map_or("-".into(), |a| {
+            format!("{:.4} ({:+.2} %)", a * 1e3, (a / REALTIME_TARGET_M - 1.0) * 100.0)
+        });
         println!(
-            "| {:.3} % ({} of {}) | {missing} | {:.1} | {:.1} | {:.1} | {} | {} | {} |",
+            "| {:.4} % ({} of {}) | {missing} | {tray} | {:.1} | {:.1} | {:.1} | {} | {} | {} |",
             self.states as f64 / self.stepped.max(1) as f64 * 100.0,
             self.states,
             self.stepped,
@@ -345,9 +361,13 @@ impl Realtime {
     }
 }
 
-/// `vibroplant-drive sine` in real time through attach → zenoh → expose → a
-/// real-time server, for `duration_s` of simulated time.
-fn realtime_drive(bins: &Bins, duration_s: f64) -> Realtime {
+/// The tray amplitude the real-time row's drive regulates to, m.
+const REALTIME_TARGET_M: f64 = 0.7e-3;
+
+/// `vibroplant-drive amplitude` in real time through attach → zenoh → expose → a
+/// real-time server, for `duration_s` of simulated time; the tray measured over the
+/// last `measure_s` of it.
+fn realtime_drive(bins: &Bins, duration_s: f64, measure_s: f64) -> Realtime {
     let dir = std::env::temp_dir().join(format!(
         "vibroplant-bench-rt-{}-{}",
         std::process::id(),
@@ -357,6 +377,7 @@ fn realtime_drive(bins: &Bins, duration_s: f64) -> Realtime {
     let server_stats = dir.join("server.json");
     let expose_stats = dir.join("expose.json");
     let attach_stats = dir.join("attach.json");
+    let record = dir.join("record.csv");
     // A short input timeout: after the drive stops, few held ticks add their growing
     // input age to the server's histogram.
     let plant = Plant::start_with(
@@ -366,8 +387,14 @@ fn realtime_drive(bins: &Bins, duration_s: f64) -> Realtime {
             "server.mode=realtime",
             "excitation.source=external",
             "server.input_timeout_ms=5",
+            "plant.mu1=290",
         ],
-        &["--stats-json".as_ref(), server_stats.as_os_str()],
+        &[
+            "--stats-json".as_ref(),
+            server_stats.as_os_str(),
+            "--record".as_ref(),
+            record.as_os_str(),
+        ],
         Some(&expose_stats),
     );
     let remote = RemoteDomain::new();
@@ -386,7 +413,16 @@ fn realtime_drive(bins: &Bins, duration_s: f64) -> Realtime {
     attach.wait_for_stderr("Ctrl-C to stop");
     let mut command = Command::new(&bins.drive);
     remote.env(&mut command);
-    command.args(["sine", "--quiet", "--json", "--prefix"]);
+    command.args([
+        "amplitude",
+        "--target-mm",
+        &(REALTIME_TARGET_M * 1e3).to_string(),
+        "--omega-rad-s",
+        &REALTIME_OMEGA_RAD_S.to_string(),
+        "--quiet",
+        "--json",
+        "--prefix",
+    ]);
     let summary = drive_summary(&mut command, &plant.prefix, duration_s);
     attach.stop();
     let Plant {
@@ -403,10 +439,13 @@ fn realtime_drive(bins: &Bins, duration_s: f64) -> Realtime {
         serde_json::from_str(&text).expect("stats json")
     };
     let get = |k: &str| summary[k].as_u64().expect("drive summary field");
+    let last = get("last_tick");
     let result = Realtime {
         duration_s,
         states: get("states"),
-        stepped: get("last_tick") - get("first_tick") + 1,
+        stepped: last - get("first_tick") + 1,
+        tray_m: recorded_tray_m(&record, last, measure_s),
+        measured_s: measure_s,
         input_age_ns: read(&server_stats)["input_age_ns"].clone(),
         expose: read(&expose_stats),
         attach: read(&attach_stats),
@@ -414,6 +453,39 @@ fn realtime_drive(bins: &Bins, duration_s: f64) -> Realtime {
     };
     let _ = fs::remove_dir_all(&dir);
     result
+}
+
+/// The drive frequency of the real-time row, rad/s.
+const REALTIME_OMEGA_RAD_S: f64 = 314.0;
+
+/// The tray's amplitude at the drive frequency in the server's recording over the
+/// `measure_s` up to tick `last` (whole drive periods), m.
+fn recorded_tray_m(record: &Path, last: u64, measure_s: f64) -> Option<f64> {
+    let text = fs::read_to_string(record).unwrap_or_else(|e| panic!("{}: {e}", record.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next()?.split(',').collect();
+    let column = |name: &str| {
+        header
+            .iter()
+            .position(|c| *c == name)
+            .unwrap_or_else(|| panic!("no {name} column in {}", record.display()))
+    };
+    let (tick, t, x) = (
+        column("tick"),
+        column("t_s"),
+        [column("x1_m"), column("x2_m"), column("x3_m")],
+    );
+    let from = last.saturating_sub((measure_s / 1e-4) as u64);
+    let mut lockin = vibroplant_client::DriveLockIn::new(REALTIME_OMEGA_RAD_S);
+    for line in lines {
+        let row: Vec<&str> = line.split(',').collect();
+        let value = |k: usize| row[k].parse::<f64>().expect("a number");
+        let k: u64 = row[tick].parse().expect("tick");
+        if k > from && k <= last {
+            lockin.push(value(t), x.map(value));
+        }
+    }
+    lockin.components().map(|[tray, _, _]| tray.amplitude_m)
 }
 
 /// A lockstep server and its expose bridge on a fresh prefix.

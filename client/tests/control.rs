@@ -80,9 +80,14 @@ fn pause_resume_reset_status_and_set_are_answered_and_seen_in_the_states() -> Te
         "{set:?}"
     );
 
+    // 1 s of ticks before the reset: the stream's restart shows in the ticks even if
+    // the one `RESET` sample left the client's 0.1 s queue while the test waited for
+    // the answer.
+    let before = state_where("past tick 10000", &|s| s.tick > 10_000).tick;
     let reset = control.reset()?;
     assert_eq!(message(&reset), "reset: the plant is at rest at tick 0");
-    state_where("reset", &|s| s.flags & flags::RESET != 0);
+    let restarted = state_where("reset", &|s| s.flags & flags::RESET != 0 || s.tick < before);
+    assert!(restarted.tick < before, "{restarted:?} after tick {before}");
     Ok(())
 }
 

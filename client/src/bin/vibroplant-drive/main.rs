@@ -258,6 +258,7 @@ fn positive(name: &str, value: f64, unit: &str) -> Result<(), String> {
 }
 
 /// How a run ended, after its summary was printed.
+#[derive(Debug, PartialEq, Eq)]
 enum Ended {
     Done,
     Failed { code: u8, message: String },
@@ -465,7 +466,13 @@ fn run_controller(
         let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
         println!("{text}");
     }
-    Ok(match error {
+    Ok(ended(&summary, error))
+}
+
+/// How a run that printed `summary` ends: its exit code and last line (README, "Exit
+/// codes").
+fn ended(summary: &Summary, error: Option<ClientError>) -> Ended {
+    match error {
         None if summary.stop_reason == run::StopReason::Faulted => Ended::Failed {
             code: 1,
             message: format!(
@@ -503,7 +510,7 @@ fn run_controller(
             code: 1,
             message: e.to_string(),
         },
-    })
+    }
 }
 
 fn print_summary(s: &Summary) {
