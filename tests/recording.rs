@@ -116,9 +116,9 @@ fn kill_9_during_record_leaves_a_file_that_replays_up_to_its_last_complete_row()
         eprintln!(
             "round {round}: killed after tick {last_seen} seen by the controller; file ends at tick {last_row}: {lost} rows lost"
         );
-        // Rows reach the file every 50 ms (500 ticks); 250 ms keeps a loaded CI green
-        // and still catches a return of the old 1 MiB buffer (up to ~7000 rows).
-        assert!(lost <= 2_500, "round {round}: {lost} rows lost");
+        // How many rows a kill loses depends on when the recorder last ran (every
+        // 50 ms, if the machine lets it): printed, not asserted. That rows reach the
+        // file as the server runs is the lockstep test below.
         let out = exit.work_dir().join("replay.csv");
         let replayed = replay(&record_path, &out, &[]);
         assert!(
@@ -129,6 +129,58 @@ fn kill_9_during_record_leaves_a_file_that_replays_up_to_its_last_complete_row()
         assert_bit_identical(&record_path, &out);
         assert_no_residue(&resources, &[pid]);
     }
+    Ok(())
+}
+
+/// Rows reach the file while the server runs, not when a buffer fills or the server
+/// stops: a lockstep server stepped to its last tick and left waiting has every row in
+/// its file (the recorder writes every 50 ms; a return of the old 1 MiB buffer, ~7000
+/// rows, would hold these 3000 back), so a `kill -9` then loses none. The wait for the
+/// file is a hang guard (`PATIENCE`), not a time asserted.
+#[test]
+fn a_waiting_lockstep_server_has_written_every_row_when_killed() -> TestResult {
+    const TICKS: u64 = 3000;
+    let _serial = serial();
+    let server = server()
+        .set("excitation.source", "external")
+        .record()
+        .spawn()?;
+    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
+    let mut resources = Resources::capture(&prefix);
+    let record_path = server.record_path().expect("recording").to_owned();
+    let mut server = server;
+    {
+        let mut client = server.client()?;
+        resources.add_now();
+        let sent = forces(64, 300.0);
+        for k in 0..TICKS {
+            client.send_force_for_tick(k, sent[k as usize % sent.len()])?;
+            assert_eq!(client.next_state(PATIENCE)?.tick, k);
+        }
+        let deadline = std::time::Instant::now() + PATIENCE;
+        loop {
+            let text = std::fs::read_to_string(&record_path)?;
+            if text.ends_with('\n') && text.lines().count() as u64 == 1 + TICKS {
+                break;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "{} lines in the file of a server waiting after {TICKS} ticks",
+                text.lines().count()
+            );
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        server.signal(libc::SIGKILL);
+    }
+    let exit = server.wait_exit(PATIENCE)?;
+    assert!(!exit.status.success(), "SIGKILL was not fatal");
+    let rows = Csv::read(&record_path);
+    assert_eq!(rows.rows.len() as u64, TICKS, "a kill lost rows already written");
+    let out = exit.work_dir().join("replay.csv");
+    let replayed = replay(&record_path, &out, &[]);
+    assert!(replayed.status.success(), "{}", text(&replayed.stderr));
+    assert_bit_identical(&record_path, &out);
+    assert_no_residue(&resources, &[pid]);
     Ok(())
 }
 
