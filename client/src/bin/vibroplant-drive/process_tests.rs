@@ -216,14 +216,18 @@ fn real_time_turn(lockstep: bool) -> Option<std::sync::MutexGuard<'static, ()>> 
 /// for longer than its lead leaves the server holding one half-wave sample (a DC pulse
 /// into one magnet) and the armature may strike the core — physics, not a defect (an
 /// unloaded `.ci/run` saw it once in each real-time test). What holds whatever the
-/// load: the server, the drive's summary and its exit status report the same fault —
-/// one `FAULT` line naming the strike and its tick, the drive stopped at the first
-/// `FAULTED` state of that tick, exit 1 naming it — or none of them reports one.
+/// load: the drive stopped at the first `FAULTED` state and exits 1 naming its tick,
+/// the recording (`rows`, if the server recorded) holds every tick before that one, and
+/// the server's log names the strike at that tick — or, when the telemetry thread fell
+/// that far behind, counts the event it dropped (`telemetry_drops`). Or none of them
+/// reports a fault. `exit` needs `--stats-json`.
 fn ended_by_duration_or_a_reported_strike(
     summary: &run::Summary,
-    server_stderr: &str,
+    exit: &vibroplant_client::testing::ServerExit,
+    rows: Option<&[Vec<String>]>,
     lockstep: bool,
 ) -> bool {
+    let server_stderr = &exit.stderr;
     let faults: Vec<&str> = server_stderr
         .lines()
         .filter_map(|line| line.split_once("FAULT at tick ").map(|(_, rest)| rest))
@@ -240,23 +244,42 @@ fn ended_by_duration_or_a_reported_strike(
             true
         }
         run::StopReason::Faulted if !lockstep => {
-            let &[fault] = faults.as_slice() else {
-                panic!("one FAULT line expected (the plant stays frozen):\n{server_stderr}");
-            };
-            let (tick, why) = fault.split_once(':').expect("FAULT at tick N: why");
-            let tick: u64 = tick.parse().expect("the fault's tick");
-            assert!(
-                why.starts_with(" the armature struck the core of magnet group"),
-                "{fault}"
-            );
-            assert_eq!(summary.faulted_at_tick, Some(tick), "{fault}: {summary:?}");
+            let struck = summary.faulted_at_tick.expect("the first FAULTED state's tick");
             assert!(summary.flags.faulted >= 1, "{summary:?}");
-            let message = format!("faulted at tick {tick} ");
+            let message = format!("faulted at tick {struck} ");
             match crate::ended(summary, None) {
                 crate::Ended::Failed { code: 1, message: said } if said.contains(&message) => {}
-                other => panic!("exit 1 naming tick {tick} expected: {other:?}"),
+                other => panic!("exit 1 naming tick {struck} expected: {other:?}"),
             }
-            eprintln!("coil realtime: stopped by the strike the server reported: FAULT at tick {fault}");
+            if let Some(rows) = rows {
+                // The striking step is none: the plant froze instead.
+                let recorded_last: u64 = rows.last().expect("rows")[0].parse().expect("tick");
+                assert_eq!(recorded_last + 1, struck, "{summary:?}");
+            }
+            let said = match faults.as_slice() {
+                &[fault] => {
+                    let (tick, why) = fault.split_once(':').expect("FAULT at tick N: why");
+                    assert_eq!(tick, struck.to_string(), "{fault}: {summary:?}");
+                    assert!(
+                        why.starts_with(" the armature struck the core of magnet group"),
+                        "{fault}"
+                    );
+                    format!("FAULT at tick {fault}")
+                }
+                [] => {
+                    let path = exit.stats_json_path.as_deref().expect("--stats-json");
+                    let text = std::fs::read_to_string(path).expect("stats json");
+                    let stats: serde_json::Value = serde_json::from_str(&text).expect("json");
+                    let dropped = stats["telemetry_drops"].as_u64().expect("telemetry_drops");
+                    assert!(
+                        dropped > 0,
+                        "no FAULT line and no dropped event:\n{server_stderr}"
+                    );
+                    format!("no FAULT line: {dropped} telemetry samples and events dropped")
+                }
+                more => panic!("one FAULT line expected (the plant stays frozen): {more:?}"),
+            };
+            eprintln!("coil realtime: stopped by the strike at tick {struck}; server: {said}");
             false
         }
         other => panic!(
@@ -291,6 +314,7 @@ fn coil_holds_the_tray_amplitude(lockstep: bool) {
     let server = electromagnet_external()
         .set("server.mode", mode(lockstep))
         .record()
+        .stats_json()
         .spawn()
         .expect("vibroplant serve");
     let config = CoilConfig {
@@ -307,7 +331,7 @@ fn coil_holds_the_tray_amplitude(lockstep: bool) {
     assert!(exit.status.success(), "{}", exit.stderr);
     // Lockstep and real time, held or struck: the recording replays bit for bit.
     let rows = replays_bit_identically(&binary, &exit);
-    let ran = ended_by_duration_or_a_reported_strike(&summary, &exit.stderr, lockstep);
+    let ran = ended_by_duration_or_a_reported_strike(&summary, &exit, Some(&rows), lockstep);
     assert_eq!(summary.flags.input_rejected, 0, "{summary:?}");
     let coil = summary.coil.expect("a coil report");
     // The recording names the voltages the drive sent, tick by tick.
@@ -361,6 +385,7 @@ fn coil_in_real_time_stops_at_a_strike_with_exit_1_and_the_recording_replays() {
         .set("server.mode", "realtime")
         .set("exciter.min_gap_m", "1.499e-3")
         .record()
+        .stats_json()
         .spawn()
         .expect("vibroplant serve");
     let config = CoilConfig {
@@ -379,13 +404,10 @@ fn coil_in_real_time_stops_at_a_strike_with_exit_1_and_the_recording_replays() {
     assert_eq!(summary.stop_reason, run::StopReason::Faulted, "{summary:?}");
     assert!(!ended_by_duration_or_a_reported_strike(
         &summary,
-        &exit.stderr,
+        &exit,
+        Some(&rows),
         false
     ));
-    // The recording holds every tick stepped before the strike; the striking step is
-    // none (the plant froze instead).
-    let recorded_last: u64 = rows.last().expect("rows")[0].parse().expect("tick");
-    assert_eq!(Some(recorded_last + 1), summary.faulted_at_tick);
 }
 
 #[test]
@@ -421,6 +443,7 @@ fn coil_finds_the_new_resonance_after_a_load_change(lockstep: bool) {
         .set("server.mode", mode(lockstep))
         .arg("--schedule")
         .arg(&schedule)
+        .stats_json()
         .spawn()
         .expect("vibroplant serve");
     let config = CoilConfig {
@@ -438,7 +461,7 @@ fn coil_finds_the_new_resonance_after_a_load_change(lockstep: bool) {
     let summary = result.map_err(|(_, e)| e).expect("coil run");
     let exit = server.terminate().expect("server exit");
     assert!(exit.status.success(), "{}", exit.stderr);
-    let ran = ended_by_duration_or_a_reported_strike(&summary, &exit.stderr, lockstep);
+    let ran = ended_by_duration_or_a_reported_strike(&summary, &exit, None, lockstep);
     assert_eq!(summary.flags.input_rejected, 0, "{summary:?}");
     assert!(summary.commands > 0, "{summary:?}");
     let coil = summary.coil.expect("a coil report");
