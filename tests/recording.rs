@@ -175,7 +175,11 @@ fn a_waiting_lockstep_server_has_written_every_row_when_killed() -> TestResult {
     let exit = server.wait_exit(PATIENCE)?;
     assert!(!exit.status.success(), "SIGKILL was not fatal");
     let rows = Csv::read(&record_path);
-    assert_eq!(rows.rows.len() as u64, TICKS, "a kill lost rows already written");
+    assert_eq!(
+        rows.rows.len() as u64,
+        TICKS,
+        "a kill lost rows already written"
+    );
     let out = exit.work_dir().join("replay.csv");
     let replayed = replay(&record_path, &out, &[]);
     assert!(replayed.status.success(), "{}", text(&replayed.stderr));

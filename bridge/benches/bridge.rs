@@ -342,7 +342,11 @@ impl Realtime {
         );
         println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
         let tray = self.tray_m.map_or("-".into(), |a| {
-            format!("{:.4} ({:+.2} %)", a * 1e3, (a / REALTIME_TARGET_M - 1.0) * 100.0)
+            format!(
+                "{:.4} ({:+.2} %)",
+                a * 1e3,
+                (a / REALTIME_TARGET_M - 1.0) * 100.0
+            )
         });
         println!(
             "| {:.4} % ({} of {}) | {missing} | {tray} | {:.1} | {:.1} | {:.1} | {} | {} | {} |",

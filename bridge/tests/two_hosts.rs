@@ -21,7 +21,7 @@ use vibroplant_bridge::zenoh_plant::ZenohPlant;
 use vibroplant_client::testing::{
     Resources, TestServer, TestServerBuilder, remove_stale_resources_of, unique_prefix,
 };
-use vibroplant_client::{DriveLockIn, ForceCommand, PlantMonitor, flags};
+use vibroplant_client::{ForceCommand, PlantMonitor, flags};
 use zenoh::Wait;
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;
@@ -908,7 +908,10 @@ fn realtime_amplitude_drive_across_the_bridge_delivers_states_in_order_counts_dr
     let count = |stats: &serde_json::Value, key: &str| stats[key].as_u64().unwrap_or(u64::MAX);
     let ticks = served["ticks"].as_u64().ok_or("ticks")?;
     assert!(states <= stepped, "{states} states of {stepped} ticks");
-    assert!(last < rows as u64, "the drive saw tick {last} of {rows} recorded");
+    assert!(
+        last < rows as u64,
+        "the drive saw tick {last} of {rows} recorded"
+    );
     assert!(
         states <= count(&attached, "states")
             && watched.states <= count(&attached, "states")
@@ -999,7 +1002,9 @@ impl StateOrder {
             }
             watched
         });
-        ready_rx.recv_timeout(PATIENCE).expect("the watcher subscribed");
+        ready_rx
+            .recv_timeout(PATIENCE)
+            .expect("the watcher subscribed");
         Self { stop, thread }
     }
 

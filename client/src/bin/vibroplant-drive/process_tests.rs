@@ -244,11 +244,16 @@ fn ended_by_duration_or_a_reported_strike(
             true
         }
         run::StopReason::Faulted if !lockstep => {
-            let struck = summary.faulted_at_tick.expect("the first FAULTED state's tick");
+            let struck = summary
+                .faulted_at_tick
+                .expect("the first FAULTED state's tick");
             assert!(summary.flags.faulted >= 1, "{summary:?}");
             let message = format!("faulted at tick {struck} ");
             match crate::ended(summary, None) {
-                crate::Ended::Failed { code: 1, message: said } if said.contains(&message) => {}
+                crate::Ended::Failed {
+                    code: 1,
+                    message: said,
+                } if said.contains(&message) => {}
                 other => panic!("exit 1 naming tick {struck} expected: {other:?}"),
             }
             if let Some(rows) = rows {
