@@ -38,6 +38,7 @@ use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use vibroplant_ipc::signals::stop_requested;
 use vibroplant_ipc::{FORCE_BUFFER, PlantServices};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, VoltageCommand,
@@ -49,7 +50,7 @@ use crate::expose::push;
 use crate::keys::BridgeKeys;
 use crate::pump::{
     ANSWER_WAIT, CONTROL_QUEUE, CONTROL_TIMEOUT, IDLE_SLICE, Notice, Pacer, PumpOptions, Reporter,
-    STATE_QUEUE, STATUS_QUEUE, lock, stop_requested,
+    STATE_QUEUE, STATUS_QUEUE, lock,
 };
 use crate::session::{SessionOptions, sample_publisher};
 use crate::stats::{Counters, TickGaps};

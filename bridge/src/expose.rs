@@ -36,6 +36,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
+use vibroplant_ipc::signals::stop_requested;
 use vibroplant_ipc::{PlantServices, STATE_MAX_BUFFER};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, VoltageCommand,
@@ -48,7 +49,7 @@ use zenoh::sample::SampleKind;
 use crate::keys::BridgeKeys;
 use crate::pump::{
     ANSWER_WAIT, CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, IDLE_SLICE, Notice,
-    Pacer, PumpOptions, Reporter, lock, stop_requested,
+    Pacer, PumpOptions, Reporter, lock,
 };
 use crate::session::{SessionOptions, sample_publisher};
 use crate::stats::{Counters, TickGaps};

@@ -8,8 +8,9 @@ use std::time::Duration;
 use clap::{Args, Parser, Subcommand};
 use vibroplant_bridge::attach::{self, AttachOptions};
 use vibroplant_bridge::expose::{self, ExposeOptions};
-use vibroplant_bridge::pump::{PumpOptions, install_signal_handlers};
+use vibroplant_bridge::pump::PumpOptions;
 use vibroplant_bridge::session::SessionOptions;
+use vibroplant_ipc::signals::{self, Repeat};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -89,7 +90,10 @@ const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    install_signal_handlers();
+    if let Err(e) = signals::install(Repeat::Ignore) {
+        eprintln!("vibroplant-bridge: cannot install the SIGINT/SIGTERM handlers: {e}");
+        return ExitCode::from(1);
+    }
     let common = match &cli.command {
         Command::Expose { common, .. } | Command::Attach { common, .. } => common,
     };

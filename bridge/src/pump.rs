@@ -1,8 +1,7 @@
-//! What expose and attach share: stop signals, the wait between two polls,
+//! What expose and attach share: the wait between two polls,
 //! the once-a-second status line, the exit report.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
@@ -30,31 +29,10 @@ pub const CHECK_INTERVAL: Duration = Duration::from_millis(20);
 /// meanwhile (lockstep only: nothing else is due on it then).
 pub const ANSWER_WAIT: Duration = Duration::from_millis(1);
 
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    STOP.store(true, Ordering::Relaxed);
-}
-
-/// SIGINT and SIGTERM end the bridge after the current iteration.
-pub fn install_signal_handlers() {
-    let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-    unsafe {
-        libc::signal(libc::SIGINT, handler);
-        libc::signal(libc::SIGTERM, handler);
-    }
-}
-
 /// The lock of what a bridge's thread and zenoh's callbacks share; a holder that
 /// panicked left it consistent (ports, queues, the newest state): go on.
 pub(crate) fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
     mutex.lock().unwrap_or_else(PoisonError::into_inner)
-}
-
-/// Whether SIGINT or SIGTERM arrived.
-pub fn stop_requested() -> bool {
-    STOP.load(Ordering::Relaxed)
 }
 
 /// Options both directions share.

@@ -9,7 +9,8 @@
 //! - [`liveness`]: whether a live process publishes a prefix's states;
 //! - [`new_histogram`] / [`LatencySummary`]: the bounds and percentiles of every
 //!   latency histogram, so the server's telemetry and a controller's round
-//!   trips compare directly.
+//!   trips compare directly;
+//! - [`signals`]: SIGINT and SIGTERM as a stop flag each process polls.
 //!
 //! The payload types themselves are `vibroplant-schemas`; this crate adds how
 //! they travel. It holds no server and no client: both build on it.
@@ -25,6 +26,7 @@ mod domain;
 mod latency;
 mod liveness;
 mod services;
+pub mod signals;
 
 pub use domain::{
     DEFAULT_DOMAIN, DEFAULT_ROOT_PARENT, DOMAIN_ENV, DOMAIN_ROOT_ENV, Domain, DomainCheck,

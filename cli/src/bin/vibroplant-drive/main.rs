@@ -33,6 +33,7 @@ use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use vibroplant_client::{ClientError, WaitMode};
+use vibroplant_ipc::signals::{self, Repeat};
 
 use amplitude::{AmplitudeConfig, AmplitudeController};
 use coil::{CoilConfig, CoilDrive};
@@ -455,7 +456,9 @@ fn run_controller(
         dt_s: common.dt_s,
         quiet: common.quiet,
     };
-    run::install_signal_handlers();
+    // SIGINT and SIGTERM end the run after the current tick, with a summary.
+    signals::install(Repeat::Ignore)
+        .map_err(|e| format!("cannot install the SIGINT/SIGTERM handlers: {e}"))?;
     let (summary, error) = match run::run(name, &options, factory) {
         Ok(summary) => (summary, None),
         Err((summary, e)) => (*summary, Some(e)),

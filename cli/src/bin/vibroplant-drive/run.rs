@@ -1,7 +1,6 @@
 //! The loop that couples a [`Controller`] to a server: real time or lockstep,
 //! a status line per second, a summary at the end.
 
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use hdrhistogram::Histogram;
@@ -9,6 +8,7 @@ use serde::Serialize;
 use vibroplant_client::{
     ClientError, Domain, LatencySummary, PlantClient, PlantState, RoundTrip, WaitMode, flags,
 };
+use vibroplant_ipc::signals::stop_requested;
 
 use crate::controller::{Controller, Report};
 use crate::impulse::ImpulseBalance;
@@ -186,26 +186,6 @@ pub struct ComputeJson {
     pub p50_ns: u64,
     pub p99_ns: u64,
     pub max_ns: u64,
-}
-
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    STOP.store(true, Ordering::Relaxed);
-}
-
-/// SIGINT and SIGTERM end the run after the current tick, with a summary.
-pub fn install_signal_handlers() {
-    let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-    unsafe {
-        libc::signal(libc::SIGINT, handler);
-        libc::signal(libc::SIGTERM, handler);
-    }
-}
-
-fn stop_requested() -> bool {
-    STOP.load(Ordering::Relaxed)
 }
 
 /// The run's bookkeeping, shared by both modes.
