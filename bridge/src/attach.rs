@@ -39,7 +39,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use vibroplant_ipc::signals::stop_requested;
-use vibroplant_ipc::{FORCE_BUFFER, PlantServices};
+use vibroplant_ipc::{FORCE_BUFFER, PlantServices, StatePublisherError, state_publisher};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, VoltageCommand,
 };
@@ -119,25 +119,18 @@ impl Local {
             .listener_builder()
             .create()
             .map_err(|e| fail("creating the listener of", &names.force_event, &e))?;
-        let state = services
+        let state_service = services
             .state(node)
             .open_or_create()
-            .map_err(|e| fail("creating the service", &names.state, &e))?
-            .publisher_builder()
-            .max_loaned_samples(1)
-            .backpressure_strategy(BackpressureStrategy::DiscardData)
-            .create()
-            .map_err(|e| {
-                if format!("{e:?}").contains("ExceedsMaxSupportedPublishers") {
-                    BridgeError::NoServer(format!(
-                        "`{}` already has a publisher on this host (a local server or another \
-                         attach bridge); attach on a host without one",
-                        names.state
-                    ))
-                } else {
-                    fail("creating the publisher of", &names.state, &e)
-                }
-            })?;
+            .map_err(|e| fail("creating the service", &names.state, &e))?;
+        let state = state_publisher(&state_service).map_err(|e| match e {
+            StatePublisherError::Taken => BridgeError::NoServer(format!(
+                "`{}` already has a publisher on this host (a local server or another \
+                 attach bridge); attach on a host without one",
+                names.state
+            )),
+            StatePublisherError::Create(e) => fail("creating the publisher of", &names.state, &e),
+        })?;
         let state_event = services
             .state_event(node)
             .open_or_create()

@@ -35,9 +35,9 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
+use iceoryx2::service::port_factory::{event, request_response};
 use vibroplant_ipc::signals::stop_requested;
-use vibroplant_ipc::{PlantServices, STATE_MAX_BUFFER};
+use vibroplant_ipc::{Liveness, PlantServices, STATE_MAX_BUFFER, liveness};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, VoltageCommand,
 };
@@ -70,7 +70,7 @@ pub struct ExposeOptions {
     pub pump: PumpOptions,
 }
 
-type PubSub<T> = publish_subscribe::PortFactory<Ipc, T, ()>;
+type PubSub<T> = vibroplant_ipc::PubSub<T, Ipc>;
 type ControlService = request_response::PortFactory<Ipc, ControlRequest, (), ControlResponse, ()>;
 type ControlPort = Client<Ipc, ControlRequest, (), ControlResponse, ()>;
 type Pending = PendingResponse<Ipc, ControlRequest, (), ControlResponse, ()>;
@@ -104,7 +104,7 @@ impl Upstream {
     fn open(node: &Node<Ipc>, services: &PlantServices) -> Option<Self> {
         let state_service = services.state(node).open().ok()?;
         let force_service = services.force(node).open().ok()?;
-        if !server_alive(&state_service) {
+        if liveness(&state_service) != Liveness::Alive {
             state_service.try_cleanup_dead_nodes();
             return None;
         }
@@ -199,33 +199,6 @@ impl Upstream {
             && self.force_event.is_some()
             && self.state_event.is_some()
     }
-}
-
-/// Whether a live process publishes on `<prefix>/state` (the server's loop).
-fn server_alive(service: &PubSub<PlantState>) -> bool {
-    let mut ids = Vec::new();
-    service.dynamic_config().list_publishers(|details| {
-        ids.push(details.node_id);
-        CallbackProgression::Continue
-    });
-    if ids.is_empty() {
-        return false;
-    }
-    let mut alive = false;
-    let listed = service.nodes(|node| {
-        let publishes = ids.contains(node.node_id());
-        match node {
-            NodeState::Alive(_) | NodeState::Inaccessible(_) | NodeState::Undefined(_)
-                if publishes =>
-            {
-                alive = true;
-                CallbackProgression::Stop
-            }
-            _ => CallbackProgression::Continue,
-        }
-    });
-    // A node list that cannot be read declares nothing dead.
-    alive || listed.is_err()
 }
 
 /// What zenoh's command callbacks and the bridge thread share, under one lock: the
@@ -703,7 +676,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             last_check = now;
             match upstream_slot.as_mut() {
                 Some(up) => {
-                    if !server_alive(&up.state_service) {
+                    if liveness(&up.state_service) != Liveness::Alive {
                         up.state_service.try_cleanup_dead_nodes();
                         *upstream_slot = None;
                         *lock(&state_out.newest) = None;

@@ -36,10 +36,11 @@ pub use latency::{
     HISTOGRAM_HIGHEST_NS, HISTOGRAM_LOWEST_NS, HISTOGRAM_SIGNIFICANT_DIGITS, LatencySummary,
     new_histogram,
 };
-pub use liveness::{Liveness, PubSub, liveness};
+pub use liveness::{Liveness, liveness};
 pub use services::{
     CONTROL_MAX_CLIENTS, ControlBuilder, EVENT_MAX_PORTS, FORCE_BUFFER, FORCE_MAX_PUBLISHERS,
-    FORCE_MAX_SUBSCRIBERS, InvalidServiceName, PlantServices, PubSubBuilder, STATE_MAX_BUFFER,
-    STATE_MAX_SUBSCRIBERS, STATUS_MAX_BUFFER, STATUS_MAX_SUBSCRIBERS,
+    FORCE_MAX_SUBSCRIBERS, InvalidServiceName, PlantServices, PubSub, PubSubBuilder,
+    STATE_MAX_BUFFER, STATE_MAX_SUBSCRIBERS, STATUS_MAX_BUFFER, STATUS_MAX_SUBSCRIBERS,
+    StatePublisherError, state_publisher,
 };
 pub use vibroplant_schemas::monotonic_ns;

@@ -1,10 +1,12 @@
 //! Is the server of a prefix alive? Asked of the publishers of its
 //! `<prefix>/state` service, by the client library's `PlantClient` and
-//! `PlantMonitor` alike.
+//! `PlantMonitor` and the zenoh bridge's expose side alike.
 
 use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::publish_subscribe;
+use iceoryx2::service::Service;
 use vibroplant_schemas::PlantState;
+
+use crate::services::PubSub;
 
 /// Publishers of `<prefix>/state` tracked by one liveness check.
 const MAX_TRACKED_PUBLISHERS: usize = 8;
@@ -20,11 +22,8 @@ pub enum Liveness {
     Dead,
 }
 
-/// A publish–subscribe service as every vibroplant process opens it.
-pub type PubSub<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
-
 /// Whether a live process publishes on `<prefix>/state`.
-pub fn liveness(state_service: &PubSub<PlantState>) -> Liveness {
+pub fn liveness<S: Service>(state_service: &PubSub<PlantState, S>) -> Liveness {
     let mut ids = [None; MAX_TRACKED_PUBLISHERS];
     let mut count = 0;
     state_service.dynamic_config().list_publishers(|details| {

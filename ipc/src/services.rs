@@ -7,9 +7,11 @@
 //! service means "no server". Port settings (buffer sizes of one subscriber,
 //! backpressure of one publisher) stay with the port's owner.
 
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::prelude::*;
 use iceoryx2::service::Service;
 use iceoryx2::service::builder::{event, publish_subscribe, request_response};
+use iceoryx2::service::port_factory;
 use iceoryx2::service::service_name::ServiceNameError;
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, ServiceNames,
@@ -42,6 +44,8 @@ pub const EVENT_MAX_PORTS: usize = 16;
 /// `S`: the iceoryx2 service type of the node (`ipc_threadsafe::Service` for
 /// ports shared between threads, as the zenoh bridge's are).
 pub type PubSubBuilder<T, S = ipc::Service> = publish_subscribe::Builder<T, (), S>;
+/// A publish–subscribe service as every vibroplant process opens it.
+pub type PubSub<T, S = ipc::Service> = port_factory::publish_subscribe::PortFactory<S, T, ()>;
 /// A configured request–response builder of the `control` service.
 pub type ControlBuilder<S = ipc::Service> =
     request_response::Builder<ControlRequest, (), ControlResponse, (), S>;
@@ -191,6 +195,36 @@ impl PlantServices {
             .max_notifiers(EVENT_MAX_PORTS)
             .max_listeners(2)
     }
+}
+
+/// Why [`state_publisher`] failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum StatePublisherError {
+    /// `<prefix>/state` has its one publisher already: a server (or an attach
+    /// bridge standing in for one) serves the prefix on this host.
+    #[error("the state service has its one publisher already")]
+    Taken,
+    /// iceoryx2 refused the publisher for another reason.
+    #[error("{0}")]
+    Create(PublisherCreateError),
+}
+
+/// The one publisher of `<prefix>/state`, as the server creates it (and an attach
+/// bridge standing in for a remote server): one sample loaned at a time, and a
+/// subscriber that falls behind loses the oldest states instead of holding the
+/// publisher back.
+pub fn state_publisher<S: Service>(
+    state_service: &PubSub<PlantState, S>,
+) -> Result<Publisher<S, PlantState, ()>, StatePublisherError> {
+    state_service
+        .publisher_builder()
+        .max_loaned_samples(1)
+        .backpressure_strategy(BackpressureStrategy::DiscardData)
+        .create()
+        .map_err(|e| match e {
+            PublisherCreateError::ExceedsMaxSupportedPublishers => StatePublisherError::Taken,
+            e => StatePublisherError::Create(e),
+        })
 }
 
 #[cfg(test)]

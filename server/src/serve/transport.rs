@@ -28,7 +28,10 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::dynamic_config::publish_subscribe::PublisherDetails;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;
-use vibroplant_ipc::{Domain, DomainError, FORCE_BUFFER, InvalidServiceName, PlantServices};
+use vibroplant_ipc::{
+    Domain, DomainError, FORCE_BUFFER, InvalidServiceName, PlantServices, StatePublisherError,
+    state_publisher,
+};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, ServiceNames,
     VoltageCommand,
@@ -258,21 +261,15 @@ impl LoopPorts {
             .state(&node)
             .open_or_create()
             .map_err(|e| service_error("open or create the service", &names.state, e))?;
-        let state = state_service
-            .publisher_builder()
-            .max_loaned_samples(1)
-            .backpressure_strategy(BackpressureStrategy::DiscardData)
-            .create()
-            .map_err(|e| {
-                if format!("{e:?}").contains("ExceedsMaxSupportedPublishers") {
-                    TransportError::AlreadyServing {
-                        prefix: prefix.to_owned(),
-                        pid: live_server(domain, prefix).unwrap_or(0),
-                    }
-                } else {
-                    service_error("create the publisher", &names.state, e)
-                }
-            })?;
+        let state = state_publisher(&state_service).map_err(|e| match e {
+            StatePublisherError::Taken => TransportError::AlreadyServing {
+                prefix: prefix.to_owned(),
+                pid: live_server(domain, prefix).unwrap_or(0),
+            },
+            StatePublisherError::Create(e) => {
+                service_error("create the publisher", &names.state, e)
+            }
+        })?;
         let state_event = services
             .state_event(&node)
             .open_or_create()
