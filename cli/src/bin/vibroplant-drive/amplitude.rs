@@ -3,9 +3,7 @@
 
 use std::f64::consts::TAU;
 
-use vibroplant_schemas::PlantState;
-
-use crate::controller::{Controller, Report};
+use crate::controller::CycleDrive;
 use crate::estimator::{DriveSync, Phasors};
 
 /// Settings of an [`AmplitudeController`].
@@ -86,16 +84,23 @@ impl AmplitudeController {
             saturated: false,
         }
     }
+}
 
-    /// The drive amplitude of the oscillator's current tick, N.
+impl CycleDrive for AmplitudeController {
+    fn sync(&self) -> &DriveSync {
+        &self.sync
+    }
+
+    fn sync_mut(&mut self) -> &mut DriveSync {
+        &mut self.sync
+    }
+
+    /// Ramps linearly from the old P to the new one over the drive cycle after
+    /// each estimate.
     fn drive_amplitude_n(&self) -> f64 {
         let progress =
             ((self.sync.oscillator().unwrapped_rad() - self.ramp_start_rad) / TAU).clamp(0.0, 1.0);
         self.ramp_from_n + (self.ramp_to_n - self.ramp_from_n) * progress
-    }
-
-    fn force(&self) -> f64 {
-        self.drive_amplitude_n() * self.sync.oscillator().theta_rad().sin()
     }
 
     /// One PI step on a new estimate; starts the ramp to the new P.
@@ -126,44 +131,20 @@ impl AmplitudeController {
         self.last = None;
         self.saturated = false;
     }
-}
 
-impl Controller for AmplitudeController {
-    fn start(&mut self, tick: u64) -> f64 {
-        self.sync.anchor(tick);
-        self.restart();
-        self.force()
+    fn last(&self) -> Option<Phasors> {
+        self.last
     }
 
-    fn update(&mut self, state: &PlantState) -> f64 {
-        let observed = self.sync.observe(state);
-        if observed.restarted {
-            self.restart();
-        }
-        if let Some(phasors) = observed.phasors {
-            self.on_cycle(phasors);
-        }
-        self.force()
-    }
-
-    fn report(&self) -> Report {
-        Report {
-            tray_amplitude_m: self.last.map(|p| p.tray_amplitude_m),
-            tray_phase_rad: self
-                .last
-                .map(|p| p.tray_phase_rad + 0.5 * self.config.omega_rad_s * self.config.dt_s),
-            drive_amplitude_n: self.drive_amplitude_n(),
-            omega_rad_s: self.config.omega_rad_s,
-            natural_omega_rad_s: None,
-            saturated: self.saturated,
-            coil: None,
-        }
+    fn saturated(&self) -> bool {
+        self.saturated
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::controller::Controller;
     use crate::sim::{self, DT_S, Rig};
 
     const TARGET_M: f64 = 0.7e-3;

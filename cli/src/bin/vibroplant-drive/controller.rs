@@ -1,6 +1,9 @@
-//! What every drive controller offers the run loop.
+//! What every drive controller offers the run loop, and the shape the
+//! closed-loop sine drives (`amplitude`, `resonance`) share.
 
 use vibroplant_schemas::PlantState;
+
+use crate::estimator::{DriveSync, Phasors};
 
 /// A drive controller: one force per tick, from the states it has seen.
 ///
@@ -61,4 +64,79 @@ pub struct Report {
     pub saturated: bool,
     /// The coil drive's own view (electromagnet plants only).
     pub coil: Option<crate::coil::CoilReport>,
+}
+
+/// A closed-loop drive `P sin θ` whose phase θ is a [`DriveSync`]: it changes P or ω
+/// once per drive cycle, on the lock-in's newest estimate. Every `CycleDrive` is a
+/// [`Controller`]: θ = 0 at the first command, a plant reset restarts it, and the
+/// force of tick k is `P_k sin θ_k`.
+pub trait CycleDrive {
+    /// The drive's phase and lock-in.
+    fn sync(&self) -> &DriveSync;
+
+    fn sync_mut(&mut self) -> &mut DriveSync;
+
+    /// The drive amplitude P at the oscillator's current tick. Unit: N.
+    fn drive_amplitude_n(&self) -> f64;
+
+    /// Takes the lock-in's estimate of the cycle just completed.
+    fn on_cycle(&mut self, phasors: Phasors);
+
+    /// Starts over (the first command, a plant reset); the phase is anchored already.
+    fn restart(&mut self);
+
+    /// The newest estimate taken by [`CycleDrive::on_cycle`] since the last restart.
+    fn last(&self) -> Option<Phasors>;
+
+    /// Resonance tracking only: the estimated working-mode natural frequency. Unit: rad/s.
+    fn natural_omega_rad_s(&self) -> Option<f64> {
+        None
+    }
+
+    /// P is pinned at its limit. Unit: bool.
+    fn saturated(&self) -> bool {
+        false
+    }
+
+    /// `P sin θ` at the oscillator's current tick. Unit: N.
+    fn force(&self) -> f64 {
+        self.drive_amplitude_n() * self.sync().oscillator().theta_rad().sin()
+    }
+}
+
+impl<D: CycleDrive> Controller for D {
+    fn start(&mut self, tick: u64) -> f64 {
+        self.sync_mut().anchor(tick);
+        self.restart();
+        self.force()
+    }
+
+    fn update(&mut self, state: &PlantState) -> f64 {
+        let observed = self.sync_mut().observe(state);
+        if observed.restarted {
+            self.restart();
+        }
+        if let Some(phasors) = observed.phasors {
+            self.on_cycle(phasors);
+        }
+        self.force()
+    }
+
+    fn report(&self) -> Report {
+        let oscillator = self.sync().oscillator();
+        let omega_rad_s = oscillator.omega_rad_s();
+        let dt_s = oscillator.dt_s();
+        Report {
+            tray_amplitude_m: self.last().map(|p| p.tray_amplitude_m),
+            // A force held over each tick lags its samples by half a step.
+            tray_phase_rad: self
+                .last()
+                .map(|p| p.tray_phase_rad + 0.5 * omega_rad_s * dt_s),
+            drive_amplitude_n: self.drive_amplitude_n(),
+            omega_rad_s,
+            natural_omega_rad_s: self.natural_omega_rad_s(),
+            saturated: self.saturated(),
+            coil: None,
+        }
+    }
 }

@@ -1,9 +1,7 @@
 //! `resonance`: tracks the drive frequency to hold the tray at a ratio z below
 //! its working-mode (tray–frame) resonance while the load changes.
 
-use vibroplant_schemas::PlantState;
-
-use crate::controller::{Controller, Report};
+use crate::controller::CycleDrive;
 use crate::estimator::{DriveSync, Phasors, wrap_pi};
 
 /// Settings of a [`ResonanceTracker`].
@@ -109,7 +107,18 @@ impl ResonanceTracker {
     fn elapsed_s(&self) -> f64 {
         self.sync.elapsed_ticks() as f64 * self.config.dt_s
     }
+}
 
+impl CycleDrive for ResonanceTracker {
+    fn sync(&self) -> &DriveSync {
+        &self.sync
+    }
+
+    fn sync_mut(&mut self) -> &mut DriveSync {
+        &mut self.sync
+    }
+
+    /// Ramps from 0 to P over `ramp_s` after the start.
     fn drive_amplitude_n(&self) -> f64 {
         let c = &self.config;
         let ramp = if c.ramp_s > 0.0 {
@@ -120,10 +129,7 @@ impl ResonanceTracker {
         c.amplitude_n * ramp
     }
 
-    fn force(&self) -> f64 {
-        self.drive_amplitude_n() * self.sync.oscillator().theta_rad().sin()
-    }
-
+    /// Moves ω a step towards z · ω_n estimated from the tray's lag.
     fn on_cycle(&mut self, phasors: Phasors) {
         self.last = Some(phasors);
         let c = self.config;
@@ -143,50 +149,26 @@ impl ResonanceTracker {
         self.sync.set_omega(next);
     }
 
+    /// Back to the start frequency.
     fn restart(&mut self) {
         self.natural_rad_s = None;
         self.last = None;
         self.sync.set_omega(self.config.omega_rad_s);
     }
-}
 
-impl Controller for ResonanceTracker {
-    fn start(&mut self, tick: u64) -> f64 {
-        self.sync.set_omega(self.config.omega_rad_s);
-        self.sync.anchor(tick);
-        self.restart();
-        self.force()
+    fn last(&self) -> Option<Phasors> {
+        self.last
     }
 
-    fn update(&mut self, state: &PlantState) -> f64 {
-        let observed = self.sync.observe(state);
-        if observed.restarted {
-            self.restart();
-        }
-        if let Some(phasors) = observed.phasors {
-            self.on_cycle(phasors);
-        }
-        self.force()
-    }
-
-    fn report(&self) -> Report {
-        Report {
-            tray_amplitude_m: self.last.map(|p| p.tray_amplitude_m),
-            tray_phase_rad: self
-                .last
-                .map(|p| p.tray_phase_rad + 0.5 * self.omega_rad_s() * self.config.dt_s),
-            drive_amplitude_n: self.drive_amplitude_n(),
-            omega_rad_s: self.omega_rad_s(),
-            natural_omega_rad_s: self.natural_rad_s,
-            saturated: false,
-            coil: None,
-        }
+    fn natural_omega_rad_s(&self) -> Option<f64> {
+        self.natural_rad_s
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::controller::Controller;
     use crate::sim::{self, DT_S, Rig};
 
     const CHANGE_TICK: u64 = 20_000;
