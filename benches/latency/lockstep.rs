@@ -20,7 +20,7 @@ use iceoryx2::prelude::*;
 use vibroplant::client::testing::{TestServer, unique_prefix};
 use vibroplant::client::{PlantClient, PlantServices, WaitMode};
 use vibroplant::schemas::ForceCommand;
-use vibroplant::server::histogram::{Summary, new_histogram};
+use vibroplant::server::histogram::{LatencySummary, new_histogram};
 use vibroplant::server::rt::now_ns;
 
 use crate::affinity::{self, Pinned};
@@ -196,12 +196,12 @@ fn stop(server: TestServer) -> Result<(), String> {
 }
 
 /// `step_ns` of the server's `--stats-json` and its `.hgrm`.
-fn server_step(stats_json: &Path, hgrm_dir: &Path) -> Result<(Summary, String), String> {
+fn server_step(stats_json: &Path, hgrm_dir: &Path) -> Result<(LatencySummary, String), String> {
     let text = std::fs::read_to_string(stats_json)
         .map_err(|e| format!("{}: {e}", stats_json.display()))?;
     let stats: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| format!("{}: {e}", stats_json.display()))?;
-    let step: Summary = serde_json::from_value(stats["step_ns"].clone())
+    let step: LatencySummary = serde_json::from_value(stats["step_ns"].clone())
         .map_err(|e| format!("--stats-json step_ns: {e}"))?;
     let path = hgrm_dir.join("step.hgrm");
     let hgrm = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;

@@ -28,7 +28,7 @@ use std::time::{Duration, Instant};
 use hdrhistogram::Histogram;
 use vibroplant::client::testing::{TestServer, unique_prefix};
 use vibroplant::client::{ClientError, WaitMode};
-use vibroplant::server::histogram::{Summary, new_histogram};
+use vibroplant::server::histogram::{LatencySummary, new_histogram};
 use vibroplant::server::rt::{Knobs, Timing, now_ns, run_bare_timer};
 
 use crate::args::Plan;
@@ -94,7 +94,8 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
             let server = run_server(binary, &set, plan, true)?;
             overrun_ratios.push((server.overruns + 1) as f64 / (run.overruns + 1) as f64);
             p999_ratios.push(
-                server.lateness.p999 as f64 / run.lateness.value_at_quantile(0.999).max(1) as f64,
+                server.lateness.p999_ns as f64
+                    / run.lateness.value_at_quantile(0.999).max(1) as f64,
             );
             match &mut bare {
                 Some(b) => b.add(run),
@@ -103,7 +104,7 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
             servers.push(server);
         }
         let bare = bare.expect("at least one pair");
-        servers.sort_by_key(|s| s.lateness.p999);
+        servers.sort_by_key(|s| s.lateness.p999_ns);
         let server = servers.swap_remove(servers.len() / 2);
         let alone = if set.infix.is_empty() {
             eprintln!(
@@ -289,11 +290,11 @@ fn per_100k(count: u64, ticks: u64) -> f64 {
 
 struct ServerRun {
     state_latency: Histogram<u64>,
-    lateness: Summary,
+    lateness: LatencySummary,
     lateness_hgrm: String,
-    period: Summary,
+    period: LatencySummary,
     period_hgrm: String,
-    step: Summary,
+    step: LatencySummary,
     step_hgrm: String,
     overruns: u64,
 }
@@ -378,7 +379,7 @@ fn run_server(
         .map_err(|e| format!("{}: {e}", stats_json.display()))?;
     let stats: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| format!("{}: {e}", stats_json.display()))?;
-    let summary = |name: &str| -> Result<Summary, String> {
+    let summary = |name: &str| -> Result<LatencySummary, String> {
         serde_json::from_value(stats[name].clone()).map_err(|e| format!("--stats-json {name}: {e}"))
     };
     let hgrm = |name: &str| -> Result<String, String> {

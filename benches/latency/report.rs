@@ -27,7 +27,7 @@ use std::path::Path;
 
 use hdrhistogram::Histogram;
 use serde_json::{Value, json};
-use vibroplant::server::histogram::{Summary, write_hgrm_to};
+use vibroplant::server::histogram::{LatencySummary, write_hgrm_to};
 
 use crate::args::{Options, RowGroup};
 use crate::machine::Machine;
@@ -73,7 +73,10 @@ pub mod key {
 #[derive(Debug, Clone)]
 pub enum Measure {
     /// A distribution in ns, with its `.hgrm` text (values in µs).
-    Latency { summary: Summary, hgrm: String },
+    Latency {
+        summary: LatencySummary,
+        hgrm: String,
+    },
     /// One number, from `samples` samples (0 means nothing was measured).
     Scalar {
         value: f64,
@@ -103,7 +106,7 @@ impl Row {
         Self::server_latency(
             key,
             label,
-            Summary::from(histogram),
+            LatencySummary::from(histogram),
             String::from_utf8(hgrm).expect("hgrm text is ASCII"),
             floor,
         )
@@ -113,7 +116,7 @@ impl Row {
     pub fn server_latency(
         key: &str,
         label: &str,
-        summary: Summary,
+        summary: LatencySummary,
         hgrm: String,
         floor: Option<&str>,
     ) -> Self {
@@ -152,7 +155,7 @@ impl Row {
         }
     }
 
-    pub fn summary(&self) -> Option<&Summary> {
+    pub fn summary(&self) -> Option<&LatencySummary> {
         match &self.measure {
             Measure::Latency { summary, .. } => Some(summary),
             Measure::Scalar { .. } => None,
@@ -185,7 +188,7 @@ impl Row {
             }
         }
         if points.is_empty() && summary.count > 0 {
-            points.push((1.0, summary.p50 as f64));
+            points.push((1.0, summary.p50_ns as f64));
         }
         points
     }
@@ -229,7 +232,7 @@ impl Report {
             .collect()
     }
 
-    fn p(&self, key: &str, pick: fn(&Summary) -> u64) -> Option<f64> {
+    fn p(&self, key: &str, pick: fn(&LatencySummary) -> u64) -> Option<f64> {
         self.get(key)
             .and_then(Row::summary)
             .filter(|s| s.count > 0)
@@ -249,8 +252,8 @@ impl Report {
                     return None;
                 }
                 Some((
-                    ratio(s.p50 as f64, f.p50 as f64),
-                    Some(ratio(s.p99 as f64, f.p99 as f64)),
+                    ratio(s.p50_ns as f64, f.p50_ns as f64),
+                    Some(ratio(s.p99_ns as f64, f.p99_ns as f64)),
                 ))
             }
             (Measure::Scalar { value: v, .. }, Measure::Scalar { value: f, .. }) => {
@@ -262,8 +265,8 @@ impl Report {
 
     fn goals(&self) -> Vec<Goal> {
         let mut goals = Vec::new();
-        let p50 = |s: &Summary| s.p50;
-        let p99 = |s: &Summary| s.p99;
+        let p50 = |s: &LatencySummary| s.p50_ns;
+        let p99 = |s: &LatencySummary| s.p99_ns;
         goals.push(ratio_goal(
             "lockstep RTT p50 ≤ 1.3× raw iceoryx2 RTT p50 (poll, 128 B)",
             self.p(key::LOCKSTEP, p50),
@@ -395,7 +398,7 @@ impl Report {
         goals
     }
 
-    fn pair_us(&self, a: &str, b: &str, pick: fn(&Summary) -> u64) -> String {
+    fn pair_us(&self, a: &str, b: &str, pick: fn(&LatencySummary) -> u64) -> String {
         match (self.p(a, pick), self.p(b, pick)) {
             (Some(x), Some(y)) => format!("{:.2} vs {:.2} µs", x / 1e3, y / 1e3),
             _ => String::new(),
@@ -435,12 +438,12 @@ impl Report {
                 row.label,
                 row.key,
                 s.count,
-                us(s.min),
-                us(s.p50),
-                us(s.p90),
-                us(s.p99),
-                us(s.p999),
-                us(s.max),
+                us(s.min_ns),
+                us(s.p50_ns),
+                us(s.p90_ns),
+                us(s.p99_ns),
+                us(s.p999_ns),
+                us(s.max_ns),
                 row.floor
                     .as_deref()
                     .map_or("—".to_owned(), |f| format!("`{f}`")),
@@ -485,7 +488,7 @@ impl Report {
         for row in &self.rows {
             let value = match &row.measure {
                 Measure::Latency { summary, .. } => {
-                    serde_json::to_value(summary).expect("Summary serializes")
+                    serde_json::to_value(summary).expect("LatencySummary serializes")
                 }
                 Measure::Scalar { value, .. } => json!(value),
             };

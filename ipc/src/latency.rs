@@ -5,6 +5,8 @@
 //! percentiles have the same precision and compare directly.
 
 use hdrhistogram::Histogram;
+use serde::ser::SerializeStruct;
+use serde::{Deserialize, Serialize, Serializer};
 
 /// Lowest value [`new_histogram`] tells apart from 0: 1 ns.
 pub const HISTOGRAM_LOWEST_NS: u64 = 1;
@@ -32,22 +34,49 @@ pub fn new_histogram() -> Histogram<u64> {
 ///
 /// Values are the histogram's equivalent-value bounds: `min_ns` the lowest,
 /// the percentiles and `max_ns` the highest value of their bucket.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+///
+/// As JSON (the server's `--stats-json`, `vibroplant doctor`, the latency bench)
+/// the keys are short — `count`, `min`, `p50`, `p90`, `p99`, `p999`, `max` — the
+/// unit being in the enclosing key (`lateness_ns`); [`LatencySummary::serialize_ns_keys`]
+/// writes the field names instead (`min_ns`, …: a drive's `--json` summary).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct LatencySummary {
     /// Recorded values. Unit: count.
     pub count: u64,
     /// Smallest value. Unit: ns.
+    #[serde(rename = "min", alias = "min_ns")]
     pub min_ns: u64,
     /// Median. Unit: ns.
+    #[serde(rename = "p50", alias = "p50_ns")]
     pub p50_ns: u64,
     /// 90th percentile. Unit: ns.
+    #[serde(rename = "p90", alias = "p90_ns")]
     pub p90_ns: u64,
     /// 99th percentile. Unit: ns.
+    #[serde(rename = "p99", alias = "p99_ns")]
     pub p99_ns: u64,
     /// 99.9th percentile. Unit: ns.
+    #[serde(rename = "p999", alias = "p999_ns")]
     pub p999_ns: u64,
     /// Largest value. Unit: ns.
+    #[serde(rename = "max", alias = "max_ns")]
     pub max_ns: u64,
+}
+
+impl LatencySummary {
+    /// Serializes under the field names (`count`, `min_ns`, `p50_ns`, …), for
+    /// `#[serde(serialize_with = "LatencySummary::serialize_ns_keys")]`.
+    pub fn serialize_ns_keys<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let mut out = serializer.serialize_struct("LatencySummary", 7)?;
+        out.serialize_field("count", &self.count)?;
+        out.serialize_field("min_ns", &self.min_ns)?;
+        out.serialize_field("p50_ns", &self.p50_ns)?;
+        out.serialize_field("p90_ns", &self.p90_ns)?;
+        out.serialize_field("p99_ns", &self.p99_ns)?;
+        out.serialize_field("p999_ns", &self.p999_ns)?;
+        out.serialize_field("max_ns", &self.max_ns)?;
+        out.end()
+    }
 }
 
 impl From<&Histogram<u64>> for LatencySummary {
@@ -93,6 +122,36 @@ mod tests {
             LatencySummary::from(&new_histogram()),
             LatencySummary::default()
         );
+    }
+
+    #[test]
+    fn json_keys_are_short_or_carry_the_unit() {
+        let summary = LatencySummary {
+            count: 1,
+            min_ns: 2,
+            p50_ns: 3,
+            p90_ns: 4,
+            p99_ns: 5,
+            p999_ns: 6,
+            max_ns: 7,
+        };
+        let short = r#"{"count":1,"min":2,"p50":3,"p90":4,"p99":5,"p999":6,"max":7}"#;
+        assert_eq!(serde_json::to_string(&summary).unwrap(), short);
+        let mut ns = Vec::new();
+        summary
+            .serialize_ns_keys(&mut serde_json::Serializer::new(&mut ns))
+            .unwrap();
+        let ns = String::from_utf8(ns).unwrap();
+        assert_eq!(
+            ns,
+            r#"{"count":1,"min_ns":2,"p50_ns":3,"p90_ns":4,"p99_ns":5,"p999_ns":6,"max_ns":7}"#
+        );
+        for text in [short, ns.as_str()] {
+            assert_eq!(
+                serde_json::from_str::<LatencySummary>(text).unwrap(),
+                summary
+            );
+        }
     }
 
     #[test]

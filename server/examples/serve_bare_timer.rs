@@ -1,6 +1,6 @@
 //! The bare timer loop next to the server: same wait (hybrid, 50 µs margin), no work.
 //! `serve_bare_timer SECONDS [knobs]` prints lateness p50/p99/p99.9/max and overruns.
-use vibroplant_server::histogram::Summary;
+use vibroplant_server::histogram::LatencySummary;
 use vibroplant_server::rt::{Knobs, Timing, run_bare_timer};
 
 fn main() {
@@ -25,15 +25,15 @@ fn main() {
         Timing::default(),
         &knobs,
     );
-    let s = Summary::from(&r.lateness);
+    let s = LatencySummary::from(&r.lateness);
     let us = |ns: u64| ns as f64 / 1e3;
     println!(
         "bare timer hybrid {:<8} p50 {:7.2}  p99 {:8.2}  p99.9 {:8.2}  max {:9.1} µs  overruns {} / {} = {:.1} per 100k",
         args.get(1).map_or("default", |s| s.as_str()),
-        us(s.p50),
-        us(s.p99),
-        us(s.p999),
-        us(s.max),
+        us(s.p50_ns),
+        us(s.p99_ns),
+        us(s.p999_ns),
+        us(s.max_ns),
         r.overruns,
         s.count,
         r.overruns as f64 * 1e5 / s.count as f64

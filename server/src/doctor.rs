@@ -10,7 +10,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::histogram::Summary;
+use crate::histogram::LatencySummary;
 use crate::rt::{self, Knobs, Timing};
 
 /// The keys of `checks`, in table order.
@@ -70,7 +70,7 @@ pub struct Measurement {
     pub timing: String,
     /// Ticks measured (after the grace period).
     pub ticks: u64,
-    pub lateness_ns: Summary,
+    pub lateness_ns: LatencySummary,
     pub overruns: u64,
     pub overruns_per_100k: f64,
 }
@@ -438,7 +438,7 @@ fn measure(opts: &DoctorOptions) -> Measurement {
         rate_hz: opts.rate_hz,
         timing: timing.to_string(),
         ticks: measured,
-        lateness_ns: Summary::from(&result.lateness),
+        lateness_ns: LatencySummary::from(&result.lateness),
         overruns: result.overruns,
         overruns_per_100k: if measured == 0 {
             0.0
@@ -454,10 +454,10 @@ fn timer_loop(m: &Measurement) -> Check {
         "{} ticks at {} Hz: lateness p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1} µs; {} overruns ({:.1} per 100k)",
         m.ticks,
         m.rate_hz,
-        l.p50 as f64 / 1e3,
-        l.p99 as f64 / 1e3,
-        l.p999 as f64 / 1e3,
-        l.max as f64 / 1e3,
+        l.p50_ns as f64 / 1e3,
+        l.p99_ns as f64 / 1e3,
+        l.p999_ns as f64 / 1e3,
+        l.max_ns as f64 / 1e3,
         m.overruns,
         m.overruns_per_100k
     );

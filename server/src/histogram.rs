@@ -3,8 +3,8 @@
 //! Every latency histogram in vibroplant comes from [`new_histogram`] and holds ns. Its
 //! bounds and percentiles are the client library's ([`new_histogram`], [`LatencySummary`],
 //! re-exported here), so a controller's round trip and the server's lateness are measured
-//! alike. It is summarized as a [`Summary`] (the JSON keys `--stats-json` pins, status
-//! lines) and written for plotting as a `.hgrm` percentile distribution ([`write_hgrm`]),
+//! alike. It is summarized as a [`LatencySummary`] (its JSON keys are the ones
+//! `--stats-json` pins; [`format_summary_line`] for status lines) and written for plotting as a `.hgrm` percentile distribution ([`write_hgrm`]),
 //! the text format of HdrHistogram's `outputPercentileDistribution` that the HdrHistogram
 //! plotter reads.
 
@@ -13,7 +13,6 @@ use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
 use hdrhistogram::Histogram;
-use serde::{Deserialize, Serialize};
 
 pub use vibroplant_ipc::{
     HISTOGRAM_HIGHEST_NS, HISTOGRAM_LOWEST_NS, HISTOGRAM_SIGNIFICANT_DIGITS, LatencySummary,
@@ -23,62 +22,19 @@ pub use vibroplant_ipc::{
 /// Quantile ticks per half distance to 100 % in [`write_hgrm`], as in HdrHistogram's tools.
 pub const HGRM_TICKS_PER_HALF_DISTANCE: u32 = 5;
 
-/// The percentiles of one histogram, in the histogram's unit (ns for [`new_histogram`]),
-/// under the keys `--stats-json` pins (`count`, `min`, `p50`, …).
-///
-/// The numbers are [`LatencySummary`]'s (one computation, see `From<&Histogram>`); this
-/// type only names them for JSON. An empty histogram gives all zeros.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-pub struct Summary {
-    /// Number of samples.
-    pub count: u64,
-    /// Smallest sample.
-    pub min: u64,
-    /// Median.
-    pub p50: u64,
-    /// 90th percentile.
-    pub p90: u64,
-    /// 99th percentile.
-    pub p99: u64,
-    /// 99.9th percentile.
-    pub p999: u64,
-    /// Largest sample.
-    pub max: u64,
-}
-
-impl From<LatencySummary> for Summary {
-    fn from(s: LatencySummary) -> Self {
-        Summary {
-            count: s.count,
-            min: s.min_ns,
-            p50: s.p50_ns,
-            p90: s.p90_ns,
-            p99: s.p99_ns,
-            p999: s.p999_ns,
-            max: s.max_ns,
-        }
-    }
-}
-
-impl From<&Histogram<u64>> for Summary {
-    fn from(histogram: &Histogram<u64>) -> Self {
-        LatencySummary::from(histogram).into()
-    }
-}
-
 /// One line for status and exit messages, ns shown as µs with one decimal:
 /// `lateness: n=50000 min=0.1 p50=2.3 p90=4.0 p99=9.8 p99.9=25.1 max=130.2 µs`.
-pub fn format_summary_line(name: &str, summary: &Summary) -> String {
+pub fn format_summary_line(name: &str, summary: &LatencySummary) -> String {
     let us = |ns: u64| ns as f64 / 1_000.0;
     format!(
         "{name}: n={} min={:.1} p50={:.1} p90={:.1} p99={:.1} p99.9={:.1} max={:.1} µs",
         summary.count,
-        us(summary.min),
-        us(summary.p50),
-        us(summary.p90),
-        us(summary.p99),
-        us(summary.p999),
-        us(summary.max),
+        us(summary.min_ns),
+        us(summary.p50_ns),
+        us(summary.p90_ns),
+        us(summary.p99_ns),
+        us(summary.p999_ns),
+        us(summary.max_ns),
     )
 }
 
@@ -312,12 +268,12 @@ mod tests {
             }
 
             // The summary's percentiles lie between the rows around their quantile.
-            let summary = Summary::from(&histogram);
+            let summary = LatencySummary::from(&histogram);
             for (q, expected) in [
-                (0.5, summary.p50),
-                (0.9, summary.p90),
-                (0.99, summary.p99),
-                (0.999, summary.p999),
+                (0.5, summary.p50_ns),
+                (0.9, summary.p90_ns),
+                (0.99, summary.p99_ns),
+                (0.999, summary.p999_ns),
             ] {
                 let above = hgrm
                     .rows
@@ -398,56 +354,15 @@ mod tests {
     }
 
     #[test]
-    fn summary_of_known_values() {
-        let mut histogram = new_histogram();
-        for ns in 1..=1_000 {
-            histogram.saturating_record(ns);
-        }
-        let summary = Summary::from(&histogram);
-        assert_eq!(
-            summary,
-            Summary {
-                count: 1_000,
-                min: 1,
-                p50: 500,
-                p90: 900,
-                p99: 990,
-                p999: 999,
-                max: 1_000,
-            }
-        );
-        assert_eq!(Summary::from(&new_histogram()), Summary::default());
-    }
-
-    #[test]
-    fn summary_json_field_names() {
-        let summary = Summary {
-            count: 1,
-            min: 2,
-            p50: 3,
-            p90: 4,
-            p99: 5,
-            p999: 6,
-            max: 7,
-        };
-        let json = serde_json::to_string(&summary).unwrap();
-        assert_eq!(
-            json,
-            r#"{"count":1,"min":2,"p50":3,"p90":4,"p99":5,"p999":6,"max":7}"#
-        );
-        assert_eq!(serde_json::from_str::<Summary>(&json).unwrap(), summary);
-    }
-
-    #[test]
     fn summary_line_is_in_microseconds() {
-        let summary = Summary {
+        let summary = LatencySummary {
             count: 50_000,
-            min: 120,
-            p50: 2_340,
-            p90: 4_000,
-            p99: 9_840,
-            p999: 25_149,
-            max: 130_200,
+            min_ns: 120,
+            p50_ns: 2_340,
+            p90_ns: 4_000,
+            p99_ns: 9_840,
+            p999_ns: 25_149,
+            max_ns: 130_200,
         };
         assert_eq!(
             format_summary_line("lateness", &summary),

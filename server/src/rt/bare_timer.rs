@@ -127,7 +127,7 @@ impl TickStats {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::histogram::{Summary, format_summary_line};
+    use crate::histogram::{LatencySummary, format_summary_line};
 
     #[test]
     fn bare_timer_measures_ticks_after_the_grace_period() {
@@ -139,7 +139,7 @@ mod tests {
             assert_eq!(result.knobs.len(), 1);
             println!(
                 "{}",
-                format_summary_line(&timing.to_string(), &Summary::from(&result.lateness))
+                format_summary_line(&timing.to_string(), &LatencySummary::from(&result.lateness))
             );
         }
     }
@@ -240,15 +240,15 @@ mod tests {
         for (knobs_name, knobs) in &knob_sets {
             for timing in timings {
                 let result = run_bare_timer(PERIOD_NS, TICKS, GRACE_TICKS, timing, knobs);
-                let late = Summary::from(&result.lateness);
+                let late = LatencySummary::from(&result.lateness);
                 println!(
                     "{:<24} {:<18} {:>8.1} {:>8.1} {:>8.1} {:>9.1} {:>8}",
                     timing.to_string(),
                     knobs_name,
-                    us(late.p50),
-                    us(late.p99),
-                    us(late.p999),
-                    us(late.max),
+                    us(late.p50_ns),
+                    us(late.p99_ns),
+                    us(late.p999_ns),
+                    us(late.max_ns),
                     result.overruns
                 );
                 for report in result.knobs.iter().filter(|r| !r.applied) {

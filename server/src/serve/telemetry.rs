@@ -21,7 +21,7 @@ use super::channels::{Counters, DRAIN_PERIOD, TickSample};
 use super::events::{ControlAction, EventLog, LogContext, LoopEvent, json_line};
 use super::transport::StatusPorts;
 use crate::config::Mode;
-use crate::histogram::{Summary, format_summary_line, new_histogram, write_hgrm};
+use crate::histogram::{LatencySummary, format_summary_line, new_histogram, write_hgrm};
 use crate::rt::now_ns;
 
 /// The timing histograms, ns: the four of `--stats-json`'s first version, then the
@@ -198,23 +198,23 @@ pub(crate) struct StatsJson {
     pub saturated_inputs: u64,
     pub input_loss_events: u64,
     pub telemetry_drops: u64,
-    pub lateness_ns: Summary,
-    pub period_ns: Summary,
-    pub step_ns: Summary,
-    pub input_age_ns: Summary,
+    pub lateness_ns: LatencySummary,
+    pub period_ns: LatencySummary,
+    pub step_ns: LatencySummary,
+    pub input_age_ns: LatencySummary,
     /// The execution-time monitor: wake-up to the end of the hand-off (TET).
-    pub compute_ns: Summary,
+    pub compute_ns: LatencySummary,
     /// End of one tick's hand-off to the next wake-up.
-    pub idle_ns: Summary,
+    pub idle_ns: LatencySummary,
     /// The phases of `compute_ns`.
-    pub inputs_ns: Summary,
-    pub integrate_ns: Summary,
-    pub publish_ns: Summary,
-    pub notify_ns: Summary,
-    pub handoff_ns: Summary,
+    pub inputs_ns: LatencySummary,
+    pub integrate_ns: LatencySummary,
+    pub publish_ns: LatencySummary,
+    pub notify_ns: LatencySummary,
+    pub handoff_ns: LatencySummary,
     /// `compute_ns` less `notify_ns`, tick by tick: the loop's own work without the
     /// `state_event` system call (both are reported; the TET is `compute_ns`).
-    pub compute_without_notify_ns: Summary,
+    pub compute_without_notify_ns: LatencySummary,
 }
 
 /// What the telemetry thread leaves behind.
@@ -434,13 +434,13 @@ impl Telemetry {
 
     fn publish_status(&self, state: u32) {
         let c = &self.counters;
-        let lateness = Summary::from(&self.window.lateness);
-        let step = Summary::from(&self.window.step);
-        let period = Summary::from(&self.window.period);
-        let age = Summary::from(&self.window.input_age);
-        let compute = Summary::from(&self.window.compute);
-        let notify = Summary::from(&self.window.notify);
-        let idle = Summary::from(&self.window.idle);
+        let lateness = LatencySummary::from(&self.window.lateness);
+        let step = LatencySummary::from(&self.window.step);
+        let period = LatencySummary::from(&self.window.period);
+        let age = LatencySummary::from(&self.window.input_age);
+        let compute = LatencySummary::from(&self.window.compute);
+        let notify = LatencySummary::from(&self.window.notify);
+        let idle = LatencySummary::from(&self.window.idle);
         let status = ServerStatus {
             schema_version: SCHEMA_VERSION,
             run_state: state,
@@ -453,27 +453,27 @@ impl Telemetry {
             telemetry_drops: Counters::get(&c.telemetry_drops),
             connected_controllers: self.ports.connected_controllers(),
             _pad0: 0,
-            lateness_p50_ns: lateness.p50,
-            lateness_p99_ns: lateness.p99,
-            lateness_p999_ns: lateness.p999,
-            lateness_max_ns: lateness.max,
-            step_p50_ns: step.p50,
-            step_p99_ns: step.p99,
-            step_max_ns: step.max,
-            period_p50_ns: period.p50,
-            period_p99_ns: period.p99,
-            input_age_p50_ns: age.p50,
-            input_age_p99_ns: age.p99,
+            lateness_p50_ns: lateness.p50_ns,
+            lateness_p99_ns: lateness.p99_ns,
+            lateness_p999_ns: lateness.p999_ns,
+            lateness_max_ns: lateness.max_ns,
+            step_p50_ns: step.p50_ns,
+            step_p99_ns: step.p99_ns,
+            step_max_ns: step.max_ns,
+            period_p50_ns: period.p50_ns,
+            period_p99_ns: period.p99_ns,
+            input_age_p50_ns: age.p50_ns,
+            input_age_p99_ns: age.p99_ns,
             published_at_ns: now_ns(),
             sim_time_s: Counters::get(&c.sim_tick) as f64 * self.setup.dt_s,
-            compute_p50_ns: compute.p50,
-            compute_p99_ns: compute.p99,
-            compute_max_ns: compute.max,
-            notify_p50_ns: notify.p50,
-            notify_p99_ns: notify.p99,
-            idle_p50_ns: idle.p50,
-            idle_min_ns: idle.min,
-            period_max_ns: period.max,
+            compute_p50_ns: compute.p50_ns,
+            compute_p99_ns: compute.p99_ns,
+            compute_max_ns: compute.max_ns,
+            notify_p50_ns: notify.p50_ns,
+            notify_p99_ns: notify.p99_ns,
+            idle_p50_ns: idle.p50_ns,
+            idle_min_ns: idle.min_ns,
+            period_max_ns: period.max_ns,
         };
         self.ports.publish(status);
     }
@@ -586,18 +586,18 @@ impl Telemetry {
             saturated_inputs: Counters::get(&c.saturated_inputs),
             input_loss_events: Counters::get(&c.input_loss_events),
             telemetry_drops: Counters::get(&c.telemetry_drops),
-            lateness_ns: Summary::from(&self.total.lateness),
-            period_ns: Summary::from(&self.total.period),
-            step_ns: Summary::from(&self.total.step),
-            input_age_ns: Summary::from(&self.total.input_age),
-            compute_ns: Summary::from(&self.total.compute),
-            idle_ns: Summary::from(&self.total.idle),
-            inputs_ns: Summary::from(&self.total.inputs),
-            integrate_ns: Summary::from(&self.total.integrate),
-            publish_ns: Summary::from(&self.total.publish),
-            notify_ns: Summary::from(&self.total.notify),
-            handoff_ns: Summary::from(&self.total.handoff),
-            compute_without_notify_ns: Summary::from(&self.total.compute_without_notify),
+            lateness_ns: LatencySummary::from(&self.total.lateness),
+            period_ns: LatencySummary::from(&self.total.period),
+            step_ns: LatencySummary::from(&self.total.step),
+            input_age_ns: LatencySummary::from(&self.total.input_age),
+            compute_ns: LatencySummary::from(&self.total.compute),
+            idle_ns: LatencySummary::from(&self.total.idle),
+            inputs_ns: LatencySummary::from(&self.total.inputs),
+            integrate_ns: LatencySummary::from(&self.total.integrate),
+            publish_ns: LatencySummary::from(&self.total.publish),
+            notify_ns: LatencySummary::from(&self.total.notify),
+            handoff_ns: LatencySummary::from(&self.total.handoff),
+            compute_without_notify_ns: LatencySummary::from(&self.total.compute_without_notify),
         };
         let wall_s = (now_ns() - self.started_ns) as f64 / 1e9;
         let mut summary = vec![format!(
@@ -689,18 +689,18 @@ mod tests {
             saturated_inputs: 5,
             input_loss_events: 6,
             telemetry_drops: 7,
-            lateness_ns: Summary::default(),
-            period_ns: Summary::default(),
-            step_ns: Summary::default(),
-            input_age_ns: Summary::default(),
-            compute_ns: Summary::default(),
-            idle_ns: Summary::default(),
-            inputs_ns: Summary::default(),
-            integrate_ns: Summary::default(),
-            publish_ns: Summary::default(),
-            notify_ns: Summary::default(),
-            handoff_ns: Summary::default(),
-            compute_without_notify_ns: Summary::default(),
+            lateness_ns: LatencySummary::default(),
+            period_ns: LatencySummary::default(),
+            step_ns: LatencySummary::default(),
+            input_age_ns: LatencySummary::default(),
+            compute_ns: LatencySummary::default(),
+            idle_ns: LatencySummary::default(),
+            inputs_ns: LatencySummary::default(),
+            integrate_ns: LatencySummary::default(),
+            publish_ns: LatencySummary::default(),
+            notify_ns: LatencySummary::default(),
+            handoff_ns: LatencySummary::default(),
+            compute_without_notify_ns: LatencySummary::default(),
         };
         let json: serde_json::Value = serde_json::to_value(stats).unwrap();
         let keys: Vec<&str> = json

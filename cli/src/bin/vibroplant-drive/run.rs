@@ -105,32 +105,6 @@ impl FlagCounts {
     }
 }
 
-/// Command → state latency in the JSON summary, ns.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub struct LatencyJson {
-    pub count: u64,
-    pub min_ns: u64,
-    pub p50_ns: u64,
-    pub p90_ns: u64,
-    pub p99_ns: u64,
-    pub p999_ns: u64,
-    pub max_ns: u64,
-}
-
-impl From<LatencySummary> for LatencyJson {
-    fn from(s: LatencySummary) -> Self {
-        Self {
-            count: s.count,
-            min_ns: s.min_ns,
-            p50_ns: s.p50_ns,
-            p90_ns: s.p90_ns,
-            p99_ns: s.p99_ns,
-            p999_ns: s.p999_ns,
-            max_ns: s.max_ns,
-        }
-    }
-}
-
 /// Everything the run measured; `--json` prints it.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
@@ -174,7 +148,9 @@ pub struct Summary {
     /// Real time: the largest summed impulse error of late commands before it
     /// was paid back (see `impulse.rs`). Unit: N·s.
     pub worst_impulse_error_n_s: f64,
-    pub latency: LatencyJson,
+    /// Command → state latency, ns (keys `min_ns`, `p50_ns`, …).
+    #[serde(serialize_with = "LatencySummary::serialize_ns_keys")]
+    pub latency: LatencySummary,
     /// Time spent in the controller's `update` per state.
     pub compute: ComputeJson,
     pub flags: FlagCounts,
@@ -415,7 +391,7 @@ impl<'a> Book<'a> {
             last_force_n: self.last_force_n,
             last_voltage_v: self.last_voltage_v,
             worst_impulse_error_n_s: self.worst_impulse_error_n_s,
-            latency: self.total.summary().into(),
+            latency: self.total.summary(),
             compute: ComputeJson {
                 p50_ns: self.compute.value_at_quantile(0.5),
                 p99_ns: self.compute.value_at_quantile(0.99),
