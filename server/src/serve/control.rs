@@ -15,6 +15,7 @@ use vibroplant_schemas::{ControlRequest, ControlResponse, SCHEMA_VERSION, op, ru
 
 use super::channels::{Ack, Action, Command, Counters, Retune};
 use super::recorder::append_change;
+use super::schedule::with_set;
 use crate::config::Config;
 
 /// How long a request waits for the loop to apply it.
@@ -166,13 +167,6 @@ impl ControlPlane {
             "sent, but the loop did not apply it within 1 s (it applies at its next tick boundary)",
         )
     }
-}
-
-/// `config` with `key = value` applied, checked like `--set` (same messages).
-pub(crate) fn with_set(config: &Config, key: &str, value: &str) -> Result<Config, String> {
-    config
-        .with_sets("set", &[format!("{key}={value}")])
-        .map_err(|e| e.to_string())
 }
 
 /// `running, tick 12345 (t = 1.2345 s), 1 controller, overruns 0, rejected 0, saturated 0, input losses 0`

@@ -9,7 +9,6 @@ use vibroplant_schemas::SCHEMA_VERSION;
 
 use serde_json::{Value, json};
 
-use super::channels::ShortText;
 use super::input::{InputEvent, LossReason, Rejection};
 use super::overload::Overload;
 use super::transport::PublishFault;
@@ -425,6 +424,57 @@ impl EventLog {
             }
         }
         lines
+    }
+}
+
+/// A short text that travels in `Copy` events without allocating: up to
+/// [`ShortText::CAPACITY`] bytes, cut on a character boundary (then ending in `…`).
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) struct ShortText {
+    bytes: [u8; ShortText::CAPACITY],
+    len: u8,
+}
+
+impl ShortText {
+    pub(crate) const CAPACITY: usize = 64;
+
+    pub(crate) fn new(text: &str) -> Self {
+        let mut out = Self::default();
+        let mut end = text.len().min(Self::CAPACITY);
+        if end < text.len() {
+            end = Self::CAPACITY - '…'.len_utf8();
+            while !text.is_char_boundary(end) {
+                end -= 1;
+            }
+        }
+        out.bytes[..end].copy_from_slice(&text.as_bytes()[..end]);
+        let mut len = end;
+        if end < text.len() {
+            let dots = "…".as_bytes();
+            out.bytes[end..end + dots.len()].copy_from_slice(dots);
+            len += dots.len();
+        }
+        out.len = len as u8;
+        out
+    }
+
+    pub(crate) fn as_str(&self) -> &str {
+        std::str::from_utf8(&self.bytes[..usize::from(self.len)]).unwrap_or("?")
+    }
+}
+
+impl Default for ShortText {
+    fn default() -> Self {
+        Self {
+            bytes: [0; Self::CAPACITY],
+            len: 0,
+        }
+    }
+}
+
+impl std::fmt::Debug for ShortText {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.as_str().fmt(f)
     }
 }
 

@@ -17,7 +17,6 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::channels::Retune;
-use super::control::with_set;
 use crate::config::Config;
 
 #[derive(Debug, Deserialize)]
@@ -113,6 +112,13 @@ fn parse(path: &Path, config: &Config) -> Result<Vec<Scheduled>, String> {
         });
     }
     Ok(out)
+}
+
+/// `config` with `key = value` applied, checked like `--set` (same messages).
+pub(crate) fn with_set(config: &Config, key: &str, value: &str) -> Result<Config, String> {
+    config
+        .with_sets("set", &[format!("{key}={value}")])
+        .map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

@@ -21,10 +21,10 @@
 
 use std::f64::consts::TAU;
 
-use serde::Serialize;
 use vibroplant_schemas::PlantState;
 
-use crate::controller::{Controller, Report};
+pub use crate::controller::CoilPhase;
+use crate::controller::{CoilReport, Controller, Report};
 use crate::estimator::Oscillator;
 
 /// Standard gravity, m/s² (the accelerometer's g).
@@ -115,43 +115,6 @@ impl CoilConfig {
         let f = lo + index as f64 * self.step_hz;
         (f <= hi + 1e-9 * hi).then_some(f)
     }
-}
-
-/// What the drive is doing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CoilPhase {
-    SoftStart,
-    Search,
-    Hold,
-}
-
-/// The coil drive's view, for status lines and the JSON summary.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct CoilReport {
-    pub phase: CoilPhase,
-    /// Drive frequency now. Unit: Hz.
-    pub frequency_hz: f64,
-    /// Half-wave amplitude U now. Unit: V.
-    pub voltage_amplitude_v: f64,
-    /// Tray acceleration amplitude at f, newest window. Unit: m/s².
-    pub accel_amplitude_m_s2: Option<f64>,
-    /// The target acceleration amplitude `(2π f)²·x`. Unit: m/s².
-    pub accel_target_m_s2: f64,
-    /// RMS of the sensed coil current (per group), newest window. Unit: A.
-    pub current_rms_a: Option<f64>,
-    /// Accelerometer amplitude per ampere, newest window. Unit: (m/s²)/A.
-    pub accel_per_ampere: Option<f64>,
-    /// Searches started (the first one and every re-search). Unit: count.
-    pub searches: u32,
-    /// U held during the last search. Unit: V.
-    pub search_voltage_v: Option<f64>,
-    /// The frequency the last search found. Unit: Hz.
-    pub best_frequency_hz: Option<f64>,
-    /// Simulated time at which the last search ended. Unit: s.
-    pub searched_at_s: Option<f64>,
-    /// U is at `max_voltage_v`. Unit: bool.
-    pub saturated: bool,
 }
 
 /// One measuring window over whole drive periods: the accelerometer's lock-in at

@@ -1,6 +1,8 @@
-//! What every drive controller offers the run loop, and the shape the
+//! What every drive controller offers the run loop (its [`Report`], with the
+//! coil drive's [`CoilReport`]), and the shape the
 //! closed-loop sine drives (`amplitude`, `resonance`) share.
 
+use serde::Serialize;
 use vibroplant_schemas::PlantState;
 
 use crate::estimator::{DriveSync, Phasors};
@@ -63,7 +65,44 @@ pub struct Report {
     /// The drive amplitude is at `max_force_n` (amplitude control). Unit: bool.
     pub saturated: bool,
     /// The coil drive's own view (electromagnet plants only).
-    pub coil: Option<crate::coil::CoilReport>,
+    pub coil: Option<CoilReport>,
+}
+
+/// What the drive is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CoilPhase {
+    SoftStart,
+    Search,
+    Hold,
+}
+
+/// The coil drive's view, for status lines and the JSON summary.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CoilReport {
+    pub phase: CoilPhase,
+    /// Drive frequency now. Unit: Hz.
+    pub frequency_hz: f64,
+    /// Half-wave amplitude U now. Unit: V.
+    pub voltage_amplitude_v: f64,
+    /// Tray acceleration amplitude at f, newest window. Unit: m/s².
+    pub accel_amplitude_m_s2: Option<f64>,
+    /// The target acceleration amplitude `(2π f)²·x`. Unit: m/s².
+    pub accel_target_m_s2: f64,
+    /// RMS of the sensed coil current (per group), newest window. Unit: A.
+    pub current_rms_a: Option<f64>,
+    /// Accelerometer amplitude per ampere, newest window. Unit: (m/s²)/A.
+    pub accel_per_ampere: Option<f64>,
+    /// Searches started (the first one and every re-search). Unit: count.
+    pub searches: u32,
+    /// U held during the last search. Unit: V.
+    pub search_voltage_v: Option<f64>,
+    /// The frequency the last search found. Unit: Hz.
+    pub best_frequency_hz: Option<f64>,
+    /// Simulated time at which the last search ended. Unit: s.
+    pub searched_at_s: Option<f64>,
+    /// U is at `max_voltage_v`. Unit: bool.
+    pub saturated: bool,
 }
 
 /// A closed-loop drive `P sin θ` whose phase θ is a [`DriveSync`]: it changes P or ω

@@ -140,7 +140,7 @@ pub struct Summary {
     pub natural_omega_rad_s: Option<f64>,
     pub saturated: bool,
     /// `coil` only: frequency, voltage, accelerometer amplitude, searches.
-    pub coil: Option<crate::coil::CoilReport>,
+    pub coil: Option<crate::controller::CoilReport>,
     /// The force of the last command. Unit: N.
     pub last_force_n: f64,
     /// `coil` only: the coil voltages of the last command (groups A, B). Unit: V.
