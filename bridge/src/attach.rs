@@ -49,11 +49,11 @@ use zenoh::sample::SampleKind;
 use crate::expose::push;
 use crate::keys::BridgeKeys;
 use crate::pump::{
-    ANSWER_WAIT, CONTROL_QUEUE, CONTROL_TIMEOUT, IDLE_SLICE, Notice, Pacer, PumpOptions, Reporter,
-    STATE_QUEUE, STATUS_QUEUE, lock,
+    ANSWER_WAIT, CONTROL_QUEUE, CONTROL_TIMEOUT, IDLE_SLICE, Notice, PollPacer, PumpOptions,
+    Reporter, STATE_QUEUE, STATUS_QUEUE, lock,
 };
 use crate::session::{SessionOptions, sample_publisher};
-use crate::stats::{Counters, TickGaps};
+use crate::stats::{BridgeCounters, TickGaps};
 use crate::wake::{Waker, wait_readable};
 use crate::wire::{Command, encoding, from_bytes, to_bytes};
 use crate::{BridgeError, Ipc, create_node};
@@ -194,7 +194,7 @@ struct Forwarded {
 }
 
 /// The local controllers' new commands → zenoh, their bytes unchanged.
-fn forward_commands(ports: &Local, out: &Outbound, counters: &Counters) -> Forwarded {
+fn forward_commands(ports: &Local, out: &Outbound, counters: &BridgeCounters) -> Forwarded {
     let mut forwarded = Forwarded::default();
     forward(
         &ports.force,
@@ -219,15 +219,15 @@ fn forward<T: Command>(
     subscriber: &Subscriber<Ipc, T, ()>,
     publisher: &zenoh::pubsub::Publisher<'_>,
     sent: &AtomicU64,
-    counters: &Counters,
+    counters: &BridgeCounters,
     forwarded: &mut Forwarded,
 ) {
     while let Ok(Some(sample)) = subscriber.receive() {
         forwarded.any = true;
         forwarded.lockstep = sample.payload().lockstep_tick().or(forwarded.lockstep);
         match publisher.put(to_bytes(sample.payload()).to_vec()).wait() {
-            Ok(()) => Counters::bump(sent),
-            Err(_) => Counters::bump(&counters.send_failures),
+            Ok(()) => BridgeCounters::bump(sent),
+            Err(_) => BridgeCounters::bump(&counters.send_failures),
         }
     }
 }
@@ -237,7 +237,7 @@ fn publish_state(
     ports: &Local,
     gaps: &mut TickGaps,
     state: PlantState,
-    counters: &Counters,
+    counters: &BridgeCounters,
 ) -> bool {
     let missing = gaps.observe(state.tick, state.flags);
     if missing > 0 {
@@ -247,11 +247,11 @@ fn publish_state(
     }
     match ports.state.send_copy(state) {
         Ok(_) => {
-            Counters::bump(&counters.states);
+            BridgeCounters::bump(&counters.states);
             true
         }
         Err(_) => {
-            Counters::bump(&counters.send_failures);
+            BridgeCounters::bump(&counters.send_failures);
             false
         }
     }
@@ -268,7 +268,7 @@ fn seed_history(
     queued: &Receiver<PlantState>,
     session: &zenoh::Session,
     key: &str,
-    counters: &Counters,
+    counters: &BridgeCounters,
 ) {
     let Ok(replies) = session.get(key).timeout(CONTROL_TIMEOUT).wait() else {
         return;
@@ -303,7 +303,7 @@ fn deliver(
     waker: &Waker,
     state: PlantState,
     out: &Outbound,
-    counters: &Counters,
+    counters: &BridgeCounters,
 ) -> bool {
     let Ok(mut guard) = link.try_lock() else {
         return false;
@@ -334,7 +334,7 @@ fn deliver(
         if forwarded.any {
             *awaiting = forwarded.lockstep;
             *answered_at = Some(Instant::now());
-            Counters::bump(&counters.answered_in_callback);
+            BridgeCounters::bump(&counters.answered_in_callback);
             // The controller's notification of that command is taken here.
             let _ = ports.force_event.try_wait(|_| {});
             return true;
@@ -372,7 +372,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     let keys = BridgeKeys::new(prefix);
     crate::check_keys(&keys)?;
     let node = create_node(&options.domain, "vibroplant-bridge attach")?;
-    let counters = Arc::new(Counters::default());
+    let counters = Arc::new(BridgeCounters::default());
     let mut reporter = Reporter::new("attach", prefix, counters.clone(), &options.pump);
     let session = crate::session::open(&options.session, "client").map_err(|e| match e {
         crate::session::SessionError::Open(detail) => BridgeError::NoServer(format!(
@@ -496,7 +496,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
 
     let mut in_flight: Vec<InFlight> = Vec::new();
     let mut next_id = 0_u64;
-    let mut pacer = Pacer::new(options.pump.spin);
+    let mut pacer = PollPacer::new(options.pump.spin);
     let control_key = keys.control.clone();
     // Whether the local controllers notify `force_event` after their forces (a
     // controller that does not is polled, spinning while it runs lockstep).
@@ -531,7 +531,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                 *local = None;
                 *awaiting = None;
                 while state_rx.try_recv().is_ok() {}
-                Counters::bump(&counters.peer_losses);
+                BridgeCounters::bump(&counters.peer_losses);
                 reporter.say(
                     "the exposed server is gone (expose bridge, link or server): local services \
                      removed, waiting for it",
@@ -561,13 +561,13 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             let _ = ports.status.update_connections();
             while let Ok(status) = status_rx.try_recv() {
                 match ports.status.send_copy(status) {
-                    Ok(_) => Counters::bump(&counters.statuses),
-                    Err(_) => Counters::bump(&counters.send_failures),
+                    Ok(_) => BridgeCounters::bump(&counters.statuses),
+                    Err(_) => BridgeCounters::bump(&counters.send_failures),
                 }
             }
             // Control: local requests → zenoh queries.
             while let Ok(Some(active)) = ports.control.receive() {
-                Counters::bump(&counters.control_requests);
+                BridgeCounters::bump(&counters.control_requests);
                 next_id += 1;
                 let id = next_id;
                 let tx = reply_tx.clone();
@@ -599,7 +599,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
                         deadline: Instant::now() + CONTROL_TIMEOUT,
                     }),
                     Err(e) => {
-                        Counters::bump(&counters.control_failures);
+                        BridgeCounters::bump(&counters.control_failures);
                         let _ = active.send_copy(ControlResponse::failure(&format!(
                             "zenoh query failed: {e}"
                         )));
@@ -611,7 +611,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             if let Some(i) = in_flight.iter().position(|f| f.id == id) {
                 let flight = in_flight.swap_remove(i);
                 let response = result.unwrap_or_else(|message| {
-                    Counters::bump(&counters.control_failures);
+                    BridgeCounters::bump(&counters.control_failures);
                     ControlResponse::failure(&message)
                 });
                 let _ = flight.active.send_copy(response);
@@ -622,7 +622,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             if now < flight.deadline {
                 return true;
             }
-            Counters::bump(&counters.control_failures);
+            BridgeCounters::bump(&counters.control_failures);
             let _ = flight.active.send_copy(ControlResponse::failure(&format!(
                 "no answer through the bridge within {CONTROL_TIMEOUT:?}"
             )));

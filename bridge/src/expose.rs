@@ -49,10 +49,10 @@ use zenoh::sample::SampleKind;
 use crate::keys::BridgeKeys;
 use crate::pump::{
     ANSWER_WAIT, CHECK_INTERVAL, CONTROL_QUEUE, CONTROL_TIMEOUT, FORCE_QUEUE, IDLE_SLICE, Notice,
-    Pacer, PumpOptions, Reporter, lock,
+    PollPacer, PumpOptions, Reporter, lock,
 };
 use crate::session::{SessionOptions, sample_publisher};
-use crate::stats::{Counters, TickGaps};
+use crate::stats::{BridgeCounters, TickGaps};
 use crate::wake::{Waker, wait_readable};
 use crate::wire::{Command, encoding, from_bytes, to_bytes};
 use crate::{BridgeError, Ipc, create_node};
@@ -228,7 +228,7 @@ fn forward_states(
     up: &Upstream,
     gaps: &mut TickGaps,
     out: &StateOut,
-    counters: &Counters,
+    counters: &BridgeCounters,
 ) -> Option<u64> {
     let mut newest = None;
     while let Ok(Some(sample)) = up.state.receive() {
@@ -241,8 +241,8 @@ fn forward_states(
                 .fetch_add(missing, std::sync::atomic::Ordering::Relaxed);
         }
         match out.publisher.put(to_bytes(&state).to_vec()).wait() {
-            Ok(()) => Counters::bump(&counters.states),
-            Err(_) => Counters::bump(&counters.send_failures),
+            Ok(()) => BridgeCounters::bump(&counters.states),
+            Err(_) => BridgeCounters::bump(&counters.send_failures),
         }
         newest = Some(state);
     }
@@ -264,7 +264,7 @@ fn answer(
     send: impl FnOnce(&Upstream) -> Option<bool>,
     sent: &AtomicU64,
     state_out: &StateOut,
-    counters: &Counters,
+    counters: &BridgeCounters,
 ) -> bool {
     let Ok(mut guard) = link.try_lock() else {
         return false;
@@ -288,8 +288,8 @@ fn answer(
     }
     match send(up) {
         None => return false,
-        Some(true) => Counters::bump(sent),
-        Some(false) => Counters::bump(&counters.send_failures),
+        Some(true) => BridgeCounters::bump(sent),
+        Some(false) => BridgeCounters::bump(&counters.send_failures),
     }
     if let Some(notifier) = &up.force_event {
         let _ = notifier.notify();
@@ -298,7 +298,7 @@ fn answer(
     loop {
         if forward_states(up, gaps, state_out, counters).is_some_and(|newest| newest >= tick) {
             *answered_at = Some(Instant::now());
-            Counters::bump(&counters.answered_in_callback);
+            BridgeCounters::bump(&counters.answered_in_callback);
             // The server's notification of that state need not wake the bridge thread.
             if let Some(listener) = &up.state_event {
                 let _ = listener.try_wait(|_| {});
@@ -329,7 +329,7 @@ struct CommandLink {
     link: Arc<Mutex<Link>>,
     wake: Arc<Waker>,
     state_out: Arc<StateOut>,
-    counters: Arc<Counters>,
+    counters: Arc<BridgeCounters>,
     callback_answers: bool,
 }
 
@@ -341,7 +341,7 @@ impl CommandLink {
         self,
         queue: Sender<T>,
         send: fn(&Upstream, T) -> Option<bool>,
-        sent: fn(&Counters) -> &AtomicU64,
+        sent: fn(&BridgeCounters) -> &AtomicU64,
     ) -> impl Fn(zenoh::sample::Sample) + Send + Sync + 'static {
         move |sample| match from_bytes::<T>(&sample.payload().to_bytes()) {
             Ok(command)
@@ -388,7 +388,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
         ))
     })?;
 
-    let counters = Arc::new(Counters::default());
+    let counters = Arc::new(BridgeCounters::default());
     let mut reporter = Reporter::new("expose", prefix, counters.clone(), &options.pump);
     let session = crate::session::open(&options.session, "peer")?;
 
@@ -511,7 +511,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
 
     let mut controllers = BTreeSet::new();
     let mut in_flight: Vec<InFlight> = Vec::new();
-    let mut pacer = Pacer::new(options.pump.spin);
+    let mut pacer = PollPacer::new(options.pump.spin);
     // Whether states come with `state_event` notifications (not with
     // `server.state_notify = "off"`): else 0.5 ms slices until the server notifies.
     let mut notice = Notice::default();
@@ -571,11 +571,11 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                 }
                 match up.force.as_ref().map(|p| p.send_copy(command)) {
                     Some(Ok(_)) => {
-                        Counters::bump(&counters.forces);
+                        BridgeCounters::bump(&counters.forces);
                         sent = true;
                         busy |= command.is_lockstep() && !callback_answers;
                     }
-                    _ => Counters::bump(&counters.send_failures),
+                    _ => BridgeCounters::bump(&counters.send_failures),
                 }
             }
             // Voltages (an electromagnet server): the same path, the same wake-up.
@@ -585,11 +585,11 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     .map(|p| p.send_copy(command))
                 {
                     Some(Ok(_)) => {
-                        Counters::bump(&counters.voltages);
+                        BridgeCounters::bump(&counters.voltages);
                         sent = true;
                         busy |= command.is_lockstep() && !callback_answers;
                     }
-                    _ => Counters::bump(&counters.send_failures),
+                    _ => BridgeCounters::bump(&counters.send_failures),
                 }
             }
             if sent && let Some(notifier) = &up.force_event {
@@ -600,21 +600,21 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             if let Some(status) = &up.status {
                 while let Ok(Some(sample)) = status.receive() {
                     match status_pub.put(to_bytes(sample.payload()).to_vec()).wait() {
-                        Ok(()) => Counters::bump(&counters.statuses),
-                        Err(_) => Counters::bump(&counters.send_failures),
+                        Ok(()) => BridgeCounters::bump(&counters.statuses),
+                        Err(_) => BridgeCounters::bump(&counters.send_failures),
                     }
                 }
             }
         } else {
             // No server: drop what arrives (counted), answer queries with a failure.
             while force_rx.try_recv().is_ok() || voltage_rx.try_recv().is_ok() {
-                Counters::bump(&counters.send_failures);
+                BridgeCounters::bump(&counters.send_failures);
             }
         }
         // Control: queries → the server's control service → replies.
         while let Ok(query) = query_rx.try_recv() {
             busy = true;
-            Counters::bump(&counters.control_requests);
+            BridgeCounters::bump(&counters.control_requests);
             let request = match query
                 .payload()
                 .map(|p| from_bytes::<ControlRequest>(&p.to_bytes()))
@@ -622,14 +622,14 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                 Some(Ok(request)) => request,
                 Some(Err(e)) => {
                     counters.rejected(e);
-                    Counters::bump(&counters.control_failures);
+                    BridgeCounters::bump(&counters.control_failures);
                     let _ = query
                         .reply_err(format!("refused by the bridge: {e}"))
                         .wait();
                     continue;
                 }
                 None => {
-                    Counters::bump(&counters.control_failures);
+                    BridgeCounters::bump(&counters.control_failures);
                     let _ = query
                         .reply_err("a control query carries a ControlRequest")
                         .wait();
@@ -644,7 +644,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                     deadline: Instant::now() + CONTROL_TIMEOUT,
                 }),
                 _ => {
-                    Counters::bump(&counters.control_failures);
+                    BridgeCounters::bump(&counters.control_failures);
                     let message =
                         format!("no vibroplant server on prefix `{prefix}` behind the bridge");
                     reply(&query, &control_key, &ControlResponse::failure(&message));
@@ -659,7 +659,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
             }
             Ok(None) if now < flight.deadline => true,
             _ => {
-                Counters::bump(&counters.control_failures);
+                BridgeCounters::bump(&counters.control_failures);
                 let message =
                     format!("the server on `{prefix}` did not answer within {CONTROL_TIMEOUT:?}");
                 reply(
@@ -682,7 +682,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
                         *lock(&state_out.newest) = None;
                         token = None;
                         gaps.clear();
-                        Counters::bump(&counters.peer_losses);
+                        BridgeCounters::bump(&counters.peer_losses);
                         reporter.say(format!("the server on `{prefix}` is gone; waiting for it"));
                     } else if !up.complete() {
                         up.open_optional(&node, &services);
@@ -757,11 +757,11 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
 }
 
 /// Hands `item` to the iceoryx2 thread; a full queue is a counted drop.
-pub(crate) fn push<T>(tx: &Sender<T>, item: T, counters: &Counters) {
+pub(crate) fn push<T>(tx: &Sender<T>, item: T, counters: &BridgeCounters) {
     match tx.try_send(item) {
         Ok(()) => {}
         Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
-            Counters::bump(&counters.queue_drops)
+            BridgeCounters::bump(&counters.queue_drops)
         }
     }
 }

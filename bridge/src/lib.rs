@@ -27,7 +27,7 @@
 //! The bridge is its own process: it never runs on, or blocks, the server's
 //! loop. Each bridge has one thread for its iceoryx2 ports; zenoh's callbacks
 //! reach it through bounded channels, and what does not fit is dropped and
-//! counted ([`stats::Counters`]). A lockstep sample is the exception: its
+//! counted ([`stats::BridgeCounters`]). A lockstep sample is the exception: its
 //! callback takes the ports (thread-safe [`Ipc`] ports behind one lock) and
 //! answers from zenoh's thread, as zenoh's own ping-pong does
 //! ([`pump::ANSWER_WAIT`]).

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
-use crate::stats::{Counters, Snapshot};
+use crate::stats::{BridgeCounters, Snapshot};
 
 /// Bounded queues between zenoh's callbacks and the iceoryx2 thread, samples.
 pub const STATE_QUEUE: usize = 1024;
@@ -53,7 +53,7 @@ pub struct PumpOptions {
 
 /// The pacing of the iceoryx2 thread: spin while samples flow, sleep when idle.
 #[derive(Debug)]
-pub struct Pacer {
+pub struct PollPacer {
     spin: Duration,
     last_activity: Instant,
 }
@@ -61,7 +61,7 @@ pub struct Pacer {
 /// Longest sleep of an idle bridge between two polls.
 pub const IDLE_SLICE: Duration = Duration::from_micros(500);
 
-impl Pacer {
+impl PollPacer {
     /// A pacer that spins for `spin` after each activity.
     pub fn new(spin: Duration) -> Self {
         Self {
@@ -126,7 +126,7 @@ pub struct Reporter {
     name: String,
     mode: &'static str,
     prefix: String,
-    counters: Arc<Counters>,
+    counters: Arc<BridgeCounters>,
     quiet: bool,
     stats_json: Option<PathBuf>,
     started: Instant,
@@ -140,7 +140,7 @@ impl Reporter {
     pub fn new(
         mode: &'static str,
         prefix: &str,
-        counters: Arc<Counters>,
+        counters: Arc<BridgeCounters>,
         options: &PumpOptions,
     ) -> Self {
         let now = Instant::now();

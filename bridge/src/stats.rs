@@ -7,7 +7,7 @@ use crate::wire::WireError;
 
 /// One counter per event; all `Relaxed` (they are only read for reports).
 #[derive(Debug, Default)]
-pub struct Counters {
+pub struct BridgeCounters {
     /// `PlantState`s forwarded (iceoryx2 → zenoh on expose, zenoh → iceoryx2 on attach).
     pub states: AtomicU64,
     /// `ServerStatus` samples forwarded.
@@ -41,38 +41,38 @@ pub struct Counters {
     pub answered_in_callback: AtomicU64,
 }
 
-/// A point-in-time copy of [`Counters`].
+/// A point-in-time copy of [`BridgeCounters`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Snapshot {
-    /// See [`Counters::states`].
+    /// See [`BridgeCounters::states`].
     pub states: u64,
-    /// See [`Counters::statuses`].
+    /// See [`BridgeCounters::statuses`].
     pub statuses: u64,
-    /// See [`Counters::forces`].
+    /// See [`BridgeCounters::forces`].
     pub forces: u64,
-    /// See [`Counters::voltages`].
+    /// See [`BridgeCounters::voltages`].
     pub voltages: u64,
-    /// See [`Counters::control_requests`].
+    /// See [`BridgeCounters::control_requests`].
     pub control_requests: u64,
-    /// See [`Counters::control_failures`].
+    /// See [`BridgeCounters::control_failures`].
     pub control_failures: u64,
-    /// See [`Counters::rejected_size`].
+    /// See [`BridgeCounters::rejected_size`].
     pub rejected_size: u64,
-    /// See [`Counters::rejected_version`].
+    /// See [`BridgeCounters::rejected_version`].
     pub rejected_version: u64,
-    /// See [`Counters::queue_drops`].
+    /// See [`BridgeCounters::queue_drops`].
     pub queue_drops: u64,
-    /// See [`Counters::send_failures`].
+    /// See [`BridgeCounters::send_failures`].
     pub send_failures: u64,
-    /// See [`Counters::missing_ticks`].
+    /// See [`BridgeCounters::missing_ticks`].
     pub missing_ticks: u64,
-    /// See [`Counters::peer_losses`].
+    /// See [`BridgeCounters::peer_losses`].
     pub peer_losses: u64,
-    /// See [`Counters::answered_in_callback`].
+    /// See [`BridgeCounters::answered_in_callback`].
     pub answered_in_callback: u64,
 }
 
-impl Counters {
+impl BridgeCounters {
     /// Adds one to `counter`.
     pub fn bump(counter: &AtomicU64) {
         counter.fetch_add(1, Ordering::Relaxed);

@@ -29,7 +29,7 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use crate::keys::BridgeKeys;
 use crate::pump::STATE_QUEUE;
 use crate::session::{self, SessionOptions};
-use crate::stats::Counters;
+use crate::stats::BridgeCounters;
 use crate::wire::{encoding, from_bytes, to_bytes};
 
 /// Why a [`ZenohPlant`] call failed.
@@ -54,7 +54,7 @@ pub struct ZenohPlant {
     keys: BridgeKeys,
     force: Publisher<'static>,
     states: Receiver<PlantState>,
-    counters: Arc<Counters>,
+    counters: Arc<BridgeCounters>,
     seq: u64,
     spin: bool,
     _state_sub: Subscriber<()>,
@@ -75,7 +75,7 @@ impl ZenohPlant {
     /// Uses an open session (e.g. one from a `--zenoh-config` with TLS).
     pub fn with_session(prefix: &str, session: zenoh::Session) -> Result<Self, ZenohPlantError> {
         let keys = BridgeKeys::new(prefix);
-        let counters = Arc::new(Counters::default());
+        let counters = Arc::new(BridgeCounters::default());
         let (tx, states) = bounded(STATE_QUEUE);
         let state_sub = {
             let counters = counters.clone();
@@ -116,8 +116,8 @@ impl ZenohPlant {
         &self.keys
     }
 
-    /// Counters of refused or dropped states.
-    pub fn counters(&self) -> &Counters {
+    /// BridgeCounters of refused or dropped states.
+    pub fn counters(&self) -> &BridgeCounters {
         &self.counters
     }
 

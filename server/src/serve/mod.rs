@@ -24,7 +24,7 @@ macro_rules! say {
 }
 
 mod channels;
-mod control;
+mod control_plane;
 mod events;
 mod input;
 mod overload;

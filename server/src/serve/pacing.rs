@@ -34,7 +34,7 @@ pub(crate) type LateSlots = fn(slot: u64) -> u64;
 
 /// The deadline grid and the overrun policy.
 #[derive(Debug, Clone)]
-pub(crate) struct Pacer {
+pub(crate) struct TickPacer {
     timing: Timing,
     rate_hz: f64,
     period_ns: u64,
@@ -46,7 +46,7 @@ pub(crate) struct Pacer {
     pub(crate) late_slots: Option<LateSlots>,
 }
 
-impl Pacer {
+impl TickPacer {
     /// A grid of `rate_hz` whose slot 0 is one period from now.
     pub(crate) fn new(
         timing: Timing,
@@ -110,14 +110,14 @@ impl Pacer {
 mod tests {
     use super::*;
 
-    fn pacer(policy: OverrunPolicy, max_catch_up_ticks: u64) -> Pacer {
-        let mut p = Pacer::new(Timing::Spin, 10_000.0, policy, max_catch_up_ticks);
+    fn pacer(policy: OverrunPolicy, max_catch_up_ticks: u64) -> TickPacer {
+        let mut p = TickPacer::new(Timing::Spin, 10_000.0, policy, max_catch_up_ticks);
         p.start_ns = 1_000_000;
         p
     }
 
     /// Feeds made-up wake times for consecutive waits; returns the wakes.
-    fn run(p: &mut Pacer, wakes: &[u64]) -> Vec<(u64, bool, u64)> {
+    fn run(p: &mut TickPacer, wakes: &[u64]) -> Vec<(u64, bool, u64)> {
         wakes
             .iter()
             .map(|&wake_ns| {
@@ -168,7 +168,7 @@ mod tests {
 
     #[test]
     fn deadlines_stay_on_the_grid_for_periods_of_fractional_ns() {
-        let p = Pacer::new(Timing::Spin, 3_000.0, OverrunPolicy::CatchUp, 1);
+        let p = TickPacer::new(Timing::Spin, 3_000.0, OverrunPolicy::CatchUp, 1);
         assert_eq!(p.deadline_ns(3_000) - p.deadline_ns(0), 1_000_000_000);
     }
 }

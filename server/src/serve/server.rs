@@ -28,7 +28,7 @@ use vibroplant_plant::{MassState, RangeError, Rig};
 use vibroplant_schemas::{DEFAULT_PREFIX, ServiceNames, run_state};
 
 use super::channels::{self, Counters, LoopLinks, PeerLinks};
-use super::control::ControlPlane;
+use super::control_plane::ControlPlane;
 use super::events::{EventLog, LogContext};
 use super::input::{Input, InputLimits};
 use super::overload::OverloadSetup;

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::Sender;
 
 use super::channels::Counters;
-use super::control::ControlPlane;
+use super::control_plane::ControlPlane;
 use super::input::Origin;
 use super::tick_loop::LoopEnd;
 use super::transport::{Departure, SupervisorPorts, TransportError};

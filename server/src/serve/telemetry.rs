@@ -124,7 +124,7 @@ impl Histograms {
 /// Tray, frame and armature extremes over a window, for the amplitudes,
 /// and the lock-in at the drive frequency over the window's whole drive periods.
 #[derive(Debug, Clone, Copy)]
-struct Window {
+struct AmplitudeWindow {
     min_m: [f64; 3],
     max_m: [f64; 3],
     ticks: u64,
@@ -135,7 +135,7 @@ struct Window {
     last_tick: Option<u64>,
 }
 
-impl Window {
+impl AmplitudeWindow {
     fn new(omega_rad_s: f64, dt_s: f64) -> Self {
         Self {
             min_m: [f64::INFINITY; 3],
@@ -234,7 +234,7 @@ struct Telemetry {
     log: EventLog,
     total: Histograms,
     window: Histograms,
-    amplitudes: Window,
+    amplitudes: AmplitudeWindow,
     measured_ticks: u64,
     started_ns: u64,
     events_file: Option<EventsFile>,
@@ -343,7 +343,7 @@ pub(crate) fn run_telemetry(
         log,
         total: Histograms::new(),
         window: Histograms::new(),
-        amplitudes: Window::new(setup.omega_rad_s, setup.dt_s),
+        amplitudes: AmplitudeWindow::new(setup.omega_rad_s, setup.dt_s),
         measured_ticks: 0,
         started_ns: now_ns(),
         events_file: setup.events.as_deref().and_then(EventsFile::open),
@@ -429,7 +429,7 @@ impl Telemetry {
             say!("vibroplant serve: {line}");
         }
         self.window.reset();
-        self.amplitudes = Window::new(self.setup.omega_rad_s, self.setup.dt_s);
+        self.amplitudes = AmplitudeWindow::new(self.setup.omega_rad_s, self.setup.dt_s);
     }
 
     fn publish_status(&self, state: u32) {
@@ -761,7 +761,7 @@ mod tests {
 
     #[test]
     fn amplitude_is_half_the_peak_to_peak() {
-        let mut w = Window::new(314.0, 1e-4);
+        let mut w = AmplitudeWindow::new(314.0, 1e-4);
         assert!(w.amplitude_m().is_none());
         for x in [-1.0, 0.5, 3.0] {
             w.record(&TickSample {

@@ -19,7 +19,7 @@ use super::channels::{Ack, Action, Counters, EventSink, LoopLinks, Phases, Recor
 use super::events::{ControlAction, LoopEvent};
 use super::input::{Applied, Input, InputEvent, LossReason, Origin};
 use super::overload::{Overload, OverloadSetup, OverloadWatch};
-use super::pacing::Pacer;
+use super::pacing::TickPacer;
 use super::schedule::Scheduled;
 use super::signals;
 use super::transport::{Departure, LoopPorts};
@@ -296,10 +296,10 @@ enum Next {
 #[derive(Debug)]
 struct Clock {
     setup: LoopSetup,
-    pacer: Pacer,
+    pacer: TickPacer,
     /// Paces a paused or faulted lockstep or fast server: it publishes its frozen state
     /// at the tick rate, sleeping in between. Restarted on entering the frozen state.
-    frozen: Option<Pacer>,
+    frozen: Option<TickPacer>,
 }
 
 impl Clock {
@@ -317,8 +317,8 @@ impl Clock {
         }
     }
 
-    fn pacer(setup: &LoopSetup, timing: Timing) -> Pacer {
-        Pacer::new(
+    fn pacer(setup: &LoopSetup, timing: Timing) -> TickPacer {
+        TickPacer::new(
             timing,
             setup.rate_hz,
             setup.overrun_policy,

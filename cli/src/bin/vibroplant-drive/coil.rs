@@ -120,7 +120,7 @@ impl CoilConfig {
 /// One measuring window over whole drive periods: the accelerometer's lock-in at
 /// the drive phase, and the mean square of the sensed currents.
 #[derive(Debug, Clone, Copy, Default)]
-struct Window {
+struct CoilWindow {
     /// The cycle count at which the window opened; `None` until the next cycle
     /// boundary opens it.
     from_cycle: Option<u64>,
@@ -141,7 +141,7 @@ struct Measured {
     start_tick: u64,
 }
 
-impl Window {
+impl CoilWindow {
     /// Adds the sample at phase `oscillator` (advanced to the sample's tick);
     /// returns the window when it spans `periods` whole periods.
     fn push(
@@ -214,7 +214,7 @@ pub struct CoilDrive {
     phase: CoilPhase,
     /// Half-wave amplitude. Unit: V.
     u_v: f64,
-    window: Window,
+    window: CoilWindow,
     last: Option<Measured>,
     /// Search: index of the step, its first tick, and the metric of every step.
     step: usize,
@@ -252,7 +252,7 @@ impl CoilDrive {
             last_tick: None,
             phase: CoilPhase::SoftStart,
             u_v: 0.0,
-            window: Window::default(),
+            window: CoilWindow::default(),
             last: None,
             step: 0,
             step_from_tick: 0,
