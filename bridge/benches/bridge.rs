@@ -371,19 +371,12 @@ fn realtime_drive(bins: &Bins, duration_s: f64) -> Realtime {
         Some(&expose_stats),
     );
     let remote = RemoteDomain::new();
-    let mut command = Command::new(&bins.bridge);
-    remote.env(&mut command).args([
-        "attach",
-        "--quiet",
-        "--prefix",
-        &plant.prefix,
-        "--connect",
-        &format!("tcp/127.0.0.1:{}", plant.port),
-        "--stats-json",
-    ]);
-    command.arg(&attach_stats);
-    let mut attach = Proc::spawn(&mut command);
-    attach.wait_for_stderr("Ctrl-C to stop");
+    let mut attach = spawn_attach(
+        bins,
+        &plant,
+        &remote,
+        &["--stats-json".as_ref(), attach_stats.as_os_str()],
+    );
     let mut command = Command::new(&bins.drive);
     remote.env(&mut command);
     command.args(["sine", "--quiet", "--json", "--prefix"]);
@@ -503,18 +496,7 @@ impl BridgedRig {
     fn start(bins: &Bins, bridge_args: &[&str]) -> Self {
         let plant = Plant::start(bins, Some(bridge_args));
         let remote = RemoteDomain::new();
-        let mut command = Command::new(&bins.bridge);
-        remote.env(&mut command).args([
-            "attach",
-            "--quiet",
-            "--prefix",
-            &plant.prefix,
-            "--connect",
-            &format!("tcp/127.0.0.1:{}", plant.port),
-        ]);
-        command.args(bridge_args);
-        let mut attach = Proc::spawn(&mut command);
-        attach.wait_for_stderr("Ctrl-C to stop");
+        let attach = spawn_attach(bins, &plant, &remote, bridge_args);
         Self {
             plant,
             remote,
@@ -762,4 +744,27 @@ impl Drop for Proc {
         }
         let _ = fs::remove_file(&self.stderr);
     }
+}
+
+/// `vibroplant-bridge attach` on `remote`'s domain to `plant`'s expose bridge, with
+/// `extra` arguments, once it is up.
+fn spawn_attach<S: AsRef<std::ffi::OsStr>>(
+    bins: &Bins,
+    plant: &Plant,
+    remote: &RemoteDomain,
+    extra: &[S],
+) -> Proc {
+    let mut command = Command::new(&bins.bridge);
+    remote.env(&mut command).args([
+        "attach",
+        "--quiet",
+        "--prefix",
+        &plant.prefix,
+        "--connect",
+        &format!("tcp/127.0.0.1:{}", plant.port),
+    ]);
+    command.args(extra);
+    let mut attach = Proc::spawn(&mut command);
+    attach.wait_for_stderr("Ctrl-C to stop");
+    attach
 }

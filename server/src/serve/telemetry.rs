@@ -298,14 +298,17 @@ impl EventsFile {
         self.dirty = true;
         match writeln!(self.out, "{line}") {
             Ok(()) => true,
-            Err(e) => {
-                say!(
-                    "vibroplant serve: --events {}: {e}; no more events are written",
-                    self.path.display()
-                );
-                false
-            }
+            Err(e) => self.gave_up(&e),
         }
+    }
+
+    /// Says why the file takes no more events; `false`.
+    fn gave_up(&self, e: &std::io::Error) -> bool {
+        say!(
+            "vibroplant serve: --events {}: {e}; no more events are written",
+            self.path.display()
+        );
+        false
     }
 
     fn flush(&mut self) -> bool {
@@ -315,13 +318,7 @@ impl EventsFile {
         }
         match self.out.flush() {
             Ok(()) => true,
-            Err(e) => {
-                say!(
-                    "vibroplant serve: --events {}: {e}; no more events are written",
-                    self.path.display()
-                );
-                false
-            }
+            Err(e) => self.gave_up(&e),
         }
     }
 }
