@@ -9,7 +9,8 @@
 //! - [`liveness`]: whether a live process publishes a prefix's states;
 //! - [`new_histogram`] / [`LatencySummary`]: the bounds and percentiles of every
 //!   latency histogram, so the server's telemetry and a controller's round
-//!   trips compare directly.
+//!   trips compare directly;
+//! - [`signals`]: SIGINT and SIGTERM as a stop flag each process polls.
 //!
 //! The payload types themselves are `vibroplant-schemas`; this crate adds how
 //! they travel. It holds no server and no client: both build on it.
@@ -25,6 +26,7 @@ mod domain;
 mod latency;
 mod liveness;
 mod services;
+pub mod signals;
 
 pub use domain::{
     DEFAULT_DOMAIN, DEFAULT_ROOT_PARENT, DOMAIN_ENV, DOMAIN_ROOT_ENV, Domain, DomainCheck,
@@ -34,10 +36,11 @@ pub use latency::{
     HISTOGRAM_HIGHEST_NS, HISTOGRAM_LOWEST_NS, HISTOGRAM_SIGNIFICANT_DIGITS, LatencySummary,
     new_histogram,
 };
-pub use liveness::{Liveness, PubSub, liveness};
+pub use liveness::{Liveness, liveness};
 pub use services::{
     CONTROL_MAX_CLIENTS, ControlBuilder, EVENT_MAX_PORTS, FORCE_BUFFER, FORCE_MAX_PUBLISHERS,
-    FORCE_MAX_SUBSCRIBERS, InvalidServiceName, PlantServices, PubSubBuilder, STATE_MAX_BUFFER,
-    STATE_MAX_SUBSCRIBERS, STATUS_MAX_BUFFER, STATUS_MAX_SUBSCRIBERS,
+    FORCE_MAX_SUBSCRIBERS, InvalidServiceName, PlantServices, PubSub, PubSubBuilder,
+    STATE_MAX_BUFFER, STATE_MAX_SUBSCRIBERS, STATUS_MAX_BUFFER, STATUS_MAX_SUBSCRIBERS,
+    StatePublisherError, state_publisher,
 };
 pub use vibroplant_schemas::monotonic_ns;

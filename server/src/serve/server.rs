@@ -29,7 +29,7 @@ use vibroplant_plant::{RangeError, Rig};
 use vibroplant_schemas::{ServiceNames, run_state};
 
 use super::channels::{self, Counters, LoopLinks, PeerLinks};
-use super::control::ControlPlane;
+use super::control_plane::ControlPlane;
 use super::events::{EventLog, LogContext};
 use super::input::{Input, InputLimits};
 use super::overload::OverloadSetup;

@@ -21,10 +21,10 @@
 
 use std::f64::consts::TAU;
 
-use serde::Serialize;
 use vibroplant_schemas::PlantState;
 
-use crate::controller::{Controller, Report};
+pub use crate::controller::CoilPhase;
+use crate::controller::{CoilReport, Controller, Report};
 use crate::estimator::Oscillator;
 
 /// Standard gravity, m/s² (the accelerometer's g).
@@ -117,47 +117,10 @@ impl CoilConfig {
     }
 }
 
-/// What the drive is doing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CoilPhase {
-    SoftStart,
-    Search,
-    Hold,
-}
-
-/// The coil drive's view, for status lines and the JSON summary.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct CoilReport {
-    pub phase: CoilPhase,
-    /// Drive frequency now. Unit: Hz.
-    pub frequency_hz: f64,
-    /// Half-wave amplitude U now. Unit: V.
-    pub voltage_amplitude_v: f64,
-    /// Tray acceleration amplitude at f, newest window. Unit: m/s².
-    pub accel_amplitude_m_s2: Option<f64>,
-    /// The target acceleration amplitude `(2π f)²·x`. Unit: m/s².
-    pub accel_target_m_s2: f64,
-    /// RMS of the sensed coil current (per group), newest window. Unit: A.
-    pub current_rms_a: Option<f64>,
-    /// Accelerometer amplitude per ampere, newest window. Unit: (m/s²)/A.
-    pub accel_per_ampere: Option<f64>,
-    /// Searches started (the first one and every re-search). Unit: count.
-    pub searches: u32,
-    /// U held during the last search. Unit: V.
-    pub search_voltage_v: Option<f64>,
-    /// The frequency the last search found. Unit: Hz.
-    pub best_frequency_hz: Option<f64>,
-    /// Simulated time at which the last search ended. Unit: s.
-    pub searched_at_s: Option<f64>,
-    /// U is at `max_voltage_v`. Unit: bool.
-    pub saturated: bool,
-}
-
 /// One measuring window over whole drive periods: the accelerometer's lock-in at
 /// the drive phase, and the mean square of the sensed currents.
 #[derive(Debug, Clone, Copy, Default)]
-struct Window {
+struct CoilWindow {
     /// The cycle count at which the window opened; `None` until the next cycle
     /// boundary opens it.
     from_cycle: Option<u64>,
@@ -178,7 +141,7 @@ struct Measured {
     start_tick: u64,
 }
 
-impl Window {
+impl CoilWindow {
     /// Adds the sample at phase `oscillator` (advanced to the sample's tick);
     /// returns the window when it spans `periods` whole periods.
     fn push(
@@ -251,7 +214,7 @@ pub struct CoilDrive {
     phase: CoilPhase,
     /// Half-wave amplitude. Unit: V.
     u_v: f64,
-    window: Window,
+    window: CoilWindow,
     last: Option<Measured>,
     /// Search: index of the step, its first tick, and the metric of every step.
     step: usize,
@@ -289,7 +252,7 @@ impl CoilDrive {
             last_tick: None,
             phase: CoilPhase::SoftStart,
             u_v: 0.0,
-            window: Window::default(),
+            window: CoilWindow::default(),
             last: None,
             step: 0,
             step_from_tick: 0,

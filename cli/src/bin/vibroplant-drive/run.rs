@@ -1,7 +1,6 @@
 //! The loop that couples a [`Controller`] to a server: real time or lockstep,
 //! a status line per second, a summary at the end.
 
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use hdrhistogram::Histogram;
@@ -9,6 +8,7 @@ use serde::Serialize;
 use vibroplant_client::{
     ClientError, Domain, LatencySummary, PlantClient, PlantState, RoundTrip, WaitMode, flags,
 };
+use vibroplant_ipc::signals::stop_requested;
 
 use crate::controller::{Controller, Report};
 use crate::impulse::ImpulseBalance;
@@ -105,32 +105,6 @@ impl FlagCounts {
     }
 }
 
-/// Command → state latency in the JSON summary, ns.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub struct LatencyJson {
-    pub count: u64,
-    pub min_ns: u64,
-    pub p50_ns: u64,
-    pub p90_ns: u64,
-    pub p99_ns: u64,
-    pub p999_ns: u64,
-    pub max_ns: u64,
-}
-
-impl From<LatencySummary> for LatencyJson {
-    fn from(s: LatencySummary) -> Self {
-        Self {
-            count: s.count,
-            min_ns: s.min_ns,
-            p50_ns: s.p50_ns,
-            p90_ns: s.p90_ns,
-            p99_ns: s.p99_ns,
-            p999_ns: s.p999_ns,
-            max_ns: s.max_ns,
-        }
-    }
-}
-
 /// Everything the run measured; `--json` prints it.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
@@ -166,7 +140,7 @@ pub struct Summary {
     pub natural_omega_rad_s: Option<f64>,
     pub saturated: bool,
     /// `coil` only: frequency, voltage, accelerometer amplitude, searches.
-    pub coil: Option<crate::coil::CoilReport>,
+    pub coil: Option<crate::controller::CoilReport>,
     /// The force of the last command. Unit: N.
     pub last_force_n: f64,
     /// `coil` only: the coil voltages of the last command (groups A, B). Unit: V.
@@ -174,7 +148,9 @@ pub struct Summary {
     /// Real time: the largest summed impulse error of late commands before it
     /// was paid back (see `impulse.rs`). Unit: N·s.
     pub worst_impulse_error_n_s: f64,
-    pub latency: LatencyJson,
+    /// Command → state latency, ns (keys `min_ns`, `p50_ns`, …).
+    #[serde(serialize_with = "LatencySummary::serialize_ns_keys")]
+    pub latency: LatencySummary,
     /// Time spent in the controller's `update` per state.
     pub compute: ComputeJson,
     pub flags: FlagCounts,
@@ -186,26 +162,6 @@ pub struct ComputeJson {
     pub p50_ns: u64,
     pub p99_ns: u64,
     pub max_ns: u64,
-}
-
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    STOP.store(true, Ordering::Relaxed);
-}
-
-/// SIGINT and SIGTERM end the run after the current tick, with a summary.
-pub fn install_signal_handlers() {
-    let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-    unsafe {
-        libc::signal(libc::SIGINT, handler);
-        libc::signal(libc::SIGTERM, handler);
-    }
-}
-
-fn stop_requested() -> bool {
-    STOP.load(Ordering::Relaxed)
 }
 
 /// The run's bookkeeping, shared by both modes.
@@ -435,7 +391,7 @@ impl<'a> Book<'a> {
             last_force_n: self.last_force_n,
             last_voltage_v: self.last_voltage_v,
             worst_impulse_error_n_s: self.worst_impulse_error_n_s,
-            latency: self.total.summary().into(),
+            latency: self.total.summary(),
             compute: ComputeJson {
                 p50_ns: self.compute.value_at_quantile(0.5),
                 p99_ns: self.compute.value_at_quantile(0.99),
