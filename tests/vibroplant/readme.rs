@@ -1,20 +1,27 @@
-//! README.md runs as written: every shell block, and every "what you'll see" block
-//! checked against the real output of its command.
+//! The documentation runs as written: every shell block of README.md, of every page
+//! in `docs/` and of every crate README (`*/README.md`), and every "what you'll see"
+//! block checked against the real output of its command.
 //!
-//! # How README's blocks are run
+//! # How the blocks are run
 //!
-//! Each ```` ```sh ```` block runs in a fresh working directory whose entries are
-//! symbolic links to the repository's (so `python/examples/…` resolve, and the files a
-//! block writes, `run.csv` and the like, land in the scratch directory), with the
-//! binaries of this build on `PATH` and a `config/iceoryx2.toml` that puts every process
-//! of the block into its own iceoryx2 domain (so README's prefixes, `vibroplant` and
-//! `rig2`, never meet another test's server). Every command line (comment lines are
-//! skipped, `\` continues a line) runs through `bash -c` in its own process group, in
-//! order, and must exit 0:
+//! The files are README.md, then `docs/*.md`, then `*/README.md`, each list sorted
+//! ([`documents`]); every file's blocks run in order, and a block's `of=NAME` names a
+//! block of the same file. Each ```` ```sh ```` block runs in a fresh working
+//! directory whose entries are symbolic links to the repository's (so
+//! `python/examples/…` resolve, and the files a block writes, `run.csv` and the like,
+//! land in the scratch directory), with the binaries of this build on `PATH` and
+//! `VIBROPLANT_DOMAIN` / `VIBROPLANT_DOMAIN_ROOT` naming an iceoryx2 domain of the
+//! block's own (so the docs' prefixes, `vibroplant` and `rig2`, never meet another
+//! test's or another checkout's server; the output shows that domain as the default
+//! one, `vibroplant` at `/tmp/iceoryx2/vibroplant/`, as the docs do). Every command
+//! line (comment lines are skipped, `\` continues a line) runs through `bash -c` in its
+//! own process group, in order, and must exit 0:
 //!
 //! - `cargo run --release -p vibroplant-cli --` is run as `vibroplant`, and
-//!   `cargo run --release -p vibroplant-cli --bin X --` as `X` (README says they are the
-//!   same thing); the binaries are this build's.
+//!   `cargo run --release -p vibroplant-cli --bin X --` as `X` (the docs say they are
+//!   the same thing); the binaries are this build's. Any other `cargo` command fails
+//!   the block (it would build the workspace again in the scratch directory): such a
+//!   block is marked `skip`, naming who runs it.
 //! - A command that runs until Ctrl-C — `vibroplant [serve]` without `--duration`,
 //!   `vibroplant-drive` or a Python example without `--duration`, `vibroplant-monitor`
 //!   without `--once` or `--duration` — gets SIGINT on its process group (what Ctrl-C does) after
@@ -85,6 +92,8 @@ const ENDS_WITHIN: Duration = Duration::from_secs(180);
 const STOPS_WITHIN: Duration = Duration::from_secs(30);
 /// Ctrl-C after this long, unless the marker says otherwise.
 const DEFAULT_INTERRUPT_AFTER_S: f64 = 2.0;
+/// The default domain's root: what the docs show for the block's own.
+const DEFAULT_ROOT: &str = "/tmp/iceoryx2/vibroplant/";
 /// Pause between a block's last command and stopping its background processes.
 const SETTLE: Duration = Duration::from_secs(2);
 
@@ -98,14 +107,15 @@ enum Lang {
 #[derive(Debug, Clone)]
 struct Block {
     lang: Lang,
-    /// 1-based line of the opening fence.
-    line: usize,
+    /// `FILE:LINE` of the opening fence (1-based line).
+    at: String,
     body: Vec<String>,
     marker: BTreeMap<String, String>,
 }
 
-/// Parses the fenced blocks of a markdown file and the marker on the line before each.
-fn blocks(markdown: &str) -> Vec<Block> {
+/// Parses the fenced blocks of the markdown file `file` (its text `markdown`) and the
+/// marker on the line before each.
+fn blocks(file: &str, markdown: &str) -> Vec<Block> {
     let lines: Vec<&str> = markdown.lines().collect();
     let mut out = Vec::new();
     let mut i = 0;
@@ -132,7 +142,7 @@ fn blocks(markdown: &str) -> Vec<Block> {
         }
         out.push(Block {
             lang,
-            line: start + 1,
+            at: format!("{file}:{}", start + 1),
             body,
             marker,
         });
@@ -224,7 +234,7 @@ fn commands(body: &[String]) -> Vec<Cmd> {
     out
 }
 
-/// README's `cargo run --release -p … --` spellings of the binaries, as the binaries.
+/// The docs' `cargo run --release -p … --` spellings of the binaries, as the binaries.
 fn substitute(command: &str) -> String {
     const FORMS: [(&str, &str); 3] = [
         (
@@ -242,6 +252,13 @@ fn substitute(command: &str) -> String {
         s = s.replace(form, binary);
     }
     s
+}
+
+/// Does this command (substituted) run cargo? In a scratch directory that would build
+/// the workspace again, outside this build: a block must spell a binary as one of
+/// [`substitute`]'s forms, or be marked `skip` with who runs it.
+fn runs_cargo(command: &str) -> bool {
+    words(command).first() == Some(&"cargo")
 }
 
 /// The words of a command up to its comment.
@@ -375,6 +392,9 @@ fn pattern_mismatch(expected: &str, actual: &str) -> Option<String> {
 #[derive(Debug)]
 struct Scratch {
     dir: PathBuf,
+    /// The block's vibroplant domain (`VIBROPLANT_DOMAIN`) and its root
+    /// (`VIBROPLANT_DOMAIN_ROOT`).
+    domain: String,
     root: PathBuf,
     file_prefix: String,
     logs: PathBuf,
@@ -393,7 +413,9 @@ impl Scratch {
         let dir = tmp.join(format!("vibroplant-readme-{tag}"));
         let root = tmp.join(format!("vibroplant-readme-{tag}-iox2"));
         let logs = tmp.join(format!("vibroplant-readme-{tag}-logs"));
-        let file_prefix = format!("vprd{tag}_");
+        // Letters, digits and `-` only: a vibroplant domain name.
+        let domain = format!("vprd{tag}");
+        let file_prefix = format!("iox2_{domain}_");
         for d in [&dir, &root, &logs] {
             let _ = fs::remove_dir_all(d);
             fs::create_dir_all(d).expect("scratch dir");
@@ -408,17 +430,9 @@ impl Scratch {
         if let Some(venv) = venv {
             std::os::unix::fs::symlink(venv, dir.join(".venv")).expect("link venv");
         }
-        fs::create_dir_all(dir.join("config")).expect("config dir");
-        fs::write(
-            dir.join("config/iceoryx2.toml"),
-            format!(
-                "[global]\nroot-path = \"{}/\"\nprefix = \"{file_prefix}\"\n",
-                root.display()
-            ),
-        )
-        .expect("iceoryx2 config");
         Self {
             dir,
+            domain,
             root,
             file_prefix,
             logs,
@@ -471,11 +485,19 @@ struct Running {
     child: Child,
     out: PathBuf,
     stopped: bool,
+    /// The block's domain name and root, shown as the default domain's.
+    domain: (String, PathBuf),
 }
 
 impl Running {
+    /// What it printed so far, the block's domain shown as the default one.
     fn output(&self) -> String {
-        fs::read_to_string(&self.out).unwrap_or_default()
+        let raw = fs::read_to_string(&self.out).unwrap_or_default();
+        let (name, root) = &self.domain;
+        let root = root.display().to_string();
+        raw.replace(&format!("{root}/"), DEFAULT_ROOT)
+            .replace(&root, DEFAULT_ROOT)
+            .replace(name.as_str(), "vibroplant")
     }
 
     fn interrupt(&mut self) {
@@ -587,6 +609,8 @@ impl Harness {
             .arg(substitute(text))
             .current_dir(&scratch.dir)
             .env("PATH", &self.path)
+            .env("VIBROPLANT_DOMAIN", &scratch.domain)
+            .env("VIBROPLANT_DOMAIN_ROOT", &scratch.root)
             .stdin(Stdio::null())
             .stdout(file.try_clone().expect("dup"))
             .stderr(file)
@@ -598,6 +622,7 @@ impl Harness {
             child,
             out,
             stopped: false,
+            domain: (scratch.domain.clone(), scratch.root.clone()),
         }
     }
 
@@ -693,8 +718,8 @@ fn run_sh(
             || (skip_test_command && cmd.text == TEST_COMMAND);
         if skipped {
             tally.skipped.push(format!(
-                "README.md:{} command `{}`: {}",
-                block.line,
+                "{} command `{}`: {}",
+                block.at,
                 cmd.text,
                 block.marker.get("reason").map_or("", String::as_str)
             ));
@@ -702,13 +727,22 @@ fn run_sh(
         }
         if python && cmd.text.starts_with("python3 -m venv .venv") {
             println!(
-                "README.md:{}: `{}` is python/ci.sh's venv ($VIBROPLANT_README_VENV), linked as .venv",
-                block.line, cmd.text
+                "{}: `{}` is python/ci.sh's venv ($VIBROPLANT_README_VENV), linked as .venv",
+                block.at, cmd.text
             );
             continue;
         }
+        if runs_cargo(&substitute(&cmd.text)) {
+            result = Err(format!(
+                "`{}` runs cargo, which is not one of the binaries this test puts on PATH \
+                 (the forms of `substitute` in tests/readme.rs): spell the binary, or mark the \
+                 block `skip` naming who runs it",
+                cmd.text
+            ));
+            break;
+        }
         tally.commands_run += 1;
-        println!("README.md:{}: $ {}", block.line, cmd.text);
+        println!("{}: $ {}", block.at, cmd.text);
         if cmd.background {
             let running = h.start(&scratch, &cmd.text);
             background.push(running);
@@ -783,7 +817,7 @@ fn check_exact(h: &mut Harness, block: &Block) -> Result<(), String> {
             expected.pop();
         }
         let out = h.run(&scratch, &cmd, DEFAULT_INTERRUPT_AFTER_S)?;
-        h.save(&format!("exact-{}.txt", block.line), &out);
+        h.save(&capture_name("exact", &block.at), &out);
         let actual: Vec<&str> = out.trim_end().lines().collect();
         if actual != expected {
             return Err(format!(
@@ -822,11 +856,43 @@ fn check_pattern(h: &mut Harness, block: &Block, outputs: &Outputs) -> Result<bo
             .map(|(_, o)| o.clone())
             .ok_or_else(|| format!("block {of} has no command containing {want:?}"))?
     };
-    h.save(&format!("pattern-{}.txt", block.line), &actual);
+    h.save(&capture_name("pattern", &block.at), &actual);
     match pattern_mismatch(&expected, &actual) {
         None => Ok(true),
         Some(m) => Err(format!("{m}\nreal output:\n{actual}")),
     }
+}
+
+/// `KIND-FILE-LINE.txt` for the captured output of the block at `at` (`FILE:LINE`).
+fn capture_name(kind: &str, at: &str) -> String {
+    format!("{kind}-{}.txt", at.replace(['/', ':'], "-"))
+}
+
+/// The markdown files whose blocks run, repository-relative: README.md, every page of
+/// `docs/`, and every crate's README (`*/README.md`), each list sorted.
+fn documents(repo: &Path) -> Vec<String> {
+    let mut docs: Vec<String> = fs::read_dir(repo.join("docs"))
+        .expect("docs/")
+        .flatten()
+        .filter_map(|e| e.file_name().into_string().ok())
+        .filter(|name| name.ends_with(".md"))
+        .map(|name| format!("docs/{name}"))
+        .collect();
+    docs.sort();
+    let mut crates: Vec<String> = fs::read_dir(repo)
+        .expect("repository")
+        .flatten()
+        .filter(|e| e.path().is_dir())
+        .filter_map(|e| e.file_name().into_string().ok())
+        .filter(|dir| !dir.starts_with('.') && dir != "target")
+        .map(|dir| format!("{dir}/README.md"))
+        .filter(|readme| repo.join(readme).is_file())
+        .collect();
+    crates.sort();
+    std::iter::once("README.md".to_owned())
+        .chain(docs)
+        .chain(crates)
+        .collect()
 }
 
 #[test]
@@ -834,65 +900,82 @@ fn every_readme_block_runs_as_written_and_shows_what_readme_says() {
     let _serial = support::serial();
     let mut h = Harness::new();
     let started = Instant::now();
-    let readme = fs::read_to_string(h.repo.join("README.md")).expect("README.md");
+    let files = documents(&h.repo);
     let mut tally = Tally::default();
-    let mut outputs: Outputs = BTreeMap::new();
     // python/ci.sh runs only the Python blocks (the rest ran in `cargo test`).
     let only_python = std::env::var("VIBROPLANT_README_ONLY").is_ok_and(|v| v == "python");
     let mut not_this_run = 0;
-    for block in blocks(&readme) {
-        let here = format!("README.md:{}", block.line);
-        let python_block = block.marker.contains_key("python")
-            || block
-                .marker
-                .get("of")
-                .is_some_and(|id| id.starts_with("python"));
-        if only_python && !python_block {
-            not_this_run += usize::from(matches!(block.lang, Lang::Sh | Lang::Text));
-            continue;
-        }
-        match &block.lang {
-            Lang::Sh => {
-                if let Some(reason) = block.marker.get("skip") {
-                    tally.skipped.push(format!("{here} block: {reason}"));
-                    continue;
-                }
-                if block.marker.contains_key("python") && h.venv.is_none() {
-                    tally.skipped.push(format!(
-                        "{here} block: needs the Python venv; `bash python/ci.sh` runs it (VIBROPLANT_README_VENV)"
-                    ));
-                    continue;
-                }
-                match run_sh(&mut h, &block, &mut tally) {
-                    Ok(outs) => {
-                        tally.blocks_run += 1;
-                        if let Some(id) = block.marker.get("id") {
-                            outputs.insert(id.clone(), outs);
-                        }
+    let mut per_file = Vec::new();
+    for file in &files {
+        let text = fs::read_to_string(h.repo.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        let found = blocks(file, &text);
+        per_file.push(format!(
+            "{file}: {} shell, {} text",
+            found.iter().filter(|b| b.lang == Lang::Sh).count(),
+            found.iter().filter(|b| b.lang == Lang::Text).count()
+        ));
+        // `of=NAME` refers to a block of the same file.
+        let mut outputs: Outputs = BTreeMap::new();
+        for block in found {
+            let here = block.at.clone();
+            let python_block = block.marker.contains_key("python")
+                || block
+                    .marker
+                    .get("of")
+                    .is_some_and(|id| id.starts_with("python"));
+            if only_python && !python_block {
+                not_this_run += usize::from(matches!(block.lang, Lang::Sh | Lang::Text));
+                continue;
+            }
+            match &block.lang {
+                Lang::Sh => {
+                    if let Some(reason) = block.marker.get("skip") {
+                        tally.skipped.push(format!("{here} block: {reason}"));
+                        continue;
                     }
-                    Err(e) => tally.failures.push(format!("{here}: {e}")),
+                    if block.marker.contains_key("python") && h.venv.is_none() {
+                        tally.skipped.push(format!(
+                            "{here} block: needs the Python venv; `bash python/ci.sh` runs it (VIBROPLANT_README_VENV)"
+                        ));
+                        continue;
+                    }
+                    match run_sh(&mut h, &block, &mut tally) {
+                        Ok(outs) => {
+                            tally.blocks_run += 1;
+                            if let Some(id) = block.marker.get("id") {
+                                outputs.insert(id.clone(), outs);
+                            }
+                        }
+                        Err(e) => tally.failures.push(format!("{here}: {e}")),
+                    }
                 }
-            }
-            Lang::Text if block.marker.contains_key("exact") => match check_exact(&mut h, &block) {
-                Ok(()) => tally.checked_exact += 1,
-                Err(e) => tally.failures.push(format!("{here}: {e}")),
-            },
-            Lang::Text if block.marker.contains_key("pattern") => {
-                match check_pattern(&mut h, &block, &outputs) {
-                    Ok(true) => tally.checked_pattern += 1,
-                    Ok(false) => tally.skipped.push(format!(
-                        "{here} what-you'll-see: its block ({}) was skipped",
-                        block.marker["of"]
-                    )),
-                    Err(e) => tally.failures.push(format!("{here}: {e}")),
+                Lang::Text if block.marker.contains_key("exact") => {
+                    match check_exact(&mut h, &block) {
+                        Ok(()) => tally.checked_exact += 1,
+                        Err(e) => tally.failures.push(format!("{here}: {e}")),
+                    }
                 }
+                Lang::Text if block.marker.contains_key("pattern") => {
+                    match check_pattern(&mut h, &block, &outputs) {
+                        Ok(true) => tally.checked_pattern += 1,
+                        Ok(false) => tally.skipped.push(format!(
+                            "{here} what-you'll-see: its block ({}) was skipped",
+                            block.marker["of"]
+                        )),
+                        Err(e) => tally.failures.push(format!("{here}: {e}")),
+                    }
+                }
+                Lang::Text => tally.unchecked_text.push(format!(
+                    "{here}: {}",
+                    block.body.first().map_or("", String::as_str)
+                )),
+                Lang::Other(_) => {}
             }
-            Lang::Text => tally.unchecked_text.push(format!(
-                "{here}: {}",
-                block.body.first().map_or("", String::as_str)
-            )),
-            Lang::Other(_) => {}
         }
+    }
+    println!("README test: {} files:", files.len());
+    for f in &per_file {
+        println!("  {f}");
     }
     println!(
         "README test: {} shell blocks run ({} commands); {} skipped:",
@@ -920,10 +1003,31 @@ fn every_readme_block_runs_as_written_and_shows_what_readme_says() {
     println!("README test: {:.1} s", started.elapsed().as_secs_f64());
     assert!(
         tally.failures.is_empty(),
-        "{} README block(s) fail:\n\n{}",
+        "{} block(s) fail:\n\n{}",
         tally.failures.len(),
         tally.failures.join("\n\n")
     );
+}
+
+#[test]
+fn the_documents_are_readme_every_docs_page_and_every_crate_readme() {
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let files = documents(repo);
+    assert_eq!(files.first().map(String::as_str), Some("README.md"));
+    for expected in [
+        "docs/server.md",
+        "docs/architecture.md",
+        "bridge/README.md",
+        "python/README.md",
+    ] {
+        assert!(files.iter().any(|f| f == expected), "{expected} not in {files:?}");
+    }
+    // No page is listed twice, and every listed file exists.
+    let mut unique = files.clone();
+    unique.sort();
+    unique.dedup();
+    assert_eq!(unique.len(), files.len(), "{files:?}");
+    assert!(files.iter().all(|f| repo.join(f).is_file()), "{files:?}");
 }
 
 #[test]
@@ -968,6 +1072,19 @@ fn commands_that_run_until_ctrl_c_are_recognised() {
         substitute("cargo run --release -p vibroplant-cli -- serve --set a=b"),
         "vibroplant serve --set a=b"
     );
+    assert_eq!(
+        substitute("cargo run --release -p vibroplant-cli --bin vibroplant-drive -- sine"),
+        "vibroplant-drive sine"
+    );
+    assert_eq!(
+        substitute("cargo run --release -p vibroplant-cli --bin vibroplant-monitor -- --once"),
+        "vibroplant-monitor --once"
+    );
+    // Any other cargo command is not one of the binaries: run_sh refuses it.
+    assert!(runs_cargo(&substitute(
+        "cargo run --release -p vibroplant-server -- serve"
+    )));
+    assert!(!runs_cargo("vibroplant serve # cargo"));
     let cmds = commands(&[
         "# Terminal 1: the server".to_owned(),
         "vibroplant serve".to_owned(),
