@@ -1020,7 +1020,10 @@ fn the_documents_are_readme_every_docs_page_and_every_crate_readme() {
         "bridge/README.md",
         "python/README.md",
     ] {
-        assert!(files.iter().any(|f| f == expected), "{expected} not in {files:?}");
+        assert!(
+            files.iter().any(|f| f == expected),
+            "{expected} not in {files:?}"
+        );
     }
     // No page is listed twice, and every listed file exists.
     let mut unique = files.clone();
