@@ -735,7 +735,7 @@ fn run_sh(
         if runs_cargo(&substitute(&cmd.text)) {
             result = Err(format!(
                 "`{}` runs cargo, which is not one of the binaries this test puts on PATH \
-                 (the forms of `substitute` in tests/readme.rs): spell the binary, or mark the \
+                 (the forms of `substitute` in tests/vibroplant/readme.rs): spell the binary, or mark the \
                  block `skip` naming who runs it",
                 cmd.text
             ));
@@ -997,7 +997,7 @@ fn every_readme_block_runs_as_written_and_shows_what_readme_says() {
     }
     if only_python {
         println!(
-            "README test: VIBROPLANT_README_ONLY=python: {not_this_run} other blocks left to `cargo test --test readme`"
+            "README test: VIBROPLANT_README_ONLY=python: {not_this_run} other blocks left to `cargo test --test vibroplant readme::`"
         );
     }
     println!("README test: {:.1} s", started.elapsed().as_secs_f64());
