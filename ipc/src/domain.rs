@@ -315,10 +315,8 @@ impl Domain {
         let uid = effective_uid();
         for path in self.shm_files().into_iter().filter(|p| is_node_registry(p)) {
             let settle = Instant::now() + REGISTRY_SETTLE;
-            loop {
-                let Ok(meta) = fs::symlink_metadata(&path) else {
-                    break; // removed meanwhile: iceoryx2 creates a new one
-                };
+            // Until it is removed meanwhile (iceoryx2 creates a new one) or sized.
+            while let Ok(meta) = fs::symlink_metadata(&path) {
                 if meta.uid() != uid {
                     return Err(self.not_owned(&path, meta.uid(), uid));
                 }

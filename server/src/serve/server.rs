@@ -1,4 +1,4 @@
-//! [`Server`]: one plant server, built by [`ServerBuilder`] (`server_builder.rs`) and
+//! [`Server`]: one plant server, built by `ServerBuilder` (`server_builder.rs`) and
 //! run to its end.
 //!
 //! ```no_run
@@ -35,7 +35,6 @@ use super::input::{Input, InputLimits};
 use super::overload::OverloadSetup;
 use super::recorder::{self, RecordError, RecordReport, Recording};
 use super::schedule::{ScheduleError, Scheduled};
-use super::server_builder::ServerBuilder;
 use super::signals;
 use super::supervisor;
 use super::telemetry::{self, TelemetryReport, TelemetrySetup};
@@ -155,10 +154,6 @@ pub struct Report {
 }
 
 impl Server {
-    pub fn builder() -> ServerBuilder {
-        ServerBuilder::default()
-    }
-
     pub fn prefix(&self) -> &str {
         &self.prefix
     }

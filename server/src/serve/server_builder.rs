@@ -30,6 +30,13 @@ pub struct ServerBuilder {
     domain: Option<Domain>,
 }
 
+impl Server {
+    /// The builder of a server: `Server::builder().config(..).create()?.run()`.
+    pub fn builder() -> ServerBuilder {
+        ServerBuilder::default()
+    }
+}
+
 impl Default for ServerBuilder {
     fn default() -> Self {
         Self {
