@@ -289,7 +289,7 @@ impl Domain {
     /// - before: a registry of another user is refused ([`DomainError::NotOwned`]:
     ///   that user could truncate it and hang every process of the domain); an
     ///   empty one, which iceoryx2 0.10 would wait on for ever, is refused after
-    ///   [`REGISTRY_SETTLE`] ([`DomainError::DamagedRegistry`]); our own one open
+    ///   half a second ([`DomainError::DamagedRegistry`]); our own one open
     ///   to others is made 0600;
     /// - after: the registry this process may just have created (iceoryx2 makes
     ///   it 0666) is made 0600.
