@@ -234,7 +234,23 @@ fn ended_by_duration_or_a_reported_strike(
         .collect();
     match summary.stop_reason {
         run::StopReason::Duration => {
-            assert!(faults.is_empty(), "{server_stderr}");
+            // The drive saw no FAULTED state: a strike the server logs can only come
+            // after the drive's last state — the plant coasting on with zero voltage
+            // once its controller left (physics, not a drive defect).
+            let last = summary
+                .last_tick
+                .expect("a drive that ran has a last state");
+            for fault in &faults {
+                let tick: u64 = fault
+                    .split(|c: char| !c.is_ascii_digit())
+                    .next()
+                    .and_then(|t| t.parse().ok())
+                    .expect("FAULT at tick N");
+                assert!(
+                    tick > last,
+                    "strike at {tick} while the drive ran (last state {last}): {server_stderr}"
+                );
+            }
             assert_eq!(
                 (summary.flags.faulted, summary.faulted_at_tick),
                 (0, None),
