@@ -1,21 +1,40 @@
 //! `Stepper::step` and `Rig::step` allocate nothing: counted by a global
 //! allocator, for both integrators, with and without the built-in source.
+//!
+//! The count is the test thread's own: the test harness's main thread allocates
+//! while the test runs (it once added 4 to a process-wide counter on CI).
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 use vibroplant::{Config, Integrator, MassState, Rig, Stepper};
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    // Const-initialized without a destructor: reading it never allocates.
+    static THIS_THREAD: Cell<usize> = const { Cell::new(0) };
+}
 
+/// Allocations made so far by the calling thread.
+fn allocations() -> usize {
+    THIS_THREAD.with(Cell::get)
+}
+
+// SAFETY: forwards to the system allocator; the counter is a const thread-local.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        THIS_THREAD.with(|n| n.set(n.get() + 1));
+        // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
         unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        THIS_THREAD.with(|n| n.set(n.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
 
@@ -29,11 +48,11 @@ fn step_allocates_nothing() {
         for sine in [None, config.excitation.sine()] {
             let mut stepper = Stepper::new(&config.plant, 1e-4, integrator, sine).unwrap();
             let mut state = MassState::default();
-            let before = ALLOCATIONS.load(Ordering::Relaxed);
+            let before = allocations();
             for k in 0..10_000u32 {
                 stepper.step(&mut state, f64::from(k % 7));
             }
-            let after = ALLOCATIONS.load(Ordering::Relaxed);
+            let after = allocations();
             assert_eq!(
                 after - before,
                 0,
@@ -41,18 +60,18 @@ fn step_allocates_nothing() {
             );
             assert!(state.is_finite());
             let mut rig = Rig::with_stepper(stepper);
-            let before = ALLOCATIONS.load(Ordering::Relaxed);
+            let before = allocations();
             for k in 0..10_000u32 {
                 std::hint::black_box(rig.step(f64::from(k % 7)));
             }
-            let after = ALLOCATIONS.load(Ordering::Relaxed);
+            let after = allocations();
             assert_eq!(after - before, 0, "Rig::step, {integrator}, sine {sine:?}");
             assert!(!rig.is_faulted());
         }
     }
     // The counter works: a Vec allocates.
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = allocations();
     let v: Vec<u8> = Vec::with_capacity(std::hint::black_box(16));
-    assert!(ALLOCATIONS.load(Ordering::Relaxed) > before);
+    assert!(allocations() > before);
     drop(v);
 }
