@@ -37,7 +37,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, request_response};
 use vibroplant_ipc::signals::stop_requested;
-use vibroplant_ipc::{Liveness, PlantServices, STATE_MAX_BUFFER, liveness};
+use vibroplant_ipc::{LOCKSTEP_WINDOW, Liveness, PlantServices, STATE_MAX_BUFFER, liveness};
 use vibroplant_schemas::{
     ControlRequest, ControlResponse, ForceCommand, PlantState, ServerStatus, VoltageCommand,
 };
@@ -344,6 +344,9 @@ impl CommandLink {
         sent: fn(&BridgeCounters) -> &AtomicU64,
     ) -> impl Fn(zenoh::sample::Sample) + Send + Sync + 'static {
         move |sample| match from_bytes::<T>(&sample.payload().to_bytes()) {
+            Ok(command) if self.too_far_ahead(command.lockstep_tick()) => {
+                BridgeCounters::bump(&self.counters.rejected_ahead);
+            }
             Ok(command)
                 if self.callback_answers
                     && command.lockstep_tick().is_some_and(|tick| {
@@ -363,6 +366,17 @@ impl CommandLink {
             }
             Err(e) => self.counters.rejected(e),
         }
+    }
+}
+
+impl CommandLink {
+    /// Whether a command for `tick` is further ahead of the newest state forwarded than
+    /// the server takes ([`LOCKSTEP_WINDOW`]): dropped here, it cannot take the room of
+    /// another controller's command in the server's force buffer (all remote
+    /// controllers share this bridge's one publisher). Not before the first state.
+    fn too_far_ahead(&self, tick: Option<u64>) -> bool {
+        let newest = lock(&self.state_out.newest).map(|state| state.tick);
+        matches!((tick, newest), (Some(tick), Some(newest)) if tick > newest + LOCKSTEP_WINDOW as u64)
     }
 }
 

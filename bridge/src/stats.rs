@@ -39,6 +39,11 @@ pub struct BridgeCounters {
     /// the command's tick; attach: the controller's next command), without the bridge
     /// thread: see [`crate::pump::ANSWER_WAIT`].
     pub answered_in_callback: AtomicU64,
+    /// Expose: lockstep commands dropped for a tick more than
+    /// [`LOCKSTEP_WINDOW`](vibroplant_ipc::LOCKSTEP_WINDOW) ticks past the newest state
+    /// forwarded (the server would reject them): they take no room in the server's
+    /// force buffer, which all remote controllers share.
+    pub rejected_ahead: AtomicU64,
 }
 
 /// A point-in-time copy of [`BridgeCounters`].
@@ -70,6 +75,8 @@ pub struct Snapshot {
     pub peer_losses: u64,
     /// See [`BridgeCounters::answered_in_callback`].
     pub answered_in_callback: u64,
+    /// See [`BridgeCounters::rejected_ahead`].
+    pub rejected_ahead: u64,
 }
 
 impl BridgeCounters {
@@ -103,6 +110,7 @@ impl BridgeCounters {
             missing_ticks: get(&self.missing_ticks),
             peer_losses: get(&self.peer_losses),
             answered_in_callback: get(&self.answered_in_callback),
+            rejected_ahead: get(&self.rejected_ahead),
         }
     }
 }
@@ -119,7 +127,7 @@ impl Snapshot {
         format!(
             "states {} ({rate:.0}/s), forces {}, status {}, control {} ({} failed) | rejected {}, \
              queue drops {}, send failures {}, missing ticks {}, peer losses {}, voltages {}, \
-             answered in callback {}",
+             answered in callback {}, too far ahead {}",
             self.states,
             self.forces,
             self.statuses,
@@ -132,6 +140,7 @@ impl Snapshot {
             self.peer_losses,
             self.voltages,
             self.answered_in_callback,
+            self.rejected_ahead,
         )
     }
 
@@ -154,6 +163,7 @@ impl Snapshot {
             "peer_losses": self.peer_losses,
             "voltages": self.voltages,
             "answered_in_callback": self.answered_in_callback,
+            "rejected_ahead": self.rejected_ahead,
         })
     }
 }

@@ -271,6 +271,143 @@ fn a_restarted_attach_bridge_continues_a_lockstep_run_at_the_servers_tick() -> T
     Ok(())
 }
 
+/// The expose bridge restarted under a running attach: attach recreates its services
+/// with no state to give (the new expose has forwarded none), and a lockstep server
+/// sends none before the next command. The drive behind attach (`--reconnect`)
+/// resumes at the server's tick (its status names it), not at tick 0, and the server
+/// rejects nothing.
+#[test]
+fn a_lockstep_drive_behind_attach_resumes_at_the_servers_tick_after_expose_restarts() -> TestResult
+{
+    let _serial = serial();
+    let prefix = unique_prefix("bridge-reexpose");
+    let remote = RemoteDomain::new();
+    let server = TestServer::builder()
+        .binary(server_bin())
+        .prefix(&prefix)
+        .set("excitation.source", "external")
+        .spawn()?;
+    let mut resources = Resources::capture(&prefix);
+    let port = free_port();
+    let mut exposer = expose(&prefix, port, &remote.dir.join("expose1.json"), &[]);
+    resources.add_now();
+    let mut attacher = attach(&remote, &prefix, port, &remote.dir.join("attach.json"), &[]);
+    let mut controller = drive(&remote, &prefix, &["sine", "--lockstep", "--reconnect"]);
+    let mut monitor = PlantMonitor::builder()
+        .prefix(&prefix)
+        .server_timeout(PATIENCE)
+        .create()?;
+    let mut reach = |tick: u64| -> Result<u64, Box<dyn core::error::Error>> {
+        loop {
+            let state = monitor.wait_state(PATIENCE)?;
+            if state.tick >= tick {
+                return Ok(state.tick);
+            }
+        }
+    };
+    let before = reach(500)?;
+    assert!(exposer.terminate().success(), "{}", exposer.stderr());
+    let mut exposer = expose(&prefix, port, &remote.dir.join("expose2.json"), &[]);
+    let after = reach(before + 500).map_err(|e| {
+        format!(
+            "the server stays at tick {before}+ after expose restarted ({e}); drive:\n{}",
+            controller.stderr()
+        )
+    })?;
+    controller.signal(libc::SIGINT);
+    let status = controller.wait();
+    assert!(status.success(), "drive: {status}\n{}", controller.stderr());
+    let summary: serde_json::Value = serde_json::from_str(controller.stdout().trim())?;
+    assert!(
+        summary["reconnects"].as_u64() >= Some(1),
+        "{summary}\n{}",
+        controller.stderr()
+    );
+    assert!(summary["last_tick"].as_u64() >= Some(after), "{summary}");
+    drop(monitor);
+    assert!(attacher.terminate().success(), "{}", attacher.stderr());
+    assert!(exposer.terminate().success(), "{}", exposer.stderr());
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert!(exit.stderr.contains(", rejected 0,"), "{}", exit.stderr);
+    assert_no_residue(&resources, &[]);
+    Ok(())
+}
+
+/// Every remote controller's commands reach the server on the expose bridge's one
+/// publisher, through one 64-sample force buffer. A flood of 20 000 far-future commands
+/// from one remote controller is dropped by expose before it takes that room (counted:
+/// `rejected_ahead`), so another remote controller's lockstep run goes on, tick after
+/// tick, and nothing of the flood reaches (or is lost at) the server.
+#[test]
+fn a_remote_flood_of_far_future_commands_is_dropped_by_expose_and_counted() -> TestResult {
+    const FLOOD: u64 = 20_000;
+    let _serial = serial();
+    let prefix = unique_prefix("bridge-flood");
+    let remote = RemoteDomain::new();
+    let server = TestServer::builder()
+        .binary(server_bin())
+        .prefix(&prefix)
+        .set("excitation.source", "external")
+        .spawn()?;
+    let mut resources = Resources::capture(&prefix);
+    let port = free_port();
+    let stats = remote.dir.join("expose.json");
+    let mut exposer = expose(&prefix, port, &stats, &[]);
+    resources.add_now();
+    let endpoint = [format!("tcp/127.0.0.1:{port}")];
+    let mut controller = ZenohPlant::connect(&prefix, &endpoint)?;
+    let mut flood = ZenohPlant::connect(&prefix, &endpoint)?;
+    let run = |controller: &mut ZenohPlant, ticks: std::ops::Range<u64>| -> TestResult {
+        for tick in ticks {
+            let state = loop {
+                controller.send_force_for_tick(tick, tick as f64)?;
+                // Until expose has matched this controller's publisher, a command may be
+                // lost; after that each one is answered.
+                let patience = if tick == 0 {
+                    Duration::from_millis(200)
+                } else {
+                    PATIENCE
+                };
+                match controller.state_of_tick(tick, patience) {
+                    Ok(state) => break state,
+                    Err(_) if tick == 0 => continue,
+                    Err(e) => return Err(e.into()),
+                }
+            };
+            assert_eq!((state.tick, state.force_applied_n), (tick, tick as f64));
+        }
+        Ok(())
+    };
+    run(&mut controller, 0..10)?;
+    for k in 0..FLOOD {
+        flood.send_force_for_tick(1_000_000 + k, 999.0)?;
+    }
+    run(&mut controller, 10..500)?;
+    controller.close();
+    flood.close();
+    assert!(exposer.terminate().success(), "{}", exposer.stderr());
+    let counted = read_json(&stats);
+    let dropped = counted["rejected_ahead"].as_u64().expect("a counter");
+    assert!(dropped > 0, "{counted}");
+    assert!(dropped <= FLOOD, "{counted}");
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    // At most the first tick's repeats (sent before the controller saw states) are
+    // rejected there: nothing of the flood reached the server.
+    let rejected: u64 = exit
+        .stderr
+        .split(", rejected ")
+        .nth(1)
+        .and_then(|rest| rest.split(',').next())
+        .and_then(|n| n.parse().ok())
+        .expect("the exit summary counts rejections");
+    assert!(rejected < 100, "{}", exit.stderr);
+    assert!(!exit.stderr.contains("commands dropped"), "{}", exit.stderr);
+    assert_no_residue(&resources, &[]);
+    Ok(())
+}
+
 /// A lockstep server (the default mode) on `prefix` taking external commands,
 /// recording every tick.
 fn recording_lockstep_server(prefix: &str) -> Result<TestServer, Box<dyn core::error::Error>> {

@@ -326,10 +326,14 @@ impl PlantClient {
                 &self.service_names.voltage,
                 &self.prefix,
             )?;
-            let publisher = service
-                .publisher_builder()
-                .create()
-                .map_err(|e| ClientError::ipc("creating the voltage publisher", e))?;
+            let publisher = service.publisher_builder().create().map_err(|e| {
+                ClientError::publisher(
+                    &self.prefix,
+                    &self.service_names.voltage,
+                    "creating the voltage publisher",
+                    e,
+                )
+            })?;
             ports.voltage = Some(publisher);
             ports.voltage_service = Some(service);
         }
@@ -655,10 +659,9 @@ impl Ports {
             .buffer_size(state_buffer.unwrap_or(max_buffer).min(max_buffer))
             .create()
             .map_err(|e| ClientError::ipc("creating the state subscriber", e))?;
-        let force = force_service
-            .publisher_builder()
-            .create()
-            .map_err(|e| ClientError::ipc("creating the force publisher", e))?;
+        let force = force_service.publisher_builder().create().map_err(|e| {
+            ClientError::publisher(prefix, &names.force, "creating the force publisher", e)
+        })?;
         let mut ports = Self {
             state,
             force,

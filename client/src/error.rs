@@ -37,7 +37,7 @@ impl core::fmt::Display for GoneReason {
 ///
 /// | call | can fail with |
 /// |---|---|
-/// | [`create`](crate::PlantClientBuilder::create) | `ServerNotRunning`, `IncompatibleService`, `InvalidPrefix`, `Permission`, `Ipc` |
+/// | [`create`](crate::PlantClientBuilder::create) | `ServerNotRunning`, `IncompatibleService`, `InvalidPrefix`, `Permission`, `TooManyControllers`, `Ipc` |
 /// | [`send_force`](crate::PlantClient::send_force), [`send_force_for_tick`](crate::PlantClient::send_force_for_tick) | `ServerGone`, `Ipc` |
 /// | [`send_voltage`](crate::PlantClient::send_voltage), [`send_voltage_for_tick`](crate::PlantClient::send_voltage_for_tick) | `ServerGone`, `ServerNotRunning` (no `<prefix>/voltage`: not an electromagnet server), `IncompatibleService`, `Ipc` |
 /// | [`latest_state`](crate::PlantClient::latest_state), [`status`](crate::PlantClient::status) | `SchemaMismatch`, `ServerGone`, `Ipc` |
@@ -124,6 +124,20 @@ pub enum ClientError {
         /// The path, its owner and the fix.
         problem: crate::DomainError,
     },
+    /// The server's command service has all its publishers already
+    /// ([`FORCE_MAX_PUBLISHERS`](crate::FORCE_MAX_PUBLISHERS) controllers are
+    /// connected; iceoryx2 says `ExceedsMaxSupportedPublishers`).
+    #[error(
+        "service `{service}` takes at most {max} controllers and has {max} connected          already: stop one of them (`vibroplant ctl --prefix {prefix} status` counts them;          a bridge's expose side counts as one) and start this one again"
+    )]
+    TooManyControllers {
+        /// The prefix the client was built with.
+        prefix: Arc<str>,
+        /// `<prefix>/force` or `<prefix>/voltage`.
+        service: Arc<str>,
+        /// The publishers the service takes.
+        max: usize,
+    },
     /// An iceoryx2 operation failed for another reason.
     #[error("iceoryx2: {operation} failed: {detail}")]
     Ipc {
@@ -157,6 +171,26 @@ impl ClientError {
             vibroplant_ipc::NodeError::Create(e) => {
                 Self::ipc(operation, e).or_permission(domain, operation)
             }
+        }
+    }
+
+    /// A failed command publisher of `service`: all taken is
+    /// [`ClientError::TooManyControllers`].
+    pub(crate) fn publisher(
+        prefix: &Arc<str>,
+        service: &Arc<str>,
+        operation: &'static str,
+        error: iceoryx2::port::publisher::PublisherCreateError,
+    ) -> Self {
+        match error {
+            iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                Self::TooManyControllers {
+                    prefix: prefix.clone(),
+                    service: service.clone(),
+                    max: vibroplant_ipc::FORCE_MAX_PUBLISHERS,
+                }
+            }
+            e => Self::ipc(operation, e),
         }
     }
 

@@ -99,6 +99,13 @@ pub enum DomainError {
         "the node registry {path} of the iceoryx2 domain `{domain}` is empty (damaged, or its creator died): iceoryx2 would wait on it for ever; fix: stop every process of the domain and `rm {path}`"
     )]
     DamagedRegistry { domain: String, path: String },
+    /// iceoryx2 could not draw a node id from the node registry (its
+    /// `UnableToGenerateUniqueNodeId`): the file at the registry's path is not one it
+    /// can use — planted (a squatted domain), or damaged.
+    #[error(
+        "the node registry {path} of the iceoryx2 domain `{domain}` cannot be used (iceoryx2: UnableToGenerateUniqueNodeId): it is not a registry iceoryx2 made (planted by another process — a squatted domain — or damaged); fix: stop every process of the domain and remove it as its owner (`rm -rf {path}`), or choose another domain (--domain NAME / {DOMAIN_ENV})"
+    )]
+    UnusableRegistry { domain: String, path: String },
     /// Another I/O error while checking or creating a path.
     #[error("iceoryx2 domain `{domain}`: {what} {path}: {detail}")]
     Io {
@@ -304,9 +311,29 @@ impl Domain {
     /// ```
     pub fn create_node<S: Service>(&self, builder: NodeBuilder) -> Result<Node<S>, NodeError> {
         self.guard_registry()?;
-        let node = builder.create::<S>().map_err(NodeError::Create)?;
+        let node = builder
+            .create::<S>()
+            .map_err(|e| self.creation_failure(e))?;
         self.guard_registry()?;
         Ok(node)
+    }
+
+    /// Names the cause of a failed node creation where iceoryx2's own name says little:
+    /// a permission problem, or a node registry it cannot draw an id from.
+    fn creation_failure(&self, e: NodeCreationFailure) -> NodeError {
+        if let Some(problem) = self.permission_problem() {
+            return NodeError::Domain(problem);
+        }
+        let registry = self.shm_files().into_iter().find(|p| is_node_registry(p));
+        match (e, registry) {
+            (NodeCreationFailure::UnableToGenerateUniqueNodeId, Some(path)) => {
+                NodeError::Domain(DomainError::UnusableRegistry {
+                    domain: self.name.clone(),
+                    path: path.display().to_string(),
+                })
+            }
+            (e, _) => NodeError::Create(e),
+        }
     }
 
     /// The node-registry half of [`create_node`](Self::create_node), for a

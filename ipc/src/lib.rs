@@ -39,8 +39,8 @@ pub use latency::{
 pub use liveness::{Liveness, liveness};
 pub use services::{
     CONTROL_MAX_CLIENTS, ControlBuilder, EVENT_MAX_PORTS, FORCE_BUFFER, FORCE_MAX_PUBLISHERS,
-    FORCE_MAX_SUBSCRIBERS, InvalidServiceName, PlantServices, PubSub, PubSubBuilder,
-    STATE_MAX_BUFFER, STATE_MAX_SUBSCRIBERS, STATUS_MAX_BUFFER, STATUS_MAX_SUBSCRIBERS,
-    StatePublisherError, state_publisher,
+    FORCE_MAX_SUBSCRIBERS, InvalidServiceName, LOCKSTEP_WINDOW, PlantServices, PubSub,
+    PubSubBuilder, STATE_MAX_BUFFER, STATE_MAX_SUBSCRIBERS, STATUS_MAX_BUFFER,
+    STATUS_MAX_SUBSCRIBERS, StatePublisherError, state_publisher,
 };
 pub use vibroplant_schemas::monotonic_ns;

@@ -25,6 +25,10 @@ pub const FORCE_MAX_SUBSCRIBERS: usize = 4;
 /// The server's `force` subscriber buffer, samples: how far ahead a lockstep controller
 /// may send (older samples are overwritten when it runs further ahead).
 pub const FORCE_BUFFER: usize = 64;
+/// Lockstep: how many ticks ahead of the tick it runs next (that one included) the
+/// server takes a command; one further ahead is rejected by the server, and dropped
+/// by an expose bridge before it takes room in the server's force buffer.
+pub const LOCKSTEP_WINDOW: usize = 64;
 /// Control-plane clients connected at once (`vibroplant ctl`, `ControlClient`s, the
 /// Python control helper).
 pub const CONTROL_MAX_CLIENTS: usize = 64;

@@ -358,3 +358,44 @@ fn an_empty_node_registry_is_refused_by_every_process_instead_of_hanging() {
         assert!(err.contains(&format!("rm {path}")), "{args:?}: {err}");
     }
 }
+
+/// A node registry planted at the registry's path (a squatted domain: here a page of
+/// zeros, of this user) made iceoryx2 fail with a bare `UnableToGenerateUniqueNodeId`
+/// (exit 1). Every process now says which file cannot be used and the fix, exit 2.
+#[test]
+fn a_planted_node_registry_is_named_with_the_fix_not_a_bare_iceoryx2_error() {
+    let scratch = Scratch::new("squatted");
+    let prefix = unique_prefix("squatted");
+    let out = scratch.run_bounded(&bin(), &["ctl", "--prefix", &prefix, "status"], HANG_LIMIT);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let registry = scratch.node_registry();
+    assert_eq!(registry.len(), 1, "{registry:?}");
+    fs::write(&registry[0], [0u8; 4096]).unwrap();
+    let path = registry[0].display().to_string();
+    for (program, args) in [
+        (bin(), vec!["ctl", "--prefix", &prefix, "status"]),
+        (
+            bin(),
+            vec![
+                "serve",
+                "--prefix",
+                &prefix,
+                "--set",
+                "server.mode=fast",
+                "--duration",
+                "0.01",
+            ],
+        ),
+        (
+            drive_bin(),
+            vec!["sine", "--prefix", &prefix, "--duration", "0.1"],
+        ),
+        (monitor_bin(), vec!["--once", "--prefix", &prefix]),
+    ] {
+        let out = scratch.run_bounded(&program, &args, HANG_LIMIT);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("cannot be used"), "{args:?}: {err}");
+        assert!(err.contains(&format!("rm -rf {path}")), "{args:?}: {err}");
+    }
+}

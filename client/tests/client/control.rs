@@ -1,10 +1,10 @@
 //! [`ControlClient`] against a real `vibroplant serve`: every call, a
-//! refusal, and a prefix nobody serves.
+//! refusal, and a prefix nobody serves; a controller beyond the services' maximum.
 
 use std::time::Duration;
 
 use vibroplant_client::testing::{TestServer, unique_prefix};
-use vibroplant_client::{ControlClient, ControlError, flags};
+use vibroplant_client::{ClientError, ControlClient, ControlError, flags};
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;
 
@@ -125,4 +125,28 @@ fn an_invalid_set_is_refused_with_the_servers_reason() -> TestResult {
 
 fn message_of_status(control: &ControlClient) -> Result<String, ControlError> {
     Ok(message(&control.status()?))
+}
+
+/// The force service takes `FORCE_MAX_PUBLISHERS` controllers: the next one is told so
+/// (and what to do), not handed iceoryx2's `ExceedsMaxSupportedPublishers`.
+#[test]
+fn a_controller_beyond_the_maximum_is_told_the_service_is_full_and_the_fix() -> TestResult {
+    let server = TestServer::builder().spawn()?;
+    let controllers = (0..vibroplant_client::FORCE_MAX_PUBLISHERS)
+        .map(|_| server.client_builder().create())
+        .collect::<Result<Vec<_>, _>>()?;
+    let err = server.client_builder().create().unwrap_err();
+    let ClientError::TooManyControllers { service, max, .. } = &err else {
+        panic!("expected TooManyControllers, got {err:?}");
+    };
+    assert_eq!(&**service, format!("{}/force", server.prefix()));
+    assert_eq!(*max, controllers.len());
+    let text = err.to_string();
+    assert!(text.contains("at most 8 controllers"), "{text}");
+    assert!(text.contains("stop one of them"), "{text}");
+    assert!(!text.contains("ExceedsMaxSupportedPublishers"), "{text}");
+    drop(controllers);
+    // A place is free again.
+    server.client_builder().create()?;
+    Ok(())
 }

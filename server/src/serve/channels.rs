@@ -19,7 +19,7 @@ use vibroplant_plant::{RangeError, Stepper, Tick};
 use vibroplant_schemas::run_state;
 
 use super::events::{LoopEvent, ShortText};
-use super::input::{InputLimits, Origin};
+use super::input::{InputCounts, InputLimits, Origin};
 use super::transport::Departure;
 use crate::config::Config;
 
@@ -50,6 +50,10 @@ pub(crate) struct Counters {
     pub rejected_inputs: AtomicU64,
     pub saturated_inputs: AtomicU64,
     pub input_loss_events: AtomicU64,
+    /// Commands the force buffer overwrote before the loop read them.
+    pub overflowed_commands: AtomicU64,
+    /// Commands of publishers that had left, dropped.
+    pub orphaned_commands: AtomicU64,
     /// Tick samples and events the telemetry thread never got.
     pub telemetry_drops: AtomicU64,
     /// Recording rows lost to back-pressure.
@@ -77,6 +81,21 @@ impl Counters {
 
     pub(crate) fn bump(counter: &AtomicU64) {
         counter.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Stores the input's counts (the loop, after each tick and while it waits).
+    #[inline]
+    pub(crate) fn store_inputs(&self, counts: InputCounts) {
+        self.rejected_inputs
+            .store(counts.rejected, Ordering::Relaxed);
+        self.saturated_inputs
+            .store(counts.saturated, Ordering::Relaxed);
+        self.input_loss_events
+            .store(counts.loss_events, Ordering::Relaxed);
+        self.overflowed_commands
+            .store(counts.overflowed, Ordering::Relaxed);
+        self.orphaned_commands
+            .store(counts.orphaned, Ordering::Relaxed);
     }
 }
 

@@ -169,7 +169,7 @@ impl ControlPlane {
     }
 }
 
-/// `running, tick 12345 (t = 1.2345 s), 1 controller, overruns 0, rejected 0, saturated 0, input losses 0`
+/// `running, tick 12345 (t = 1.2345 s), 1 controller, overruns 0, rejected 0, saturated 0, input losses 0, overflowed 0, orphaned 0`
 pub(crate) fn status_line(counters: &Counters, controllers: u32, dt_s: f64) -> String {
     use std::sync::atomic::Ordering::Relaxed;
     let state = match counters.run_state.load(Relaxed) {
@@ -180,12 +180,14 @@ pub(crate) fn status_line(counters: &Counters, controllers: u32, dt_s: f64) -> S
     };
     let tick = counters.sim_tick.load(Relaxed);
     format!(
-        "{state}, tick {tick} (t = {:.4} s), {controllers} controller(s), overruns {}, rejected {}, saturated {}, input losses {}",
+        "{state}, tick {tick} (t = {:.4} s), {controllers} controller(s), overruns {}, rejected {}, saturated {}, input losses {}, overflowed {}, orphaned {}",
         tick as f64 * dt_s,
         counters.overruns.load(Relaxed),
         counters.rejected_inputs.load(Relaxed),
         counters.saturated_inputs.load(Relaxed),
         counters.input_loss_events.load(Relaxed),
+        counters.overflowed_commands.load(Relaxed),
+        counters.orphaned_commands.load(Relaxed),
     )
 }
 

@@ -64,7 +64,7 @@ pub(crate) enum ControlAction {
 }
 
 /// The kinds that are rate-limited separately.
-const KINDS: [&str; 16] = [
+const KINDS: [&str; 17] = [
     "commands rejected (wrong schema_version)",
     "commands rejected (non-finite force_n)",
     "commands rejected (target_tick already run)",
@@ -81,6 +81,7 @@ const KINDS: [&str; 16] = [
     "overloads",
     "control actions",
     "commands rejected (wrong command type for the plant)",
+    "commands rejected (seq 0: no command)",
 ];
 
 impl LoopEvent {
@@ -94,6 +95,7 @@ impl LoopEvent {
                 Rejection::DuplicateTick { .. } => 4,
                 Rejection::TooFarAhead { .. } => 5,
                 Rejection::WrongKind { .. } => 15,
+                Rejection::NoCommand => 16,
             },
             Self::Input(InputEvent::Saturated { .. }) => 6,
             Self::Input(InputEvent::Lost { .. }) => 7,
@@ -161,6 +163,9 @@ pub(crate) fn describe(event: &LoopEvent, cx: &LogContext) -> String {
             ),
             Rejection::PastTick { target_tick } => format!(
                 "input: command rejected at tick {tick}: target_tick {target_tick} has already run"
+            ),
+            Rejection::NoCommand => format!(
+                "input: command rejected at tick {tick}: seq 0 means \"no command\" (number commands from 1, one more each)"
             ),
             Rejection::NotLockstep => format!(
                 "input: command rejected at tick {tick}: no target_tick, but the server runs in lockstep (send one per tick with target_tick = k)"
@@ -280,6 +285,7 @@ pub(crate) fn json_line(event: &LoopEvent, cx: &LogContext) -> String {
                     ("past_tick", json!({"target_tick": target_tick}))
                 }
                 Rejection::NotLockstep => ("no_target_tick", json!({})),
+                Rejection::NoCommand => ("seq_zero", json!({})),
                 Rejection::DuplicateTick { target_tick } => {
                     ("duplicate_tick", json!({"target_tick": target_tick}))
                 }

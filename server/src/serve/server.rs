@@ -146,6 +146,10 @@ pub struct Report {
     pub saturated_inputs: u64,
     pub input_loss_events: u64,
     pub telemetry_drops: u64,
+    /// Commands the force buffer overwrote before the loop read them.
+    pub overflowed_commands: u64,
+    /// Commands of publishers that had left, dropped.
+    pub orphaned_commands: u64,
     /// Recording rows written, and lost to back-pressure.
     pub recorded_rows: Option<u64>,
     pub record_drops: u64,
@@ -344,6 +348,8 @@ impl Server {
             saturated_inputs: Counters::get(&counters.saturated_inputs),
             input_loss_events: Counters::get(&counters.input_loss_events),
             telemetry_drops: Counters::get(&counters.telemetry_drops),
+            overflowed_commands: Counters::get(&counters.overflowed_commands),
+            orphaned_commands: Counters::get(&counters.orphaned_commands),
             recorded_rows,
             record_drops,
             summary,

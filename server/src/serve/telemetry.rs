@@ -198,6 +198,11 @@ pub(crate) struct StatsJson {
     pub saturated_inputs: u64,
     pub input_loss_events: u64,
     pub telemetry_drops: u64,
+    /// Commands the force buffer overwrote before the loop read them (gaps in a
+    /// publisher's `seq`).
+    pub overflowed_commands: u64,
+    /// Commands of publishers that had left, dropped.
+    pub orphaned_commands: u64,
     pub lateness_ns: LatencySummary,
     pub period_ns: LatencySummary,
     pub step_ns: LatencySummary,
@@ -583,6 +588,8 @@ impl Telemetry {
             saturated_inputs: Counters::get(&c.saturated_inputs),
             input_loss_events: Counters::get(&c.input_loss_events),
             telemetry_drops: Counters::get(&c.telemetry_drops),
+            overflowed_commands: Counters::get(&c.overflowed_commands),
+            orphaned_commands: Counters::get(&c.orphaned_commands),
             lateness_ns: LatencySummary::from(&self.total.lateness),
             period_ns: LatencySummary::from(&self.total.period),
             step_ns: LatencySummary::from(&self.total.step),
@@ -609,6 +616,15 @@ impl Telemetry {
             stats.input_loss_events,
             stats.telemetry_drops,
         )];
+        if stats.overflowed_commands + stats.orphaned_commands > 0 {
+            summary.push(format!(
+                "commands dropped: {} overwritten in the force buffer before the loop read them \
+                 (a publisher sent more than {} between two reads), {} of publishers that had left",
+                stats.overflowed_commands,
+                vibroplant_ipc::FORCE_BUFFER,
+                stats.orphaned_commands,
+            ));
+        }
         summary.push(format!(
             "timing statistics exclude the first {} ticks ({:.3} s, server.grace_ticks: start-up grace)",
             self.setup.grace_ticks,
@@ -686,6 +702,8 @@ mod tests {
             saturated_inputs: 5,
             input_loss_events: 6,
             telemetry_drops: 7,
+            overflowed_commands: 8,
+            orphaned_commands: 9,
             lateness_ns: LatencySummary::default(),
             period_ns: LatencySummary::default(),
             step_ns: LatencySummary::default(),
@@ -728,6 +746,9 @@ mod tests {
             "handoff_ns",
             // Added with the notification split (issue 12 item 4).
             "compute_without_notify_ns",
+            // Added with the counts of commands dropped before the input's rules.
+            "overflowed_commands",
+            "orphaned_commands",
         ];
         let mut keys = keys.clone();
         keys.sort_unstable();

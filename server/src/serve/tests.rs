@@ -824,3 +824,71 @@ fn the_supervisor_counts_and_watches_voltage_publishers_beside_force_publishers(
     assert_eq!(electromagnet.connected_controllers(), 0);
     assert_eq!(force_only.connected_controllers(), 0);
 }
+
+/// A flood of 20 000 far-future commands while a lockstep server waits for tick 0:
+/// every one is counted — rejected (too far ahead), or overwritten in the force buffer
+/// before the loop read it (a gap in the flood's `seq`) — and the counts are current
+/// while the loop still waits, not at its next tick. A lockstep controller on its own
+/// publisher then runs every tick with its own commands.
+#[test]
+fn a_flood_while_a_lockstep_server_waits_is_counted_at_once_and_a_controller_still_runs() {
+    const FLOOD: u64 = 20_000;
+    const TICKS: u64 = 100;
+    let prefix = unique_prefix("flood");
+    let mut config = Config::default();
+    config.excitation.source = Source::External;
+    config.server.mode = Mode::Lockstep;
+    let builder = Server::builder().config(config).prefix(&prefix);
+    let (mut setup, mut plant, mut input, links, _peers) = loop_parts(builder);
+    setup.max_slots = Some(TICKS);
+    let counters = links.counters.clone();
+    let (thread, go) = on_loop_thread(&prefix, move |ports| {
+        let end = run_loop(ports, &mut plant, &mut input, &setup, &[], &links);
+        (end, input.counts())
+    });
+    let flood = Peer::open(&prefix);
+    let controller = Peer::open(&prefix);
+    go.send(()).unwrap();
+    let far = |seq: u64| ForceCommand::new(seq, now_ns(), 1.0).for_tick(1_000_000 + seq);
+    let get = |c: &AtomicU64| c.load(Ordering::Relaxed);
+    let counted = || get(&counters.rejected_inputs) + get(&counters.overflowed_commands);
+    let until_counted = |n: u64| {
+        let deadline = std::time::Instant::now() + Duration::from_secs(30);
+        while counted() < n {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "after 30 s, {} of {n} flood commands counted while the loop waits",
+                counted()
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    };
+    // The loop knows a publisher's numbering from the first command it reads of it
+    // (a publisher may start anywhere: a client that reconnected numbers on).
+    flood.forces.send_copy(far(1)).unwrap();
+    until_counted(1);
+    for seq in 2..=FLOOD {
+        flood.forces.send_copy(far(seq)).unwrap();
+    }
+    until_counted(FLOOD);
+    assert_eq!(counted(), FLOOD);
+    assert_eq!(get(&counters.ticks), 0, "the loop still waits for tick 0");
+    let mut seen = Vec::new();
+    for tick in 0..TICKS {
+        let force = ForceCommand::new(tick + 1, now_ns(), tick as f64).for_tick(tick);
+        controller.forces.send_copy(force).unwrap();
+        while seen.len() as u64 <= tick {
+            controller.drain(&mut seen);
+            std::hint::spin_loop();
+        }
+    }
+    let (end, counts) = thread.join().unwrap();
+    assert_eq!(end, LoopEnd::DurationReached);
+    assert_eq!(counts.rejected + counts.overflowed, FLOOD);
+    let ticks: Vec<u64> = seen.iter().map(|s| s.tick).collect();
+    assert_eq!(ticks, (0..TICKS).collect::<Vec<_>>());
+    assert!(
+        seen.iter()
+            .all(|s| s.force_applied_n == s.tick as f64 && s.applied_seq == s.tick + 1)
+    );
+}

@@ -386,6 +386,7 @@ fn wait_for_command(
     inbox.ports.update_connections();
     let began_ns = now_ns();
     let mut spin_until_ns = began_ns + LOCKSTEP_SPIN_NS;
+    let mut stored = input.counts();
     loop {
         let now = now_ns();
         inbox.take(input, &links.events, now, tick);
@@ -400,6 +401,13 @@ fn wait_for_command(
         }
         if !links.commands.is_empty() {
             return Next::Control;
+        }
+        // Commands rejected or dropped while the loop waits are counted now, not at the
+        // next tick (which may be far off: `ctl status` asks meanwhile).
+        let counts = input.counts();
+        if counts != stored {
+            links.counters.store_inputs(counts);
+            stored = counts;
         }
         let waited_ns = now - began_ns;
         if timeout_ns.is_some_and(|t| waited_ns > t) {
@@ -595,11 +603,7 @@ impl Book {
         c.ticks.store(self.ticks, Ordering::Relaxed);
         c.overruns.store(self.overruns, Ordering::Relaxed);
         c.missed_ticks.store(self.missed_ticks, Ordering::Relaxed);
-        c.rejected_inputs.store(counts.rejected, Ordering::Relaxed);
-        c.saturated_inputs
-            .store(counts.saturated, Ordering::Relaxed);
-        c.input_loss_events
-            .store(counts.loss_events, Ordering::Relaxed);
+        c.store_inputs(counts);
         c.sim_tick.store(sim_tick, Ordering::Relaxed);
 
         let mut overload = None;

@@ -578,3 +578,43 @@ fn coil_against_a_force_plant_or_no_server_is_a_clear_error() {
     };
     assert!(service.ends_with("/voltage"), "{error}");
 }
+
+/// A server stopped (SIGSTOP) for ten of the drive's timeouts is a stall, not a gone
+/// server: with `--reconnect` the real-time drive waits through it and finishes its
+/// run on the same server (no reconnect counted), instead of exiting 1.
+#[test]
+fn reconnect_waits_through_a_stopped_server_and_finishes_the_run() {
+    let mut server = damped_external().spawn().expect("vibroplant serve");
+    let mut opts = options(server.prefix(), false, 3.0);
+    opts.reconnect = true;
+    opts.timeout = Duration::from_millis(200);
+    let drive = std::thread::spawn(move || {
+        run::run("sine", &opts, &|dt| {
+            Box::new(SineDrive::new(100.0, 314.0, dt))
+        })
+        .map_err(|(summary, e)| format!("{e} (after {} states)", summary.states))
+    });
+    // Once the drive's commands reach the plant, stop the server for 2 s.
+    let mut monitor = vibroplant_client::PlantMonitor::builder()
+        .prefix(server.prefix())
+        .create()
+        .expect("monitor");
+    loop {
+        let state = monitor.wait_state(Duration::from_secs(30)).expect("states");
+        if state.applied_seq > 0 {
+            break;
+        }
+    }
+    server.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_secs(2));
+    server.signal(libc::SIGCONT);
+    let summary = drive
+        .join()
+        .expect("drive thread")
+        .expect("the run ends well");
+    assert_eq!(summary.stop_reason, run::StopReason::Duration);
+    assert_eq!(summary.reconnects, 0, "a stall is not a reconnect");
+    drop(monitor);
+    let exit = server.terminate().expect("server exit");
+    assert!(exit.status.success(), "{}", exit.stderr);
+}

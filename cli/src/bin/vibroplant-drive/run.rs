@@ -6,7 +6,8 @@ use std::time::{Duration, Instant};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use vibroplant_client::{
-    ClientError, Domain, LatencySummary, PlantClient, PlantState, RoundTrip, WaitMode, flags,
+    ClientError, Domain, GoneReason, LatencySummary, PlantClient, PlantState, RoundTrip, WaitMode,
+    flags,
 };
 use vibroplant_ipc::signals::stop_requested;
 
@@ -191,6 +192,9 @@ struct Book<'a> {
     last_voltage_v: Option<[f64; 2]>,
     worst_impulse_error_n_s: f64,
     next_status: Instant,
+    /// The state that ended a stall (`--reconnect`): it answers the last command, so a
+    /// lockstep run continues from it.
+    resume: Option<PlantState>,
 }
 
 impl<'a> Book<'a> {
@@ -221,6 +225,7 @@ impl<'a> Book<'a> {
             last_voltage_v: None,
             worst_impulse_error_n_s: 0.0,
             next_status: now + Duration::from_secs(1),
+            resume: None,
         }
     }
 
@@ -442,13 +447,43 @@ pub fn run(
             ));
         }
     };
+    let mut result = drive(&mut client, &mut book);
     let result = loop {
-        let result = if options.lockstep {
-            lockstep(&mut client, &mut book)
-        } else {
-            realtime(&mut client, &mut book)
-        };
         match result {
+            // A stalled server is not a gone one: its node lives (the client keeps its
+            // ports), it only sends nothing (SIGSTOP, starved of CPU).
+            Err(
+                ClientError::Timeout(_)
+                | ClientError::ServerGone {
+                    reason: GoneReason::Silent,
+                    ..
+                },
+            ) if options.reconnect && !stop_requested() && client.is_connected() => {
+                let prefix = &options.prefix;
+                eprintln!(
+                    "vibroplant-drive: the server on prefix `{prefix}` sent no state within {:?}, but its process lives (stopped or starved?); --reconnect: waiting up to {STALL_LIMIT:?} for it",
+                    options.timeout
+                );
+                result = match wait_through_stall(&mut client, options.lockstep) {
+                    Ok(Some(AfterStall::State(state))) => {
+                        eprintln!(
+                            "vibroplant-drive: the server on prefix `{prefix}` answers again (tick {}): resuming",
+                            state.tick
+                        );
+                        book.resume = Some(state);
+                        drive(&mut client, &mut book)
+                    }
+                    Ok(Some(AfterStall::Resync)) => {
+                        eprintln!(
+                            "vibroplant-drive: the lockstep server on prefix `{prefix}` runs but waits for another tick than ours (its status): continuing at its tick"
+                        );
+                        book.resume = None;
+                        drive(&mut client, &mut book)
+                    }
+                    Ok(None) => break Ok(()), // Ctrl-C while waiting
+                    Err(e) => Err(e),
+                };
+            }
             Err(ClientError::ServerGone { prefix, reason })
                 if options.reconnect && !stop_requested() =>
             {
@@ -456,14 +491,16 @@ pub fn run(
                     "vibroplant-drive: the vibroplant server on prefix `{prefix}` is gone: {reason}; --reconnect: waiting for a server on prefix `{prefix}` (Ctrl-C to stop)"
                 );
                 match wait_for_server(&mut client) {
-                    Ok(true) => {
+                    Ok(Some(newest)) => {
                         book.reconnected();
+                        book.resume = newest;
                         eprintln!(
                             "vibroplant-drive: a server serves prefix `{prefix}` again: resuming (reconnect {})",
                             book.reconnects
                         );
+                        result = drive(&mut client, &mut book);
                     }
-                    Ok(false) => break Ok(()), // Ctrl-C while waiting
+                    Ok(None) => break Ok(()), // Ctrl-C while waiting
                     Err(e) => break Err(e),
                 }
             }
@@ -490,18 +527,88 @@ pub fn run(
     }
 }
 
+/// Drives the plant in the run's mode until the end or an error.
+fn drive(client: &mut PlantClient, book: &mut Book<'_>) -> Result<(), ClientError> {
+    if book.options.lockstep {
+        lockstep(client, book)
+    } else {
+        book.resume = None;
+        realtime(client, book)
+    }
+}
+
 /// Pause between two looks for a new server (`--reconnect`).
 const RECONNECT_POLL: Duration = Duration::from_millis(20);
 
-/// Waits until the client is connected to a server again (`true`), or a
-/// signal asks to stop (`false`). The client reopens the services by itself.
-fn wait_for_server(client: &mut PlantClient) -> Result<bool, ClientError> {
+/// `--reconnect`: the longest wait through a stall — a server whose process lives
+/// but that sends no state (stopped with SIGSTOP, starved of CPU) — before the drive
+/// gives up (exit 1). A server found dead or stopped meanwhile is waited for as any
+/// gone one.
+pub const STALL_LIMIT: Duration = Duration::from_secs(30);
+
+/// Lockstep, resuming: the longest wait for the server's status, which names the tick
+/// it waits for (it publishes one per `server.status_period_ms`, 1 s by default).
+const STATUS_WAIT: Duration = Duration::from_secs(3);
+
+/// How a stall ended.
+enum AfterStall {
+    /// The next state arrived.
+    State(PlantState),
+    /// Lockstep: the server publishes status again but no state: it runs, and waits
+    /// for a command of another tick than the one sent (lost, or rejected).
+    Resync,
+}
+
+/// Waits through a stall, up to [`STALL_LIMIT`]; `None` when a signal asks to stop.
+/// Fails as soon as the server is found dead or stopped (`ServerGone`, for the
+/// caller's reconnect), or at the limit.
+fn wait_through_stall(
+    client: &mut PlantClient,
+    lockstep: bool,
+) -> Result<Option<AfterStall>, ClientError> {
+    let began = Instant::now();
+    let published = |client: &mut PlantClient| {
+        client
+            .status()
+            .map(|status| status.map(|s| s.published_at_ns))
+    };
+    let before = published(client)?;
     loop {
         if stop_requested() {
-            return Ok(false);
+            return Ok(None);
+        }
+        match client.wait_state(RECONNECT_POLL) {
+            Ok(state) => return Ok(Some(AfterStall::State(state))),
+            Err(
+                ClientError::Timeout(_)
+                | ClientError::ServerGone {
+                    reason: GoneReason::Silent,
+                    ..
+                },
+            ) if client.is_connected() => {
+                if lockstep && published(client)? != before {
+                    return Ok(Some(AfterStall::Resync));
+                }
+                if began.elapsed() >= STALL_LIMIT {
+                    return Err(ClientError::Timeout(STALL_LIMIT));
+                }
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// Waits until the client is connected to a server again (`Some`, with the newest
+/// state seen: a lockstep server that already ran shows its last one, which says
+/// where to continue), or a signal asks to stop (`None`). The client reopens the
+/// services by itself.
+fn wait_for_server(client: &mut PlantClient) -> Result<Option<Option<PlantState>>, ClientError> {
+    loop {
+        if stop_requested() {
+            return Ok(None);
         }
         match client.latest_state() {
-            Ok(_) if client.is_connected() => return Ok(true),
+            Ok(state) if client.is_connected() => return Ok(Some(state)),
             Ok(_) | Err(ClientError::ServerGone { .. } | ClientError::ServerNotRunning { .. }) => {
                 std::thread::sleep(RECONNECT_POLL)
             }
@@ -580,17 +687,44 @@ fn send_voltages(
     Ok(())
 }
 
+/// Lockstep: the tick to send first. A server that already ran shows its last state
+/// (the state service keeps one sample of history): continue after it. Resuming with
+/// no state to see — an attach bridge whose expose side restarted has none, and a
+/// lockstep server sends none before our command; or after a command that was lost —
+/// the server's status names the tick it waits for. Else 0: a fresh server waits for
+/// tick 0.
+fn first_tick(client: &mut PlantClient, book: &Book<'_>) -> Result<u64, ClientError> {
+    match client.wait_state(Duration::from_millis(50)) {
+        Ok(state) => return Ok(state.tick + 1),
+        Err(ClientError::Timeout(_)) => {}
+        Err(e) => return Err(e),
+    }
+    if book.states == 0 {
+        return Ok(0);
+    }
+    let deadline = Instant::now() + STATUS_WAIT;
+    while Instant::now() < deadline && !stop_requested() {
+        if let Some(status) = client.status()? {
+            return Ok((status.sim_time_s / book.dt_s).round() as u64);
+        }
+        if let Ok(state) = client.wait_state(RECONNECT_POLL) {
+            return Ok(state.tick + 1);
+        }
+    }
+    Ok(0)
+}
+
 /// Lockstep: one command per tick; the server steps tick k once the command for
 /// k arrived, and its state is what the command for k + 1 is computed from.
 fn lockstep(client: &mut PlantClient, book: &mut Book<'_>) -> Result<(), ClientError> {
-    // A server that already ran shows its last state (the state service keeps
-    // one sample of history): continue after it. A fresh one waits for tick 0.
-    let mut tick = match client.wait_state(Duration::from_millis(50)) {
-        Ok(state) => state.tick + 1,
-        Err(ClientError::Timeout(_)) => 0,
-        Err(e) => return Err(e),
+    let (mut tick, mut force) = match book.resume.take() {
+        // The state that ended a stall answers the last command.
+        Some(state) => (state.tick + 1, book.on_state(&state)),
+        None => {
+            let tick = first_tick(client, book)?;
+            (tick, book.controller.start(tick))
+        }
     };
-    let mut force = book.controller.start(tick);
     while !book.done() {
         match book.controller.voltages_v() {
             Some(voltage_v) => {

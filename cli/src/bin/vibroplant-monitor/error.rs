@@ -84,6 +84,10 @@ impl MonitorError {
                 operation,
                 detail: problem.to_string(),
             },
+            e @ ClientError::TooManyControllers { .. } => Self::Ipc {
+                operation: "opening the force service",
+                detail: e.to_string(),
+            },
             e @ ClientError::Timeout(_) => Self::Ipc {
                 operation: "receiving",
                 detail: e.to_string(),

@@ -67,7 +67,7 @@ impl From<&VoltageCommand> for Received {
 pub(crate) type Origin = u128;
 
 /// Lockstep: how many ticks ahead (the due tick included) a command may be sent.
-pub(crate) const LOCKSTEP_WINDOW: usize = 64;
+pub(crate) const LOCKSTEP_WINDOW: usize = vibroplant_ipc::LOCKSTEP_WINDOW;
 
 /// The limits and policies of the input, from `[server]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -118,6 +118,8 @@ impl InputLimits {
 pub(crate) enum Rejection {
     /// `schema_version` is not [`SCHEMA_VERSION`](vibroplant_schemas::SCHEMA_VERSION).
     SchemaVersion { got: u32 },
+    /// `seq` is 0, which the schema reserves for "no command".
+    NoCommand,
     /// `force_n` (or a voltage) is NaN or ±inf.
     NonFinite { force_n: f64 },
     /// A command of the type this plant does not take (a force for an electromagnet

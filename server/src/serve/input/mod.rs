@@ -19,8 +19,14 @@
 //! | none arrived, the last one is younger than `input_timeout_ms` | the last valid one (zero-order hold) | `INPUT_STALE` |
 //! | no command ever | 0 | `INPUT_STALE` |
 //! | the last one is older than `input_timeout_ms`, or its publisher's node died | `on_input_loss`: 0, hold, or a ramp to 0 | `INPUT_STALE`, `INPUT_LOST` |
-//! | a command was rejected this tick (wrong `schema_version`, non-finite `force_n`, lockstep `target_tick` missing, past, a second one for the same tick, or `LOCKSTEP_WINDOW` or more ahead) | unchanged (last valid held) | `INPUT_REJECTED` |
+//! | a command was rejected this tick (wrong `schema_version`, `seq` 0 ("no command"), non-finite `force_n`, lockstep `target_tick` missing, past, a second one for the same tick, or `LOCKSTEP_WINDOW` or more ahead) | unchanged (last valid held) | `INPUT_REJECTED` |
+//!
+//! Commands that never reach these rules are counted too ([`admission`]): those the
+//! force buffer overwrote (`overflowed`, from the gaps in a publisher's `seq`) and
+//! those of a publisher that has left (`orphaned`: dropped, its commands waiting in
+//! the window with them).
 
+mod admission;
 mod command;
 mod outcome;
 #[cfg(test)]
@@ -29,6 +35,7 @@ mod tests;
 use vibroplant_schemas::{SCHEMA_VERSION, flags};
 
 use crate::config::InputLossPolicy;
+use admission::{Admission, Publishers};
 
 pub(crate) use command::{InputKind, InputLimits, LOCKSTEP_WINDOW, Origin, Received, Rejection};
 pub(crate) use outcome::{Applied, InputCounts, InputEvent, LossReason};
@@ -62,6 +69,7 @@ pub(crate) struct Input {
     tick_flags: u32,
     /// Lockstep: commands waiting for their tick, at `target_tick % LOCKSTEP_WINDOW`.
     window: [Option<(Received, Origin)>; LOCKSTEP_WINDOW],
+    publishers: Publishers,
     counts: InputCounts,
 }
 
@@ -74,6 +82,7 @@ impl Input {
             fresh: false,
             tick_flags: 0,
             window: [None; LOCKSTEP_WINDOW],
+            publishers: Publishers::new(),
             counts: InputCounts::default(),
         }
     }
@@ -103,6 +112,10 @@ impl Input {
                 got: command.schema_version,
             };
             self.reject(tick, rejection, on_event);
+            return;
+        }
+        if command.seq == 0 {
+            self.reject(tick, Rejection::NoCommand, on_event);
             return;
         }
         if command.kind != self.limits.kind {
@@ -148,6 +161,13 @@ impl Input {
         on_event: &mut impl FnMut(InputEvent),
     ) {
         let command = &command.into();
+        match self.publishers.admit(origin, command.seq) {
+            Admission::Orphaned => {
+                self.counts.orphaned += 1;
+                return;
+            }
+            Admission::Admitted { overflowed } => self.counts.overflowed += overflowed,
+        }
         if lockstep || (command.is_lockstep() && command.target_tick > tick) {
             self.queue(command, origin, tick, on_event);
         } else {
@@ -170,6 +190,8 @@ impl Input {
             Rejection::SchemaVersion {
                 got: command.schema_version,
             }
+        } else if command.seq == 0 {
+            Rejection::NoCommand
         } else if !command.is_lockstep() {
             Rejection::NotLockstep
         } else if target_tick < tick {
@@ -232,7 +254,9 @@ impl Input {
     }
 
     /// Publisher `origin` died or disconnected (`reason` is `PublisherDead` or
-    /// `PublisherGone`): if the held command is from it, the input is lost now.
+    /// `PublisherGone`): if the held command is from it, the input is lost now. Its
+    /// commands waiting for later ticks are dropped, and so is whatever of it is still
+    /// queued (counted as `orphaned`): a controller that has gone does not drive on.
     pub(crate) fn publisher_left(
         &mut self,
         origin: Origin,
@@ -240,6 +264,13 @@ impl Input {
         tick: u64,
         on_event: &mut impl FnMut(InputEvent),
     ) {
+        self.publishers.left(origin);
+        for slot in &mut self.window {
+            if slot.is_some_and(|(_, o)| o == origin) {
+                *slot = None;
+                self.counts.orphaned += 1;
+            }
+        }
         if self.held.is_some_and(|h| h.origin == origin) && self.loss.is_none() {
             self.lose(tick, reason, on_event);
         }

@@ -76,4 +76,9 @@ pub(crate) struct InputCounts {
     pub rejected: u64,
     pub saturated: u64,
     pub loss_events: u64,
+    /// Commands the force buffer overwrote before the loop read them (gaps in a
+    /// publisher's `seq`).
+    pub overflowed: u64,
+    /// Commands of a publisher that had left, dropped (queued or waiting for a tick).
+    pub orphaned: u64,
 }

@@ -310,3 +310,89 @@ fn lockstep_rejected_force_for_the_due_tick_keeps_the_watchdog_fed() {
     assert_eq!(applied.flags & flags::INPUT_LOST, 0);
     assert_eq!(input.counts().loss_events, 0);
 }
+
+#[test]
+fn seq_zero_means_no_command_and_is_rejected_and_counted() {
+    let mut input = Input::new(limits(InputLossPolicy::Zero));
+    let mut sink = |_| {};
+    input.receive(&command(1, 5.0), 7, 0, 0, false, &mut sink);
+    input.apply(0, 0, &mut sink);
+    let got = events(|sink| {
+        let mut sink = |e| sink(e);
+        input.receive(&command(0, 9.0), 7, 0, 1, false, &mut sink);
+        input.receive(&command(0, 9.0).for_tick(2), 7, 0, 1, true, &mut sink);
+    });
+    let rejection = Rejection::NoCommand;
+    assert_eq!(
+        got,
+        [
+            InputEvent::Rejected { tick: 1, rejection },
+            InputEvent::Rejected { tick: 1, rejection }
+        ]
+    );
+    let a = input.apply(0, 1, &mut sink);
+    assert_eq!(a.force_n, 5.0, "the last valid command is held");
+    assert_eq!(a.flags, flags::INPUT_STALE | flags::INPUT_REJECTED);
+    assert!(
+        !input.take_due(0, 2, &mut sink),
+        "nothing was filed for tick 2"
+    );
+    assert_eq!(input.counts().rejected, 2);
+}
+
+/// A drive killed while the server was stopped leaves commands in the server's queue;
+/// once its departure is known they are dropped and counted, not applied (which ended
+/// the loss it had just caused), and so are those it filed for later ticks.
+#[test]
+fn a_departed_publishers_queued_and_waiting_commands_are_dropped_and_counted() {
+    let mut input = Input::new(limits(InputLossPolicy::Zero));
+    let mut sink = |_| {};
+    input.receive(&command(1, 208.0), 7, 0, 0, false, &mut sink);
+    input.receive(&command(2, 208.0).for_tick(5), 7, 0, 0, false, &mut sink);
+    input.receive(&command(1, 3.0).for_tick(6), 8, 0, 0, false, &mut sink);
+    input.apply(0, 0, &mut sink);
+    let got = events(|sink| {
+        let mut sink = |e| sink(e);
+        input.publisher_left(7, LossReason::PublisherGone, 1, &mut sink);
+        // Still queued in the subscriber after the departure.
+        input.receive(&command(3, 208.0), 7, 0, 1, false, &mut sink);
+    });
+    assert_eq!(
+        got,
+        [InputEvent::Lost {
+            tick: 1,
+            reason: LossReason::PublisherGone
+        }],
+        "no recovery from a gone publisher's command"
+    );
+    let a = input.apply(0, 1, &mut sink);
+    assert_eq!(a.force_n, 0.0);
+    assert_eq!(a.flags, flags::INPUT_STALE | flags::INPUT_LOST);
+    assert!(!input.take_due(0, 5, &mut sink), "tick 5's command was its");
+    assert!(input.take_due(0, 6, &mut sink), "another publisher's stays");
+    assert_eq!(input.apply(0, 6, &mut sink).force_n, 3.0);
+    assert_eq!(input.counts().orphaned, 2);
+    assert_eq!(input.counts().rejected, 0);
+}
+
+#[test]
+fn gaps_in_a_publishers_seq_count_as_overflowed_unless_its_numbers_interleave() {
+    let mut input = Input::new(limits(InputLossPolicy::Zero));
+    let mut sink = |_| {};
+    for seq in [1, 2, 5, 6, 10] {
+        input.receive(&command(seq, 1.0), 7, 0, 0, false, &mut sink);
+    }
+    // Another publisher starts where it likes (a client that reconnected).
+    input.receive(&command(40, 1.0), 8, 0, 0, false, &mut sink);
+    input.receive(&command(41, 1.0), 8, 0, 0, false, &mut sink);
+    assert_eq!(input.counts().overflowed, 2 + 3);
+    // A bridge forwarding two remote controllers on one publisher: numbers go back.
+    for seq in [100, 1, 101, 2, 103] {
+        input.receive(&command(seq, 1.0), 9, 0, 0, false, &mut sink);
+    }
+    assert_eq!(
+        input.counts().overflowed,
+        5,
+        "not counted once seq went back"
+    );
+}
