@@ -584,7 +584,10 @@ fn coil_against_a_force_plant_or_no_server_is_a_clear_error() {
 /// run on the same server (no reconnect counted), instead of exiting 1.
 #[test]
 fn reconnect_waits_through_a_stopped_server_and_finishes_the_run() {
-    let mut server = damped_external().spawn().expect("vibroplant serve");
+    let mut server = damped_external()
+        .set("server.mode", "realtime")
+        .spawn()
+        .expect("vibroplant serve");
     let mut opts = options(server.prefix(), false, 3.0);
     opts.reconnect = true;
     opts.timeout = Duration::from_millis(200);
@@ -597,6 +600,7 @@ fn reconnect_waits_through_a_stopped_server_and_finishes_the_run() {
     // Once the drive's commands reach the plant, stop the server for 2 s.
     let mut monitor = vibroplant_client::PlantMonitor::builder()
         .prefix(server.prefix())
+        .server_timeout(Duration::from_secs(30))
         .create()
         .expect("monitor");
     loop {
