@@ -326,7 +326,10 @@ fn a_lockstep_drive_behind_attach_resumes_at_the_servers_tick_after_expose_resta
     // The server runs at most the tick of the command sent after the drive's last state.
     let last_tick = summary["last_tick"].as_u64().expect("a tick");
     assert!(last_tick + 1 >= after, "{summary}");
-    assert!(summary["first_tick"].as_u64() >= Some(before), "resumed at: {summary}");
+    assert!(
+        summary["first_tick"].as_u64() >= Some(before),
+        "resumed at: {summary}"
+    );
     drop(monitor);
     assert!(attacher.terminate().success(), "{}", attacher.stderr());
     assert!(exposer.terminate().success(), "{}", exposer.stderr());

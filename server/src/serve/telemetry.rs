@@ -616,14 +616,9 @@ impl Telemetry {
             stats.input_loss_events,
             stats.telemetry_drops,
         )];
-        if stats.overflowed_commands + stats.orphaned_commands > 0 {
-            summary.push(format!(
-                "commands dropped: {} overwritten in the force buffer before the loop read them \
-                 (a publisher sent more than {} between two reads), {} of publishers that had left",
-                stats.overflowed_commands,
-                vibroplant_ipc::FORCE_BUFFER,
-                stats.orphaned_commands,
-            ));
+        let (overflowed, orphaned) = (stats.overflowed_commands, stats.orphaned_commands);
+        if overflowed + orphaned > 0 {
+            summary.push(format!("commands dropped: {overflowed} overwritten in the force buffer before the loop read them (a publisher sent more than {} between two reads), {orphaned} of publishers that had left", vibroplant_ipc::FORCE_BUFFER));
         }
         summary.push(format!(
             "timing statistics exclude the first {} ticks ({:.3} s, server.grace_ticks: start-up grace)",

@@ -470,7 +470,7 @@ pub fn run(
                             "vibroplant-drive: the server on prefix `{prefix}` answers again (tick {}): resuming",
                             state.tick
                         );
-                        book.resume = Some(state);
+                        book.resume = Some(*state);
                         drive(&mut client, &mut book)
                     }
                     Ok(Some(AfterStall::Resync)) => {
@@ -553,7 +553,7 @@ const STATUS_WAIT: Duration = Duration::from_secs(3);
 /// How a stall ended.
 enum AfterStall {
     /// The next state arrived.
-    State(PlantState),
+    State(Box<PlantState>),
     /// Lockstep: the server publishes status again but no state: it runs, and waits
     /// for a command of another tick than the one sent (lost, or rejected).
     Resync,
@@ -578,7 +578,7 @@ fn wait_through_stall(
             return Ok(None);
         }
         match client.wait_state(RECONNECT_POLL) {
-            Ok(state) => return Ok(Some(AfterStall::State(state))),
+            Ok(state) => return Ok(Some(AfterStall::State(Box::new(state)))),
             Err(
                 ClientError::Timeout(_)
                 | ClientError::ServerGone {
