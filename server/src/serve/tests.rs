@@ -873,6 +873,11 @@ fn a_flood_while_a_lockstep_server_waits_is_counted_at_once_and_a_controller_sti
     until_counted(FLOOD);
     assert_eq!(counted(), FLOOD);
     assert_eq!(get(&counters.ticks), 0, "the loop still waits for tick 0");
+    eprintln!(
+        "flood of {FLOOD}: {} rejected, {} overflowed, counted while the loop waits",
+        get(&counters.rejected_inputs),
+        get(&counters.overflowed_commands)
+    );
     let mut seen = Vec::new();
     for tick in 0..TICKS {
         let force = ForceCommand::new(tick + 1, now_ns(), tick as f64).for_tick(tick);
