@@ -196,7 +196,8 @@ struct Common {
     #[arg(long, value_name = "NAME")]
     domain: Option<String>,
     /// When the server goes away, wait for a server on the same prefix and
-    /// resume (without it: stop, exit 1).
+    /// resume; wait through a stall of a live server (no state, its process
+    /// there) up to 30 s (without it: stop, exit 1).
     #[arg(long)]
     reconnect: bool,
     /// Stop after driving this much simulated time, s [default: until Ctrl-C].
