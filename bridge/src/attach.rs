@@ -371,6 +371,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     let services = PlantServices::new(prefix).map_err(|e| BridgeError::Usage(e.to_string()))?;
     let keys = BridgeKeys::new(prefix);
     crate::check_keys(&keys)?;
+    let authentication = crate::session::authentication(&options.session, "client")?;
     let node = create_node(&options.domain, "vibroplant-bridge attach")?;
     let counters = Arc::new(BridgeCounters::default());
     let mut reporter = Reporter::new("attach", prefix, counters.clone(), &options.pump);
@@ -488,7 +489,7 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
     reporter.say(format!(
         "prefix `{prefix}`: zenoh {} ⇄ local iceoryx2 {} (state, status, force, voltage, \
          control); \
-         connected to {:?}; Ctrl-C to stop",
+         connected to {:?}, {authentication}; Ctrl-C to stop",
         keys.state.trim_end_matches("/state"),
         services.names().state.trim_end_matches("/state"),
         options.session.connect,

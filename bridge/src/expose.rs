@@ -379,6 +379,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     let services = PlantServices::new(prefix).map_err(|e| BridgeError::Usage(e.to_string()))?;
     let keys = BridgeKeys::new(prefix);
     crate::check_keys(&keys)?;
+    let authentication = crate::session::authentication(&options.session, "peer")?;
     let node = create_node(&options.domain, "vibroplant-bridge expose")?;
     let upstream = Upstream::open(&node, &services).ok_or_else(|| {
         BridgeError::NoServer(format!(
@@ -502,7 +503,7 @@ pub fn run(options: &ExposeOptions) -> Result<(), BridgeError> {
     reporter.say(format!(
         "prefix `{prefix}`: iceoryx2 {} ⇄ zenoh {} (state, status, force, voltage, control); \
          zenoh id {}; \
-         listening on {:?}; Ctrl-C to stop",
+         listening on {:?}, {authentication}; Ctrl-C to stop",
         services.names().state.trim_end_matches("/state"),
         keys.state.trim_end_matches("/state"),
         session.zid(),

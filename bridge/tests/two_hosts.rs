@@ -15,10 +15,12 @@ use std::time::{Duration, Instant};
 use support::link::DelayLink;
 use support::{
     Bridged, Csv, PATIENCE, Proc, RemoteDomain, STATE_COLUMNS, assert_no_residue, attach, bridge,
-    drive_bin, expose, free_port, read_json, serial, server_bin,
+    drive_bin, exposed, read_json, serial, server_bin, zenoh_session,
 };
 use vibroplant_bridge::zenoh_plant::ZenohPlant;
-use vibroplant_client::testing::{Resources, TestServer, TestServerBuilder, unique_prefix};
+use vibroplant_client::testing::{
+    Resources, ServerExit, TestServer, TestServerBuilder, unique_prefix,
+};
 use vibroplant_client::{ForceCommand, PlantMonitor, flags};
 use zenoh::Wait;
 
@@ -123,7 +125,7 @@ fn lockstep_replays_bit_identically(bridge_args: &[&str]) -> TestResult {
     let mut wrong = ForceCommand::new(1, 0, 1.0).for_tick(commands);
     wrong.schema_version += 1;
     let wrong = vibroplant_bridge::wire::to_bytes(&wrong).to_vec();
-    put_refused(port, &keys.force, [vec![1_u8, 2, 3], wrong], &mut exposer)?;
+    put_refused(&remote, port, &keys.force, [vec![1_u8, 2, 3], wrong], &mut exposer)?;
     let (exposed, attached) =
         stop_counting_refusals(&mut exposer, &mut attacher, &expose_stats, &attach_stats);
     assert_eq!(exposed["control_requests"], 1, "{exposed}");
@@ -156,14 +158,14 @@ fn lockstep_replays_bit_identically(bridge_args: &[&str]) -> TestResult {
 
 /// Puts the two `payloads` on `key` through expose on `port` (a zenoh client session
 /// of the test's own) and waits until expose says it refused both.
-fn put_refused(port: u16, key: &str, payloads: [Vec<u8>; 2], exposer: &mut Proc) -> TestResult {
-    let garbage = vibroplant_bridge::session::open(
-        &vibroplant_bridge::session::SessionOptions {
-            connect: vec![format!("tcp/127.0.0.1:{port}")],
-            ..Default::default()
-        },
-        "client",
-    )?;
+fn put_refused(
+    remote: &RemoteDomain,
+    port: u16,
+    key: &str,
+    payloads: [Vec<u8>; 2],
+    exposer: &mut Proc,
+) -> TestResult {
+    let garbage = zenoh_session(remote, port);
     for payload in payloads {
         garbage.put(key, payload).wait().expect("put");
     }
@@ -209,9 +211,7 @@ fn a_restarted_attach_bridge_continues_a_lockstep_run_at_the_servers_tick() -> T
     let remote = RemoteDomain::new();
     let server = recording_lockstep_server(&prefix)?;
     let mut resources = Resources::capture(&prefix);
-    let port = free_port();
-    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
-    resources.add_now();
+    let (port, mut exposer) = exposed(&remote, &prefix, &mut resources);
 
     let mut ticks = Vec::new();
     let mut commands = 0;
@@ -242,7 +242,7 @@ fn a_restarted_attach_bridge_continues_a_lockstep_run_at_the_servers_tick() -> T
         "ticks of the two drives: {ticks:?}"
     );
     // A pure-zenoh controller finds the tick the same way and drives on from it.
-    let mut zenoh_only = ZenohPlant::connect(&prefix, &[format!("tcp/127.0.0.1:{port}")])?;
+    let mut zenoh_only = ZenohPlant::with_session(&prefix, zenoh_session(&remote, port))?;
     let newest = zenoh_only
         .newest_state(PATIENCE)?
         .ok_or("no newest state from expose")?;
@@ -289,8 +289,7 @@ fn assert_run_replays_bit_identically(
     commands: u64,
     extra: &[&str],
 ) -> TestResult {
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    let exit = stop(server)?;
     let rows = assert_replays_bit_identically(
         exit.record_path.as_deref().expect("recorded"),
         &exit.work_dir().join("replay.csv"),
@@ -427,7 +426,7 @@ fn lockstep_coil_voltages_through_expose_and_attach_replay_bit_identically() -> 
         vibroplant_bridge::wire::to_bytes(&force).to_vec(),
         vibroplant_bridge::wire::to_bytes(&wrong).to_vec(),
     ];
-    put_refused(port, &keys.voltage, payloads, &mut exposer)?;
+    put_refused(&remote, port, &keys.voltage, payloads, &mut exposer)?;
     let (exposed, attached) =
         stop_counting_refusals(&mut exposer, &mut attacher, &expose_stats, &attach_stats);
     for stats in [&exposed, &attached] {
@@ -482,6 +481,26 @@ fn state_where(monitor: &mut PlantMonitor, what: &str, mut done: impl FnMut(u32)
     }
 }
 
+/// Waits until the server's `input_loss_events` exceed `before`.
+fn input_losses_exceed(monitor: &mut PlantMonitor, before: u64) -> TestResult {
+    let deadline = Instant::now() + PATIENCE;
+    while monitor
+        .latest_status()?
+        .is_none_or(|s| s.input_loss_events <= before)
+    {
+        let _ = monitor.wait_state(PATIENCE)?;
+        assert!(Instant::now() < deadline, "input_loss_events did not grow");
+    }
+    Ok(())
+}
+
+/// Stops `server`; it must exit cleanly.
+fn stop(server: TestServer) -> Result<ServerExit, Box<dyn core::error::Error>> {
+    let exit = server.terminate()?;
+    assert!(exit.status.success(), "{}", exit.stderr);
+    Ok(exit)
+}
+
 fn fresh(flags: u32) -> bool {
     flags & (flags::INPUT_STALE | flags::INPUT_LOST) == 0
 }
@@ -496,9 +515,7 @@ fn lockstep_over_a_link_of_2_to_3_ms_each_way_replays_bit_identically() -> TestR
     let remote = RemoteDomain::new();
     let server = recording_lockstep_server(&prefix)?;
     let mut resources = Resources::capture(&prefix);
-    let port = free_port();
-    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
-    resources.add_now();
+    let (port, mut exposer) = exposed(&remote, &prefix, &mut resources);
     let link = DelayLink::start(port, Duration::from_millis(2), Duration::from_millis(1));
     let mut attacher = attach(
         &remote,
@@ -544,9 +561,7 @@ fn a_silent_link_trips_the_watchdog_and_the_drive_resumes_when_it_is_back() -> T
     let mut server = realtime_server(&prefix)?;
     let mut resources = Resources::capture(&prefix);
     let mut monitor = PlantMonitor::builder().prefix(&prefix).create()?;
-    let port = free_port();
-    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
-    resources.add_now();
+    let (port, mut exposer) = exposed(&remote, &prefix, &mut resources);
     let link = DelayLink::start(port, Duration::ZERO, Duration::ZERO);
     let mut attacher = attach(
         &remote,
@@ -566,14 +581,7 @@ fn a_silent_link_trips_the_watchdog_and_the_drive_resumes_when_it_is_back() -> T
     link.silence(false);
     assert!(server.is_running(), "{}", server.stderr());
     state_where(&mut monitor, "a fresh command after the silence", fresh);
-    let deadline = Instant::now() + PATIENCE;
-    while monitor
-        .latest_status()?
-        .is_none_or(|s| s.input_loss_events <= losses_before)
-    {
-        let _ = monitor.wait_state(PATIENCE)?;
-        assert!(Instant::now() < deadline, "input_loss_events did not grow");
-    }
+    input_losses_exceed(&mut monitor, losses_before)?;
     assert!(controller.is_running(), "drive: {}", controller.stderr());
 
     controller.kill();
@@ -581,8 +589,7 @@ fn a_silent_link_trips_the_watchdog_and_the_drive_resumes_when_it_is_back() -> T
     drop(link);
     assert!(exposer.terminate().success(), "{}", exposer.stderr());
     drop(monitor);
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    stop(server)?;
     assert_no_residue(&resources, &[]);
     Ok(())
 }
@@ -595,9 +602,7 @@ fn killing_the_attach_bridge_trips_the_watchdog_and_a_restarted_one_resumes() ->
     let mut server = realtime_server(&prefix)?;
     let mut resources = Resources::capture(&prefix);
     let mut monitor = PlantMonitor::builder().prefix(&prefix).create()?;
-    let port = free_port();
-    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
-    resources.add_now();
+    let (port, mut exposer) = exposed(&remote, &prefix, &mut resources);
 
     let mut attacher = attach(
         &remote,
@@ -613,16 +618,7 @@ fn killing_the_attach_bridge_trips_the_watchdog_and_a_restarted_one_resumes() ->
     attacher.kill();
     state_where(&mut monitor, "INPUT_LOST", |f| f & flags::INPUT_LOST != 0);
     assert!(server.is_running(), "{}", server.stderr());
-    let deadline = Instant::now() + PATIENCE;
-    loop {
-        let _ = monitor.wait_state(PATIENCE)?;
-        if let Some(status) = monitor.latest_status()?
-            && status.input_loss_events > losses_before
-        {
-            break;
-        }
-        assert!(Instant::now() < deadline, "input_loss_events did not grow");
-    }
+    input_losses_exceed(&mut monitor, losses_before)?;
     // The remote controller lost its (local) server with the bridge.
     let status = controller.wait();
     assert!(!status.success(), "{}", controller.stderr());
@@ -644,8 +640,7 @@ fn killing_the_attach_bridge_trips_the_watchdog_and_a_restarted_one_resumes() ->
     assert!(attacher.terminate().success(), "{}", attacher.stderr());
     assert!(exposer.terminate().success(), "{}", exposer.stderr());
     drop(monitor);
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    stop(server)?;
     assert_no_residue(&resources, &[]);
     Ok(())
 }
@@ -657,9 +652,7 @@ fn killing_the_expose_bridge_tells_remote_clients_the_server_is_gone() -> TestRe
     let remote = RemoteDomain::new();
     let server = realtime_server(&prefix)?;
     let mut resources = Resources::capture(&prefix);
-    let port = free_port();
-    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
-    resources.add_now();
+    let (port, mut exposer) = exposed(&remote, &prefix, &mut resources);
     let attach_stats = remote.dir.join("attach.json");
     let mut attacher = attach(&remote, &prefix, port, &attach_stats, &[]);
     let mut controller = drive(
@@ -684,8 +677,7 @@ fn killing_the_expose_bridge_tells_remote_clients_the_server_is_gone() -> TestRe
     assert!(attacher.terminate().success(), "{}", attacher.stderr());
     assert_eq!(read_json(&attach_stats)["peer_losses"], 1);
 
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    stop(server)?;
     assert_no_residue(&resources, &[expose_pid]);
     Ok(())
 }
@@ -697,9 +689,7 @@ fn a_restarted_server_is_exposed_again_and_remote_controllers_drive_it() -> Test
     let remote = RemoteDomain::new();
     let first = realtime_server(&prefix)?;
     let mut resources = Resources::capture(&prefix);
-    let port = free_port();
-    let mut exposer = expose(&prefix, port, &remote.dir.join("expose.json"), &[]);
-    resources.add_now();
+    let (port, mut exposer) = exposed(&remote, &prefix, &mut resources);
     let attach_stats = remote.dir.join("attach.json");
     let mut attacher = attach(&remote, &prefix, port, &attach_stats, &[]);
     let mut controller = drive(&remote, &prefix, &["sine", "--duration", "60"]);
@@ -707,8 +697,7 @@ fn a_restarted_server_is_exposed_again_and_remote_controllers_drive_it() -> Test
     state_where(&mut monitor, "a fresh remote command", fresh);
     drop(monitor);
 
-    let exit = first.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    stop(first)?;
     // The remote controller learns that its server is gone.
     assert!(!controller.wait().success());
     assert!(
@@ -730,8 +719,7 @@ fn a_restarted_server_is_exposed_again_and_remote_controllers_drive_it() -> Test
     assert!(attacher.terminate().success(), "{}", attacher.stderr());
     assert_eq!(read_json(&attach_stats)["peer_losses"], 1);
     assert!(exposer.terminate().success(), "{}", exposer.stderr());
-    let exit = second.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    stop(second)?;
     assert_no_residue(&resources, &[]);
     Ok(())
 }
@@ -796,8 +784,7 @@ fn realtime_amplitude_drive_across_the_bridge_delivers_states_in_order_counts_dr
     assert!(attacher.terminate().success(), "{}", attacher.stderr());
     assert!(exposer.terminate().success(), "{}", exposer.stderr());
     let (exposed, attached) = (read_json(&expose_stats), read_json(&attach_stats));
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    let exit = stop(server)?;
     let served = read_json(exit.stats_json_path.as_deref().expect("stats"));
 
     // States: every tick the server stepped from the drive's first state to its

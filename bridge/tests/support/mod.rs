@@ -1,9 +1,10 @@
 //! Two hosts on one machine: the plant host is the default iceoryx2 domain,
 //! the "remote" host a second domain (its own iceoryx2 root and file prefix,
 //! from a `config/iceoryx2.toml` in the remote processes' working directory —
-//! iceoryx2's project-local config file), zenoh over 127.0.0.1 between them.
+//! iceoryx2's project-local config file), zenoh with mutual TLS over 127.0.0.1
+//! between them (the rig's certificates in [`RemoteDomain::certs`]).
 
-#![allow(dead_code)]
+#![allow(dead_code, unused_imports)]
 
 pub mod link;
 
@@ -44,6 +45,9 @@ pub fn bridge_bin() -> PathBuf {
 pub struct RemoteDomain {
     pub dir: PathBuf,
     pub domain: vibroplant_client::Domain,
+    /// The rig's certificates (`vibroplant-bridge certs --dir`), for both hosts: they
+    /// run as one user.
+    pub certs: PathBuf,
 }
 
 impl RemoteDomain {
@@ -59,7 +63,18 @@ impl RemoteDomain {
             format!("{}/{name}/", vibroplant_client::DEFAULT_ROOT_PARENT),
         )
         .expect("remote domain");
-        Self { dir, domain }
+        let certs = dir.join("certs");
+        let made = Command::new(bridge_bin())
+            .args(["certs", "--dir"])
+            .arg(&certs)
+            .output()
+            .expect("run vibroplant-bridge certs");
+        assert!(
+            made.status.success(),
+            "vibroplant-bridge certs: {}",
+            String::from_utf8_lossy(&made.stderr)
+        );
+        Self { dir, domain, certs }
     }
 
     /// `program` in this domain (`VIBROPLANT_DOMAIN`, `VIBROPLANT_DOMAIN_ROOT`), with
@@ -240,32 +255,66 @@ impl Drop for Proc {
     }
 }
 
-/// `vibroplant-bridge expose` on the plant host, listening on `port`.
-pub fn expose(prefix: &str, port: u16, stats: &Path, extra: &[&str]) -> Proc {
-    let mut command = Command::new(bridge_bin());
-    command.args(["expose", "--prefix", prefix, "--listen"]);
-    command.arg(format!("tcp/127.0.0.1:{port}"));
-    command.arg("--stats-json").arg(stats).args(extra);
-    let mut proc = Proc::spawn("expose", command);
-    proc.wait_for_stderr("Ctrl-C to stop");
-    proc
+/// `vibroplant-bridge expose` on the plant host, listening on `tls/127.0.0.1:port`
+/// with the rig's certificates ([`RemoteDomain::certs`]).
+pub fn expose(remote: &RemoteDomain, prefix: &str, port: u16, stats: &Path, extra: &[&str]) -> Proc {
+    let command = Command::new(bridge_bin());
+    started("expose", command, "--listen", remote, prefix, port, stats, extra)
 }
 
-/// `vibroplant-bridge attach` in the remote domain, connected to `port`.
-pub fn attach(
+/// `vibroplant-bridge attach` in the remote domain, connected to `tls/127.0.0.1:port`.
+pub fn attach(remote: &RemoteDomain, prefix: &str, port: u16, stats: &Path, extra: &[&str]) -> Proc {
+    let command = remote.command(&bridge_bin());
+    started("attach", command, "--connect", remote, prefix, port, stats, extra)
+}
+
+/// `command` (`vibroplant-bridge`) as `side` with its endpoint on `port` and the rig's
+/// certificates, once it says it is up.
+#[allow(clippy::too_many_arguments)]
+fn started(
+    side: &str,
+    mut command: Command,
+    endpoint: &str,
     remote: &RemoteDomain,
     prefix: &str,
     port: u16,
     stats: &Path,
     extra: &[&str],
 ) -> Proc {
-    let mut command = remote.command(&bridge_bin());
-    command.args(["attach", "--prefix", prefix, "--connect"]);
-    command.arg(format!("tcp/127.0.0.1:{port}"));
+    command.args([side, "--prefix", prefix, endpoint]);
+    command.arg(format!("tls/127.0.0.1:{port}"));
+    command.arg("--certs").arg(&remote.certs);
     command.arg("--stats-json").arg(stats).args(extra);
-    let mut proc = Proc::spawn("attach", command);
+    let mut proc = Proc::spawn(side, command);
     proc.wait_for_stderr("Ctrl-C to stop");
     proc
+}
+
+/// A zenoh client session of the test's own to the expose bridge on `port`, with
+/// the rig's attach certificate.
+pub fn zenoh_session(remote: &RemoteDomain, port: u16) -> zenoh::Session {
+    vibroplant_bridge::session::open(
+        &vibroplant_bridge::session::SessionOptions {
+            connect: vec![format!("tls/127.0.0.1:{port}")],
+            certs: Some(vibroplant_bridge::certs::CertDir::new(&remote.certs)),
+            ..Default::default()
+        },
+        "client",
+    )
+    .expect("a zenoh session with the rig's certificates")
+}
+
+/// expose for `prefix` on a free port, its `--stats-json` `remote.dir/expose.json`,
+/// its iceoryx2 resources added to `resources`.
+pub fn exposed(
+    remote: &RemoteDomain,
+    prefix: &str,
+    resources: &mut vibroplant_client::testing::Resources,
+) -> (u16, Proc) {
+    let port = free_port();
+    let exposer = expose(remote, prefix, port, &remote.dir.join("expose.json"), &[]);
+    resources.add_now();
+    (port, exposer)
 }
 
 /// expose on the plant host and attach on `remote`, joined over a free loopback port.
@@ -287,10 +336,10 @@ pub fn bridge(
     resources: &mut vibroplant_client::testing::Resources,
     extra: &[&str],
 ) -> Bridged {
-    let port = free_port();
     let expose_stats = remote.dir.join("expose.json");
     let attach_stats = remote.dir.join("attach.json");
-    let exposer = expose(prefix, port, &expose_stats, extra);
+    let port = free_port();
+    let exposer = expose(remote, prefix, port, &expose_stats, extra);
     resources.add_now();
     let attacher = attach(remote, prefix, port, &attach_stats, extra);
     Bridged {
