@@ -8,7 +8,7 @@
 //!
 //! | row | path |
 //! |---|---|
-//! | `zenoh ping-pong` | 40 bytes put → a pong process's callback puts them back (two sessions, mutual TLS on 127.0.0.1 as every zenoh row: the bridge's default), polled: the floor |
+//! | `zenoh ping-pong` | 40 bytes put → a pong process's callback puts them back (two sessions, TCP 127.0.0.1, authenticated with the rig's credentials as every zenoh row: the bridge's default), polled: the floor |
 //! | `local lockstep` | `vibroplant-drive sine --lockstep --wait spin` on the plant host: iceoryx2 only, no bridge |
 //! | `bridged lockstep` | the same drive on a second iceoryx2 domain, through `attach` → zenoh → `expose` → server and back |
 //! | `bridged lockstep, bridge threads only` | the same with `--no-callback-answers` on both bridges: every sample through the bridge thread (how the bridge worked before lockstep answers from zenoh's callback) |
@@ -40,16 +40,16 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use vibroplant_bridge::certs::CertDir;
+use vibroplant_bridge::credentials::Credentials;
 use vibroplant_bridge::session::{self, SessionOptions};
 use vibroplant_bridge::zenoh_plant::ZenohPlant;
 use vibroplant_testkit::{cli_bin, free_port};
 use zenoh::Wait;
 
 const PONG_ENV: &str = "VIBROPLANT_BENCH_PONG";
-/// The rig's certificates of this run (every row over mutual TLS, the bridge's default),
-/// for the pong process.
-const CERTS_ENV: &str = "VIBROPLANT_BENCH_CERTS";
+/// The rig's credentials of this run (every zenoh row authenticated, the bridge's
+/// default), for the pong process.
+const CREDENTIALS_ENV: &str = "VIBROPLANT_BENCH_CREDENTIALS";
 /// Alternating blocks of the floor and the bridged rows.
 const BLOCKS: usize = 5;
 const UDP_PONG_ENV: &str = "VIBROPLANT_BENCH_UDP_PONG";
@@ -67,7 +67,7 @@ fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let rounds: usize = if quick { 2_000 } else { 20_000 };
     let bins = Bins::build();
-    bins.certs.make(&[], true).expect("the bench's certificates");
+    bins.credentials.make(true).expect("the bench's credentials");
     println!(
         "vibroplant-bridge bench: {rounds} lockstep round trips per row (round trip = command sent → its state received)"
     );
@@ -76,7 +76,7 @@ fn main() {
     // the machine's pace (this 2-vCPU VM's ping-pong p50 moved from 100 to 160 µs
     // between two runs) falls on all three; each row's p50 and p99 are the medians
     // of its blocks'.
-    let floor = PingPong::start(&bins.certs);
+    let floor = PingPong::start(&bins.credentials);
     let bridged_rig = BridgedRig::start(&bins, &[]);
     let threads_rig = BridgedRig::start(&bins, &["--no-callback-answers"]);
     let (mut raw_blocks, mut bridged_blocks, mut threads_blocks) = (vec![], vec![], vec![]);
@@ -137,14 +137,14 @@ fn main() {
         ratios.join(", ")
     );
     realtime.print();
-    let _ = fs::remove_dir_all(&bins.certs.dir);
+    let _ = fs::remove_dir_all(bins.credentials.file.parent().expect("its directory"));
 }
 
-/// A client session to `tls/127.0.0.1:port` with `certs`.
-fn tls_client(port: u16, certs: &CertDir) -> Result<zenoh::Session, session::SessionError> {
+/// A client session to `tcp/127.0.0.1:port` with `credentials`.
+fn client(port: u16, credentials: &Credentials) -> Result<zenoh::Session, session::SessionError> {
     let options = SessionOptions {
-        connect: vec![format!("tls/127.0.0.1:{port}")],
-        certs: Some(certs.clone()),
+        connect: vec![format!("tcp/127.0.0.1:{port}")],
+        credentials: Some(credentials.clone()),
         ..SessionOptions::default()
     };
     session::open(&options, "client")
@@ -174,17 +174,17 @@ struct PingPong {
 }
 
 impl PingPong {
-    fn start(certs: &CertDir) -> Self {
+    fn start(credentials: &Credentials) -> Self {
         let port = free_port();
         let exe = std::env::current_exe().expect("current exe");
         let pong = Proc::spawn(
             Command::new(exe)
                 .env(PONG_ENV, port.to_string())
-                .env(CERTS_ENV, &certs.dir),
+                .env(CREDENTIALS_ENV, &credentials.file),
         );
         let deadline = Instant::now() + Duration::from_secs(30);
         let session = loop {
-            match tls_client(port, certs) {
+            match client(port, credentials) {
                 Ok(session) => break session,
                 Err(e) if Instant::now() < deadline => {
                     let _ = e;
@@ -248,8 +248,8 @@ impl Drop for PingPong {
 /// The pong process: every ping back at once, from zenoh's callback.
 fn pong(port: &str) {
     let options = SessionOptions {
-        listen: vec![format!("tls/127.0.0.1:{port}")],
-        certs: std::env::var_os(CERTS_ENV).map(CertDir::new),
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        credentials: std::env::var_os(CREDENTIALS_ENV).map(Credentials::new),
         ..SessionOptions::default()
     };
     let session = session::open(&options, "peer").expect("pong session");
@@ -559,9 +559,9 @@ impl Plant {
                 "--prefix",
                 &prefix,
                 "--listen",
-                &format!("tls/127.0.0.1:{port}"),
+                &format!("tcp/127.0.0.1:{port}"),
             ]);
-            command.arg("--certs").arg(&bins.certs.dir);
+            command.arg("--credentials").arg(&bins.credentials.file);
             command.args(expose_args);
             if let Some(path) = expose_stats {
                 command.arg("--stats-json").arg(path);
@@ -634,7 +634,7 @@ fn spin_drive(command: &mut Command, prefix: &str, rounds: usize) -> (f64, f64) 
 
 fn zenoh_controller(bins: &Bins, rounds: usize) -> (f64, f64) {
     let plant = Plant::start(bins, Some(&[]));
-    let session = tls_client(plant.port, &bins.certs).expect("zenoh controller's session");
+    let session = client(plant.port, &bins.credentials).expect("zenoh controller's session");
     let mut client = ZenohPlant::with_session(&plant.prefix, session).expect("zenoh controller");
     client.set_spin(true);
     // Until the expose side matched our publisher, commands may be lost:
@@ -660,12 +660,12 @@ fn zenoh_controller(bins: &Bins, rounds: usize) -> (f64, f64) {
     percentiles(&mut rtt[rounds / 10..])
 }
 
-/// The binaries of this profile, and the certificates of this run.
+/// The binaries of this profile, and the credentials of this run.
 struct Bins {
     server: PathBuf,
     drive: PathBuf,
     bridge: PathBuf,
-    certs: CertDir,
+    credentials: Credentials,
 }
 
 impl Bins {
@@ -674,8 +674,10 @@ impl Bins {
             server: cli_bin("vibroplant"),
             drive: cli_bin("vibroplant-drive"),
             bridge: PathBuf::from(env!("CARGO_BIN_EXE_vibroplant-bridge")),
-            certs: CertDir::new(
-                std::env::temp_dir().join(format!("vibroplant-bench-certs-{}", std::process::id())),
+            credentials: Credentials::new(
+                std::env::temp_dir()
+                    .join(format!("vibroplant-bench-{}", std::process::id()))
+                    .join("credentials"),
             ),
         }
     }
@@ -835,9 +837,9 @@ fn spawn_attach<S: AsRef<std::ffi::OsStr>>(
         "--prefix",
         &plant.prefix,
         "--connect",
-        &format!("tls/127.0.0.1:{}", plant.port),
+        &format!("tcp/127.0.0.1:{}", plant.port),
     ]);
-    command.arg("--certs").arg(&bins.certs.dir);
+    command.arg("--credentials").arg(&bins.credentials.file);
     command.args(extra);
     let mut attach = Proc::spawn(&mut command);
     attach.wait_for_stderr("Ctrl-C to stop");

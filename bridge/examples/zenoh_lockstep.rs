@@ -3,13 +3,13 @@
 //! command → state round trip.
 //!
 //! ```sh
-//! vibroplant-bridge certs                                      # once: the rig's certificates
+//! vibroplant-bridge credentials                                # once: the rig's credentials
 //! vibroplant serve --set server.mode=lockstep --set excitation.source=external --prefix rig2
-//! vibroplant-bridge expose --prefix rig2                       # listens on tls/127.0.0.1:7447
-//! cargo run --release -p vibroplant-bridge --example zenoh_lockstep -- rig2 tls/127.0.0.1:7447 10000
+//! vibroplant-bridge expose --prefix rig2                       # listens on tcp/127.0.0.1:7447
+//! cargo run --release -p vibroplant-bridge --example zenoh_lockstep -- rig2 tcp/127.0.0.1:7447 10000
 //! ```
 //!
-//! It connects with the rig's attach certificate from the default directory
+//! It connects with the rig's credentials from their default file
 //! ([`ZenohPlant::connect`]).
 
 use std::time::Duration;
@@ -19,7 +19,7 @@ use vibroplant_bridge::zenoh_plant::ZenohPlant;
 fn main() -> Result<(), Box<dyn core::error::Error>> {
     let mut args = std::env::args().skip(1);
     let prefix = args.next().unwrap_or_else(|| "vibroplant".into());
-    let endpoint = args.next().unwrap_or_else(|| "tls/127.0.0.1:7447".into());
+    let endpoint = args.next().unwrap_or_else(|| "tcp/127.0.0.1:7447".into());
     let ticks: u64 = args.next().map_or(Ok(10_000), |t| t.parse())?;
     let (amplitude_n, omega_rad_s, dt_s) = (480.0, 314.0, 1e-4);
 

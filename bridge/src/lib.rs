@@ -2,10 +2,10 @@
 //! hosts couple to the plant as if it were local.
 //!
 //! ```text
-//! plant host:       vibroplant-bridge certs --host plant-host     # once; copy ca.pem, attach.* over
+//! plant host:       vibroplant-bridge credentials          # once; copy the file over
 //!                   vibroplant serve --prefix rig2
-//!                   vibroplant-bridge expose --prefix rig2 --listen tls/0.0.0.0:7447
-//! controller host:  vibroplant-bridge attach --prefix rig2 --connect tls/plant-host:7447
+//!                   vibroplant-bridge expose --prefix rig2 --listen tcp/0.0.0.0:7447
+//! controller host:  vibroplant-bridge attach --prefix rig2 --connect tcp/plant-host:7447
 //!                   vibroplant-drive sine --prefix rig2 --lockstep      # unchanged
 //! ```
 //!
@@ -39,10 +39,10 @@
 //! |---:|---|
 //! | 0 | stopped by SIGINT/SIGTERM (summary on stderr, `--stats-json` written) |
 //! | 1 | a runtime error (zenoh or iceoryx2 failed) |
-//! | 2 | usage: bad arguments, bad `--zenoh-config`, missing certificates or an unauthenticated endpoint without `--insecure-listener` ([`certs`]); no server (expose) or no expose bridge (attach) |
+//! | 2 | usage: bad arguments, bad `--zenoh-config`, missing or exposed credentials, an unauthenticated endpoint without `--insecure-listener` ([`credentials`]); no server (expose) or no expose bridge (attach) |
 
 pub mod attach;
-pub mod certs;
+pub mod credentials;
 pub mod expose;
 pub mod keys;
 pub mod pump;

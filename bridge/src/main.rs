@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand};
 use vibroplant_bridge::attach::{self, AttachOptions};
-use vibroplant_bridge::certs::{self, CertDir};
+use vibroplant_bridge::credentials::{self, Credentials};
 use vibroplant_bridge::expose::{self, ExposeOptions};
 use vibroplant_bridge::pump::PumpOptions;
 use vibroplant_bridge::session::SessionOptions;
@@ -26,24 +26,20 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Once, on the plant's host: the rig's CA and the certificates of expose and attach
-    /// (mutual TLS: only their holders can connect).
-    Certs {
-        /// Where to write them [default: $XDG_CONFIG_HOME/vibroplant/bridge, else
-        /// ~/.config/vibroplant/bridge]; made mode 0700, the files 0600.
-        #[arg(long, value_name = "DIR")]
-        dir: Option<PathBuf>,
-        /// A name or address controllers connect to (`--connect tls/HOST:PORT`), besides
-        /// localhost, 127.0.0.1, ::1 and this host's name; repeatable.
-        #[arg(long = "host", value_name = "HOST")]
-        hosts: Vec<String>,
-        /// Replace existing certificates (a new CA: the old files stop working).
+    /// Once, on the plant's host: the rig's credentials (zenoh user/password: only
+    /// their holders can connect); copy the file to the controller hosts.
+    Credentials {
+        /// Where to write them [default: $XDG_CONFIG_HOME/vibroplant/bridge/credentials,
+        /// else ~/.config/vibroplant/bridge/credentials]; the file 0600, its directory 0700.
+        #[arg(long, value_name = "FILE")]
+        file: Option<PathBuf>,
+        /// Replace an existing file (a new password: the old one stops working).
         #[arg(long)]
         replace: bool,
     },
     /// On the plant's host: the server's services as zenoh keys vibroplant/<prefix>/….
     Expose {
-        /// Endpoint to listen on [default: tls/127.0.0.1:7447, unless --zenoh-config sets it].
+        /// Endpoint to listen on [default: tcp/127.0.0.1:7447, unless --zenoh-config sets it].
         #[arg(long)]
         listen: Vec<String>,
         #[command(flatten)]
@@ -51,7 +47,7 @@ enum Command {
     },
     /// On the controller's host: local iceoryx2 services mirrored to an expose bridge.
     Attach {
-        /// Endpoint of the expose bridge, e.g. tls/plant-host:7447 [default: --zenoh-config's].
+        /// Endpoint of the expose bridge, e.g. tcp/plant-host:7447 [default: --zenoh-config's].
         #[arg(long)]
         connect: Vec<String>,
         /// How long to wait at start for the expose bridge and its server, ms.
@@ -74,13 +70,13 @@ struct Common {
     /// A zenoh JSON5 configuration file (TLS, access control, …); --listen/--connect override its endpoints.
     #[arg(long)]
     zenoh_config: Option<PathBuf>,
-    /// The rig's certificates for tls/ endpoints (`vibroplant-bridge certs`) [default:
-    /// $XDG_CONFIG_HOME/vibroplant/bridge, else ~/.config/vibroplant/bridge].
-    #[arg(long, value_name = "DIR")]
-    certs: Option<PathBuf>,
-    /// Allow an endpoint that authenticates no peer (tcp/): on expose, anyone who reaches
-    /// it — any local user, on loopback too — can read the states and drive the plant;
-    /// on attach, whoever listens there is taken for the plant.
+    /// The rig's credentials (`vibroplant-bridge credentials`) [default:
+    /// $XDG_CONFIG_HOME/vibroplant/bridge/credentials, else ~/.config/vibroplant/bridge/credentials].
+    #[arg(long, value_name = "FILE")]
+    credentials: Option<PathBuf>,
+    /// No authentication: on expose, anyone who reaches the listener — any local user,
+    /// on loopback too — can read the states and drive the plant; on attach, for an
+    /// expose bridge started with it.
     #[arg(long)]
     insecure_listener: bool,
     /// Keep polling without sleeping for this long after the last forwarded sample, µs
@@ -109,24 +105,24 @@ impl Common {
         }
     }
 
-    /// The session's options: `--zenoh-config`, the certificates, `--insecure-listener`.
+    /// The session's options: `--zenoh-config`, the credentials, `--insecure-listener`.
     fn session(&self, listen: Vec<String>, connect: Vec<String>) -> SessionOptions {
         SessionOptions {
             config_file: self.zenoh_config.clone(),
             listen,
             connect,
-            certs: self
-                .certs
+            credentials: self
+                .credentials
                 .clone()
-                .or_else(|| certs::default_dir().ok())
-                .map(CertDir::new),
+                .or_else(|| credentials::default_file().ok())
+                .map(Credentials::new),
             insecure: self.insecure_listener,
         }
     }
 }
 
 /// Listen address unless one is given.
-const DEFAULT_LISTEN: &str = "tls/127.0.0.1:7447";
+const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -135,11 +131,7 @@ fn main() -> ExitCode {
         return ExitCode::from(1);
     }
     let common = match &cli.command {
-        Command::Certs {
-            dir,
-            hosts,
-            replace,
-        } => return make_certs(dir.clone(), hosts, *replace),
+        Command::Credentials { file, replace } => return make_credentials(file.clone(), *replace),
         Command::Expose { common, .. } | Command::Attach { common, .. } => common,
     };
     let domain = match vibroplant_ipc::Domain::from_arg(common.domain.as_deref()) {
@@ -170,7 +162,7 @@ fn main() -> ExitCode {
         } => {
             if connect.is_empty() && common.zenoh_config.is_none() {
                 eprintln!(
-                    "vibroplant-bridge attach: --connect tls/HOST:PORT (or --zenoh-config FILE) is required"
+                    "vibroplant-bridge attach: --connect tcp/HOST:PORT (or --zenoh-config FILE) is required"
                 );
                 return ExitCode::from(2);
             }
@@ -182,7 +174,7 @@ fn main() -> ExitCode {
                 pump: common.pump(),
             })
         }
-        Command::Certs { .. } => unreachable!("made above"),
+        Command::Credentials { .. } => unreachable!("made above"),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -193,32 +185,25 @@ fn main() -> ExitCode {
     }
 }
 
-/// `vibroplant-bridge certs`: exit 0, or 2 with the reason and the fix.
-fn make_certs(dir: Option<PathBuf>, hosts: &[String], replace: bool) -> ExitCode {
-    let made = dir
-        .map_or_else(certs::default_dir, Ok)
-        .map(CertDir::new)
-        .and_then(|certs| certs.make(hosts, replace).map(|()| certs));
+/// `vibroplant-bridge credentials`: exit 0, or 2 with the reason and the fix.
+fn make_credentials(file: Option<PathBuf>, replace: bool) -> ExitCode {
+    let made = file
+        .map_or_else(credentials::default_file, Ok)
+        .map(Credentials::new)
+        .and_then(|credentials| credentials.make(replace).map(|()| credentials));
     match made {
-        Ok(certs) => {
-            let also = if hosts.is_empty() {
-                String::new()
-            } else {
-                format!(" and {}", hosts.join(", "))
-            };
+        Ok(credentials) => {
             println!(
-                "vibroplant-bridge certs: a new CA and its certificates in {} (mode 0700, files 0600)\n\
-                 \x20 ca.pem                  the rig's CA: both hosts\n\
-                 \x20 expose.pem expose.key   the plant host (expose); for tls/ endpoints on localhost, \
-                 127.0.0.1, ::1, this host's name{also}\n\
-                 \x20 attach.pem attach.key   controller hosts (attach, zenoh controllers): copy them \
-                 and ca.pem to the same directory there, mode 0700, files 0600",
-                certs.dir.display()
+                "vibroplant-bridge credentials: a new password for user `{}` in {} (mode 0600, \
+                 its directory 0700): expose admits only the holders of this file; copy it to \
+                 the same place on each controller host, mode 0600",
+                credentials::USER,
+                credentials.file.display()
             );
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("vibroplant-bridge certs: {e}");
+            eprintln!("vibroplant-bridge credentials: {e}");
             ExitCode::from(2)
         }
     }

@@ -1,14 +1,14 @@
 //! Opening the zenoh session of a bridge or controller: the endpoints of the
 //! command line over `--zenoh-config`, loopback and no multicast scouting
-//! unless a configuration file says otherwise, mutual TLS with the rig's
-//! certificates ([`crate::certs`]) on `tls/` endpoints, and no endpoint that
-//! authenticates nobody (`tcp/`) unless `--insecure-listener` says so.
+//! unless a configuration file says otherwise, zenoh's user/password
+//! authentication with the rig's credentials ([`crate::credentials`]), and no
+//! endpoint that authenticates nobody unless `--insecure-listener` says so.
 
 use std::path::Path;
 
 use zenoh::Wait;
 
-use crate::certs::{CertDir, Role};
+use crate::credentials::Credentials;
 
 /// What to listen on or connect to.
 #[derive(Debug, Clone, Default)]
@@ -20,11 +20,11 @@ pub struct SessionOptions {
     pub listen: Vec<String>,
     /// Endpoints to connect to (attach, zenoh controllers).
     pub connect: Vec<String>,
-    /// `--certs DIR`: the rig's certificates for `tls/` endpoints, unless
-    /// `config_file` configures TLS itself.
-    pub certs: Option<CertDir>,
-    /// `--insecure-listener`: endpoints that authenticate no peer (`tcp/`) are
-    /// allowed: anyone who reaches them can read the states and drive the plant.
+    /// `--credentials FILE`: the rig's credentials (expose: the peers it admits;
+    /// attach: its own), unless `config_file` configures authentication itself.
+    pub credentials: Option<Credentials>,
+    /// `--insecure-listener`: no credentials, and endpoints that authenticate no
+    /// peer are allowed: anyone who reaches them can read the states and drive the plant.
     pub insecure: bool,
 }
 
@@ -60,24 +60,35 @@ pub enum SessionError {
     #[error("opening the zenoh session: {0}")]
     Open(String),
     /// An endpoint that authenticates no peer, without `--insecure-listener`; or
-    /// the rig's certificates are missing or readable by others.
+    /// the rig's credentials are missing or readable by others.
     #[error("{0}")]
     Unauthenticated(String),
 }
 
-/// The endpoints of `config` that authenticate no peer: a listener that is not
-/// mutual TLS (`tls/` or `quic/` with `enable_mtls`), an outgoing connection that
-/// is not TLS (the listener's certificate checked).
+/// The endpoints of `config` that authenticate no peer: any, without zenoh's
+/// user/password authentication (a dictionary on a listener, a user and password
+/// on a connecting side), except a listener of mutual TLS (`tls/` or `quic/` with
+/// `enable_mtls`) or an outgoing TLS connection (the listener's certificate checked).
 pub fn unauthenticated(config: &zenoh::Config) -> Vec<String> {
+    let set = |key: &str| {
+        config
+            .get_json(&format!("transport/auth/usrpwd/{key}"))
+            .is_ok_and(|v| v != "null")
+    };
     let tls = |e: &str| e.starts_with("tls/") || e.starts_with("quic/");
     let mtls = config
         .get_json("transport/link/tls/enable_mtls")
         .is_ok_and(|v| v == "true");
     let mut open: Vec<String> = endpoints(config, "listen")
         .into_iter()
-        .filter(|e| !(tls(e) && mtls))
+        .filter(|e| !set("dictionary_file") && !(tls(e) && mtls))
         .collect();
-    open.extend(endpoints(config, "connect").into_iter().filter(|e| !tls(e)));
+    let credentials = set("user") && set("password");
+    open.extend(
+        endpoints(config, "connect")
+            .into_iter()
+            .filter(|e| !credentials && !tls(e)),
+    );
     open
 }
 
@@ -108,39 +119,44 @@ fn endpoints(config: &zenoh::Config, which: &str) -> Vec<String> {
         .collect()
 }
 
-/// Whether `config` names TLS files of its own (a `--zenoh-config` with TLS).
-fn has_own_tls(config: &zenoh::Config) -> bool {
-    ["root_ca_certificate", "listen_certificate", "connect_certificate"]
-        .iter()
-        .any(|key| {
-            config
-                .get_json(&format!("transport/link/tls/{key}"))
-                .is_ok_and(|v| v != "null")
-        })
+/// Whether `config` configures authentication of its own (a `--zenoh-config` with
+/// TLS certificates or zenoh's user/password).
+fn has_own_authentication(config: &zenoh::Config) -> bool {
+    [
+        "link/tls/root_ca_certificate",
+        "link/tls/listen_certificate",
+        "link/tls/connect_certificate",
+        "auth/usrpwd/user",
+        "auth/usrpwd/dictionary_file",
+    ]
+    .iter()
+    .any(|key| {
+        config
+            .get_json(&format!("transport/{key}"))
+            .is_ok_and(|v| v != "null")
+    })
 }
 
-/// The rig's certificates for `role` into `config`: the CA as the only trust
-/// anchor of a listener, mutual TLS, the role's certificate and key.
-fn insert_certs(config: &mut zenoh::Config, certs: &CertDir, role: Role) -> Result<(), SessionError> {
-    certs
-        .check(role)
+/// The rig's credentials into `config`: expose (`peer`) admits the peers in the file,
+/// attach (`client`) presents them.
+fn insert_credentials(
+    config: &mut zenoh::Config,
+    credentials: &Credentials,
+    mode: &str,
+) -> Result<(), SessionError> {
+    let (user, password) = credentials
+        .read()
         .map_err(|e| SessionError::Unauthenticated(e.to_string()))?;
-    let side = match role {
-        Role::Expose => "listen",
-        Role::Attach => "connect",
+    let file = credentials.file.to_string_lossy().into_owned();
+    // One object: zenoh refuses a user without a password (and the reverse).
+    let usrpwd = if mode == "client" {
+        serde_json::json!({ "user": user, "password": password, "dictionary_file": null })
+    } else {
+        serde_json::json!({ "user": null, "password": null, "dictionary_file": file })
     };
-    let path = |p: std::path::PathBuf| json_string(&p.to_string_lossy());
-    for (key, value) in [
-        ("root_ca_certificate".to_owned(), path(certs.ca())),
-        (format!("{side}_certificate"), path(certs.certificate(role))),
-        (format!("{side}_private_key"), path(certs.private_key(role))),
-        ("enable_mtls".to_owned(), "true".to_owned()),
-    ] {
-        config
-            .insert_json5(&format!("transport/link/tls/{key}"), &value)
-            .map_err(|e| SessionError::Config(e.to_string()))?;
-    }
-    Ok(())
+    config
+        .insert_json5("transport/auth/usrpwd", &usrpwd.to_string())
+        .map_err(|e| SessionError::Config(e.to_string()))
 }
 
 /// The refusal of the endpoints in `open` (none of them authenticates its peer).
@@ -148,18 +164,16 @@ fn refusal(open: &[String], mode: &str) -> SessionError {
     let list = open.join(", ");
     SessionError::Unauthenticated(if mode == "client" {
         format!(
-            "refusing to connect to {list} without authentication: whoever listens there \
-             would be taken for the plant. Connect to tls/HOST:PORT with the rig's certificates \
-             (made by `vibroplant-bridge certs` on the plant host, ca.pem and attach.* copied \
-             here), or give --insecure-listener to reach an expose bridge started with it"
+            "refusing to connect to {list} without authentication: give the rig's credentials \
+             (made by `vibroplant-bridge credentials` on the plant host, copied here), or \
+             --insecure-listener to reach an expose bridge started with it"
         )
     } else {
         format!(
             "refusing to listen on {list} without authentication: any local user or host that \
              reaches it could read the plant's states and drive it (loopback is no boundary \
-             between users). Make the rig's certificates with `vibroplant-bridge certs` and \
-             listen on tls/ (the default: tls/127.0.0.1:7447), or give --insecure-listener to \
-             accept that"
+             between users). Make the rig's credentials with `vibroplant-bridge credentials`, \
+             or give --insecure-listener to accept that"
         )
     })
 }
@@ -206,20 +220,11 @@ pub fn config(options: &SessionOptions, mode: &str) -> Result<zenoh::Config, Ses
             .insert_json5("connect/endpoints", &json_list(&options.connect))
             .map_err(bad)?;
     }
-    let role = if mode == "client" {
-        Role::Attach
-    } else {
-        Role::Expose
-    };
-    let any_tls = endpoints(&config, "listen")
-        .iter()
-        .chain(&endpoints(&config, "connect"))
-        .any(|e| e.starts_with("tls/"));
-    if any_tls
-        && !has_own_tls(&config)
-        && let Some(certs) = &options.certs
+    if !options.insecure
+        && !has_own_authentication(&config)
+        && let Some(credentials) = &options.credentials
     {
-        insert_certs(&mut config, certs, role)?;
+        insert_credentials(&mut config, credentials, mode)?;
     }
     let open = unauthenticated(&config);
     if !open.is_empty() && !options.insecure {
@@ -233,7 +238,7 @@ pub fn config(options: &SessionOptions, mode: &str) -> Result<zenoh::Config, Ses
 pub fn authentication(options: &SessionOptions, mode: &str) -> Result<String, SessionError> {
     let open = unauthenticated(&config(options, mode)?);
     Ok(match (open.is_empty(), mode == "client") {
-        (true, _) => "peers authenticated by mutual TLS".to_owned(),
+        (true, _) => "peers authenticated (zenoh user/password or mutual TLS)".to_owned(),
         (false, false) => format!(
             "UNAUTHENTICATED listener {} (--insecure-listener): anyone who reaches it can read \
              the states and drive the plant",
@@ -323,24 +328,30 @@ mod tests {
     }
 
     #[test]
-    fn a_tls_endpoint_gets_the_rigs_certificates_and_mutual_tls() {
+    fn the_rigs_credentials_authenticate_a_tcp_endpoint() {
         let dir = std::env::temp_dir().join(format!("vibroplant-session-{}", std::process::id()));
-        let certs = CertDir::new(&dir);
-        let options = SessionOptions {
-            listen: vec!["tls/127.0.0.1:17447".into()],
-            certs: Some(certs.clone()),
-            ..SessionOptions::default()
-        };
-        // No certificates yet: refused, naming the command that makes them.
-        let refused = config(&options, "peer").unwrap_err().to_string();
-        assert!(refused.contains("vibroplant-bridge certs"), "{refused}");
-        certs.make(&[], false).unwrap();
-        let made = config(&options, "peer").unwrap();
-        assert!(unauthenticated(&made).is_empty());
-        let key = made
-            .get_json("transport/link/tls/listen_private_key")
-            .unwrap();
-        assert!(key.contains("expose.key"), "{key}");
+        let credentials = Credentials::new(dir.join("credentials"));
+        for (mode, listen, connect) in [
+            ("peer", vec!["tcp/127.0.0.1:17447".to_owned()], vec![]),
+            ("client", vec![], vec!["tcp/127.0.0.1:17447".to_owned()]),
+        ] {
+            let options = SessionOptions {
+                listen,
+                connect,
+                credentials: Some(credentials.clone()),
+                ..SessionOptions::default()
+            };
+            let _ = std::fs::remove_dir_all(&dir);
+            // No credentials yet: refused, naming the command that makes them.
+            let refused = config(&options, mode).unwrap_err().to_string();
+            assert!(refused.contains("vibroplant-bridge credentials"), "{refused}");
+            credentials.make(false).unwrap();
+            let made = config(&options, mode).unwrap();
+            assert!(unauthenticated(&made).is_empty(), "{mode}");
+            let key = if mode == "client" { "user" } else { "dictionary_file" };
+            let set = made.get_json(&format!("transport/auth/usrpwd/{key}")).unwrap();
+            assert_ne!(set, "null", "{mode}");
+        }
         let _ = std::fs::remove_dir_all(&dir);
     }
 

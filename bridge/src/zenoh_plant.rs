@@ -7,8 +7,8 @@
 //! use vibroplant_bridge::zenoh_plant::ZenohPlant;
 //!
 //! # fn main() -> Result<(), Box<dyn core::error::Error>> {
-//! // The rig's certificates (`vibroplant-bridge certs`) from their default directory.
-//! let mut plant = ZenohPlant::connect("rig2", &["tls/plant-host:7447".into()])?;
+//! // The rig's credentials (`vibroplant-bridge credentials`) from their default file.
+//! let mut plant = ZenohPlant::connect("rig2", &["tcp/plant-host:7447".into()])?;
 //! for tick in 0..1000 {
 //!     plant.send_force_for_tick(tick, 100.0)?;
 //!     let state = plant.state_of_tick(tick, Duration::from_secs(1))?;
@@ -64,17 +64,17 @@ pub struct ZenohPlant {
 }
 
 impl ZenohPlant {
-    /// Connects (zenoh client mode) to an expose bridge at `endpoints` (`tls/HOST:PORT`)
-    /// with the rig's certificates in their default directory
-    /// ([`certs::default_dir`](crate::certs::default_dir)); an endpoint that
-    /// authenticates nobody (`tcp/`) is refused: open such a session yourself
-    /// ([`session::open`] with `insecure`) and use [`ZenohPlant::with_session`].
+    /// Connects (zenoh client mode) to an expose bridge at `endpoints` with the rig's
+    /// credentials in their default file
+    /// ([`credentials::default_file`](crate::credentials::default_file)). Without them
+    /// it is refused; for an expose bridge started with `--insecure-listener` open the
+    /// session yourself ([`session::open`] with `insecure`) and use [`ZenohPlant::with_session`].
     pub fn connect(prefix: &str, endpoints: &[String]) -> Result<Self, ZenohPlantError> {
         let options = SessionOptions {
             connect: endpoints.to_vec(),
-            certs: crate::certs::default_dir()
+            credentials: crate::credentials::default_file()
                 .ok()
-                .map(crate::certs::CertDir::new),
+                .map(crate::credentials::Credentials::new),
             ..SessionOptions::default()
         };
         Self::with_session(prefix, session::open(&options, "client").map_err(z)?)

@@ -1,5 +1,5 @@
 //! Who can reach a plant through `vibroplant-bridge expose`: the holders of the rig's
-//! certificates (`vibroplant-bridge certs`), and nobody else — not another local
+//! credentials (`vibroplant-bridge credentials`), and nobody else — not another local
 //! user on loopback either. As root (the tests run as root; otherwise they say they
 //! are skipped), the other user is `nobody`, through `setpriv`.
 //!
@@ -91,12 +91,12 @@ impl Drop for NobodysHome {
 }
 
 /// The finding: a lockstep server behind an expose bridge started the default way
-/// (mutual TLS, the rig's certificates in their default directory). `nobody` tries
+/// (`tcp/` on loopback, the rig's credentials in their default file). `nobody` tries
 /// what a local user could do with a plain zenoh session before — and gets no
-/// connection at all: with a plain `tcp/` session, with the rig's certificates
-/// (unreadable to it) and with certificates of its own CA. The server has run no
-/// tick and answered no control request when the rig's own attach (same user,
-/// default certificates) then drives it from tick 0.
+/// session at all: with no credentials (a plain session, `--insecure-listener`), with
+/// the rig's credentials file (unreadable to it) and with credentials of its own.
+/// The server has run no tick and answered no control request when the rig's own
+/// attach (same user, default credentials) then drives it from tick 0.
 #[test]
 fn another_local_user_gets_nothing_through_a_default_expose_and_the_rigs_attach_drives_it()
 -> TestResult {
@@ -106,23 +106,22 @@ fn another_local_user_gets_nothing_through_a_default_expose_and_the_rigs_attach_
     let _serial = serial();
     let prefix = unique_prefix("bridge-nobody");
     let remote = RemoteDomain::new();
-    // The rig's user makes its certificates once, in the default directory.
+    // The rig's user makes its credentials once, in the default file.
     let config = remote.dir.join("config");
     let made = Command::new(bridge_bin())
-        .arg("certs")
+        .arg("credentials")
         .env("XDG_CONFIG_HOME", &config)
         .output()?;
     assert!(made.status.success(), "{}", stderr(&made));
-    let certs = config.join("vibroplant/bridge");
+    let credentials = config.join("vibroplant/bridge/credentials");
     assert!(
-        String::from_utf8_lossy(&made.stdout).contains(&certs.display().to_string()),
-        "certs names its directory: {}",
+        String::from_utf8_lossy(&made.stdout).contains(&credentials.display().to_string()),
+        "credentials names its file: {}",
         String::from_utf8_lossy(&made.stdout)
     );
-    assert_eq!(fs::metadata(&certs)?.mode() & 0o777, 0o700);
-    for file in ["ca.pem", "expose.pem", "expose.key", "attach.pem", "attach.key"] {
-        assert_eq!(fs::metadata(certs.join(file))?.mode() & 0o777, 0o600, "{file}");
-    }
+    assert_eq!(fs::metadata(&credentials)?.mode() & 0o777, 0o600);
+    let dir = credentials.parent().ok_or("its directory")?;
+    assert_eq!(fs::metadata(dir)?.mode() & 0o777, 0o700);
 
     let server = TestServer::builder()
         .binary(server_bin())
@@ -132,7 +131,7 @@ fn another_local_user_gets_nothing_through_a_default_expose_and_the_rigs_attach_
         .spawn()?;
     let mut resources = Resources::capture(&prefix);
     let port = free_port();
-    let endpoint = format!("tls/127.0.0.1:{port}");
+    let endpoint = format!("tcp/127.0.0.1:{port}");
     let expose_stats = remote.dir.join("expose.json");
     let mut exposer = {
         let mut command = Command::new(bridge_bin());
@@ -145,7 +144,7 @@ fn another_local_user_gets_nothing_through_a_default_expose_and_the_rigs_attach_
     };
     exposer.wait_for_stderr("Ctrl-C to stop");
     assert!(
-        exposer.stderr().contains("peers authenticated by mutual TLS"),
+        exposer.stderr().contains("peers authenticated"),
         "{}",
         exposer.stderr()
     );
@@ -155,38 +154,43 @@ fn another_local_user_gets_nothing_through_a_default_expose_and_the_rigs_attach_
     let nobody = |args: &[&str]| as_nobody(&home.dir, &home.domain, args);
     let timeout = ["--connect-timeout-ms", "2000"];
     // 1. The finding's plain zenoh session (as attach makes it with --insecure-listener).
-    let tcp = format!("tcp/127.0.0.1:{port}");
     let plain = nobody(
         &[
-            &["attach", "--prefix", &prefix, "--insecure-listener", "--connect", &tcp][..],
+            &["attach", "--prefix", &prefix, "--insecure-listener", "--connect", &endpoint][..],
             &timeout,
         ]
         .concat(),
     );
-    // 2. The rig's certificates: not readable by nobody.
-    let rigs_certs = certs.to_string_lossy().into_owned();
+    // 2. The rig's credentials: not readable by nobody.
+    let rigs = credentials.to_string_lossy().into_owned();
     let borrowed = nobody(
         &[
-            &["attach", "--prefix", &prefix, "--connect", &endpoint, "--certs", &rigs_certs][..],
+            &["attach", "--prefix", &prefix, "--connect", &endpoint, "--credentials", &rigs][..],
             &timeout,
         ]
         .concat(),
     );
-    // 3. Certificates of nobody's own CA (it can make them: the command is anyone's).
-    let own = nobody(&["certs"]);
-    assert!(own.status.success(), "nobody's certs: {}", stderr(&own));
-    let forged = nobody(&[&["attach", "--prefix", &prefix, "--connect", &endpoint][..], &timeout].concat());
+    // 3. Credentials of its own (it can make them: the command is anyone's).
+    let own = nobody(&["credentials"]);
+    assert!(own.status.success(), "nobody's credentials: {}", stderr(&own));
+    let forged = nobody(
+        &[
+            &["attach", "--prefix", &prefix, "--connect", &endpoint][..],
+            &timeout,
+        ]
+        .concat(),
+    );
     for (what, out) in [
-        ("a plain tcp/ session", &plain),
-        ("the rig's certificates", &borrowed),
-        ("its own CA", &forged),
+        ("a plain session", &plain),
+        ("the rig's credentials", &borrowed),
+        ("its own credentials", &forged),
     ] {
         let err = stderr(out);
         eprintln!("nobody with {what}: exit {:?}: {}", out.status.code(), err.trim());
         assert_eq!(out.status.code(), Some(2), "nobody with {what}: {err}");
         assert!(!err.contains("Ctrl-C to stop"), "nobody with {what} connected: {err}");
     }
-    for (what, out) in [("a plain tcp/ session", &plain), ("its own CA", &forged)] {
+    for (what, out) in [("a plain session", &plain), ("its own credentials", &forged)] {
         let err = stderr(out);
         assert!(
             err.contains("cannot reach an expose bridge")
@@ -201,7 +205,7 @@ fn another_local_user_gets_nothing_through_a_default_expose_and_the_rigs_attach_
     );
     assert!(exposer.is_running(), "{}", exposer.stderr());
 
-    // The rig's own attach (default certificates) drives the server from tick 0: it
+    // The rig's own attach (default credentials) drives the server from tick 0: it
     // stepped no tick for nobody.
     let attach_stats = remote.dir.join("attach.json");
     let mut attacher = {
@@ -248,39 +252,25 @@ fn another_local_user_gets_nothing_through_a_default_expose_and_the_rigs_attach_
 }
 
 /// Expose refuses to start without authentication (exit 2, naming the fix): no
-/// certificates for a `tls/` listener; a `tcp/` listener, loopback too, without
-/// `--insecure-listener`. With the flag it starts and its banner says so.
+/// credentials, on loopback too, without `--insecure-listener`. With the flag it
+/// starts and its banner says so.
 #[test]
-fn expose_without_certificates_or_on_plain_tcp_refuses_unless_insecure_listener() -> TestResult {
+fn expose_without_credentials_refuses_unless_insecure_listener() -> TestResult {
     let _serial = serial();
     let remote = RemoteDomain::new();
     let prefix = unique_prefix("bridge-refuse");
     let port = free_port();
-    let expose = |args: &[&str]| {
-        Command::new(bridge_bin())
-            .args(["expose", "--prefix", &prefix])
-            .args(args)
-            .env("XDG_CONFIG_HOME", remote.dir.join("empty"))
-            .output()
-            .expect("run expose")
-    };
-    let no_certs = expose(&["--listen", &format!("tls/127.0.0.1:{port}")]);
-    let err = stderr(&no_certs);
-    assert_eq!(no_certs.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("no bridge certificates")
-            && err.contains("`vibroplant-bridge certs`")
-            && err.contains("--insecure-listener"),
-        "{err}"
-    );
     let plain = format!("tcp/127.0.0.1:{port}");
-    let open = expose(&["--listen", &plain]);
-    let err = stderr(&open);
-    assert_eq!(open.status.code(), Some(2), "{err}");
+    let no_credentials = Command::new(bridge_bin())
+        .args(["expose", "--prefix", &prefix, "--listen", &plain])
+        .env("XDG_CONFIG_HOME", remote.dir.join("empty"))
+        .output()?;
+    let err = stderr(&no_credentials);
+    assert_eq!(no_credentials.status.code(), Some(2), "{err}");
     assert!(
-        err.contains(&format!("refusing to listen on {plain} without authentication"))
-            && err.contains("--insecure-listener")
-            && err.contains("vibroplant-bridge certs"),
+        err.contains("no bridge credentials")
+            && err.contains("`vibroplant-bridge credentials`")
+            && err.contains("--insecure-listener"),
         "{err}"
     );
 
@@ -290,7 +280,9 @@ fn expose_without_certificates_or_on_plain_tcp_refuses_unless_insecure_listener(
         .spawn()?;
     let mut resources = Resources::capture(&prefix);
     let mut command = Command::new(bridge_bin());
-    command.args(["expose", "--prefix", &prefix, "--insecure-listener", "--listen", &plain]);
+    command
+        .args(["expose", "--prefix", &prefix, "--insecure-listener", "--listen", &plain])
+        .env("XDG_CONFIG_HOME", remote.dir.join("empty"));
     let mut exposer = Proc::spawn("expose", command);
     exposer.wait_for_stderr("Ctrl-C to stop");
     resources.add_now();

@@ -2,12 +2,12 @@
 """A lockstep controller with zenoh alone: no iceoryx2, no shared memory, no
 `vibroplant` package — for a host that reaches the plant only over the network.
 
-    # Plant host (once: vibroplant-bridge certs --host plant-host; copy ca.pem and
-    # attach.* to the same directory on the controller host, mode 0700, files 0600)
+    # Plant host (once: vibroplant-bridge credentials; copy the file it names to the
+    # same place on the controller host, mode 0600)
     vibroplant serve --set server.mode=lockstep --set excitation.source=external --prefix rig2
-    vibroplant-bridge expose --prefix rig2 --listen tls/0.0.0.0:7447
+    vibroplant-bridge expose --prefix rig2 --listen tcp/0.0.0.0:7447
     # Controller host (pip install eclipse-zenoh==1.10.*)
-    python python/examples/zenoh_lockstep.py --prefix rig2 --connect tls/plant-host:7447 --ticks 10000
+    python python/examples/zenoh_lockstep.py --prefix rig2 --connect tcp/plant-host:7447 --ticks 10000
 
 Sends `ForceCommand` for tick k (p = P·sin(ω k dt)) on `vibroplant/<prefix>/force`,
 waits for the `PlantState` of tick k on `vibroplant/<prefix>/state`: the same
@@ -17,11 +17,12 @@ after the newest state the expose bridge answers a `get` on the state key with
 first and last tick, the last state, the round trip p50/p99 (µs), and the forces
 sent (for bit-identity checks against the server's recording).
 
-A `tls/` endpoint uses the rig's certificates (`vibroplant-bridge certs`: mutual
-TLS, the expose bridge's default) from `--certs DIR`, by default where the bridge
-looks: $XDG_CONFIG_HOME/vibroplant/bridge, else ~/.config/vibroplant/bridge. A
-`tcp/` endpoint (an expose bridge started with --insecure-listener) needs
-`--insecure-listener` here too.
+It authenticates with the rig's credentials (`vibroplant-bridge credentials`:
+zenoh's user/password, what the expose bridge admits by default) from
+`--credentials FILE`, by default where the bridge looks:
+$XDG_CONFIG_HOME/vibroplant/bridge/credentials, else
+~/.config/vibroplant/bridge/credentials. `--insecure-listener`: none, for an
+expose bridge started with it.
 """
 
 from __future__ import annotations
@@ -49,19 +50,20 @@ assert STATE.size == 216
 PAUSED, FAULTED = 1 << 5, 1 << 4
 
 
-def default_certs() -> str:
-    """Where `vibroplant-bridge` keeps the rig's certificates by default."""
+def default_credentials() -> str:
+    """Where `vibroplant-bridge` keeps the rig's credentials by default."""
     base = os.environ.get("XDG_CONFIG_HOME") or os.path.join(os.path.expanduser("~"), ".config")
-    return os.path.join(base, "vibroplant", "bridge")
+    return os.path.join(base, "vibroplant", "bridge", "credentials")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--prefix", default="vibroplant")
-    parser.add_argument("--connect", default="tls/127.0.0.1:7447")
-    parser.add_argument("--certs", default=None, help="the rig's certificates (vibroplant-bridge certs)")
+    parser.add_argument("--connect", default="tcp/127.0.0.1:7447")
+    parser.add_argument("--credentials", default=None,
+                        help="the rig's credentials (vibroplant-bridge credentials)")
     parser.add_argument("--insecure-listener", action="store_true",
-                        help="allow a tcp/ endpoint: an expose bridge that authenticates nobody")
+                        help="no credentials: an expose bridge that authenticates nobody")
     parser.add_argument("--ticks", type=int, default=10_000)
     parser.add_argument("--amplitude-n", type=float, default=480.0)
     parser.add_argument("--omega-rad-s", type=float, default=314.0)
@@ -73,23 +75,16 @@ def main() -> int:
     config.insert_json5("mode", '"client"')
     config.insert_json5("connect/endpoints", json.dumps([args.connect]))
     config.insert_json5("scouting/multicast/enabled", "false")
-    if args.connect.startswith("tls/"):
-        certs = args.certs or default_certs()
-        for key, value in [
-            ("root_ca_certificate", os.path.join(certs, "ca.pem")),
-            ("connect_certificate", os.path.join(certs, "attach.pem")),
-            ("connect_private_key", os.path.join(certs, "attach.key")),
-        ]:
-            if not os.access(value, os.R_OK):
-                print(f"cannot read {value}: make the rig's certificates with "
-                      "`vibroplant-bridge certs` (or give --certs DIR)", file=sys.stderr)
-                return 2
-            config.insert_json5(f"transport/link/tls/{key}", json.dumps(value))
-        config.insert_json5("transport/link/tls/enable_mtls", "true")
-    elif not args.insecure_listener:
-        print(f"refusing to connect to {args.connect} without authentication: use tls/ with the "
-              "rig's certificates, or give --insecure-listener", file=sys.stderr)
-        return 2
+    if not args.insecure_listener:
+        path = args.credentials or default_credentials()
+        try:
+            user, password = open(path).read().strip().split(":", 1)
+        except (OSError, ValueError) as e:
+            print(f"no bridge credentials: {path}: {e}; make them with "
+                  "`vibroplant-bridge credentials` (or give --insecure-listener)", file=sys.stderr)
+            return 2
+        config.insert_json5("transport/auth/usrpwd",
+                            json.dumps({"user": user, "password": password}))
     base = f"vibroplant/{args.prefix}"
     states: queue.Queue[bytes] = queue.Queue(maxsize=1024)
     rejected = 0

@@ -1,6 +1,6 @@
 """The pure-zenoh Python controller (examples/zenoh_lockstep.py: eclipse-zenoh,
-no iceoryx2) through `vibroplant-bridge expose` with mutual TLS (the rig's
-certificates from `vibroplant-bridge certs`): every tick carries the force the
+no iceoryx2) through `vibroplant-bridge expose`, authenticated with the rig's
+credentials (`vibroplant-bridge credentials`): every tick carries the force the
 controller sent, a second run continues at the server's tick (the expose bridge
 answers a `get` on the state key), and the recording replays bit-identically with
 `vibroplant simulate --force-from`."""
@@ -59,15 +59,16 @@ def read_csv(path: Path):
 def test_pure_zenoh_lockstep_through_expose_replays_bit_identically(serve, vibroplant_bin, bridge_bin, tmp_path):
     server = serve(sets={"excitation.source": "external"}, record=True)
     port = free_port()
-    certs = tmp_path / "certs"
-    made = subprocess.run([str(bridge_bin), "certs", "--dir", str(certs)], capture_output=True, text=True)
+    credentials = tmp_path / "bridge" / "credentials"
+    made = subprocess.run([str(bridge_bin), "credentials", "--file", str(credentials)],
+                          capture_output=True, text=True)
     assert made.returncode == 0, made.stderr
     stats = tmp_path / "expose.json"
     stderr_path = tmp_path / "expose.stderr"
     with open(stderr_path, "w") as stderr:
         expose = subprocess.Popen(
             [str(bridge_bin), "expose", "--prefix", server.prefix, "--listen",
-             f"tls/127.0.0.1:{port}", "--certs", str(certs), "--stats-json", str(stats)],
+             f"tcp/127.0.0.1:{port}", "--credentials", str(credentials), "--stats-json", str(stats)],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=stderr,
         )
     try:
@@ -76,8 +77,8 @@ def test_pure_zenoh_lockstep_through_expose_replays_bit_identically(serve, vibro
             assert expose.poll() is None, stderr_path.read_text()
             assert time.monotonic() < deadline, stderr_path.read_text()
             time.sleep(0.01)
-        # A plain zenoh session (no certificate, as any local user could open) gets no
-        # connection to the TLS listener: no state, no command.
+        # A plain zenoh session (no credentials, as any local user could open) gets no
+        # session with the expose bridge: no state, no command.
         plain = run_example(
             "zenoh_lockstep.py", "--prefix", server.prefix, "--connect", f"tcp/127.0.0.1:{port}",
             "--insecure-listener", "--ticks", "10",
@@ -87,7 +88,8 @@ def test_pure_zenoh_lockstep_through_expose_replays_bit_identically(serve, vibro
         for run in range(2):
             done = run_example(
                 "zenoh_lockstep.py", "--prefix", server.prefix,
-                "--connect", f"tls/127.0.0.1:{port}", "--certs", str(certs), "--ticks", str(TICKS),
+                "--connect", f"tcp/127.0.0.1:{port}", "--credentials", str(credentials),
+                "--ticks", str(TICKS),
             )
             assert done.returncode == 0, done.stderr
             out = json.loads(done.stdout)

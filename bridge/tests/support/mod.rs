@@ -1,8 +1,8 @@
 //! Two hosts on one machine: the plant host is the default iceoryx2 domain,
 //! the "remote" host a second domain (its own iceoryx2 root and file prefix,
 //! from a `config/iceoryx2.toml` in the remote processes' working directory —
-//! iceoryx2's project-local config file), zenoh with mutual TLS over 127.0.0.1
-//! between them (the rig's certificates in [`RemoteDomain::certs`]).
+//! iceoryx2's project-local config file), zenoh over 127.0.0.1 between them,
+//! authenticated with the rig's credentials ([`RemoteDomain::credentials`]).
 
 #![allow(dead_code, unused_imports)]
 
@@ -45,9 +45,9 @@ pub fn bridge_bin() -> PathBuf {
 pub struct RemoteDomain {
     pub dir: PathBuf,
     pub domain: vibroplant_client::Domain,
-    /// The rig's certificates (`vibroplant-bridge certs --dir`), for both hosts: they
-    /// run as one user.
-    pub certs: PathBuf,
+    /// The rig's credentials (`vibroplant-bridge credentials --file`), for both hosts:
+    /// they run as one user.
+    pub credentials: PathBuf,
 }
 
 impl RemoteDomain {
@@ -63,18 +63,22 @@ impl RemoteDomain {
             format!("{}/{name}/", vibroplant_client::DEFAULT_ROOT_PARENT),
         )
         .expect("remote domain");
-        let certs = dir.join("certs");
+        let credentials = dir.join("bridge/credentials");
         let made = Command::new(bridge_bin())
-            .args(["certs", "--dir"])
-            .arg(&certs)
+            .args(["credentials", "--file"])
+            .arg(&credentials)
             .output()
-            .expect("run vibroplant-bridge certs");
+            .expect("run vibroplant-bridge credentials");
         assert!(
             made.status.success(),
-            "vibroplant-bridge certs: {}",
+            "vibroplant-bridge credentials: {}",
             String::from_utf8_lossy(&made.stderr)
         );
-        Self { dir, domain, certs }
+        Self {
+            dir,
+            domain,
+            credentials,
+        }
     }
 
     /// `program` in this domain (`VIBROPLANT_DOMAIN`, `VIBROPLANT_DOMAIN_ROOT`), with
@@ -255,21 +259,21 @@ impl Drop for Proc {
     }
 }
 
-/// `vibroplant-bridge expose` on the plant host, listening on `tls/127.0.0.1:port`
-/// with the rig's certificates ([`RemoteDomain::certs`]).
+/// `vibroplant-bridge expose` on the plant host, listening on `tcp/127.0.0.1:port`
+/// with the rig's credentials ([`RemoteDomain::credentials`]).
 pub fn expose(remote: &RemoteDomain, prefix: &str, port: u16, stats: &Path, extra: &[&str]) -> Proc {
     let command = Command::new(bridge_bin());
     started("expose", command, "--listen", remote, prefix, port, stats, extra)
 }
 
-/// `vibroplant-bridge attach` in the remote domain, connected to `tls/127.0.0.1:port`.
+/// `vibroplant-bridge attach` in the remote domain, connected to `tcp/127.0.0.1:port`.
 pub fn attach(remote: &RemoteDomain, prefix: &str, port: u16, stats: &Path, extra: &[&str]) -> Proc {
     let command = remote.command(&bridge_bin());
     started("attach", command, "--connect", remote, prefix, port, stats, extra)
 }
 
 /// `command` (`vibroplant-bridge`) as `side` with its endpoint on `port` and the rig's
-/// certificates, once it says it is up.
+/// credentials, once it says it is up.
 #[allow(clippy::too_many_arguments)]
 fn started(
     side: &str,
@@ -282,8 +286,8 @@ fn started(
     extra: &[&str],
 ) -> Proc {
     command.args([side, "--prefix", prefix, endpoint]);
-    command.arg(format!("tls/127.0.0.1:{port}"));
-    command.arg("--certs").arg(&remote.certs);
+    command.arg(format!("tcp/127.0.0.1:{port}"));
+    command.arg("--credentials").arg(&remote.credentials);
     command.arg("--stats-json").arg(stats).args(extra);
     let mut proc = Proc::spawn(side, command);
     proc.wait_for_stderr("Ctrl-C to stop");
@@ -291,17 +295,19 @@ fn started(
 }
 
 /// A zenoh client session of the test's own to the expose bridge on `port`, with
-/// the rig's attach certificate.
+/// the rig's credentials.
 pub fn zenoh_session(remote: &RemoteDomain, port: u16) -> zenoh::Session {
     vibroplant_bridge::session::open(
         &vibroplant_bridge::session::SessionOptions {
-            connect: vec![format!("tls/127.0.0.1:{port}")],
-            certs: Some(vibroplant_bridge::certs::CertDir::new(&remote.certs)),
+            connect: vec![format!("tcp/127.0.0.1:{port}")],
+            credentials: Some(vibroplant_bridge::credentials::Credentials::new(
+                &remote.credentials,
+            )),
             ..Default::default()
         },
         "client",
     )
-    .expect("a zenoh session with the rig's certificates")
+    .expect("a zenoh session with the rig's credentials")
 }
 
 /// expose for `prefix` on a free port, its `--stats-json` `remote.dir/expose.json`,
