@@ -67,7 +67,9 @@ fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let rounds: usize = if quick { 2_000 } else { 20_000 };
     let bins = Bins::build();
-    bins.credentials.make(true).expect("the bench's credentials");
+    bins.credentials
+        .make(true)
+        .expect("the bench's credentials");
     println!(
         "vibroplant-bridge bench: {rounds} lockstep round trips per row (round trip = command sent → its state received)"
     );

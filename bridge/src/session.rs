@@ -238,7 +238,8 @@ pub fn config(options: &SessionOptions, mode: &str) -> Result<zenoh::Config, Ses
 pub fn authentication(options: &SessionOptions, mode: &str) -> Result<String, SessionError> {
     let open = unauthenticated(&config(options, mode)?);
     Ok(match (open.is_empty(), mode == "client") {
-        (true, _) => "peers authenticated (zenoh user/password or mutual TLS)".to_owned(),
+        (true, false) => "peers authenticated (zenoh user/password or mutual TLS)".to_owned(),
+        (true, true) => "authenticated to it (zenoh user/password or TLS)".to_owned(),
         (false, false) => format!(
             "UNAUTHENTICATED listener {} (--insecure-listener): anyone who reaches it can read \
              the states and drive the plant",
@@ -344,12 +345,21 @@ mod tests {
             let _ = std::fs::remove_dir_all(&dir);
             // No credentials yet: refused, naming the command that makes them.
             let refused = config(&options, mode).unwrap_err().to_string();
-            assert!(refused.contains("vibroplant-bridge credentials"), "{refused}");
+            assert!(
+                refused.contains("vibroplant-bridge credentials"),
+                "{refused}"
+            );
             credentials.make(false).unwrap();
             let made = config(&options, mode).unwrap();
             assert!(unauthenticated(&made).is_empty(), "{mode}");
-            let key = if mode == "client" { "user" } else { "dictionary_file" };
-            let set = made.get_json(&format!("transport/auth/usrpwd/{key}")).unwrap();
+            let key = if mode == "client" {
+                "user"
+            } else {
+                "dictionary_file"
+            };
+            let set = made
+                .get_json(&format!("transport/auth/usrpwd/{key}"))
+                .unwrap();
             assert_ne!(set, "null", "{mode}");
         }
         let _ = std::fs::remove_dir_all(&dir);

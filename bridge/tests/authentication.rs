@@ -13,8 +13,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use support::{
-    Csv, PATIENCE, Proc, RemoteDomain, assert_no_residue, bridge_bin, drive_bin, free_port, read_json,
-    serial, server_bin,
+    Csv, PATIENCE, Proc, RemoteDomain, assert_no_residue, bridge_bin, drive_bin, free_port,
+    read_json, serial, server_bin,
 };
 use vibroplant_client::testing::{Resources, TestServer, unique_prefix};
 
@@ -58,6 +58,19 @@ fn as_nobody(home: &Path, domain: &str, args: &[&str]) -> Output {
         .current_dir(home)
         .output()
         .expect("run vibroplant-bridge as nobody")
+}
+
+/// `command` (`vibroplant-bridge` `args`, the side first) as the rig's user, its
+/// credentials in the default file under `config` (`XDG_CONFIG_HOME`), once it is up.
+fn rigs_bridge(mut command: Command, args: [&str; 5], stats: &Path, config: &Path) -> Proc {
+    command
+        .args(args)
+        .arg("--stats-json")
+        .arg(stats)
+        .env("XDG_CONFIG_HOME", config);
+    let mut proc = Proc::spawn(args[0], command);
+    proc.wait_for_stderr("Ctrl-C to stop");
+    proc
 }
 
 /// A directory of `nobody`'s, removed with its iceoryx2 files on drop.
@@ -133,16 +146,12 @@ fn another_local_user_gets_nothing_through_a_default_expose_and_the_rigs_attach_
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let expose_stats = remote.dir.join("expose.json");
-    let mut exposer = {
-        let mut command = Command::new(bridge_bin());
-        command
-            .args(["expose", "--prefix", &prefix, "--listen", &endpoint])
-            .arg("--stats-json")
-            .arg(&expose_stats)
-            .env("XDG_CONFIG_HOME", &config);
-        Proc::spawn("expose", command)
-    };
-    exposer.wait_for_stderr("Ctrl-C to stop");
+    let mut exposer = rigs_bridge(
+        Command::new(bridge_bin()),
+        ["expose", "--prefix", &prefix, "--listen", &endpoint],
+        &expose_stats,
+        &config,
+    );
     assert!(
         exposer.stderr().contains("peers authenticated"),
         "{}",
@@ -156,7 +165,14 @@ fn another_local_user_gets_nothing_through_a_default_expose_and_the_rigs_attach_
     // 1. The finding's plain zenoh session (as attach makes it with --insecure-listener).
     let plain = nobody(
         &[
-            &["attach", "--prefix", &prefix, "--insecure-listener", "--connect", &endpoint][..],
+            &[
+                "attach",
+                "--prefix",
+                &prefix,
+                "--insecure-listener",
+                "--connect",
+                &endpoint,
+            ][..],
             &timeout,
         ]
         .concat(),
@@ -165,14 +181,26 @@ fn another_local_user_gets_nothing_through_a_default_expose_and_the_rigs_attach_
     let rigs = credentials.to_string_lossy().into_owned();
     let borrowed = nobody(
         &[
-            &["attach", "--prefix", &prefix, "--connect", &endpoint, "--credentials", &rigs][..],
+            &[
+                "attach",
+                "--prefix",
+                &prefix,
+                "--connect",
+                &endpoint,
+                "--credentials",
+                &rigs,
+            ][..],
             &timeout,
         ]
         .concat(),
     );
     // 3. Credentials of its own (it can make them: the command is anyone's).
     let own = nobody(&["credentials"]);
-    assert!(own.status.success(), "nobody's credentials: {}", stderr(&own));
+    assert!(
+        own.status.success(),
+        "nobody's credentials: {}",
+        stderr(&own)
+    );
     let forged = nobody(
         &[
             &["attach", "--prefix", &prefix, "--connect", &endpoint][..],
@@ -186,11 +214,21 @@ fn another_local_user_gets_nothing_through_a_default_expose_and_the_rigs_attach_
         ("its own credentials", &forged),
     ] {
         let err = stderr(out);
-        eprintln!("nobody with {what}: exit {:?}: {}", out.status.code(), err.trim());
+        eprintln!(
+            "nobody with {what}: exit {:?}: {}",
+            out.status.code(),
+            err.trim()
+        );
         assert_eq!(out.status.code(), Some(2), "nobody with {what}: {err}");
-        assert!(!err.contains("Ctrl-C to stop"), "nobody with {what} connected: {err}");
+        assert!(
+            !err.contains("Ctrl-C to stop"),
+            "nobody with {what} connected: {err}"
+        );
     }
-    for (what, out) in [("a plain session", &plain), ("its own credentials", &forged)] {
+    for (what, out) in [
+        ("a plain session", &plain),
+        ("its own credentials", &forged),
+    ] {
         let err = stderr(out);
         assert!(
             err.contains("cannot reach an expose bridge")
@@ -208,21 +246,17 @@ fn another_local_user_gets_nothing_through_a_default_expose_and_the_rigs_attach_
     // The rig's own attach (default credentials) drives the server from tick 0: it
     // stepped no tick for nobody.
     let attach_stats = remote.dir.join("attach.json");
-    let mut attacher = {
-        let mut command = remote.command(&bridge_bin());
-        command
-            .args(["attach", "--prefix", &prefix, "--connect", &endpoint])
-            .arg("--stats-json")
-            .arg(&attach_stats)
-            .env("XDG_CONFIG_HOME", &config);
-        Proc::spawn("attach", command)
-    };
-    attacher.wait_for_stderr("Ctrl-C to stop");
+    let mut attacher = rigs_bridge(
+        remote.command(&bridge_bin()),
+        ["attach", "--prefix", &prefix, "--connect", &endpoint],
+        &attach_stats,
+        &config,
+    );
     let mut controller = {
         let mut command = remote.command(&drive_bin());
-        command.args(["sine", "--lockstep", "--duration", "0.01"]).args([
-            "--prefix", &prefix, "--quiet", "--json",
-        ]);
+        command
+            .args(["sine", "--lockstep", "--duration", "0.01"])
+            .args(["--prefix", &prefix, "--quiet", "--json"]);
         Proc::spawn("drive", command)
     };
     let status = controller.wait_within(PATIENCE);
@@ -281,7 +315,14 @@ fn expose_without_credentials_refuses_unless_insecure_listener() -> TestResult {
     let mut resources = Resources::capture(&prefix);
     let mut command = Command::new(bridge_bin());
     command
-        .args(["expose", "--prefix", &prefix, "--insecure-listener", "--listen", &plain])
+        .args([
+            "expose",
+            "--prefix",
+            &prefix,
+            "--insecure-listener",
+            "--listen",
+            &plain,
+        ])
         .env("XDG_CONFIG_HOME", remote.dir.join("empty"));
     let mut exposer = Proc::spawn("expose", command);
     exposer.wait_for_stderr("Ctrl-C to stop");

@@ -125,7 +125,13 @@ fn lockstep_replays_bit_identically(bridge_args: &[&str]) -> TestResult {
     let mut wrong = ForceCommand::new(1, 0, 1.0).for_tick(commands);
     wrong.schema_version += 1;
     let wrong = vibroplant_bridge::wire::to_bytes(&wrong).to_vec();
-    put_refused(&remote, port, &keys.force, [vec![1_u8, 2, 3], wrong], &mut exposer)?;
+    put_refused(
+        &remote,
+        port,
+        &keys.force,
+        [vec![1_u8, 2, 3], wrong],
+        &mut exposer,
+    )?;
     let (exposed, attached) =
         stop_counting_refusals(&mut exposer, &mut attacher, &expose_stats, &attach_stats);
     assert_eq!(exposed["control_requests"], 1, "{exposed}");

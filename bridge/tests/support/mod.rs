@@ -261,15 +261,38 @@ impl Drop for Proc {
 
 /// `vibroplant-bridge expose` on the plant host, listening on `tcp/127.0.0.1:port`
 /// with the rig's credentials ([`RemoteDomain::credentials`]).
-pub fn expose(remote: &RemoteDomain, prefix: &str, port: u16, stats: &Path, extra: &[&str]) -> Proc {
+pub fn expose(
+    remote: &RemoteDomain,
+    prefix: &str,
+    port: u16,
+    stats: &Path,
+    extra: &[&str],
+) -> Proc {
     let command = Command::new(bridge_bin());
-    started("expose", command, "--listen", remote, prefix, port, stats, extra)
+    started(
+        "expose", command, "--listen", remote, prefix, port, stats, extra,
+    )
 }
 
 /// `vibroplant-bridge attach` in the remote domain, connected to `tcp/127.0.0.1:port`.
-pub fn attach(remote: &RemoteDomain, prefix: &str, port: u16, stats: &Path, extra: &[&str]) -> Proc {
+pub fn attach(
+    remote: &RemoteDomain,
+    prefix: &str,
+    port: u16,
+    stats: &Path,
+    extra: &[&str],
+) -> Proc {
     let command = remote.command(&bridge_bin());
-    started("attach", command, "--connect", remote, prefix, port, stats, extra)
+    started(
+        "attach",
+        command,
+        "--connect",
+        remote,
+        prefix,
+        port,
+        stats,
+        extra,
+    )
 }
 
 /// `command` (`vibroplant-bridge`) as `side` with its endpoint on `port` and the rig's
