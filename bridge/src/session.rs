@@ -79,9 +79,10 @@ pub fn unauthenticated(config: &zenoh::Config) -> Vec<String> {
     let mtls = config
         .get_json("transport/link/tls/enable_mtls")
         .is_ok_and(|v| v == "true");
+    let dictionary = set("dictionary_file");
     let mut open: Vec<String> = endpoints(config, "listen")
         .into_iter()
-        .filter(|e| !set("dictionary_file") && !(tls(e) && mtls))
+        .filter(|e| !(dictionary || tls(e) && mtls))
         .collect();
     let credentials = set("user") && set("password");
     open.extend(
