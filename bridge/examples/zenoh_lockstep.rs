@@ -3,10 +3,14 @@
 //! command → state round trip.
 //!
 //! ```sh
+//! vibroplant-bridge credentials                                # once: the rig's credentials
 //! vibroplant serve --set server.mode=lockstep --set excitation.source=external --prefix rig2
 //! vibroplant-bridge expose --prefix rig2                       # listens on tcp/127.0.0.1:7447
 //! cargo run --release -p vibroplant-bridge --example zenoh_lockstep -- rig2 tcp/127.0.0.1:7447 10000
 //! ```
+//!
+//! It connects with the rig's credentials from their default file
+//! ([`ZenohPlant::connect`]).
 
 use std::time::Duration;
 

@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand};
 use vibroplant_bridge::attach::{self, AttachOptions};
+use vibroplant_bridge::credentials::{self, Credentials};
 use vibroplant_bridge::expose::{self, ExposeOptions};
 use vibroplant_bridge::pump::PumpOptions;
 use vibroplant_bridge::session::SessionOptions;
@@ -25,6 +26,17 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Once, on the plant's host: the rig's credentials (zenoh user/password: only
+    /// their holders can connect); copy the file to the controller hosts.
+    Credentials {
+        /// Where to write them [default: $XDG_CONFIG_HOME/vibroplant/bridge/credentials,
+        /// else ~/.config/vibroplant/bridge/credentials]; the file 0600, its directory 0700.
+        #[arg(long, value_name = "FILE")]
+        file: Option<PathBuf>,
+        /// Replace an existing file (a new password: the old one stops working).
+        #[arg(long)]
+        replace: bool,
+    },
     /// On the plant's host: the server's services as zenoh keys vibroplant/<prefix>/….
     Expose {
         /// Endpoint to listen on [default: tcp/127.0.0.1:7447, unless --zenoh-config sets it].
@@ -58,6 +70,15 @@ struct Common {
     /// A zenoh JSON5 configuration file (TLS, access control, …); --listen/--connect override its endpoints.
     #[arg(long)]
     zenoh_config: Option<PathBuf>,
+    /// The rig's credentials (`vibroplant-bridge credentials`) [default:
+    /// $XDG_CONFIG_HOME/vibroplant/bridge/credentials, else ~/.config/vibroplant/bridge/credentials].
+    #[arg(long, value_name = "FILE")]
+    credentials: Option<PathBuf>,
+    /// No authentication: on expose, anyone who reaches the listener — any local user,
+    /// on loopback too — can read the states and drive the plant; on attach, for an
+    /// expose bridge started with it.
+    #[arg(long)]
+    insecure_listener: bool,
     /// Keep polling without sleeping for this long after the last forwarded sample, µs
     /// (the lockstep round trip's latency; 0 = sleep between polls).
     #[arg(long, default_value_t = 20_000)]
@@ -83,6 +104,21 @@ impl Common {
             stats_json: self.stats_json.clone(),
         }
     }
+
+    /// The session's options: `--zenoh-config`, the credentials, `--insecure-listener`.
+    fn session(&self, listen: Vec<String>, connect: Vec<String>) -> SessionOptions {
+        SessionOptions {
+            config_file: self.zenoh_config.clone(),
+            listen,
+            connect,
+            credentials: self
+                .credentials
+                .clone()
+                .or_else(|| credentials::default_file().ok())
+                .map(Credentials::new),
+            insecure: self.insecure_listener,
+        }
+    }
 }
 
 /// Listen address unless one is given.
@@ -95,6 +131,7 @@ fn main() -> ExitCode {
         return ExitCode::from(1);
     }
     let common = match &cli.command {
+        Command::Credentials { file, replace } => return make_credentials(file.clone(), *replace),
         Command::Expose { common, .. } | Command::Attach { common, .. } => common,
     };
     let domain = match vibroplant_ipc::Domain::from_arg(common.domain.as_deref()) {
@@ -114,11 +151,7 @@ fn main() -> ExitCode {
             expose::run(&ExposeOptions {
                 prefix: common.prefix.clone(),
                 domain,
-                session: SessionOptions {
-                    config_file: common.zenoh_config.clone(),
-                    listen,
-                    connect: Vec::new(),
-                },
+                session: common.session(listen, Vec::new()),
                 pump: common.pump(),
             })
         }
@@ -136,21 +169,42 @@ fn main() -> ExitCode {
             attach::run(&AttachOptions {
                 prefix: common.prefix.clone(),
                 domain,
-                session: SessionOptions {
-                    config_file: common.zenoh_config.clone(),
-                    listen: Vec::new(),
-                    connect,
-                },
+                session: common.session(Vec::new(), connect),
                 connect_timeout: Duration::from_millis(connect_timeout_ms),
                 pump: common.pump(),
             })
         }
+        Command::Credentials { .. } => unreachable!("made above"),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("vibroplant-bridge: {e}");
             ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+/// `vibroplant-bridge credentials`: exit 0, or 2 with the reason and the fix.
+fn make_credentials(file: Option<PathBuf>, replace: bool) -> ExitCode {
+    let made = file
+        .map_or_else(credentials::default_file, Ok)
+        .map(Credentials::new)
+        .and_then(|credentials| credentials.make(replace).map(|()| credentials));
+    match made {
+        Ok(credentials) => {
+            println!(
+                "vibroplant-bridge credentials: a new password for user `{}` in {} (mode 0600, \
+                 its directory 0700): expose admits only the holders of this file; copy it to \
+                 the same place on each controller host, mode 0600",
+                credentials::USER,
+                credentials.file.display()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("vibroplant-bridge credentials: {e}");
+            ExitCode::from(2)
         }
     }
 }

@@ -2,7 +2,8 @@
 """A lockstep controller with zenoh alone: no iceoryx2, no shared memory, no
 `vibroplant` package — for a host that reaches the plant only over the network.
 
-    # Plant host
+    # Plant host (once: vibroplant-bridge credentials; copy the file it names to the
+    # same place on the controller host, mode 0600)
     vibroplant serve --set server.mode=lockstep --set excitation.source=external --prefix rig2
     vibroplant-bridge expose --prefix rig2 --listen tcp/0.0.0.0:7447
     # Controller host (pip install eclipse-zenoh==1.10.*)
@@ -15,6 +16,13 @@ after the newest state the expose bridge answers a `get` on the state key with
 (a server that already ran), else at tick 0. Prints one JSON line: ticks, the
 first and last tick, the last state, the round trip p50/p99 (µs), and the forces
 sent (for bit-identity checks against the server's recording).
+
+It authenticates with the rig's credentials (`vibroplant-bridge credentials`:
+zenoh's user/password, what the expose bridge admits by default) from
+`--credentials FILE`, by default where the bridge looks:
+$XDG_CONFIG_HOME/vibroplant/bridge/credentials, else
+~/.config/vibroplant/bridge/credentials. `--insecure-listener`: none, for an
+expose bridge started with it.
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import queue
 import struct
 import sys
@@ -41,10 +50,20 @@ assert STATE.size == 216
 PAUSED, FAULTED = 1 << 5, 1 << 4
 
 
+def default_credentials() -> str:
+    """Where `vibroplant-bridge` keeps the rig's credentials by default."""
+    base = os.environ.get("XDG_CONFIG_HOME") or os.path.join(os.path.expanduser("~"), ".config")
+    return os.path.join(base, "vibroplant", "bridge", "credentials")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--prefix", default="vibroplant")
     parser.add_argument("--connect", default="tcp/127.0.0.1:7447")
+    parser.add_argument("--credentials", default=None,
+                        help="the rig's credentials (vibroplant-bridge credentials)")
+    parser.add_argument("--insecure-listener", action="store_true",
+                        help="no credentials: an expose bridge that authenticates nobody")
     parser.add_argument("--ticks", type=int, default=10_000)
     parser.add_argument("--amplitude-n", type=float, default=480.0)
     parser.add_argument("--omega-rad-s", type=float, default=314.0)
@@ -56,6 +75,16 @@ def main() -> int:
     config.insert_json5("mode", '"client"')
     config.insert_json5("connect/endpoints", json.dumps([args.connect]))
     config.insert_json5("scouting/multicast/enabled", "false")
+    if not args.insecure_listener:
+        path = args.credentials or default_credentials()
+        try:
+            user, password = open(path).read().strip().split(":", 1)
+        except (OSError, ValueError) as e:
+            print(f"no bridge credentials: {path}: {e}; make them with "
+                  "`vibroplant-bridge credentials` (or give --insecure-listener)", file=sys.stderr)
+            return 2
+        config.insert_json5("transport/auth/usrpwd",
+                            json.dumps({"user": user, "password": password}))
     base = f"vibroplant/{args.prefix}"
     states: queue.Queue[bytes] = queue.Queue(maxsize=1024)
     rejected = 0
