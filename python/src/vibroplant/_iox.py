@@ -50,6 +50,8 @@ check_iceoryx2_version(_installed_version())
 
 import iceoryx2 as iox2  # noqa: E402  (only after the version check)
 
+from .errors import IpcError, PermissionProblem  # noqa: E402
+
 # iceoryx2 logs at Info by default ("No config file was loaded, ..." on every
 # node); a controller's output should be its own. IOX2_LOG_LEVEL overrides.
 if "IOX2_LOG_LEVEL" not in os.environ:
@@ -133,6 +135,59 @@ def permission_problem():
 def node_builder():
     """A node builder in the vibroplant domain."""
     return iox2.NodeBuilder.new().config(domain_config())
+
+
+class Closing:
+    """``with X(...) as x:`` closes ``x`` (its ``close()``) at the end, also on
+    an exception: the ports and the node of a client never outlive the block."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _open_or_close(self, open_ports) -> None:
+        """Runs ``open_ports``; if it fails, closes first: the node must not
+        outlive a failed construction."""
+        try:
+            open_ports()
+        except BaseException:
+            self.close()
+            raise
+
+
+def create_node(name, what: str):
+    """A node named ``name`` (an ``iox2.NodeName``) in the vibroplant domain, the
+    node registry guarded before and after (:func:`guard_registry`), as
+    ``Domain::create_node`` on the Rust side. A library must not take over the
+    application's SIGINT/SIGTERM: the node leaves them alone. ``what`` names the
+    node in errors ("the client node").
+
+    :raises PermissionProblem: the domain or its registry is another user's, or damaged.
+    :raises IpcError: iceoryx2 could not create the node for another reason; never a
+        raw iceoryx2 exception.
+    """
+    action = f"creating {what}"
+    problem = guard_registry()
+    if problem:
+        raise PermissionProblem(action, problem)
+    try:
+        node = (
+            node_builder()
+            .name(name)
+            .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
+            .create(iox2.ServiceType.Ipc)
+        )
+    except iox2.NodeCreationFailure as e:
+        problem = permission_problem()
+        if problem:
+            raise PermissionProblem(action, problem) from None
+        raise IpcError(action, e) from None
+    problem = guard_registry()
+    if problem:
+        raise PermissionProblem(action, problem)
+    return node
 
 
 #: How long an empty node registry may stay empty (its creator between creating

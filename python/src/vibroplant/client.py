@@ -12,13 +12,12 @@ import os
 import time
 from typing import List, Optional
 
-from ._iox import guard_registry, iox2, node_builder, permission_problem
+from ._iox import Closing, create_node, iox2
 from .errors import (
     GoneReason,
     IncompatibleService,
     InvalidPrefix,
     IpcError,
-    PermissionProblem,
     SchemaMismatch,
     ServerGone,
     ServerNotRunning,
@@ -145,22 +144,20 @@ class _Ports:
             except (iox2.PublishSubscribeOpenError, iox2.SubscriberCreateError):
                 pass
         if self.state_event is None:
-            try:
-                service = self._open_event(self.names.state_event)
-                self.state_event = service.listener_builder().create()
-                self.event_services.append(service)
-            except (iox2.EventOpenError, iox2.ListenerCreateError):
-                pass
+            self.state_event = self._try_event_port(self.names.state_event, lambda s: s.listener_builder())
         if self.force_event is None:
-            try:
-                service = self._open_event(self.names.force_event)
-                self.force_event = service.notifier_builder().create()
-                self.event_services.append(service)
-            except (iox2.EventOpenError, iox2.NotifierCreateError):
-                pass
+            self.force_event = self._try_event_port(self.names.force_event, lambda s: s.notifier_builder())
 
-    def _open_event(self, name: str):
-        return self.node.service_builder(_service_name(name, self.prefix)).event().open()
+    def _try_event_port(self, name: str, port_builder):
+        """The port ``port_builder`` gives for the event service ``name``, or
+        ``None`` while the server does not offer it (an optional port)."""
+        try:
+            service = self.node.service_builder(_service_name(name, self.prefix)).event().open()
+            port = port_builder(service).create()
+        except (iox2.EventOpenError, iox2.ListenerCreateError, iox2.NotifierCreateError):
+            return None
+        self.event_services.append(service)
+        return port
 
     def liveness(self) -> str:
         """Whether the server's node, among those that opened ``<prefix>/state``, is
@@ -223,7 +220,7 @@ class _Ports:
         self.node = None
 
 
-class PlantClient:
+class PlantClient(Closing):
     """One controller's connection to a vibroplant server: sends
     :class:`~vibroplant.ForceCommand`\\ s, receives
     :class:`~vibroplant.PlantState`\\ s and :class:`~vibroplant.ServerStatus`.
@@ -289,39 +286,10 @@ class PlantClient:
             name = iox2.NodeName.new(node_name)
         except iox2.SemanticStringError as e:
             raise IpcError("naming the client node", e) from None
-        problem = guard_registry()
-        if problem:
-            raise PermissionProblem("creating the client node", problem)
-        try:
-            self._node = (
-                node_builder()
-                .name(name)
-                # A library must not take over the application's SIGINT/SIGTERM.
-                .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
-                .create(iox2.ServiceType.Ipc)
-            )
-        except iox2.NodeCreationFailure as e:
-            problem = permission_problem()
-            if problem:
-                raise PermissionProblem("creating the client node", problem) from None
-            raise IpcError("creating the client node", e) from None
-        problem = guard_registry()
-        if problem:
-            self._node = None
-            raise PermissionProblem("creating the client node", problem)
-        try:
-            self._connect()
-        except BaseException:
-            self.close()  # the node must not outlive a failed construction
-            raise
+        self._node = create_node(name, "the client node")
+        self._open_or_close(self._connect)
 
-    # -- context manager -------------------------------------------------------
-
-    def __enter__(self) -> "PlantClient":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+    # -- closing (a `with` block closes the client at its end) ------------------
 
     def close(self) -> None:
         """Releases every port and the node. The client is unusable afterwards."""
@@ -367,20 +335,31 @@ class PlantClient:
 
     def _send(self, force_n: float, target_tick: int) -> int:
         ports = self._ports if self._ports is not None else self._ensure_connected()
+
+        def payload(command: ForceCommand) -> None:
+            command.force_n = force_n
+
+        return self._publish(ports, ports.force, ForceCommand, "force", payload, target_tick)
+
+    def _publish(self, ports, publisher, command_type, what: str, payload, target_tick: int) -> int:
+        """Sends one ``command_type`` sample on ``publisher``: the next ``seq``, the
+        send time, ``payload`` (writes the command's own fields) and
+        ``target_tick``; then wakes a lockstep server. Force and voltage commands
+        share the sequence."""
         seq = self._seq + 1
         try:
-            sample = ports.force.loan_uninit()
-            command = ForceCommand.from_address(sample.payload_ptr)
+            sample = publisher.loan_uninit()
+            command = command_type.from_address(sample.payload_ptr)
             command.schema_version = self._schema_version
             command._pad0 = 0
             command.seq = seq
             command.sent_at_ns = time.monotonic_ns()
-            command.force_n = force_n
+            payload(command)
             command.target_tick = target_tick
             del command
             sample.assume_init().send()
         except (iox2.LoanError, iox2.SendError) as e:
-            raise IpcError("sending a force sample", e) from None
+            raise IpcError(f"sending a {what} sample", e) from None
         self._seq = seq
         if ports.force_event is not None:
             try:
@@ -413,31 +392,12 @@ class PlantClient:
         ports = self._ports if self._ports is not None else self._ensure_connected()
         publisher = ports.open_voltage()
         a, b = voltage_v
-        seq = self._seq + 1
-        try:
-            sample = publisher.loan_uninit()
-            command = VoltageCommand.from_address(sample.payload_ptr)
-            command.schema_version = self._schema_version
-            command._pad0 = 0
-            command.seq = seq
-            command.sent_at_ns = time.monotonic_ns()
+
+        def payload(command: VoltageCommand) -> None:
             command.voltage_v[0] = a
             command.voltage_v[1] = b
-            command.target_tick = target_tick
-            del command
-            sample.assume_init().send()
-        except (iox2.LoanError, iox2.SendError) as e:
-            raise IpcError("sending a voltage sample", e) from None
-        self._seq = seq
-        if ports.force_event is not None:
-            try:
-                # A wake-up for a lockstep server; a failure only costs latency.
-                ports.force_event.notify()
-            except iox2.NotifierNotifyError:
-                pass
-        else:
-            ports.retry_optional()
-        return seq
+
+        return self._publish(ports, publisher, VoltageCommand, "voltage", payload, target_tick)
 
     # -- receiving -------------------------------------------------------------
 

@@ -25,16 +25,21 @@ import enum
 class VibroplantError(Exception):
     """Base of every vibroplant exception."""
 
+    def __init__(self, text: str, /, **fields):
+        # ``str(e)`` is the text; each field is an attribute (``e.prefix``).
+        super().__init__(text)
+        self.__dict__.update(fields)
+
 
 class ServerNotRunning(VibroplantError):
     """The server's services do not exist (or belong to a dead server)."""
 
     def __init__(self, prefix: str, service: str):
-        self.prefix = prefix
-        self.service = service
         super().__init__(
             f"no vibroplant server on prefix `{prefix}`: service `{service}` does not exist; "
-            f"start one with `vibroplant serve --prefix {prefix}`"
+            f"start one with `vibroplant serve --prefix {prefix}`",
+            prefix=prefix,
+            service=service,
         )
 
 
@@ -46,20 +51,20 @@ class ControlUnavailable(ServerNotRunning):
             self,
             f"the vibroplant server on prefix `{prefix}` has no control plane: service "
             f"`{service}` does not exist (a server without `ctl` support?)",
+            prefix=prefix,
+            service=service,
         )
-        self.prefix = prefix
-        self.service = service
 
 
 class InvalidPrefix(VibroplantError, ValueError):
     """The prefix gives no valid iceoryx2 service or node names."""
 
     def __init__(self, prefix: str, detail: str = ""):
-        self.prefix = prefix
         extra = f" ({detail})" if detail else ""
         super().__init__(
             f"prefix `{prefix}` gives invalid iceoryx2 service names{extra}: use letters, "
-            f"digits, `-`, `_`, `.` and `/`, e.g. `lab/rig2`"
+            f"digits, `-`, `_`, `.` and `/`, e.g. `lab/rig2`",
+            prefix=prefix,
         )
 
 
@@ -67,12 +72,12 @@ class SchemaMismatch(VibroplantError):
     """A received sample carries another ``SCHEMA_VERSION`` than this client."""
 
     def __init__(self, server: int, client: int):
-        self.server = server
-        self.client = client
         super().__init__(
             f"schema version mismatch: the server sends SCHEMA_VERSION {server}, this client "
             f"speaks {client}; use a vibroplant Python package and a server built from the "
-            f"same vibroplant-schemas"
+            f"same vibroplant-schemas",
+            server=server,
+            client=client,
         )
 
 
@@ -81,12 +86,12 @@ class IncompatibleService(VibroplantError):
     alignment) or messaging pattern differs from this client's."""
 
     def __init__(self, service: str, detail: str):
-        self.service = service
-        self.detail = detail
         super().__init__(
             f"service `{service}` is incompatible with this client ({detail}): the server was "
             f"probably built with another SCHEMA_VERSION; use a vibroplant Python package and a "
-            f"server built from the same vibroplant-schemas"
+            f"server built from the same vibroplant-schemas",
+            service=service,
+            detail=detail,
         )
 
 
@@ -94,13 +99,12 @@ class Timeout(VibroplantError, TimeoutError):
     """Nothing arrived within the timeout given to the call."""
 
     def __init__(self, timeout_s: float, what: str = "new state"):
-        self.timeout_s = timeout_s
         hint = (
             " (in lockstep the server waits for send_force_for_tick of its next tick)"
             if what == "new state"
             else ""
         )
-        super().__init__(f"no {what} within {timeout_s:g} s{hint}")
+        super().__init__(f"no {what} within {timeout_s:g} s{hint}", timeout_s=timeout_s)
 
 
 class GoneReason(enum.Enum):
@@ -122,11 +126,11 @@ class ServerGone(VibroplantError):
     itself once a server serves the prefix again."""
 
     def __init__(self, prefix: str, reason: GoneReason):
-        self.prefix = prefix
-        self.reason = reason
         super().__init__(
             f"vibroplant server on prefix `{prefix}` is gone: {reason}; restart it with "
-            f"`vibroplant serve --prefix {prefix}`, this client reconnects by itself"
+            f"`vibroplant serve --prefix {prefix}`, this client reconnects by itself",
+            prefix=prefix,
+            reason=reason,
         )
 
 
@@ -134,19 +138,17 @@ class ControlRefused(VibroplantError):
     """The server answered a control request with ``ok = 0``."""
 
     def __init__(self, op: str, message: str):
-        self.op = op
-        self.message = message
-        super().__init__(f"control {op} refused by the server: {message}")
+        super().__init__(f"control {op} refused by the server: {message}", op=op, message=message)
 
 
 class ControlBusy(VibroplantError):
     """Every control-plane client slot of the server is taken (64, as in Rust)."""
 
     def __init__(self, prefix: str):
-        self.prefix = prefix
         super().__init__(
             f"busy: the control plane of prefix `{prefix}` already serves 64 clients; "
-            "close one (a process holding Control objects) and retry"
+            "close one (a process holding Control objects) and retry",
+            prefix=prefix,
         )
 
 
@@ -154,9 +156,9 @@ class IpcError(VibroplantError):
     """An iceoryx2 operation failed for another reason."""
 
     def __init__(self, operation: str, detail: object):
-        self.operation = operation
-        self.detail = str(detail)
-        super().__init__(f"iceoryx2: {operation} failed: {detail!r}")
+        super().__init__(
+            f"iceoryx2: {operation} failed: {detail!r}", operation=operation, detail=str(detail)
+        )
 
 
 class PermissionProblem(IpcError):
@@ -164,6 +166,6 @@ class PermissionProblem(IpcError):
     domain (another user's): the message names the path and says "permission"."""
 
     def __init__(self, operation: str, problem: str):
-        self.operation = operation
-        self.detail = problem
-        VibroplantError.__init__(self, f"iceoryx2: {operation} failed: {problem}")
+        VibroplantError.__init__(
+            self, f"iceoryx2: {operation} failed: {problem}", operation=operation, detail=problem
+        )

@@ -145,22 +145,48 @@ class _Wire(ctypes.Structure):
     __hash__ = None  # type: ignore[assignment]  (mutable)
 
 
-class ForceCommand(_Wire):
-    """One force command, controller → server, on ``<prefix>/force``: the p(t) of
-    eq. (7), applied −p on the frame and +p on the armature."""
-
-    #: ``target_tick`` sentinel: not lockstep, apply on arrival.
-    NOT_LOCKSTEP: ClassVar[int] = 2**64 - 1
-
-    _type_name_ = "vibroplant::ForceCommand"
-    _layout_ = (
+def _command_layout(payload: Tuple[str, Any, str]) -> Tuple[Tuple[str, Any, str], ...]:
+    """The layout of a command to the server: the header, ``payload`` (the
+    command's own field) and the tick it is for."""
+    return (
         ("schema_version", u32, "-"),  # wire contract version, SCHEMA_VERSION
         ("_pad0", u32, "-"),  # explicit padding, send 0
         ("seq", u64, "count"),  # controller sequence number, from 1; 0 = no command
         ("sent_at_ns", u64, "ns"),  # send time, CLOCK_MONOTONIC
-        ("force_n", f64, "N"),  # p(t) of eq. (7)
+        payload,
         ("target_tick", u64, "tick"),  # lockstep tick to apply at, or NOT_LOCKSTEP
     )
+
+
+class _Command(_Wire):
+    """What the commands to the server share: the header, a sequence that force
+    and voltage commands share, and the lockstep tick."""
+
+    #: ``target_tick`` sentinel: not lockstep, apply on arrival.
+    NOT_LOCKSTEP: ClassVar[int] = 2**64 - 1
+
+    @classmethod
+    def _new(cls, seq: int, sent_at_ns: int, payload: Any, target_tick: int | None, schema_version: int):
+        return cls(
+            schema_version,
+            0,
+            seq,
+            sent_at_ns,
+            payload,
+            cls.NOT_LOCKSTEP if target_tick is None else target_tick,
+        )
+
+    def is_lockstep(self) -> bool:
+        """Whether the command is bound to a tick (lockstep, or sent ahead in real time)."""
+        return self.target_tick != self.NOT_LOCKSTEP
+
+
+class ForceCommand(_Command):
+    """One force command, controller → server, on ``<prefix>/force``: the p(t) of
+    eq. (7), applied −p on the frame and +p on the armature."""
+
+    _type_name_ = "vibroplant::ForceCommand"
+    _layout_ = _command_layout(("force_n", f64, "N"))  # p(t) of eq. (7)
     _fields_ = _ctypes_fields(_layout_)
 
     @classmethod
@@ -174,36 +200,17 @@ class ForceCommand(_Wire):
     ) -> "ForceCommand":
         """A command of ``force_n`` newtons; for tick ``target_tick`` (lockstep)
         or, with ``None``, applied on arrival."""
-        return cls(
-            schema_version,
-            0,
-            seq,
-            sent_at_ns,
-            force_n,
-            cls.NOT_LOCKSTEP if target_tick is None else target_tick,
-        )
-
-    def is_lockstep(self) -> bool:
-        """Whether the command is bound to a tick."""
-        return self.target_tick != self.NOT_LOCKSTEP
+        return cls._new(seq, sent_at_ns, force_n, target_tick, schema_version)
 
 
-class VoltageCommand(_Wire):
+class VoltageCommand(_Command):
     """Coil voltages of an electromagnet plant (``exciter.kind = electromagnet``,
     ``excitation.source = external``), controller → server, on
     ``<prefix>/voltage``: groups A (pulls the armature towards +x) and B."""
 
-    NOT_LOCKSTEP: ClassVar[int] = 2**64 - 1
-
     _type_name_ = "vibroplant::VoltageCommand"
-    _layout_ = (
-        ("schema_version", u32, "-"),  # wire contract version, SCHEMA_VERSION
-        ("_pad0", u32, "-"),  # explicit padding, send 0
-        ("seq", u64, "count"),  # controller sequence number, from 1; 0 = no command
-        ("sent_at_ns", u64, "ns"),  # send time, CLOCK_MONOTONIC
-        ("voltage_v", f64 * 2, "V"),  # coil voltages of groups A and B, held over the tick
-        ("target_tick", u64, "tick"),  # lockstep tick to apply at, or NOT_LOCKSTEP
-    )
+    # Coil voltages of groups A and B, held over the tick.
+    _layout_ = _command_layout(("voltage_v", f64 * 2, "V"))
     _fields_ = _ctypes_fields(_layout_)
 
     @classmethod
@@ -217,15 +224,7 @@ class VoltageCommand(_Wire):
     ) -> "VoltageCommand":
         """A command of ``voltage_v`` volts (A, B); for tick ``target_tick``
         (lockstep) or, with ``None``, applied on arrival."""
-        command = cls(
-            schema_version,
-            0,
-            seq,
-            sent_at_ns,
-            (f64 * 2)(*voltage_v),
-            cls.NOT_LOCKSTEP if target_tick is None else target_tick,
-        )
-        return command
+        return cls._new(seq, sent_at_ns, (f64 * 2)(*voltage_v), target_tick, schema_version)
 
 
 class PlantState(_Wire):

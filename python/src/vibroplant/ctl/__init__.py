@@ -26,7 +26,7 @@ from __future__ import annotations
 import time
 from typing import Union
 
-from .._iox import domain_config, guard_registry, iox2, node_builder, permission_problem
+from .._iox import Closing, create_node, domain_config, iox2
 from ..errors import (
     ControlBusy,
     ControlRefused,
@@ -34,7 +34,6 @@ from ..errors import (
     IncompatibleService,
     InvalidPrefix,
     IpcError,
-    PermissionProblem,
     SchemaMismatch,
     ServerNotRunning,
     Timeout,
@@ -68,7 +67,7 @@ def format_value(value: Value) -> str:
     return str(value)
 
 
-class Control:
+class Control(Closing):
     """A control-plane client of one server.
 
     :param prefix: the server's service prefix.
@@ -89,33 +88,12 @@ class Control:
         self._timeout = float(timeout)
         self._client = None
         self._service = None
-        problem = guard_registry()
-        if problem:
-            raise PermissionProblem("creating the control node", problem)
         try:
-            self._node = (
-                node_builder()
-                .name(iox2.NodeName.new(node_name))
-                .signal_handling_mode(iox2.SignalHandlingMode.Disabled)
-                .create(iox2.ServiceType.Ipc)
-            )
+            name = iox2.NodeName.new(node_name)
         except iox2.SemanticStringError as e:
             raise ValueError(f"node name {node_name!r}: {e}") from None
-        except iox2.NodeCreationFailure as e:
-            # The package's own exception: never a raw iceoryx2 one.
-            problem = permission_problem()
-            if problem:
-                raise PermissionProblem("creating the control node", problem) from None
-            raise IpcError("creating the control node", e) from None
-        problem = guard_registry()
-        if problem:
-            self._node = None
-            raise PermissionProblem("creating the control node", problem)
-        try:
-            self._open()
-        except BaseException:
-            self.close()  # the node must not outlive a failed construction
-            raise
+        self._node = create_node(name, "the control node")
+        self._open_or_close(self._open)
 
     def _open(self) -> None:
         try:
@@ -152,12 +130,6 @@ class Control:
         if state_exists:
             return ControlUnavailable(self._prefix, self._names.control)
         return ServerNotRunning(self._prefix, self._names.control)
-
-    def __enter__(self) -> "Control":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def close(self) -> None:
         """Releases the port and the node."""
