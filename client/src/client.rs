@@ -15,7 +15,10 @@ use vibroplant_schemas::{
 };
 
 use crate::error::ClientError;
-use crate::open::open_pub_sub;
+use crate::open::{
+    Opened, Side, first_connection, open_node, open_pub_sub, publish, server_setters,
+    server_timeout_setter,
+};
 use crate::silence::{RECONNECT_INTERVAL, SilenceWatch, drops_ports, gone_error};
 use vibroplant_ipc::Domain;
 use vibroplant_ipc::PlantServices;
@@ -74,12 +77,8 @@ impl Default for PlantClientBuilder {
 }
 
 impl PlantClientBuilder {
-    /// The server's service prefix (`vibroplant serve --prefix`); default
-    /// [`DEFAULT_PREFIX`].
-    pub fn prefix(mut self, prefix: impl Into<String>) -> Self {
-        self.prefix = prefix.into();
-        self
-    }
+    server_setters!();
+    server_timeout_setter!();
 
     /// How [`PlantClient::wait_state`] waits; default [`WaitMode::Event`].
     pub fn wait(mut self, mode: WaitMode) -> Self {
@@ -87,25 +86,10 @@ impl PlantClientBuilder {
         self
     }
 
-    /// How long the server may stay silent (no state) before calls report
-    /// [`ClientError::ServerGone`]; default 1 s. A dead server node is
-    /// reported sooner, within a tenth of this (at least 5 ms, at most 100 ms).
-    pub fn server_timeout(mut self, timeout: Duration) -> Self {
-        self.server_timeout = timeout;
-        self
-    }
-
     /// The name of the client's iceoryx2 node, as `iox2 node list` shows it;
     /// default [`DEFAULT_NODE_NAME`].
     pub fn node_name(mut self, name: impl Into<String>) -> Self {
         self.node_name = name.into();
-        self
-    }
-
-    /// The iceoryx2 domain of the server; default [`Domain::from_env`]
-    /// (`$VIBROPLANT_DOMAIN`, else `vibroplant`).
-    pub fn domain(mut self, domain: Domain) -> Self {
-        self.domain = Some(domain);
         self
     }
 
@@ -125,11 +109,20 @@ impl PlantClientBuilder {
     /// [`ClientError::IncompatibleService`] when iceoryx2 refuses to connect
     /// the types (another schema).
     pub fn create(self) -> Result<PlantClient, ClientError> {
-        let prefix: Arc<str> = self.prefix.as_str().into();
-        let services =
-            PlantServices::new(&self.prefix).map_err(|_| ClientError::InvalidPrefix {
-                prefix: prefix.clone(),
-            })?;
+        let opened = open_node(
+            &self.prefix,
+            self.domain,
+            &self.node_name,
+            // A library must not take over the application's SIGINT/SIGTERM.
+            SignalHandlingMode::Disabled,
+            Side::Client,
+        )?;
+        let Opened {
+            prefix,
+            services,
+            domain,
+            node,
+        } = opened;
         let names = services.names().clone();
         let service_names = Names {
             force: names.force.as_str().into(),
@@ -137,20 +130,6 @@ impl PlantClientBuilder {
             state: names.state.as_str().into(),
             services,
         };
-        let node_name = NodeName::new(&self.node_name)
-            .map_err(|e| ClientError::ipc("naming the client node", e))?;
-        let domain = Domain::given_or_env(self.domain).map_err(|problem| ClientError::Ipc {
-            operation: "choosing the iceoryx2 domain",
-            detail: problem.to_string().into(),
-        })?;
-        let builder = domain
-            .node_builder()
-            .name(&node_name)
-            // A library must not take over the application's SIGINT/SIGTERM.
-            .signal_handling_mode(SignalHandlingMode::Disabled);
-        let node = domain
-            .create_node::<ipc::Service>(builder)
-            .map_err(|e| ClientError::node(&domain, "creating the client node", e))?;
         let now = Instant::now();
         let mut client = PlantClient {
             ports: None,
@@ -166,12 +145,7 @@ impl PlantClientBuilder {
             state_arrived: false,
             status: None,
         };
-        client.connect().map_err(|e| match e {
-            e @ ClientError::ServerNotRunning { .. } => {
-                e.or_permission(&domain, "opening the server's services")
-            }
-            e => e,
-        })?;
+        first_connection(client.connect(), &domain)?;
         Ok(client)
     }
 }
@@ -335,14 +309,11 @@ impl PlantClient {
         }
         let seq = self.seq + 1;
         let command = VoltageCommand::new(seq, monotonic_ns(), voltage_v).for_tick(target_tick);
-        let publisher = ports.voltage.as_ref().expect("opened above");
-        let sample = publisher
-            .loan_uninit()
-            .map_err(|e| ClientError::ipc("loaning a voltage sample", e))?;
-        sample
-            .write_payload(command)
-            .send()
-            .map_err(|e| ClientError::ipc("sending a voltage sample", e))?;
+        publish(
+            ports.voltage.as_ref().expect("opened above"),
+            command,
+            ["loaning a voltage sample", "sending a voltage sample"],
+        )?;
         self.sent(seq, target_tick);
         Ok(seq)
     }
@@ -352,14 +323,11 @@ impl PlantClient {
         let seq = self.seq + 1;
         let command = ForceCommand::new(seq, monotonic_ns(), force_n).for_tick(target_tick);
         let ports = self.ports.as_mut().expect("connected");
-        let sample = ports
-            .force
-            .loan_uninit()
-            .map_err(|e| ClientError::ipc("loaning a force sample", e))?;
-        sample
-            .write_payload(command)
-            .send()
-            .map_err(|e| ClientError::ipc("sending a force sample", e))?;
+        publish(
+            &ports.force,
+            command,
+            ["loaning a force sample", "sending a force sample"],
+        )?;
         self.sent(seq, target_tick);
         Ok(seq)
     }

@@ -102,22 +102,11 @@ impl Default for ControlClientBuilder {
 }
 
 impl ControlClientBuilder {
-    /// The server's service prefix (`vibroplant serve --prefix`); default
-    /// [`DEFAULT_PREFIX`].
-    pub fn prefix(mut self, prefix: impl Into<String>) -> Self {
-        self.prefix = prefix.into();
-        self
-    }
+    crate::open::server_setters!();
 
     /// How long each request waits for the server's answer; default 3 s.
     pub fn timeout(mut self, timeout: Duration) -> Self {
         self.timeout = timeout;
-        self
-    }
-
-    /// The iceoryx2 domain of the server; default [`Domain::from_env`].
-    pub fn domain(mut self, domain: Domain) -> Self {
-        self.domain = Some(domain);
         self
     }
 

@@ -9,7 +9,9 @@ use vibroplant_schemas::{DEFAULT_PREFIX, PlantState, SCHEMA_VERSION, ServerStatu
 
 use crate::client::DEFAULT_SERVER_TIMEOUT;
 use crate::error::ClientError;
-use crate::open::open_pub_sub;
+use crate::open::{
+    Side, first_connection, open_node, open_pub_sub, server_setters, server_timeout_setter,
+};
 use crate::silence::{SilenceWatch, drops_ports, gone_error};
 use vibroplant_ipc::Domain;
 use vibroplant_ipc::PlantServices;
@@ -44,27 +46,8 @@ impl Default for PlantMonitorBuilder {
 }
 
 impl PlantMonitorBuilder {
-    /// The server's service prefix (`vibroplant serve --prefix`); default
-    /// [`DEFAULT_PREFIX`].
-    pub fn prefix(mut self, prefix: impl Into<String>) -> Self {
-        self.prefix = prefix.into();
-        self
-    }
-
-    /// How long the server may send no state before calls report
-    /// [`ClientError::ServerGone`]; default 1 s. As for
-    /// [`PlantClientBuilder::server_timeout`](crate::PlantClientBuilder::server_timeout),
-    /// a dead or stopped server is reported sooner.
-    pub fn server_timeout(mut self, timeout: Duration) -> Self {
-        self.server_timeout = timeout;
-        self
-    }
-
-    /// The iceoryx2 domain of the server; default [`Domain::from_env`].
-    pub fn domain(mut self, domain: Domain) -> Self {
-        self.domain = Some(domain);
-        self
-    }
+    server_setters!();
+    server_timeout_setter!();
 
     /// The name of the monitor's iceoryx2 node; default [`DEFAULT_MONITOR_NODE_NAME`].
     pub fn node_name(mut self, name: impl Into<String>) -> Self {
@@ -86,39 +69,22 @@ impl PlantMonitorBuilder {
     /// does not exist or its server is dead, [`ClientError::InvalidPrefix`]
     /// and [`ClientError::IncompatibleService`] as [`PlantClient`](crate::PlantClient) does.
     pub fn create(self) -> Result<PlantMonitor, ClientError> {
-        let prefix: Arc<str> = self.prefix.as_str().into();
-        let services =
-            PlantServices::new(&self.prefix).map_err(|_| ClientError::InvalidPrefix {
-                prefix: prefix.clone(),
-            })?;
-        let node_name = NodeName::new(&self.node_name)
-            .map_err(|e| ClientError::ipc("naming the monitor node", e))?;
-        let domain = Domain::given_or_env(self.domain).map_err(|problem| ClientError::Ipc {
-            operation: "choosing the iceoryx2 domain",
-            detail: problem.to_string().into(),
-        })?;
-        let builder = domain
-            .node_builder()
-            .name(&node_name)
-            .signal_handling_mode(self.signal_handling);
-        let node = domain
-            .create_node::<ipc::Service>(builder)
-            .map_err(|e| ClientError::node(&domain, "creating the monitor node", e))?;
-        let now = Instant::now();
+        let opened = open_node(
+            &self.prefix,
+            self.domain,
+            &self.node_name,
+            self.signal_handling,
+            Side::Monitor,
+        )?;
         let mut monitor = PlantMonitor {
             ports: None,
-            node,
-            state_name: services.names().state.as_str().into(),
-            services,
-            prefix,
-            silence: SilenceWatch::new(self.server_timeout, now),
+            node: opened.node,
+            state_name: opened.services.names().state.as_str().into(),
+            services: opened.services,
+            prefix: opened.prefix,
+            silence: SilenceWatch::new(self.server_timeout, Instant::now()),
         };
-        monitor.connect().map_err(|e| match e {
-            e @ ClientError::ServerNotRunning { .. } => {
-                e.or_permission(&domain, "opening the server's services")
-            }
-            e => e,
-        })?;
+        first_connection(monitor.connect(), &opened.domain)?;
         Ok(monitor)
     }
 }

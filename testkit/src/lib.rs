@@ -8,8 +8,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Mutex, MutexGuard, Once};
 use std::time::{Duration, Instant};
 
-use vibroplant_client::Domain;
 use vibroplant_client::testing::{Resources, nodes_of_process_in, remove_stale_resources_in};
+use vibroplant_client::{ClientError, Domain, GoneReason};
 
 /// `target/<profile>/<name>`: a program of `vibroplant-cli` (`vibroplant`,
 /// `vibroplant-drive`, `vibroplant-monitor`) in the build profile of this test or
@@ -235,4 +235,13 @@ pub fn spawn_self(test: &str, env: &str, value: &str) -> ChildGuard {
         .spawn()
         .unwrap_or_else(|e| panic!("spawn {test}: {e}"));
     ChildGuard(child)
+}
+
+/// Asserts that `err` is [`ClientError::ServerGone`] for one of `reasons`.
+#[track_caller]
+pub fn assert_gone(err: &ClientError, reasons: &[GoneReason]) {
+    assert!(
+        matches!(err, ClientError::ServerGone { reason, .. } if reasons.contains(reason)),
+        "{err:?}"
+    );
 }

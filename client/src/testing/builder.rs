@@ -66,6 +66,17 @@ impl TestServerBuilder {
         self
     }
 
+    /// The damped electromagnet plant of the README, driven from outside by voltages
+    /// (`exciter.kind = electromagnet`, `plant.c2 = 1e6`, `plant.mu1 = 290`,
+    /// `plant.mu_i3 = 500`, `excitation.source = external`).
+    pub fn electromagnet_external(self) -> Self {
+        self.set("exciter.kind", "electromagnet")
+            .set("plant.c2", "1e6")
+            .set("plant.mu1", 290)
+            .set("plant.mu_i3", 500)
+            .set("excitation.source", "external")
+    }
+
     /// Extra arguments after `serve …`, e.g. `--duration 2`.
     pub fn arg(mut self, arg: impl Into<OsString>) -> Self {
         self.args.push(arg.into());

@@ -69,6 +69,20 @@ pub use resources::{
 pub use server::{ServerExit, TestServer};
 pub use unique::unique_prefix;
 
+/// A node for a test's own peer (a stand-in server, a second or foreign publisher)
+/// named `name`, in the domain of `$VIBROPLANT_DOMAIN` (else `vibroplant`), leaving
+/// SIGINT/SIGTERM to the test.
+pub fn peer_node(
+    name: &str,
+) -> Result<iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>, Box<dyn core::error::Error>> {
+    use iceoryx2::prelude::*;
+    Ok(crate::Domain::from_env()?
+        .node_builder()
+        .name(&NodeName::new(name)?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()?)
+}
+
 /// Env variable naming the `vibroplant` binary for [`TestServer`].
 pub const BINARY_ENV: &str = "VIBROPLANT_BIN";
 

@@ -4,6 +4,8 @@
 
 use std::time::{Duration, Instant};
 
+use vibroplant_testkit::assert_gone;
+
 use crate::common::{FakeServer, TestResult, fake_server_child_entry, spawn_fake_server_child};
 use vibroplant_client::testing::{
     Resources, nodes_of_process, remove_stale_resources_of, unique_prefix,
@@ -23,6 +25,22 @@ fn fake_server_child() {
 fn assert_no_residue(resources: &Resources) {
     let left = resources.left();
     assert!(left.is_empty(), "iceoryx2 residue: {left:#?}");
+}
+
+/// A stand-in server on `prefix` and a client of it with `server_timeout`, once the
+/// first state has arrived.
+fn connected(
+    prefix: &str,
+    server_timeout: Duration,
+) -> Result<(FakeServer, PlantClient), Box<dyn core::error::Error>> {
+    let mut server = FakeServer::new(prefix)?;
+    let mut client = PlantClient::builder()
+        .prefix(prefix)
+        .server_timeout(server_timeout)
+        .create()?;
+    server.publish(None)?;
+    client.wait_state(Duration::from_secs(5))?;
+    Ok((server, client))
 }
 
 #[test]
@@ -182,13 +200,11 @@ fn forces_and_states_flow(mode: WaitMode) -> TestResult {
 }
 
 #[test]
-fn forces_and_states_flow_with_event_waiting() -> TestResult {
-    forces_and_states_flow(WaitMode::Event)
-}
-
-#[test]
-fn forces_and_states_flow_with_spin_waiting() -> TestResult {
-    forces_and_states_flow(WaitMode::Spin)
+fn forces_and_states_flow_in_both_wait_modes() -> TestResult {
+    for wait in [WaitMode::Event, WaitMode::Spin] {
+        forces_and_states_flow(wait).map_err(|e| format!("{wait:?}: {e}"))?;
+    }
+    Ok(())
 }
 
 #[test]
@@ -196,27 +212,12 @@ fn stopped_server_is_gone_and_a_new_one_is_picked_up() -> TestResult {
     let prefix = unique_prefix("stopped");
     let mut resources = Resources::capture(&prefix);
     {
-        let mut server = FakeServer::new(&prefix)?;
-        let mut client = PlantClient::builder()
-            .prefix(&prefix)
-            .server_timeout(Duration::from_millis(200))
-            .create()?;
-        server.publish(None)?;
-        client.wait_state(Duration::from_secs(5))?;
+        let (server, mut client) = connected(&prefix, Duration::from_millis(200))?;
         resources.add_now();
         drop(server);
 
         let err = client.wait_state(Duration::from_secs(10)).unwrap_err();
-        assert!(
-            matches!(
-                err,
-                ClientError::ServerGone {
-                    reason: GoneReason::Stopped,
-                    ..
-                }
-            ),
-            "{err:?}"
-        );
+        assert_gone(&err, &[GoneReason::Stopped]);
         // ServerGone, not Timeout: reported before the 10 s wait ran out.
         assert!(
             err.to_string()
@@ -277,16 +278,7 @@ fn killed_server_is_reported_gone_and_the_client_continues_after_a_restart() -> 
         };
         // NodeDead, or Stopped when another process's node creation (iceoryx2
         // cleans dead nodes then) removed the dead node before we looked.
-        assert!(
-            matches!(
-                err,
-                ClientError::ServerGone {
-                    reason: GoneReason::NodeDead | GoneReason::Stopped,
-                    ..
-                }
-            ),
-            "{err:?}"
-        );
+        assert_gone(&err, &[GoneReason::NodeDead, GoneReason::Stopped]);
         // ServerGone, not Timeout: reported before the 10 s wait ran out.
         // The client removed the dead server's node (or another process
         // did, and may still be at it).
@@ -334,24 +326,9 @@ fn silent_server_is_reported_gone_but_the_connection_is_kept() -> TestResult {
     let prefix = unique_prefix("silent");
     let mut resources = Resources::capture(&prefix);
     {
-        let mut server = FakeServer::new(&prefix)?;
-        let mut client = PlantClient::builder()
-            .prefix(&prefix)
-            .server_timeout(Duration::from_millis(100))
-            .create()?;
-        server.publish(None)?;
-        client.wait_state(Duration::from_secs(5))?;
+        let (mut server, mut client) = connected(&prefix, Duration::from_millis(100))?;
         let err = client.wait_state(Duration::from_secs(5)).unwrap_err();
-        assert!(
-            matches!(
-                err,
-                ClientError::ServerGone {
-                    reason: GoneReason::Silent,
-                    ..
-                }
-            ),
-            "{err:?}"
-        );
+        assert_gone(&err, &[GoneReason::Silent]);
         assert!(client.is_connected());
         server.publish(None)?;
         assert_eq!(client.wait_state(Duration::from_secs(5))?.tick, 2);

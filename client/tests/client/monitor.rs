@@ -49,11 +49,11 @@ fn no_server_is_server_not_running() {
     let err = PlantMonitor::builder()
         .prefix(&prefix)
         .create()
-        .expect_err("nobody serves the prefix");
-    assert!(
-        matches!(err, ClientError::ServerNotRunning { .. }),
-        "{err:?}"
-    );
+        .unwrap_err();
+    let ClientError::ServerNotRunning { service, .. } = &err else {
+        panic!("expected ServerNotRunning, got {err:?}");
+    };
+    assert_eq!(&**service, format!("{prefix}/state"));
     assert!(
         err.to_string().contains(&format!("`{prefix}/state`")),
         "{err}"

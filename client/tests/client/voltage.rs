@@ -14,12 +14,7 @@ const PATIENCE: Duration = Duration::from_secs(30);
 
 /// The damped electromagnet plant, driven from outside.
 fn electromagnet() -> TestServerBuilder {
-    TestServer::builder()
-        .set("exciter.kind", "electromagnet")
-        .set("plant.c2", "1e6")
-        .set("plant.mu1", 290)
-        .set("plant.mu_i3", 500)
-        .set("excitation.source", "external")
+    TestServer::builder().electromagnet_external()
 }
 
 /// The voltages of tick k: a half-wave at 50 Hz, 60 V.

@@ -37,12 +37,7 @@ pub struct FakeServer {
 impl FakeServer {
     pub fn new(prefix: &str) -> Result<Self, Box<dyn core::error::Error>> {
         let services = PlantServices::new(prefix)?;
-        let node = vibroplant_client::Domain::from_env()
-            .unwrap()
-            .node_builder()
-            .name(&NodeName::new("vibroplant-fake-server")?)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()?;
+        let node = vibroplant_client::testing::peer_node("vibroplant-fake-server")?;
         // The server's own definitions: clients open exactly these.
         let state_service = services.state(&node).create()?;
         let force_service = services.force(&node).create()?;
