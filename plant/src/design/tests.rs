@@ -16,30 +16,45 @@ fn verdict(quantity: &str) -> Verdict {
     paper().row(quantity).unwrap().verdict
 }
 
+/// Our value of `quantity` is within `tolerance` of `value`, with `verdict` against
+/// the paper's printed one.
+#[track_caller]
+fn assert_row(quantity: &str, value: f64, tolerance: f64, expected: Verdict) {
+    let ours = ours(quantity);
+    assert!(
+        (ours - value).abs() < tolerance,
+        "{quantity} = {ours}, not {value} ± {tolerance}"
+    );
+    assert_eq!(verdict(quantity), expected, "{quantity}");
+}
+
+/// The equations whose value is all there is to check: the paper's printed value
+/// (within the printed digits) and the verdict against it.
 #[test]
-fn eq12_reactive_mass_is_3_858_kg() {
-    assert!((ours("m_p") - 3.858).abs() < 0.0005);
-    assert_eq!(verdict("m_p"), Verdict::Agrees);
+fn eqs_12_to_20_give_the_printed_values_with_their_verdicts() {
+    for (quantity, value, tolerance, verdict) in [
+        // eq. (12): the reactive mass, 3.858 kg
+        ("m_p", 3.858, 0.0005, Verdict::Agrees),
+        // The reduced mass per spring, 2.756 kg
+        ("m_361", 2.756, 0.0005, Verdict::Agrees),
+        // eq. (14): the spring set, 2.313e6 N/m
+        ("c_1", 2.313e6, 500.0, Verdict::Agrees),
+        // eq. (15): a single spring, 2.891e5 N/m
+        ("c_11", 2.891e5, 50.0, Verdict::Agrees),
+        // eq. (17) inherits the eq. (16) difference
+        ("b", 0.0024214, 0.00000005, Verdict::Differs),
+        // eq. (20): the isolation frequency, 61.85 rad/s
+        ("Omega_is_computed", 61.85, 0.005, Verdict::Agrees),
+    ] {
+        assert_row(quantity, value, tolerance, verdict);
+    }
 }
 
 #[test]
 fn eq13_printed_22_048_is_an_arithmetic_slip() {
     // 56.742·36.055 / 92.797 = 22.0463…, not 22.048.
-    assert!((ours("m_36") - 22.046).abs() < 0.0005);
     assert!((ours("m_36") - 22.048).abs() > 0.001);
-    assert_eq!(verdict("m_36"), Verdict::Differs);
-}
-
-#[test]
-fn reduced_mass_per_spring_is_2_756_kg() {
-    assert!((ours("m_361") - 2.756).abs() < 0.0005);
-    assert_eq!(verdict("m_361"), Verdict::Agrees);
-}
-
-#[test]
-fn eq14_spring_set_is_2_313e6_n_per_m() {
-    assert!((ours("c_1") - 2.313e6).abs() < 500.0);
-    assert_eq!(verdict("c_1"), Verdict::Agrees);
+    assert_row("m_36", 22.046, 0.0005, Verdict::Differs);
 }
 
 #[test]
@@ -51,15 +66,8 @@ fn eq14_with_m_361_as_written_would_give_c11_not_c1() {
 }
 
 #[test]
-fn eq15_single_spring_is_2_891e5_n_per_m() {
-    assert!((ours("c_11") - 2.891e5).abs() < 50.0);
-    assert_eq!(verdict("c_11"), Verdict::Agrees);
-}
-
-#[test]
 fn eq16_printed_0_077_m_does_not_follow_from_its_formula() {
-    assert!((ours("l_c") - 0.08707).abs() < 0.000005);
-    assert_eq!(verdict("l_c"), Verdict::Differs);
+    assert_row("l_c", 0.08707, 0.000005, Verdict::Differs);
     let with_paper_c1 = flat_spring_length_m(&DesignInputs::default(), 2.313e6);
     assert!((with_paper_c1 - 0.077).abs() > 0.01);
 }
@@ -71,31 +79,17 @@ fn eq17_reproduces_2_15_mm_from_the_paper_substituted_l_c() {
 }
 
 #[test]
-fn eq17_inherits_the_eq16_difference() {
-    assert!((ours("b") - 0.0024214).abs() < 0.00000005);
-    assert_eq!(verdict("b"), Verdict::Differs);
-}
-
-#[test]
 fn eq18_isolation_target_is_62_8_rad_per_s() {
-    assert!((ours("Omega_is") - 62.8).abs() < 0.05);
     assert!((ours("Omega_is") - 62.832).abs() < 0.0005);
-    assert_eq!(verdict("Omega_is"), Verdict::Agrees);
+    assert_row("Omega_is", 62.8, 0.05, Verdict::Agrees);
 }
 
 #[test]
 fn eq19_coil_spring_is_77000_n_per_m_with_d_to_the_fourth() {
-    assert!((ours("c_is") - 77000.0).abs() < 0.5);
-    assert_eq!(verdict("c_is"), Verdict::Agrees);
+    assert_row("c_is", 77000.0, 0.5, Verdict::Agrees);
     // The rate scales with d⁴: doubling the wire multiplies it by 16.
     let thick = coil_spring_stiffness_n_m(7.7e10, 0.012, 0.030, 6);
     assert!((thick / ours("c_is") - 16.0).abs() < 1e-9);
-}
-
-#[test]
-fn eq20_isolation_frequency_is_61_85_rad_per_s() {
-    assert!((ours("Omega_is_computed") - 61.85).abs() < 0.005);
-    assert_eq!(verdict("Omega_is_computed"), Verdict::Agrees);
 }
 
 #[test]

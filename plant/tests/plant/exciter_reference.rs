@@ -332,6 +332,31 @@ impl Deviation {
     }
 }
 
+/// Steps the reference `y` over tick `k` and returns the coil voltages the
+/// simulation under test gets for it: `voltages[k]`, held, or (`None`) none, the
+/// reference driving its own half-wave at the configured amplitude and frequency.
+fn step_reference(
+    config: &PlantConfig,
+    voltages: Option<&[[f64; 2]]>,
+    k: usize,
+    y: &mut [f64; 8],
+) -> [f64; 2] {
+    let dt = config.integration.dt_s;
+    let e = &config.exciter;
+    let (u, drive) = match voltages {
+        Some(v) => (v[k], Drive::Held(v[k])),
+        None => (
+            [0.0; 2],
+            Drive::HalfWave {
+                u: e.voltage_amplitude_v,
+                omega: config.excitation.omega_rad_s,
+            },
+        ),
+    };
+    tick(Plant::new(&config.plant, e, drive), k as f64 * dt, dt, y);
+    u
+}
+
 /// Runs the rig and the reference side by side for `ticks`; returns the
 /// deviations and how many ticks ended with a blocked (ψ = 0) coil.
 fn compare(
@@ -341,30 +366,13 @@ fn compare(
 ) -> (Deviation, usize) {
     let mut rig = Rig::new(config).expect("a valid, stable electromagnet plant");
     assert!(rig.is_electromagnet());
-    let dt = config.integration.dt_s;
-    let e = &config.exciter;
     let mut y = [0.0; 8];
     let mut dev = Deviation::default();
     let mut blocked_ticks = 0;
     for k in 0..ticks {
-        let (u, drive) = match voltages {
-            Some(v) => (v[k], Drive::Held(v[k])),
-            None => (
-                [0.0; 2],
-                Drive::HalfWave {
-                    u: e.voltage_amplitude_v,
-                    omega: config.excitation.omega_rad_s,
-                },
-            ),
-        };
+        let u = step_reference(config, voltages, k, &mut y);
         rig.step_coil(u);
         assert!(!rig.is_faulted(), "tick {k}: {:?}", rig.strike());
-        tick(
-            Plant::new(&config.plant, e, drive),
-            k as f64 * dt,
-            dt,
-            &mut y,
-        );
         let s = rig.state();
         let sim: [f64; 8] = std::array::from_fn(|r| if r < 6 { s.z[r] } else { s.flux_wb[r - 6] });
         dev.add(&sim, &y);
@@ -513,24 +521,9 @@ fn substep_error(
     let mut y = [0.0; 8];
     let mut dev = Deviation::default();
     for k in 0..ticks {
-        let (u, drive) = match voltages {
-            Some(v) => (v[k], Drive::Held(v[k])),
-            None => (
-                [0.0; 2],
-                Drive::HalfWave {
-                    u: e.voltage_amplitude_v,
-                    omega: config.excitation.omega_rad_s,
-                },
-            ),
-        };
+        let u = step_reference(config, voltages, k, &mut y);
         coupled.step(&mut state, u).expect("no strike");
         state.tick += 1;
-        tick(
-            Plant::new(&config.plant, e, drive),
-            k as f64 * dt,
-            dt,
-            &mut y,
-        );
         let sim: [f64; 8] = std::array::from_fn(|r| {
             if r < 6 {
                 state.z[r]

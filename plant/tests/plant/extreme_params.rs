@@ -11,6 +11,11 @@ const EXTREMES: [f64; 12] = [
     0.0, 4e-324, 1e-310, 1e-300, 1e-12, 1.0, 56.742, 2.313e6, 1e12, 1e100, 1e300, 1e308,
 ];
 
+/// The paper's masses m_a, m_n, m_p, kg.
+const PAPER_M: [f64; 3] = [56.742, 36.055, 3.858];
+/// The paper's stiffnesses c1, c2, c_i3, N/m.
+const PAPER_C: [f64; 3] = [2.313e6, 0.0, 77e3];
+
 fn config_with(
     m: [f64; 3],
     c: [f64; 3],
@@ -60,9 +65,9 @@ fn check(config: &PlantConfig, ticks: u64) -> bool {
 fn subnormal_masses_are_refused_naming_the_mass() {
     for (i, key) in ["plant.m_a", "plant.m_n", "plant.m_p"].iter().enumerate() {
         for tiny in [4e-324, 1e-310] {
-            let mut m = [56.742, 36.055, 3.858];
+            let mut m = PAPER_M;
             m[i] = tiny;
-            let config = config_with(m, [2.313e6, 0.0, 77e3], [0.0; 3], 480.0, 314.0);
+            let config = config_with(m, PAPER_C, [0.0; 3], 480.0, 314.0);
             let e = Rig::new(&config).unwrap_err();
             assert_eq!(e.field, *key, "{e}");
         }
@@ -85,25 +90,13 @@ fn tiny_mass_with_huge_stiffness_is_refused_not_a_hang() {
 
 #[test]
 fn huge_stiffness_is_refused_not_nan_rows() {
-    let config = config_with(
-        [56.742, 36.055, 3.858],
-        [1e308, 0.0, 77e3],
-        [0.0; 3],
-        480.0,
-        314.0,
-    );
+    let config = config_with(PAPER_M, [1e308, 0.0, 77e3], [0.0; 3], 480.0, 314.0);
     assert_eq!(Rig::new(&config).unwrap_err().field, "plant");
 }
 
 #[test]
 fn huge_drive_frequency_is_refused_naming_omega() {
-    let config = config_with(
-        [56.742, 36.055, 3.858],
-        [2.313e6, 0.0, 77e3],
-        [0.0; 3],
-        480.0,
-        1e308,
-    );
+    let config = config_with(PAPER_M, PAPER_C, [0.0; 3], 480.0, 1e308);
     assert_eq!(
         Rig::new(&config).unwrap_err().field,
         "excitation.omega_rad_s"
@@ -115,8 +108,8 @@ fn every_extreme_value_alone_ends_finite_or_refused() {
     let mut accepted = 0;
     for slot in 0..11 {
         for &v in &EXTREMES {
-            let mut m = [56.742, 36.055, 3.858];
-            let mut c = [2.313e6, 0.0, 77e3];
+            let mut m = PAPER_M;
+            let mut c = PAPER_C;
             let mut mu = [0.0; 3];
             let (mut amplitude, mut omega) = (480.0, 314.0);
             match slot {
