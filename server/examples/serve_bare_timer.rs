@@ -7,13 +7,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let seconds: u64 = args.first().map_or(30, |s| s.parse().expect("SECONDS"));
     let knobs = if args.get(1).is_some_and(|a| a == "knobs") {
-        Knobs {
-            cpu: Some(1),
-            fifo_priority: Some(80),
-            mlockall: true,
-            cpu_dma_latency: true,
-            timer_slack_ns: Some(1),
-        }
+        Knobs::all(1, 80)
     } else {
         Knobs::default()
     };

@@ -10,8 +10,10 @@ use std::io::Write;
 use std::time::{Duration, Instant};
 
 use clap::{Parser, Subcommand};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use vibroplant_ipc::PlantServices;
+use vibroplant_ipc::{PlantServices, PubSub, PubSubBuilder};
 use vibroplant_schemas::{ControlRequest, ForceCommand, SCHEMA_VERSION, flags, op as ops};
 use vibroplant_server::rt::{Timing, now_ns};
 
@@ -79,6 +81,42 @@ enum Cmd {
     },
 }
 
+/// The server's publish–subscribe service `what`, opened (a panic says which).
+fn opened<T: core::fmt::Debug + ZeroCopySend + 'static>(
+    service: PubSubBuilder<T>,
+    what: &str,
+) -> PubSub<T> {
+    service
+        .open()
+        .unwrap_or_else(|e| panic!("open {what}: {e:?}"))
+}
+
+/// A subscriber of the server's service `what`.
+fn subscriber<T: core::fmt::Debug + ZeroCopySend + 'static>(
+    service: PubSubBuilder<T>,
+    what: &str,
+) -> Subscriber<ipc::Service, T, ()> {
+    opened(service, what).subscriber_builder().create().unwrap()
+}
+
+/// A publisher on the server's service `what`.
+fn publisher<T: core::fmt::Debug + ZeroCopySend + 'static>(
+    service: PubSubBuilder<T>,
+    what: &str,
+) -> Publisher<ipc::Service, T, ()> {
+    opened(service, what).publisher_builder().create().unwrap()
+}
+
+/// The server's event service `what`, opened (a panic says which).
+fn opened_event(
+    service: iceoryx2::service::builder::event::Builder<ipc::Service>,
+    what: &str,
+) -> iceoryx2::service::port_factory::event::PortFactory<ipc::Service> {
+    service
+        .open()
+        .unwrap_or_else(|e| panic!("open {what}: {e:?}"))
+}
+
 fn node() -> Node<ipc::Service> {
     vibroplant_ipc::Domain::from_env()
         .unwrap()
@@ -105,13 +143,7 @@ fn main() {
         } => {
             let node = node();
             let services = PlantServices::new(&prefix).expect("valid prefix");
-            let publisher = services
-                .force(&node)
-                .open()
-                .expect("open force (is the server running?)")
-                .publisher_builder()
-                .create()
-                .unwrap();
+            let publisher = publisher(services.force(&node), "force (is the server running?)");
             let period = (1e9 / rate_hz) as u64;
             let start = now_ns();
             let every = |n: Option<u64>, seq: u64| n.is_some_and(|n| seq.is_multiple_of(n));
@@ -161,20 +193,8 @@ fn main() {
 fn listen(prefix: &str, seconds: f64) {
     let node = node();
     let services = PlantServices::new(prefix).expect("valid prefix");
-    let state = services
-        .state(&node)
-        .open()
-        .expect("open state")
-        .subscriber_builder()
-        .create()
-        .unwrap();
-    let status = services
-        .status(&node)
-        .open()
-        .expect("open status")
-        .subscriber_builder()
-        .create()
-        .unwrap();
+    let state = subscriber(services.state(&node), "state");
+    let status = subscriber(services.status(&node), "status");
     let t0 = Instant::now();
     let (mut n, mut gaps, mut flags_seen, mut last_tick) = (0u64, 0u64, 0u32, None::<u64>);
     let mut last_status = None;
@@ -228,31 +248,13 @@ fn lockstep(
 ) {
     let node = node();
     let services = PlantServices::new(prefix).expect("valid prefix");
-    let force = services
-        .force(&node)
-        .open()
-        .expect("open force")
-        .publisher_builder()
-        .create()
-        .unwrap();
-    let notifier = services
-        .force_event(&node)
-        .open()
-        .expect("open force_event")
+    let force = publisher(services.force(&node), "force");
+    let notifier = opened_event(services.force_event(&node), "force_event")
         .notifier_builder()
         .create()
         .unwrap();
-    let state = services
-        .state(&node)
-        .open()
-        .expect("open state")
-        .subscriber_builder()
-        .create()
-        .unwrap();
-    let listener = services
-        .state_event(&node)
-        .open()
-        .expect("open state_event")
+    let state = subscriber(services.state(&node), "state");
+    let listener = opened_event(services.state_event(&node), "state_event")
         .listener_builder()
         .create()
         .unwrap();

@@ -62,6 +62,15 @@ fn check(status: Status, value: impl Into<String>, fix: impl Into<String>) -> Ch
     }
 }
 
+/// [`Status::Ok`] when `ok`, else a warning with `fix`.
+fn ok_or_warn(ok: bool, value: String, fix: &str) -> Check {
+    if ok {
+        check(Status::Ok, value, "")
+    } else {
+        check(Status::Warn, value, fix)
+    }
+}
+
 /// The bare timer run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Measurement {
@@ -164,15 +173,11 @@ fn preemption() -> Check {
         Some(d) => format!("{model} (mode {d})"),
         None => model.to_owned(),
     };
-    if model == "PREEMPT_RT" {
-        check(Status::Ok, value, "")
-    } else {
-        check(
-            Status::Warn,
-            value,
-            "boot a PREEMPT_RT kernel (Debian: apt install linux-image-rt-amd64); or at least preempt=full",
-        )
-    }
+    ok_or_warn(
+        model == "PREEMPT_RT",
+        value,
+        "boot a PREEMPT_RT kernel (Debian: apt install linux-image-rt-amd64); or at least preempt=full",
+    )
 }
 
 /// Whether `cpu` is in a kernel CPU list like `1-3,5`.
@@ -345,15 +350,11 @@ fn rtprio(p: &rt::Privileges) -> Check {
         limit_text(p.rlimit_rtprio),
         if p.cap_sys_nice { ", CAP_SYS_NICE" } else { "" }
     );
-    if p.cap_sys_nice || p.rlimit_rtprio != Some(0) {
-        check(Status::Ok, value, "")
-    } else {
-        check(
-            Status::Warn,
-            value,
-            "SCHED_FIFO needs it: `@realtime - rtprio 95` in /etc/security/limits.conf (or setcap cap_sys_nice+ep vibroplant)",
-        )
-    }
+    ok_or_warn(
+        p.cap_sys_nice || p.rlimit_rtprio != Some(0),
+        value,
+        "SCHED_FIFO needs it: `@realtime - rtprio 95` in /etc/security/limits.conf (or setcap cap_sys_nice+ep vibroplant)",
+    )
 }
 
 fn memlock(p: &rt::Privileges) -> Check {
@@ -363,15 +364,11 @@ fn memlock(p: &rt::Privileges) -> Check {
             .map_or("unlimited".to_owned(), |v| format!("{} KiB", v / 1024)),
         if p.cap_ipc_lock { ", CAP_IPC_LOCK" } else { "" }
     );
-    if p.cap_ipc_lock || p.rlimit_memlock.is_none() {
-        check(Status::Ok, value, "")
-    } else {
-        check(
-            Status::Warn,
-            value,
-            "mlockall needs it: `@realtime - memlock unlimited` in /etc/security/limits.conf",
-        )
-    }
+    ok_or_warn(
+        p.cap_ipc_lock || p.rlimit_memlock.is_none(),
+        value,
+        "mlockall needs it: `@realtime - memlock unlimited` in /etc/security/limits.conf",
+    )
 }
 
 fn statvfs(path: &str) -> Option<(u64, u64)> {
@@ -461,15 +458,11 @@ fn timer_loop(m: &Measurement) -> Check {
         m.overruns,
         m.overruns_per_100k
     );
-    if m.overruns == 0 {
-        check(Status::Ok, value, "")
-    } else {
-        check(
-            Status::Warn,
-            value,
-            "overruns of a bare timer loop are the machine's: fix the warnings above, try server.realtime = \"auto\"; on a VM the hypervisor's stalls remain",
-        )
-    }
+    ok_or_warn(
+        m.overruns == 0,
+        value,
+        "overruns of a bare timer loop are the machine's: fix the warnings above, try server.realtime = \"auto\"; on a VM the hypervisor's stalls remain",
+    )
 }
 
 /// The table: `check | status | value`, with the fix under each line that has one.
@@ -516,7 +509,7 @@ mod tests {
             .as_object()
             .unwrap()
             .keys()
-            .map(|k| k.as_str())
+            .map(String::as_str)
             .collect();
         assert_eq!(top, ["checks", "cpu", "measurement"]);
         let checks = json["checks"].as_object().unwrap();

@@ -134,9 +134,7 @@ pub fn afc_svg(
                         .map(|s| PathElement::new(s.clone(), color.stroke_width(2))),
                 )?
                 .label(label)
-                .legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+                .legend(legend_line(color));
         }
 
         let visible = |f: &f64| f.is_finite() && *f >= f_range.start && *f <= f_range.end;
@@ -175,13 +173,7 @@ pub fn afc_svg(
                 .legend(move |(x, y)| DashedPathElement::new([(x, y), (x + 20, y)], 6, 3, style));
         }
 
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT, 14))
-            .draw()?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight, 14)?;
         root.present()?;
     }
     write_svg(path, &svg)
@@ -229,17 +221,9 @@ pub fn time_history_svg(
             chart
                 .draw_series(LineSeries::new(line.iter().copied(), color.stroke_width(1)))?
                 .label(label)
-                .legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+                .legend(legend_line(color));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT, 14))
-            .draw()?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight, 14)?;
         root.present()?;
     }
     write_svg(path, &svg)
@@ -296,6 +280,27 @@ fn check_len(what: &'static str, len: usize, expected: usize) -> Result<(), Plot
             expected,
         })
     }
+}
+
+/// The legend's sample of a line series drawn in `color`.
+pub fn legend_line(color: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
+}
+
+/// Draws the chart's legend at `position`, its labels `font_px` high, on a
+/// translucent white box with a black border.
+pub fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    font_px: u32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT, font_px))
+        .draw()
 }
 
 fn write_svg(path: &Path, svg: &str) -> Result<(), PlotError> {
@@ -712,18 +717,10 @@ pub fn panels_svg(
                 chart
                     .draw_series(LineSeries::new(line.iter().copied(), color.stroke_width(1)))?
                     .label(name.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
-                    });
+                    .legend(legend_line(color));
             }
             if panel.lines.len() > 1 {
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::UpperRight)
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .label_font((FONT, 13))
-                    .draw()?;
+                draw_legend(&mut chart, SeriesLabelPosition::UpperRight, 13)?;
             }
         }
         root.present()?;

@@ -218,14 +218,13 @@ mod tests {
         }
     }
 
+    /// As [`root`], without its capabilities and the DMA latency device.
     fn nobody() -> Privileges {
         Privileges {
             cap_sys_nice: false,
             cap_ipc_lock: false,
-            rlimit_rtprio: Some(0),
-            rlimit_memlock: Some(8 << 20),
             dma_latency_writable: false,
-            allowed_cpus: vec![0, 1],
+            ..root()
         }
     }
 

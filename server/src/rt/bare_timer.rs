@@ -212,16 +212,7 @@ mod tests {
                     ..Knobs::default()
                 },
             ),
-            (
-                "all (cpu1 fifo80)",
-                Knobs {
-                    cpu: Some(1),
-                    fifo_priority: Some(80),
-                    mlockall: true,
-                    cpu_dma_latency: true,
-                    timer_slack_ns: Some(1),
-                },
-            ),
+            ("all (cpu1 fifo80)", Knobs::all(1, 80)),
         ];
         let timings = [
             Timing::Hybrid { margin_ns: 20_000 },

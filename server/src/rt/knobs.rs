@@ -348,6 +348,18 @@ impl Knobs {
         }
     }
 
+    /// Every knob: pinned to `cpu`, `SCHED_FIFO` at `fifo_priority`, memory locked,
+    /// `/dev/cpu_dma_latency` held at 0 and the timer slack at 1 ns.
+    pub fn all(cpu: usize, fifo_priority: i32) -> Self {
+        Knobs {
+            cpu: Some(cpu),
+            fifo_priority: Some(fifo_priority),
+            mlockall: true,
+            cpu_dma_latency: true,
+            timer_slack_ns: Some(1),
+        }
+    }
+
     /// Applies the requested knobs to the calling thread (and, for `mlockall` and
     /// `cpu_dma_latency`, the process and machine), one report per requested knob.
     ///
@@ -402,6 +414,12 @@ mod tests {
         println!("{report:?}");
         assert_eq!(report.knob, knob);
         assert!(!report.detail.is_empty(), "{knob}: empty detail");
+    }
+
+    /// `report` refuses `knob`, saying why.
+    fn assert_refused(report: KnobReport, knob: &str) {
+        assert_reported(&report, knob);
+        assert!(!report.applied);
     }
 
     #[test]
@@ -462,9 +480,7 @@ mod tests {
 
     #[test]
     fn pin_to_a_missing_cpu_is_refused_with_the_reason() {
-        let report = on_own_thread(|| pin_current_thread(100_000));
-        assert_reported(&report, "cpu");
-        assert!(!report.applied);
+        assert_refused(on_own_thread(|| pin_current_thread(100_000)), "cpu");
     }
 
     #[test]
@@ -482,9 +498,7 @@ mod tests {
 
     #[test]
     fn sched_fifo_out_of_range_is_refused() {
-        let report = on_own_thread(|| set_sched_fifo(1000));
-        assert_reported(&report, "fifo_priority");
-        assert!(!report.applied);
+        assert_refused(on_own_thread(|| set_sched_fifo(1000)), "fifo_priority");
     }
 
     #[test]

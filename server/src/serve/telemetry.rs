@@ -704,7 +704,7 @@ mod tests {
             .as_object()
             .unwrap()
             .keys()
-            .map(|k| k.as_str())
+            .map(String::as_str)
             .collect();
         let mut pinned = [
             "ticks",

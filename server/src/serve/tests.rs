@@ -108,11 +108,7 @@ impl Peer {
 
     fn try_open(prefix: &str) -> Result<Self, Box<dyn std::error::Error>> {
         let names = ServiceNames::new(prefix);
-        let node = vibroplant_ipc::Domain::from_env()
-            .unwrap()
-            .node_builder()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()?;
+        let node = peer_node();
         let states = node
             .service_builder(&names.state.as_str().try_into()?)
             .publish_subscribe::<PlantState>()
@@ -137,6 +133,17 @@ impl Peer {
             into.push(*s);
         }
     }
+}
+
+/// A node of the test's own peer in the domain of `$VIBROPLANT_DOMAIN`, leaving its
+/// signals to the test.
+fn peer_node() -> Node<ipc::Service> {
+    vibroplant_ipc::Domain::from_env()
+        .unwrap()
+        .node_builder()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap()
 }
 
 /// Opens the loop's ports on a new thread, waits for the test to connect, then runs
@@ -344,6 +351,24 @@ fn overloaded(prefix: &str, policy: crate::config::OverloadPolicy) -> LoopParts 
     (setup, plant, input, links, peers)
 }
 
+/// Runs the [`overloaded`] loop of `policy` for `max_slots` slots on its own thread,
+/// on a prefix of `name`; the thread returns how the loop ended and its links.
+fn start_overloaded(
+    name: &str,
+    policy: crate::config::OverloadPolicy,
+    max_slots: u64,
+) -> (std::thread::JoinHandle<(LoopEnd, LoopLinks)>, PeerLinks) {
+    let prefix = unique_prefix(name);
+    let (mut setup, mut plant, mut input, links, peers) = overloaded(&prefix, policy);
+    setup.max_slots = Some(max_slots);
+    let (thread, go) = on_loop_thread(&prefix, move |ports| {
+        let end = run_loop(ports, &mut plant, &mut input, &setup, &[], &links);
+        (end, links)
+    });
+    go.send(()).unwrap();
+    (thread, peers)
+}
+
 /// The injected clock: slots 50..=55 wake 2.5 periods late (overruns), the rest on time.
 fn six_late_slots(slot: u64) -> u64 {
     if (50..56).contains(&slot) {
@@ -366,16 +391,13 @@ fn overload_events(peers: &PeerLinks) -> Vec<super::overload::Overload> {
 
 #[test]
 fn on_overload_continue_logs_the_overload_and_runs_to_the_end() {
-    let prefix = unique_prefix("overload-continue");
-    let (mut setup, mut plant, mut input, links, peers) =
-        overloaded(&prefix, crate::config::OverloadPolicy::Continue);
-    setup.max_slots = Some(100);
-    let (thread, go) = on_loop_thread(&prefix, move |ports| {
-        let end = run_loop(ports, &mut plant, &mut input, &setup, &[], &links);
-        (end, links.counters.overruns.load(Ordering::Relaxed), links)
-    });
-    go.send(()).unwrap();
-    let (end, overruns, links) = thread.join().unwrap();
+    let (thread, peers) = start_overloaded(
+        "overload-continue",
+        crate::config::OverloadPolicy::Continue,
+        100,
+    );
+    let (end, links) = thread.join().unwrap();
+    let overruns = links.counters.overruns.load(Ordering::Relaxed);
     assert_eq!(end, LoopEnd::DurationReached);
     assert!(overruns >= 6, "{overruns} overruns");
     let overloads = overload_events(&peers);
@@ -392,16 +414,10 @@ fn on_overload_continue_logs_the_overload_and_runs_to_the_end() {
 
 #[test]
 fn on_overload_stop_ends_the_loop_at_the_overload() {
-    let prefix = unique_prefix("overload-stop");
-    let (mut setup, mut plant, mut input, links, peers) =
-        overloaded(&prefix, crate::config::OverloadPolicy::Stop);
-    setup.max_slots = Some(1_000);
-    let (thread, go) = on_loop_thread(&prefix, move |ports| {
-        let end = run_loop(ports, &mut plant, &mut input, &setup, &[], &links);
-        (end, links.counters.ticks.load(Ordering::Relaxed))
-    });
-    go.send(()).unwrap();
-    let (end, ticks) = thread.join().unwrap();
+    let (thread, peers) =
+        start_overloaded("overload-stop", crate::config::OverloadPolicy::Stop, 1_000);
+    let (end, links) = thread.join().unwrap();
+    let ticks = links.counters.ticks.load(Ordering::Relaxed);
     let LoopEnd::Overload(overload) = end else {
         panic!("{end:?}")
     };
@@ -429,15 +445,11 @@ fn on_overload_stop_ends_the_loop_at_the_overload() {
 #[test]
 fn on_overload_freeze_holds_the_state_flagged_until_resume() {
     use super::channels::{Action, Command};
-    let prefix = unique_prefix("overload-freeze");
-    let (mut setup, mut plant, mut input, links, peers) =
-        overloaded(&prefix, crate::config::OverloadPolicy::Freeze);
-    setup.max_slots = Some(400);
-    let (thread, go) = on_loop_thread(&prefix, move |ports| {
-        let end = run_loop(ports, &mut plant, &mut input, &setup, &[], &links);
-        (end, links.counters.ticks.load(Ordering::Relaxed))
-    });
-    go.send(()).unwrap();
+    let (thread, peers) = start_overloaded(
+        "overload-freeze",
+        crate::config::OverloadPolicy::Freeze,
+        400,
+    );
     // Wait for the frozen samples, then resume from the "control plane".
     let mut seen = Vec::new();
     while !seen
@@ -460,7 +472,8 @@ fn on_overload_freeze_holds_the_state_flagged_until_resume() {
         .unwrap();
     let ack = peers.acks.recv_timeout(Duration::from_secs(10)).unwrap();
     assert_eq!(ack.id, 7);
-    let (end, ticks) = thread.join().unwrap();
+    let (end, links) = thread.join().unwrap();
+    let ticks = links.counters.ticks.load(Ordering::Relaxed);
     seen.extend(peers.ticks.try_iter());
     assert_eq!(end, LoopEnd::DurationReached);
     assert!(!overload_events(&peers).is_empty());
@@ -492,12 +505,7 @@ fn state_listener(
     Node<ipc::Service>,
 ) {
     let names = ServiceNames::new(prefix);
-    let node = vibroplant_ipc::Domain::from_env()
-        .unwrap()
-        .node_builder()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .unwrap();
+    let node = peer_node();
     let listener = node
         .service_builder(&names.state_event.as_str().try_into().unwrap())
         .event()
@@ -561,12 +569,7 @@ fn run_voltage_controller(
     let server = builder.create().unwrap();
     let runner = std::thread::spawn(move || server.run());
     let names = ServiceNames::new(prefix);
-    let node = vibroplant_ipc::Domain::from_env()
-        .unwrap()
-        .node_builder()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .unwrap();
+    let node = peer_node();
     let (states, voltages) = loop {
         let opened = (|| -> Result<_, Box<dyn std::error::Error>> {
             let states = node
@@ -772,14 +775,7 @@ fn the_supervisor_counts_and_watches_voltage_publishers_beside_force_publishers(
     // A force plant's telemetry counts force publishers only (one control server per
     // prefix: the force plant's watch is not opened beside this one).
     let force_only = super::transport::StatusPorts::open(&domain, &prefix, false).unwrap();
-    let node = || {
-        domain
-            .node_builder()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .unwrap()
-    };
-    let (force_node, voltage_node) = (node(), node());
+    let (force_node, voltage_node) = (peer_node(), peer_node());
     let services = vibroplant_ipc::PlantServices::new(&prefix).unwrap();
     let force = services
         .force(&force_node)
