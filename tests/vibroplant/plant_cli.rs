@@ -1,7 +1,7 @@
 //! `vibroplant design | response | modes | simulate`: the paper reproduced through
 //! the real binary, pinned output formats, determinism, and bad input.
 
-use crate::support::{HOSTILE_VALUES, bin, run_bounded};
+use crate::support::{HOSTILE_VALUES, bin, run_bounded, simulate_force_from};
 use serde_json::Value;
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -234,31 +234,13 @@ fn replaying_a_simulate_csv_with_an_external_source_is_bit_identical() {
     std::fs::write(&forces, forced).unwrap();
     let (a, b) = (tmp("replay_a.csv"), tmp("replay_b.csv"));
     for p in [&a, &b] {
-        run_ok(&[
-            "simulate",
-            "--set",
-            "excitation.source=external",
-            "--assume-defaults",
-            "--force-from",
-            forces.to_str().unwrap(),
-            "--csv",
-            p.to_str().unwrap(),
-        ]);
+        simulate_force_from(&forces, p);
     }
     let a_text = std::fs::read_to_string(&a).unwrap();
     assert_eq!(a_text, std::fs::read_to_string(&b).unwrap());
     // Replaying the replay's own output reproduces it bit for bit.
     let c = tmp("replay_c.csv");
-    run_ok(&[
-        "simulate",
-        "--set",
-        "excitation.source=external",
-        "--assume-defaults",
-        "--force-from",
-        a.to_str().unwrap(),
-        "--csv",
-        c.to_str().unwrap(),
-    ]);
+    simulate_force_from(&a, &c);
     let c_text = std::fs::read_to_string(&c).unwrap();
     let states = |t: &str| {
         t.lines()
@@ -1022,7 +1004,7 @@ fn error_lines_cut_long_values_and_print_huge_floats_in_e_notation() {
 
 #[test]
 fn a_zero_drive_frequency_warns_of_no_drift_not_infinite_drift() {
-    let out = run(&[
+    let out = run_ok(&[
         "simulate",
         "--duration",
         "0.01",
@@ -1030,7 +1012,6 @@ fn a_zero_drive_frequency_warns_of_no_drift_not_infinite_drift() {
         "excitation.omega_rad_s=0",
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
     assert!(err.contains("(here 0.0000 m/s)"), "{err}");
     assert!(!err.contains("inf"), "{err}");
 }

@@ -12,7 +12,9 @@ use std::process::{Command, Output, Stdio};
 use crate::support::{
     Csv, PATIENCE, assert_bit_identical, assert_no_residue, bin, forces, run, serial, server,
 };
-use vibroplant_client::testing::{Resources, unique_prefix};
+use vibroplant_client::testing::{
+    Resources, ServerExit, TestServer, TestServerBuilder, TestServerError, unique_prefix,
+};
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;
 
@@ -57,20 +59,41 @@ fn replay(recording: &Path, out: &Path, extra: &[&str]) -> Output {
     run(&args)
 }
 
+/// Spawns `builder`'s server, recording: the server, its pid, the resources of its
+/// prefix (captured now) and the path of its recording.
+fn spawn_recording(
+    builder: TestServerBuilder,
+) -> Result<(TestServer, u32, Resources, PathBuf), TestServerError> {
+    let server = builder.record().spawn()?;
+    let resources = Resources::capture(server.prefix());
+    let record_path = server.record_path().expect("recording").to_owned();
+    let pid = server.pid();
+    Ok((server, pid, resources, record_path))
+}
+
+/// The replay of `record_path` (the recording of the server that ended in `exit`)
+/// succeeds and equals it bit for bit; `context` leads a failure's message.
+fn assert_replays_bit_for_bit(record_path: &Path, exit: &ServerExit, context: &str) {
+    let out = exit.work_dir().join("replay.csv");
+    let replayed = replay(record_path, &out, &[]);
+    assert!(
+        replayed.status.success(),
+        "{context}{}",
+        text(&replayed.stderr)
+    );
+    assert_bit_identical(record_path, &out);
+}
+
 #[test]
 fn kill_9_during_record_leaves_a_file_that_replays_up_to_its_last_complete_row() -> TestResult {
     let _serial = serial();
     // Three kills at different moments (fixed, so a failure reproduces).
     for (round, kill_after) in [2_345u64, 4_101, 6_007].into_iter().enumerate() {
-        let server = server()
-            .set("server.mode", "realtime")
-            .set("excitation.source", "external")
-            .record()
-            .spawn()?;
-        let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-        let mut resources = Resources::capture(&prefix);
-        let record_path = server.record_path().expect("recording").to_owned();
-        let mut server = server;
+        let (mut server, pid, mut resources, record_path) = spawn_recording(
+            server()
+                .set("server.mode", "realtime")
+                .set("excitation.source", "external"),
+        )?;
         let last_seen = {
             let mut client = server.client()?;
             let sent = forces(64, 300.0);
@@ -108,14 +131,7 @@ fn kill_9_during_record_leaves_a_file_that_replays_up_to_its_last_complete_row()
         // How many rows a kill loses depends on when the recorder last ran (every
         // 50 ms, if the machine lets it): printed, not asserted. That rows reach the
         // file as the server runs is the lockstep test below.
-        let out = exit.work_dir().join("replay.csv");
-        let replayed = replay(&record_path, &out, &[]);
-        assert!(
-            replayed.status.success(),
-            "round {round}: {}",
-            text(&replayed.stderr)
-        );
-        assert_bit_identical(&record_path, &out);
+        assert_replays_bit_for_bit(&record_path, &exit, &format!("round {round}: "));
         assert_no_residue(&resources, &[pid]);
     }
     Ok(())
@@ -142,14 +158,8 @@ fn simulate_briefly(dir: &Scratch, extra: &[&str]) -> (PathBuf, PathBuf) {
 fn a_waiting_lockstep_server_has_written_every_row_when_killed() -> TestResult {
     const TICKS: u64 = 3000;
     let _serial = serial();
-    let server = server()
-        .set("excitation.source", "external")
-        .record()
-        .spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
-    let record_path = server.record_path().expect("recording").to_owned();
-    let mut server = server;
+    let (mut server, pid, mut resources, record_path) =
+        spawn_recording(server().set("excitation.source", "external"))?;
     {
         let mut client = server.client()?;
         resources.add_now();
@@ -181,10 +191,7 @@ fn a_waiting_lockstep_server_has_written_every_row_when_killed() -> TestResult {
         TICKS,
         "a kill lost rows already written"
     );
-    let out = exit.work_dir().join("replay.csv");
-    let replayed = replay(&record_path, &out, &[]);
-    assert!(replayed.status.success(), "{}", text(&replayed.stderr));
-    assert_bit_identical(&record_path, &out);
+    assert_replays_bit_for_bit(&record_path, &exit, "");
     assert_no_residue(&resources, &[pid]);
     Ok(())
 }
@@ -354,19 +361,24 @@ fn a_run_with_a_schedule_and_two_ctl_sets_replays_bit_identically() -> TestResul
     Ok(())
 }
 
-#[test]
-fn stats_json_to_a_missing_directory_is_refused_at_start() {
-    let out = run(&[
-        "serve",
-        "--prefix",
-        &unique_prefix("statsdir"),
-        "--duration",
-        "5",
-        "--stats-json",
-        "/nonexistent-vibroplant-dir/stats.json",
-    ]);
+/// `serve --duration 5 ARGS` on a fresh prefix of `tag`, which must be refused at
+/// start (exit 2); its stderr.
+fn refused_at_start(tag: &str, args: &[&str]) -> String {
+    let prefix = unique_prefix(tag);
+    let mut all = vec!["serve", "--prefix", &prefix, "--duration", "5"];
+    all.extend_from_slice(args);
+    let out = run(&all);
     let err = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
+    err
+}
+
+#[test]
+fn stats_json_to_a_missing_directory_is_refused_at_start() {
+    let err = refused_at_start(
+        "statsdir",
+        &["--stats-json", "/nonexistent-vibroplant-dir/stats.json"],
+    );
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(
         err.contains("--stats-json /nonexistent-vibroplant-dir/stats.json"),
@@ -566,17 +578,10 @@ fn events_jsonl_has_one_line_per_control_action_and_schedule_change_with_tick_an
 
 #[test]
 fn events_to_a_missing_directory_is_refused_at_start() {
-    let out = run(&[
-        "serve",
-        "--prefix",
-        &unique_prefix("events-missing"),
-        "--duration",
-        "5",
-        "--events",
-        "/nonexistent-vibroplant-dir/events.jsonl",
-    ]);
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
-    let err = text(&out.stderr);
+    let err = refused_at_start(
+        "events-missing",
+        &["--events", "/nonexistent-vibroplant-dir/events.jsonl"],
+    );
     assert!(
         err.contains("--events") && err.contains("/nonexistent-vibroplant-dir"),
         "{err}"

@@ -10,15 +10,15 @@ use crate::support;
 use std::time::{Duration, Instant};
 
 use crate::support::{
-    Csv, PATIENCE, STATE_COLUMNS, Served, assert_no_residue, assert_replays_bit_identically,
-    child_role, forces, run, run_ok, serial, server, spawn_child, state_where,
+    Csv, PATIENCE, STATE_COLUMNS, Served, assert_gone, assert_no_residue,
+    assert_replays_bit_identically, child_role, forces, run, serial, server, spawn_child,
+    state_where,
 };
-use iceoryx2::prelude::*;
 use vibroplant_client::testing::{Resources, TestServer};
 use vibroplant_client::{
-    ClientError, ForceCommand, GoneReason, PlantClient, SCHEMA_VERSION, flags, monotonic_ns,
+    ForceCommand, GoneReason, PlantClient, SCHEMA_VERSION, flags, monotonic_ns,
 };
-use vibroplant_schemas::{ServiceNames, run_state};
+use vibroplant_schemas::run_state;
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;
 
@@ -57,14 +57,11 @@ fn child_force_publisher() {
 #[test]
 fn samples_flow_in_real_time_in_tick_order_with_their_time() -> TestResult {
     // Protocol, not speed: the rate is measured by `cargo bench --bench latency`.
-    let _serial = serial();
-    let server = server().set("server.mode", "realtime").spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
+    let mut server = Served::start(server().set("server.mode", "realtime"))?;
     {
         let mut client = server.client()?;
         client.wait_state(PATIENCE)?;
-        resources.add_now();
+        server.resources.add_now();
         let mut ticks = Vec::with_capacity(5000);
         while ticks.len() < 5000 {
             let state = client.next_state(PATIENCE)?;
@@ -81,9 +78,7 @@ fn samples_flow_in_real_time_in_tick_order_with_their_time() -> TestResult {
             "a state arrived twice or out of order"
         );
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
-    assert_no_residue(&resources, &[pid]);
+    server.stop(&[])?;
     Ok(())
 }
 
@@ -122,16 +117,7 @@ fn lockstep_states_are_bit_identical_to_simulate_force_from_of_the_same_forces()
     }
     std::fs::write(&forces_csv, text)?;
     let simulated = exit.work_dir().join("simulated.csv");
-    run_ok(&[
-        "simulate",
-        "--set",
-        "excitation.source=external",
-        "--assume-defaults",
-        "--force-from",
-        forces_csv.to_str().ok_or("path")?,
-        "--csv",
-        simulated.to_str().ok_or("path")?,
-    ]);
+    support::simulate_force_from(&forces_csv, &simulated);
     let sim = Csv::read(&simulated);
     assert_eq!(sim.rows.len(), n + 1);
     for (k, state) in states.iter().enumerate() {
@@ -165,33 +151,26 @@ fn lockstep_states_are_bit_identical_to_simulate_force_from_of_the_same_forces()
 
 #[test]
 fn a_recorded_real_time_run_on_the_internal_source_replays_bit_identically() -> TestResult {
-    let _serial = serial();
-    let server = server().set("server.mode", "realtime").record().spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
+    let mut server = Served::start(server().set("server.mode", "realtime").record())?;
     {
         let mut client = server.client()?;
         state_where(&mut client, |s| s.tick >= 5000)?;
-        resources.add_now();
+        server.resources.add_now();
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    let exit = server.stop(&[])?;
     let rows = assert_replays_bit_identically(&exit);
     assert!(rows >= 5000, "{rows} rows");
-    assert_no_residue(&resources, &[pid]);
     Ok(())
 }
 
 #[test]
 fn a_recorded_real_time_run_with_an_external_controller_replays_bit_identically() -> TestResult {
-    let _serial = serial();
-    let server = server()
-        .set("server.mode", "realtime")
-        .set("excitation.source", "external")
-        .record()
-        .spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
+    let mut server = Served::start(
+        server()
+            .set("server.mode", "realtime")
+            .set("excitation.source", "external")
+            .record(),
+    )?;
     {
         let mut client = server.client()?;
         loop {
@@ -205,10 +184,9 @@ fn a_recorded_real_time_run_with_an_external_controller_replays_bit_identically(
                 break;
             }
         }
-        resources.add_now();
+        server.resources.add_now();
     }
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
+    let exit = server.stop(&[])?;
     let record = Csv::read(exit.record_path.as_deref().ok_or("no recording")?);
     let forced = (0..record.rows.len())
         .filter(|&k| f64::from_bits(record.bits(k, "force_n")) != 0.0)
@@ -219,33 +197,18 @@ fn a_recorded_real_time_run_with_an_external_controller_replays_bit_identically(
     );
     assert!(forced > 0, "the controller's force never reached the plant");
     assert_replays_bit_identically(&exit);
-    assert_no_residue(&resources, &[pid]);
     Ok(())
 }
 
-/// Sends a `ForceCommand` of another schema version with a raw iceoryx2
-/// publisher, as a peer built from other schemas would. The sample lives as long as
-/// its publisher: keep the returned node and publisher until the server has answered.
+/// Sends a `ForceCommand` of another schema version, as a peer built from other
+/// schemas would. Keep the returned peer until the server has answered.
 fn send_foreign_schema_command(
     prefix: &str,
     target_tick: u64,
 ) -> Result<impl Sized, Box<dyn core::error::Error>> {
-    let names = ServiceNames::new(prefix);
-    let node = vibroplant_client::Domain::from_env()
-        .unwrap()
-        .node_builder()
-        .name(&NodeName::new("foreign-schema-peer")?)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()?;
-    let service = node
-        .service_builder(&names.force.as_str().try_into()?)
-        .publish_subscribe::<ForceCommand>()
-        .open()?;
-    let publisher = service.publisher_builder().create()?;
     let mut command = ForceCommand::new(1, monotonic_ns(), 50.0).for_tick(target_tick);
     command.schema_version = SCHEMA_VERSION + 1;
-    publisher.send_copy(command)?;
-    Ok((node, service, publisher))
+    support::send_from_raw_peer(prefix, "foreign-schema-peer", command)
 }
 
 #[test]
@@ -487,16 +450,7 @@ fn sigterm_exits_0_with_a_complete_recording_and_a_final_status() -> TestResult 
             Err(e) => break e,
         }
     };
-    assert!(
-        matches!(
-            err,
-            ClientError::ServerGone {
-                reason: GoneReason::Stopped,
-                ..
-            }
-        ),
-        "{err:?}"
-    );
+    assert_gone(&err, &[GoneReason::Stopped]);
     drop(client);
     assert_no_residue(&resources, &[pid]);
     Ok(())
@@ -518,16 +472,7 @@ fn a_killed_server_is_reported_gone_and_the_same_client_continues_after_a_restar
     let first_pid = first.kill(); // SIGKILL: no cleanup
     let err = client.wait_state(PATIENCE).unwrap_err();
     eprintln!("client after kill -9 of the server: {err}");
-    assert!(
-        matches!(
-            err,
-            ClientError::ServerGone {
-                reason: GoneReason::NodeDead | GoneReason::Stopped,
-                ..
-            }
-        ),
-        "{err:?}"
-    );
+    assert_gone(&err, &[GoneReason::NodeDead, GoneReason::Stopped]);
 
     let second = server()
         .prefix(prefix.clone())
@@ -600,20 +545,11 @@ fn lockstep_stray_far_future_command_from_a_second_publisher_never_stalls_the_du
     {
         // A second publisher's stray command for tick 1e9, sent before the controller
         // starts, and kept alive (with its publisher) for the whole run.
-        let names = ServiceNames::new(&prefix);
-        let node = vibroplant_client::Domain::from_env()
-            .unwrap()
-            .node_builder()
-            .name(&NodeName::new("stray-peer")?)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()?;
-        let stray = node
-            .service_builder(&names.force.as_str().try_into()?)
-            .publish_subscribe::<ForceCommand>()
-            .open()?
-            .publisher_builder()
-            .create()?;
-        stray.send_copy(ForceCommand::new(1, monotonic_ns(), 999.0).for_tick(1_000_000_000))?;
+        let _stray = support::send_from_raw_peer(
+            &prefix,
+            "stray-peer",
+            ForceCommand::new(1, monotonic_ns(), 999.0).for_tick(1_000_000_000),
+        )?;
         let mut client = server.client()?;
         for tick in 0..500 {
             client.send_force_for_tick(tick, 1.5)?;

@@ -13,10 +13,11 @@ use std::time::{Duration, Instant};
 use vibroplant_client::testing::{
     Resources, ServerExit, TestServer, TestServerBuilder, TestServerError,
 };
-use vibroplant_client::{ClientError, PlantClient, PlantState};
+use vibroplant_client::{ClientError, ForceCommand, PlantClient, PlantState};
+use vibroplant_schemas::ServiceNames;
 pub use vibroplant_testkit::{
-    ChildGuard, Csv, STATE_COLUMNS, assert_bit_identical, assert_no_residue, assert_no_residue_in,
-    cli_bin, forces, serial,
+    ChildGuard, Csv, STATE_COLUMNS, assert_bit_identical, assert_gone, assert_no_residue,
+    assert_no_residue_in, cli_bin, forces, serial,
 };
 
 /// The `vibroplant` binary of this build profile (built once per test process).
@@ -53,6 +54,25 @@ pub fn state_where(
             "no such state within {PATIENCE:?}; last {state:?}"
         );
     }
+}
+
+/// Sends `command` on `prefix`'s force service from a second publisher of a peer
+/// named `peer`, opened with iceoryx2's defaults as a peer of another build would.
+/// The sample lives as long as its publisher: keep the returned value until the
+/// server has taken it.
+pub fn send_from_raw_peer(
+    prefix: &str,
+    peer: &str,
+    command: ForceCommand,
+) -> Result<impl Sized, Box<dyn core::error::Error>> {
+    let node = vibroplant_client::testing::peer_node(peer)?;
+    let service = node
+        .service_builder(&ServiceNames::new(prefix).force.as_str().try_into()?)
+        .publish_subscribe::<ForceCommand>()
+        .open()?;
+    let publisher = service.publisher_builder().create()?;
+    publisher.send_copy(command)?;
+    Ok((node, service, publisher))
 }
 
 /// A [`TestServerBuilder`] for the binary of [`bin`].
@@ -122,6 +142,22 @@ pub fn assert_replays_bit_identically(exit: &ServerExit) -> usize {
     }
     assert_bit_identical(record_path, &replay_path);
     record.rows.len()
+}
+
+/// `simulate` of an external-force plant of the default config from the forces
+/// in `forces` (a `tick,force_n` CSV, or a recording), its states to `csv`; it must
+/// succeed.
+pub fn simulate_force_from(forces: &std::path::Path, csv: &std::path::Path) {
+    run_ok(&[
+        "simulate",
+        "--set",
+        "excitation.source=external",
+        "--assume-defaults",
+        "--force-from",
+        forces.to_str().expect("path"),
+        "--csv",
+        csv.to_str().expect("path"),
+    ]);
 }
 
 /// Runs the binary to completion.
