@@ -29,6 +29,14 @@ use vibroplant::schemas::{ForceCommand, PlantState, ServerStatus, monotonic_ns};
 
 const TIMEOUT: Duration = Duration::from_secs(1);
 
+/// A node of the bench's own process, leaving its signals alone.
+fn bench_node() -> Node<ipc::Service> {
+    NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("node")
+}
+
 /// The server's ports, as `vibroplant serve` opens them.
 struct StandIn {
     state: Publisher<ipc::Service, PlantState, ()>,
@@ -41,10 +49,7 @@ struct StandIn {
 
 impl StandIn {
     fn open(services: &PlantServices) -> Self {
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .expect("node");
+        let node = bench_node();
         let force = services
             .force(&node)
             .open_or_create()
@@ -129,10 +134,7 @@ struct Bare {
 
 impl Bare {
     fn open(services: &PlantServices) -> Self {
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .expect("node");
+        let node = bench_node();
         Self {
             force: services
                 .force(&node)

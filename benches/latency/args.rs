@@ -148,3 +148,17 @@ impl Plan {
         grace_ticks: 1_000,
     };
 }
+
+/// The one of `all` whose `name` is `text`: how a helper process reads a mode from its
+/// command line; else an error naming `what` ("wake mode") and the text.
+pub fn parse_named<T: Copy>(
+    text: &str,
+    all: &[T],
+    name: fn(T) -> &'static str,
+    what: &str,
+) -> Result<T, String> {
+    all.iter()
+        .copied()
+        .find(|&v| name(v) == text)
+        .ok_or_else(|| format!("unknown {what} {text:?}"))
+}

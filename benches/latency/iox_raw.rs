@@ -65,11 +65,7 @@ impl Wake {
     }
 
     fn parse(name: &str) -> Result<Self, String> {
-        match name {
-            "poll" => Ok(Wake::Poll),
-            "event" => Ok(Wake::Event),
-            other => Err(format!("unknown wake mode {other:?}")),
-        }
+        crate::args::parse_named(name, &[Wake::Poll, Wake::Event], Wake::name, "wake mode")
     }
 }
 
@@ -86,61 +82,50 @@ pub fn rows(plan: &Plan) -> Result<Vec<Row>, String> {
     let mut rows = Vec::new();
     for (words, bytes_key) in [(STATE_WORDS, ""), (8, "_64b")] {
         let bytes = words * 8;
-        let poll = measure(
-            words,
-            Wake::Poll,
-            plan.poll_round_trips,
-            plan.warmup_round_trips,
-        )?;
-        rows.push(Row::latency(
-            &format!("iox_raw{bytes_key}_rtt_ns"),
-            &format!("raw iceoryx2 RTT, poll, {bytes} B"),
-            &poll.rtt,
-            None,
-        ));
-        if bytes_key.is_empty() {
-            rows.push(Row::latency(
-                key::IOX_RAW_ONE_WAY,
-                &format!("raw iceoryx2 one-way, poll, {bytes} B"),
-                &poll.one_way,
-                None,
-            ));
-            rows.push(Row::scalar(
-                key::IOX_RAW_ROUND_TRIPS_PER_S,
-                &format!("raw iceoryx2 round trips/s, poll, {bytes} B (median of 20 windows)"),
-                poll.rate.median_per_s,
-                "1/s",
-                poll.rate.count,
-                None,
-            ));
-            rows.push(Row::scalar(
-                "iox_raw_round_trips_per_s_overall",
-                &format!("raw iceoryx2 round trips/s, poll, {bytes} B (whole run)"),
-                poll.rate.overall_per_s,
-                "1/s",
-                poll.rate.count,
-                None,
-            ));
-        }
-        let event = measure(
-            words,
-            Wake::Event,
-            plan.sleep_round_trips,
-            plan.warmup_round_trips,
-        )?;
-        rows.push(Row::latency(
-            &format!("iox_raw_event{bytes_key}_rtt_ns"),
-            &format!("raw iceoryx2 RTT, event, {bytes} B"),
-            &event.rtt,
-            None,
-        ));
-        if bytes_key.is_empty() {
-            rows.push(Row::latency(
+        for (wake, round_trips, infix, one_way_key) in [
+            (Wake::Poll, plan.poll_round_trips, "", key::IOX_RAW_ONE_WAY),
+            (
+                Wake::Event,
+                plan.sleep_round_trips,
+                "_event",
                 key::IOX_RAW_EVENT_ONE_WAY,
-                &format!("raw iceoryx2 one-way, event, {bytes} B"),
-                &event.one_way,
+            ),
+        ] {
+            let name = wake.name();
+            let run = measure(words, wake, round_trips, plan.warmup_round_trips)?;
+            rows.push(Row::latency(
+                &format!("iox_raw{infix}{bytes_key}_rtt_ns"),
+                &format!("raw iceoryx2 RTT, {name}, {bytes} B"),
+                &run.rtt,
                 None,
             ));
+            if !bytes_key.is_empty() {
+                continue;
+            }
+            rows.push(Row::latency(
+                one_way_key,
+                &format!("raw iceoryx2 one-way, {name}, {bytes} B"),
+                &run.one_way,
+                None,
+            ));
+            if wake == Wake::Poll {
+                rows.push(Row::scalar(
+                    key::IOX_RAW_ROUND_TRIPS_PER_S,
+                    &format!("raw iceoryx2 round trips/s, poll, {bytes} B (median of 20 windows)"),
+                    run.rate.median_per_s,
+                    "1/s",
+                    run.rate.count,
+                    None,
+                ));
+                rows.push(Row::scalar(
+                    "iox_raw_round_trips_per_s_overall",
+                    &format!("raw iceoryx2 round trips/s, poll, {bytes} B (whole run)"),
+                    run.rate.overall_per_s,
+                    "1/s",
+                    run.rate.count,
+                    None,
+                ));
+            }
         }
     }
     Ok(rows)

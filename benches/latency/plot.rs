@@ -5,6 +5,7 @@
 use std::path::Path;
 
 use plotters::prelude::*;
+use vibroplant_server::plot::{draw_legend, legend_line};
 
 /// The rows drawn: every latency row but the 64 B twins (on top of their 128 B rows) and the
 /// tick periods (≈ 100 µs by construction).
@@ -108,18 +109,9 @@ pub fn percentile_svg(path: &Path, curves: &[(String, Vec<(f64, f64)>)]) -> Resu
                 .draw_series(LineSeries::new(line, color.stroke_width(2)))
                 .map_err(|e| e.to_string())?
                 .label(label.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+                .legend(legend_line(color));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT, 12))
-            .draw()
-            .map_err(|e| e.to_string())?;
+        draw_legend(&mut chart, SeriesLabelPosition::LowerRight, 12).map_err(|e| e.to_string())?;
         root.present().map_err(|e| e.to_string())?;
     }
     std::fs::write(path, svg).map_err(|e| e.to_string())

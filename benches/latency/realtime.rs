@@ -115,30 +115,23 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
         } else {
             None
         };
-        rows.push(Row::scalar(
-            &rt_key("vs_bare_overruns_ratio"),
-            &format!(
-                "server ÷ bare loop, overruns, median of {} interleaved pairs, {}",
-                overrun_ratios.len(),
-                set.name
-            ),
-            median(&mut overrun_ratios),
-            "×",
-            overrun_ratios.len() as u64,
-            None,
-        ));
-        rows.push(Row::scalar(
-            &rt_key("vs_bare_p999_ratio"),
-            &format!(
-                "server ÷ bare loop, lateness p99.9, median of {} interleaved pairs, {}",
-                p999_ratios.len(),
-                set.name
-            ),
-            median(&mut p999_ratios),
-            "×",
-            p999_ratios.len() as u64,
-            None,
-        ));
+        for (ratio_key, what, ratios) in [
+            ("vs_bare_overruns_ratio", "overruns", &mut overrun_ratios),
+            ("vs_bare_p999_ratio", "lateness p99.9", &mut p999_ratios),
+        ] {
+            rows.push(Row::scalar(
+                &rt_key(ratio_key),
+                &format!(
+                    "server ÷ bare loop, {what}, median of {} interleaved pairs, {}",
+                    ratios.len(),
+                    set.name
+                ),
+                median(ratios),
+                "×",
+                ratios.len() as u64,
+                None,
+            ));
+        }
 
         rows.push(Row::latency(
             &bare_key("lateness_ns"),
@@ -169,20 +162,29 @@ pub fn rows(binary: &Path, plan: &Plan) -> Result<Vec<Row>, String> {
             &server.state_latency,
             Some(key::IOX_RAW_EVENT_ONE_WAY),
         ));
-        rows.push(Row::server_latency(
-            &rt_key("lateness_ns"),
-            &format!("real-time tick lateness, hybrid, {}", set.name),
-            server.lateness,
-            server.lateness_hgrm,
-            Some(&bare_key("lateness_ns")),
-        ));
-        rows.push(Row::server_latency(
-            &rt_key("period_ns"),
-            &format!("real-time tick period, {}", set.name),
-            server.period,
-            server.period_hgrm,
-            Some(&bare_key("period_ns")),
-        ));
+        // Against the bare loop's row of the same name.
+        for (name, what, summary, hgrm) in [
+            (
+                "lateness_ns",
+                "tick lateness, hybrid",
+                server.lateness,
+                server.lateness_hgrm,
+            ),
+            (
+                "period_ns",
+                "tick period",
+                server.period,
+                server.period_hgrm,
+            ),
+        ] {
+            rows.push(Row::server_latency(
+                &rt_key(name),
+                &format!("real-time {what}, {}", set.name),
+                summary,
+                hgrm,
+                Some(&bare_key(name)),
+            ));
+        }
         rows.push(Row::server_latency(
             &rt_key("step_ns"),
             &format!(

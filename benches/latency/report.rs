@@ -267,35 +267,39 @@ impl Report {
         let mut goals = Vec::new();
         let p50 = |s: &LatencySummary| s.p50_ns;
         let p99 = |s: &LatencySummary| s.p99_ns;
-        goals.push(ratio_goal(
-            "lockstep RTT p50 ≤ 1.3× raw iceoryx2 RTT p50 (poll, 128 B)",
-            self.p(key::LOCKSTEP, p50),
-            self.p(key::IOX_RAW, p50),
-            1.3,
-            &self.pair_us(key::LOCKSTEP, key::IOX_RAW, p50),
-        ));
-        goals.push(ratio_goal(
-            "lockstep RTT p99 ≤ 2× raw iceoryx2 RTT p99 (poll, 128 B)",
-            self.p(key::LOCKSTEP, p99),
-            self.p(key::IOX_RAW, p99),
-            2.0,
-            &self.pair_us(key::LOCKSTEP, key::IOX_RAW, p99),
-        ));
-        // Issue 12's tighter lockstep goals, same rows.
-        goals.push(ratio_goal(
-            "lockstep RTT p50 ≤ 1.2× raw iceoryx2 RTT p50 (poll, 128 B; issue 12)",
-            self.p(key::LOCKSTEP, p50),
-            self.p(key::IOX_RAW, p50),
-            1.2,
-            &self.pair_us(key::LOCKSTEP, key::IOX_RAW, p50),
-        ));
-        goals.push(ratio_goal(
-            "lockstep RTT p99 ≤ 1.5× raw iceoryx2 RTT p99 (poll, 128 B; issue 12)",
-            self.p(key::LOCKSTEP, p99),
-            self.p(key::IOX_RAW, p99),
-            1.5,
-            &self.pair_us(key::LOCKSTEP, key::IOX_RAW, p99),
-        ));
+        // The lockstep round trip against raw iceoryx2's, same rows; the last two are
+        // issue 12's tighter goals.
+        let lockstep_vs_raw: [(&'static str, Pick, f64); 4] = [
+            (
+                "lockstep RTT p50 ≤ 1.3× raw iceoryx2 RTT p50 (poll, 128 B)",
+                p50,
+                1.3,
+            ),
+            (
+                "lockstep RTT p99 ≤ 2× raw iceoryx2 RTT p99 (poll, 128 B)",
+                p99,
+                2.0,
+            ),
+            (
+                "lockstep RTT p50 ≤ 1.2× raw iceoryx2 RTT p50 (poll, 128 B; issue 12)",
+                p50,
+                1.2,
+            ),
+            (
+                "lockstep RTT p99 ≤ 1.5× raw iceoryx2 RTT p99 (poll, 128 B; issue 12)",
+                p99,
+                1.5,
+            ),
+        ];
+        for (goal, percentile, max_ratio) in lockstep_vs_raw {
+            goals.push(ratio_goal(
+                goal,
+                self.p(key::LOCKSTEP, percentile),
+                self.p(key::IOX_RAW, percentile),
+                max_ratio,
+                &self.pair_us(key::LOCKSTEP, key::IOX_RAW, percentile),
+            ));
+        }
         let ticks = self.scalar(key::LOCKSTEP_TICKS_PER_S);
         goals.push(Goal {
             goal: "lockstep ≥ 300 k ticks/s (closed loop, poll, median window)",
@@ -544,6 +548,9 @@ impl Report {
 }
 
 /// A goal "a ≤ limit × b".
+/// Which value of a latency summary a goal compares (`p50_ns`, `p99_ns`, …).
+type Pick = fn(&LatencySummary) -> u64;
+
 fn ratio_goal(goal: &'static str, a: Option<f64>, b: Option<f64>, limit: f64, what: &str) -> Goal {
     let (measured, met) = match (a, b) {
         (Some(a), Some(b)) => {

@@ -43,11 +43,7 @@ impl Wait {
     }
 
     fn parse(name: &str) -> Result<Self, String> {
-        match name {
-            "blocking" => Ok(Wait::Blocking),
-            "poll" => Ok(Wait::Poll),
-            other => Err(format!("unknown UDP wait {other:?}")),
-        }
+        crate::args::parse_named(name, &[Wait::Blocking, Wait::Poll], Wait::name, "UDP wait")
     }
 }
 
@@ -55,38 +51,30 @@ impl Wait {
 pub fn rows(plan: &Plan) -> Result<Vec<Row>, String> {
     let mut rows = Vec::new();
     for (bytes, suffix) in [(STATE_WORDS * 8, ""), (64, "_64b")] {
-        let blocking = measure(
-            bytes,
-            Wait::Blocking,
-            plan.sleep_round_trips,
-            plan.warmup_round_trips,
-        )?;
-        rows.push(Row::latency(
-            &format!("udp_blocking{suffix}_rtt_ns"),
-            &format!("UDP 127.0.0.1 RTT, blocking, {bytes} B"),
-            &blocking,
-            Some(if suffix.is_empty() {
-                key::IOX_RAW_EVENT
-            } else {
-                key::IOX_RAW_EVENT_64B
-            }),
-        ));
-        let poll = measure(
-            bytes,
-            Wait::Poll,
-            plan.poll_round_trips,
-            plan.warmup_round_trips,
-        )?;
-        rows.push(Row::latency(
-            &format!("udp_poll{suffix}_rtt_ns"),
-            &format!("UDP 127.0.0.1 RTT, poll, {bytes} B"),
-            &poll,
-            Some(if suffix.is_empty() {
-                key::IOX_RAW
-            } else {
-                key::IOX_RAW_64B
-            }),
-        ));
+        // Each against raw iceoryx2 of the same waiting: blocking ~ event, poll ~ poll.
+        for (wait, round_trips, vs, vs_64b) in [
+            (
+                Wait::Blocking,
+                plan.sleep_round_trips,
+                key::IOX_RAW_EVENT,
+                key::IOX_RAW_EVENT_64B,
+            ),
+            (
+                Wait::Poll,
+                plan.poll_round_trips,
+                key::IOX_RAW,
+                key::IOX_RAW_64B,
+            ),
+        ] {
+            let name = wait.name();
+            let rtt = measure(bytes, wait, round_trips, plan.warmup_round_trips)?;
+            rows.push(Row::latency(
+                &format!("udp_{name}{suffix}_rtt_ns"),
+                &format!("UDP 127.0.0.1 RTT, {name}, {bytes} B"),
+                &rtt,
+                Some(if suffix.is_empty() { vs } else { vs_64b }),
+            ));
+        }
     }
     Ok(rows)
 }

@@ -25,7 +25,7 @@ use vibroplant_schemas::PlantState;
 
 pub use crate::controller::CoilPhase;
 use crate::controller::{CoilReport, Controller, Report};
-use crate::estimator::Oscillator;
+use crate::estimator::{LastTick, Oscillator};
 
 /// Standard gravity, m/s² (the accelerometer's g).
 pub const G: f64 = 9.806_65;
@@ -210,7 +210,7 @@ pub struct CoilDrive {
     anchored: bool,
     /// Tick of θ = 0 (the soft start's start).
     anchor_tick: u64,
-    last_tick: Option<u64>,
+    last_tick: LastTick,
     phase: CoilPhase,
     /// Half-wave amplitude. Unit: V.
     u_v: f64,
@@ -249,7 +249,7 @@ impl CoilDrive {
             osc: Oscillator::new(TAU * f0, config.dt_s, 0),
             anchored: false,
             anchor_tick: 0,
-            last_tick: None,
+            last_tick: LastTick::default(),
             phase: CoilPhase::SoftStart,
             u_v: 0.0,
             window: CoilWindow::default(),
@@ -456,15 +456,13 @@ impl Controller for CoilDrive {
 
     fn update(&mut self, state: &PlantState) -> f64 {
         let tick = state.tick;
-        let restarted = self.last_tick.is_some_and(|last| tick < last);
-        let duplicate = self.last_tick == Some(tick);
-        self.last_tick = Some(tick);
-        if !self.anchored || restarted {
+        let arrival = self.last_tick.arrive(tick);
+        if !self.anchored || arrival.restarted {
             self.anchor(tick + 1);
             self.output();
             return 0.0;
         }
-        if !duplicate && tick >= self.osc.tick() {
+        if !arrival.duplicate && tick >= self.osc.tick() {
             self.osc.advance_to(tick);
             let accel = state.accel_sensor_v / self.config.accel_v_per_g * G;
             let periods = self.config.measure_periods;
@@ -569,7 +567,7 @@ mod tests {
         let mut last_freq = 0.0;
         let mut since = 0;
         let mut t0 = 0.0;
-        sim::close_loop_coil(
+        sim::close_loop(
             &mut drive,
             &mut rig,
             ticks,

@@ -235,7 +235,33 @@ pub struct DriveSync {
     lockin: LockIn,
     anchored: bool,
     anchor_tick: u64,
-    last_tick: Option<u64>,
+    last_tick: LastTick,
+}
+
+/// The newest tick of a state stream, to tell a new state from a repeated one and
+/// from a plant reset (the tick ran backwards).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LastTick(Option<u64>);
+
+/// What the tick of a state says against the ones before it.
+#[derive(Debug, Clone, Copy)]
+pub struct Arrival {
+    /// The tick ran backwards: the plant was reset.
+    pub restarted: bool,
+    /// The same tick again.
+    pub duplicate: bool,
+}
+
+impl LastTick {
+    /// Takes the state of `tick`.
+    pub fn arrive(&mut self, tick: u64) -> Arrival {
+        let arrival = Arrival {
+            restarted: self.0.is_some_and(|last| tick < last),
+            duplicate: self.0 == Some(tick),
+        };
+        self.0 = Some(tick);
+        arrival
+    }
 }
 
 /// What [`DriveSync::observe`] found.
@@ -254,7 +280,7 @@ impl DriveSync {
             lockin: LockIn::new(omega_min_rad_s.min(omega_rad_s), dt_s),
             anchored: false,
             anchor_tick: 0,
-            last_tick: None,
+            last_tick: LastTick::default(),
         }
     }
 
@@ -276,9 +302,10 @@ impl DriveSync {
     /// leaves the oscillator at tick k + 1, the tick of the next command.
     pub fn observe(&mut self, state: &PlantState) -> Observed {
         let tick = state.tick;
-        let restarted = self.last_tick.is_some_and(|last| tick < last);
-        let duplicate = self.last_tick == Some(tick);
-        self.last_tick = Some(tick);
+        let Arrival {
+            restarted,
+            duplicate,
+        } = self.last_tick.arrive(tick);
         if !self.anchored || restarted {
             self.anchor(tick + 1);
             return Observed {

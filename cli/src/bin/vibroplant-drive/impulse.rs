@@ -260,6 +260,22 @@ mod tests {
                 self.corrections_n.1 += c;
             }
         }
+
+        /// `what` made an impulse error, and the run paid it back in full.
+        fn assert_paid_back(&self, what: &str) {
+            assert!(self.balance.worst_n_s() > 1e-4, "{what} made an error");
+            assert!(
+                self.net_error_n_s.abs() < 1e-9,
+                "net impulse error {} N s",
+                self.net_error_n_s
+            );
+        }
+
+        /// Every command went out as intended: no error, no correction.
+        fn assert_sent_unchanged(&self) {
+            assert_eq!(self.corrections_n, (0.0, 0.0));
+            assert_eq!(self.balance.worst_n_s(), 0.0);
+        }
     }
 
     #[test]
@@ -271,32 +287,21 @@ mod tests {
             |k| if (100..=105).contains(&k) { 107 - k } else { 1 },
             |_| false,
         );
-        assert!(run.balance.worst_n_s() > 1e-4, "the holds made an error");
-        assert!(
-            run.net_error_n_s.abs() < 1e-9,
-            "net impulse error {} N s",
-            run.net_error_n_s
-        );
+        run.assert_paid_back("the holds");
     }
 
     #[test]
     fn states_handled_in_a_batch_are_paid_back_like_holds() {
         let mut run = Run::new();
         run.ticks(400, |_| 1, |k| (200..203).contains(&k));
-        assert!(run.balance.worst_n_s() > 1e-4, "the batch made an error");
-        assert!(
-            run.net_error_n_s.abs() < 1e-9,
-            "net impulse error {} N s",
-            run.net_error_n_s
-        );
+        run.assert_paid_back("the batch");
     }
 
     #[test]
     fn on_time_commands_are_sent_unchanged() {
         let mut run = Run::new();
         run.ticks(1000, |_| 1, |_| false);
-        assert_eq!(run.corrections_n, (0.0, 0.0));
-        assert_eq!(run.balance.worst_n_s(), 0.0);
+        run.assert_sent_unchanged();
     }
 
     /// The bug this pins: a bridge's constant round trip of three ticks was an
@@ -307,8 +312,7 @@ mod tests {
     fn a_constant_latency_of_three_ticks_is_no_impulse_error_and_no_dc_force() {
         let mut run = Run::new();
         run.ticks(30_000, |_| 3, |_| false);
-        assert_eq!(run.corrections_n, (0.0, 0.0));
-        assert_eq!(run.balance.worst_n_s(), 0.0);
+        run.assert_sent_unchanged();
     }
 
     #[test]

@@ -116,58 +116,62 @@ enum ControllerCommand {
     /// accelerometer's amplitude, automatic resonance search (best amplitude per
     /// ampere), re-searched when a load change detunes the plant. Senses only
     /// `accel_sensor_v` and `coil_current_sensed_a`.
-    Coil {
-        /// Tray displacement amplitude to hold at the drive frequency, mm
-        /// (regulated as the acceleration amplitude (2πf)²·x).
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_TARGET_MM)]
-        target_mm: f64,
-        /// Drive frequency held with --no-search, Hz.
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_FREQUENCY_HZ)]
-        frequency_hz: f64,
-        /// Resonance search band LOW:HIGH, Hz.
-        #[arg(long, value_name = "LOW:HIGH", default_value = "45:55", value_parser = parse_band)]
-        band: (f64, f64),
-        /// No resonance search: hold --frequency-hz.
-        #[arg(long)]
-        no_search: bool,
-        /// Frequency step of the search sweep, Hz.
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_STEP_HZ)]
-        step_hz: f64,
-        /// Time at each sweep step before measuring, s.
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_SETTLE_S)]
-        settle_s: f64,
-        /// Whole drive periods per measuring window.
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_MEASURE_PERIODS)]
-        measure_periods: u32,
-        /// Soft start: U ramps from 0 to --start-voltage-v over this time, s.
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_SOFT_START_S)]
-        soft_start_s: f64,
-        /// Half-wave amplitude U at the end of the soft start (the first search's), V.
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_START_VOLTAGE_V)]
-        start_voltage_v: f64,
-        /// Largest U the regulator commands, V.
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_MAX_VOLTAGE_V)]
-        max_voltage_v: f64,
-        /// Proportional gain, V per g of acceleration amplitude error.
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_KP_V_PER_G)]
-        kp_v_per_g: f64,
-        /// Integral gain, V per g·s of acceleration amplitude error.
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_KI_V_PER_G_S)]
-        ki_v_per_g_s: f64,
-        /// Relative drop of the amplitude per ampere² that starts a new search.
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_RESEARCH_DROP)]
-        research_drop: f64,
-        /// Accelerometer sensitivity (the server's sensors.accel_v_per_g), V/g.
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_ACCEL_V_PER_G)]
-        accel_v_per_g: f64,
-        /// Real time: send the voltages this many ticks ahead (the server files them
-        /// by target tick, up to 63 ahead), so the drive's own scheduling delays do
-        /// not leave one sample of the half-wave held; 0: each applies on arrival.
-        #[arg(long, default_value_t = CoilConfig::DEFAULT_LEAD_TICKS)]
-        lead_ticks: u64,
-        #[command(flatten)]
-        common: Common,
-    },
+    Coil(CoilArgs),
+}
+
+// `vibroplant-drive coil`'s arguments (a plain comment: the variant's doc is its help).
+#[derive(Args, Debug)]
+struct CoilArgs {
+    /// Tray displacement amplitude to hold at the drive frequency, mm
+    /// (regulated as the acceleration amplitude (2πf)²·x).
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_TARGET_MM)]
+    target_mm: f64,
+    /// Drive frequency held with --no-search, Hz.
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_FREQUENCY_HZ)]
+    frequency_hz: f64,
+    /// Resonance search band LOW:HIGH, Hz.
+    #[arg(long, value_name = "LOW:HIGH", default_value = "45:55", value_parser = parse_band)]
+    band: (f64, f64),
+    /// No resonance search: hold --frequency-hz.
+    #[arg(long)]
+    no_search: bool,
+    /// Frequency step of the search sweep, Hz.
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_STEP_HZ)]
+    step_hz: f64,
+    /// Time at each sweep step before measuring, s.
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_SETTLE_S)]
+    settle_s: f64,
+    /// Whole drive periods per measuring window.
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_MEASURE_PERIODS)]
+    measure_periods: u32,
+    /// Soft start: U ramps from 0 to --start-voltage-v over this time, s.
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_SOFT_START_S)]
+    soft_start_s: f64,
+    /// Half-wave amplitude U at the end of the soft start (the first search's), V.
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_START_VOLTAGE_V)]
+    start_voltage_v: f64,
+    /// Largest U the regulator commands, V.
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_MAX_VOLTAGE_V)]
+    max_voltage_v: f64,
+    /// Proportional gain, V per g of acceleration amplitude error.
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_KP_V_PER_G)]
+    kp_v_per_g: f64,
+    /// Integral gain, V per g·s of acceleration amplitude error.
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_KI_V_PER_G_S)]
+    ki_v_per_g_s: f64,
+    /// Relative drop of the amplitude per ampere² that starts a new search.
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_RESEARCH_DROP)]
+    research_drop: f64,
+    /// Accelerometer sensitivity (the server's sensors.accel_v_per_g), V/g.
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_ACCEL_V_PER_G)]
+    accel_v_per_g: f64,
+    /// Real time: send the voltages this many ticks ahead (the server files them
+    /// by target tick, up to 63 ahead), so the drive's own scheduling delays do
+    /// not leave one sample of the half-wave held; 0: each applies on arrival.
+    #[arg(long, default_value_t = CoilConfig::DEFAULT_LEAD_TICKS)]
+    lead_ticks: u64,
+    #[command(flatten)]
+    common: Common,
 }
 
 /// `LOW:HIGH` in Hz, 0 < LOW < HIGH.
@@ -352,80 +356,75 @@ fn drive(command: ControllerCommand) -> Result<Ended, String> {
                 }))
             })
         }
-        ControllerCommand::Coil {
-            target_mm,
-            frequency_hz,
-            band,
-            no_search,
-            step_hz,
-            settle_s,
-            measure_periods,
-            soft_start_s,
-            start_voltage_v,
-            max_voltage_v,
-            kp_v_per_g,
-            ki_v_per_g_s,
-            research_drop,
-            accel_v_per_g,
-            lead_ticks,
-            common,
-        } => {
-            positive("target-mm", target_mm, "mm")?;
-            positive("frequency-hz", frequency_hz, "Hz")?;
-            positive("step-hz", step_hz, "Hz")?;
-            positive("start-voltage-v", start_voltage_v, "V")?;
-            positive("max-voltage-v", max_voltage_v, "V")?;
-            positive("accel-v-per-g", accel_v_per_g, "V/g")?;
-            if !(settle_s.is_finite()
-                && settle_s >= 0.0
-                && soft_start_s.is_finite()
-                && soft_start_s >= 0.0)
-            {
-                return Err("--settle-s and --soft-start-s must be finite and >= 0 (s)".into());
-            }
-            if measure_periods == 0 {
-                return Err("--measure-periods must be >= 1".into());
-            }
-            if !(kp_v_per_g >= 0.0 && ki_v_per_g_s >= 0.0) {
-                return Err("--kp-v-per-g and --ki-v-per-g-s must be >= 0".into());
-            }
-            if !(research_drop > 0.0 && research_drop < 1.0) {
-                return Err(format!(
-                    "--research-drop {research_drop} is invalid: must be in (0, 1)"
-                ));
-            }
-            if lead_ticks >= 64 {
-                return Err(format!(
-                    "--lead-ticks {lead_ticks} is invalid: must be < 64 (the server's window of ticks ahead)"
-                ));
-            }
-            if start_voltage_v > max_voltage_v {
-                return Err(format!(
-                    "--start-voltage-v {start_voltage_v} exceeds --max-voltage-v {max_voltage_v}"
-                ));
-            }
-            let config = CoilConfig {
-                frequency_hz,
-                band_hz: band,
-                search: !no_search,
-                step_hz,
-                settle_s,
-                measure_periods,
-                soft_start_s,
-                start_voltage_v,
-                max_voltage_v,
-                kp_v_per_g,
-                ki_v_per_g_s,
-                research_drop,
-                accel_v_per_g,
-                lead_ticks,
-                ..CoilConfig::new(target_mm * 1e-3)
-            };
-            run_controller("coil", &common, &|dt| {
+        ControllerCommand::Coil(args) => {
+            let config = coil_config(&args)?;
+            run_controller("coil", &args.common, &|dt| {
                 Box::new(CoilDrive::new(CoilConfig { dt_s: dt, ..config }))
             })
         }
     }
+}
+
+/// The checked configuration of `coil`'s arguments; `Err` names the flag.
+fn coil_config(a: &CoilArgs) -> Result<CoilConfig, String> {
+    for (flag, value, unit) in [
+        ("target-mm", a.target_mm, "mm"),
+        ("frequency-hz", a.frequency_hz, "Hz"),
+        ("step-hz", a.step_hz, "Hz"),
+        ("start-voltage-v", a.start_voltage_v, "V"),
+        ("max-voltage-v", a.max_voltage_v, "V"),
+        ("accel-v-per-g", a.accel_v_per_g, "V/g"),
+    ] {
+        positive(flag, value, unit)?;
+    }
+    if !(a.settle_s.is_finite()
+        && a.settle_s >= 0.0
+        && a.soft_start_s.is_finite()
+        && a.soft_start_s >= 0.0)
+    {
+        return Err("--settle-s and --soft-start-s must be finite and >= 0 (s)".into());
+    }
+    if a.measure_periods == 0 {
+        return Err("--measure-periods must be >= 1".into());
+    }
+    if !(a.kp_v_per_g >= 0.0 && a.ki_v_per_g_s >= 0.0) {
+        return Err("--kp-v-per-g and --ki-v-per-g-s must be >= 0".into());
+    }
+    if !(a.research_drop > 0.0 && a.research_drop < 1.0) {
+        return Err(format!(
+            "--research-drop {} is invalid: must be in (0, 1)",
+            a.research_drop
+        ));
+    }
+    if a.lead_ticks >= 64 {
+        return Err(format!(
+            "--lead-ticks {} is invalid: must be < 64 (the server's window of ticks ahead)",
+            a.lead_ticks
+        ));
+    }
+    if a.start_voltage_v > a.max_voltage_v {
+        return Err(format!(
+            "--start-voltage-v {} exceeds --max-voltage-v {}",
+            a.start_voltage_v, a.max_voltage_v
+        ));
+    }
+    Ok(CoilConfig {
+        frequency_hz: a.frequency_hz,
+        band_hz: a.band,
+        search: !a.no_search,
+        step_hz: a.step_hz,
+        settle_s: a.settle_s,
+        measure_periods: a.measure_periods,
+        soft_start_s: a.soft_start_s,
+        start_voltage_v: a.start_voltage_v,
+        max_voltage_v: a.max_voltage_v,
+        kp_v_per_g: a.kp_v_per_g,
+        ki_v_per_g_s: a.ki_v_per_g_s,
+        research_drop: a.research_drop,
+        accel_v_per_g: a.accel_v_per_g,
+        lead_ticks: a.lead_ticks,
+        ..CoilConfig::new(a.target_mm * 1e-3)
+    })
 }
 
 fn run_controller(

@@ -52,17 +52,21 @@ impl Rig {
 
     /// Runs the current tick with `force_n`; returns its sample.
     pub fn tick(&mut self, force_n: f64) -> PlantState {
-        let tick = self.0.step(force_n);
-        PlantState {
-            schema_version: SCHEMA_VERSION,
-            tick: tick.tick,
-            sim_time_s: tick.t_s,
-            x_m: tick.x_m,
-            v_m_s: tick.v_m_s,
-            a_m_s2: tick.a_m_s2,
-            force_applied_n: tick.force_n,
-            ..PlantState::default()
-        }
+        sample(&self.0.step(force_n))
+    }
+}
+
+/// The sample of `tick`, as the server publishes it: the masses and the force.
+fn sample(tick: &vibroplant_plant::Tick) -> PlantState {
+    PlantState {
+        schema_version: SCHEMA_VERSION,
+        tick: tick.tick,
+        sim_time_s: tick.t_s,
+        x_m: tick.x_m,
+        v_m_s: tick.v_m_s,
+        a_m_s2: tick.a_m_s2,
+        force_applied_n: tick.force_n,
+        ..PlantState::default()
     }
 }
 
@@ -73,20 +77,33 @@ pub struct Step {
     pub report: Report,
 }
 
+/// A plant stepped in-process, driven by what a controller commands.
+pub trait Simulated {
+    /// Runs the current tick on `controller`'s command: `force_n`, the force it just
+    /// returned, or (an electromagnet plant) its coil voltages.
+    fn drive<C: Controller>(&mut self, controller: &C, force_n: f64) -> PlantState;
+}
+
+impl Simulated for Rig {
+    fn drive<C: Controller>(&mut self, _: &C, force_n: f64) -> PlantState {
+        self.tick(force_n)
+    }
+}
+
 /// Runs `controller` against `rig` for `ticks` ticks, lockstep style (the
-/// force of tick k + 1 comes from the state of tick k); `each` sees every tick.
+/// command of tick k + 1 comes from the state of tick k); `each` sees every tick.
 /// `change` is called before every tick to let the test change the plant.
-pub fn close_loop(
+pub fn close_loop<R: Simulated>(
     controller: &mut impl Controller,
-    rig: &mut Rig,
+    rig: &mut R,
     ticks: u64,
-    mut change: impl FnMut(u64, &mut Rig),
+    mut change: impl FnMut(u64, &mut R),
     mut each: impl FnMut(&Step),
 ) {
     let mut force = controller.start(0);
     for k in 0..ticks {
         change(k, rig);
-        let state = rig.tick(force);
+        let state = rig.drive(&*controller, force);
         force = controller.update(&state);
         each(&Step {
             state,
@@ -165,42 +182,20 @@ impl CoilRig {
         assert!(!self.0.is_faulted(), "struck: {:?}", self.0.strike());
         let coil = tick.coil.expect("an electromagnet plant");
         PlantState {
-            schema_version: SCHEMA_VERSION,
-            tick: tick.tick,
-            sim_time_s: tick.t_s,
-            x_m: tick.x_m,
-            v_m_s: tick.v_m_s,
-            a_m_s2: tick.a_m_s2,
-            force_applied_n: tick.force_n,
             coil_voltage_v: coil.voltage_v,
             coil_current_a: coil.current_a,
             flux_linkage_wb: coil.flux_wb,
             gap_m: coil.gap_m,
             accel_sensor_v: tick.sensed.accel_v,
             coil_current_sensed_a: tick.sensed.current_a,
-            ..PlantState::default()
+            ..sample(&tick)
         }
     }
 }
 
-/// [`close_loop`] for a voltage controller on a [`CoilRig`].
-pub fn close_loop_coil(
-    controller: &mut impl Controller,
-    rig: &mut CoilRig,
-    ticks: u64,
-    mut change: impl FnMut(u64, &mut CoilRig),
-    mut each: impl FnMut(&Step),
-) {
-    controller.start(0);
-    for k in 0..ticks {
-        change(k, rig);
-        let voltage = controller.voltages_v().expect("a voltage controller");
-        let state = rig.tick(voltage);
-        controller.update(&state);
-        each(&Step {
-            state,
-            report: controller.report(),
-        });
+impl Simulated for CoilRig {
+    fn drive<C: Controller>(&mut self, controller: &C, _: f64) -> PlantState {
+        self.tick(controller.voltages_v().expect("a voltage controller"))
     }
 }
 

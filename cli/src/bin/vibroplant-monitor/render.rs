@@ -9,6 +9,11 @@ fn mm(v: Option<&MassView>) -> String {
         .unwrap_or_else(|| "        - mm".into())
 }
 
+/// `each` of the tray, the frame and the armature, in that order.
+fn per_mass(s: &Snapshot, each: impl Fn(Option<&MassView>) -> String) -> [String; 3] {
+    [s.tray.as_ref(), s.frame.as_ref(), s.armature.as_ref()].map(each)
+}
+
 fn us(ns: u64) -> String {
     format!("{:.1} us", ns as f64 / 1e3)
 }
@@ -36,26 +41,19 @@ fn render(s: &Snapshot) -> String {
             }
         ),
     );
+    let [tray, frame, armature] = per_mass(s, mm);
     line(
         &mut out,
-        format!(
-            "amplitude (half peak-to-peak)  tray {}  frame {}  armature {}",
-            mm(s.tray.as_ref()),
-            mm(s.frame.as_ref()),
-            mm(s.armature.as_ref())
-        ),
+        format!("amplitude (half peak-to-peak)  tray {tray}  frame {frame}  armature {armature}"),
     );
-    let drive_mm = |v: Option<&MassView>| {
+    let [tray, frame, armature] = per_mass(s, |v| {
         v.and_then(|m| m.drive_amplitude_m)
             .map_or_else(|| "-".to_owned(), |a| format!("{:.3} mm", a * 1e3))
-    };
+    });
     line(
         &mut out,
         format!(
-            "amplitude at the drive frequency  tray {}  frame {}  armature {}  armature drift {}",
-            drive_mm(s.tray.as_ref()),
-            drive_mm(s.frame.as_ref()),
-            drive_mm(s.armature.as_ref()),
+            "amplitude at the drive frequency  tray {tray}  frame {frame}  armature {armature}  armature drift {}",
             s.armature
                 .and_then(|m| m.drift_m_s)
                 .map_or_else(|| "-".to_owned(), |d| format!("{d:.3} m/s"))

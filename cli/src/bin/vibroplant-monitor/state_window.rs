@@ -176,16 +176,22 @@ mod tests {
         }
     }
 
+    /// The snapshot of a 1 s window fed ticks `0..ticks`, each `state_at(k, t_k)`.
+    fn snapshot_of(ticks: u64, state_at: impl Fn(u64, f64) -> PlantState) -> Snapshot {
+        let mut window = StateWindow::new(1.0);
+        for k in 0..ticks {
+            window.push(state_at(k, k as f64 * 1e-4));
+        }
+        window.snapshot("p")
+    }
+
     #[test]
     fn window_keeps_the_last_second_and_measures_it() {
-        let mut window = StateWindow::new(1.0);
         let w = 314.0;
-        for k in 0..30_000u64 {
-            let t = k as f64 * 1e-4;
+        let s = snapshot_of(30_000, |k, t| {
             let amplitude = if t < 2.0 { 5e-3 } else { 7e-4 };
-            window.push(state(k, amplitude * (w * t).sin(), 480.0 * (w * t).sin()));
-        }
-        let s = window.snapshot("p");
+            state(k, amplitude * (w * t).sin(), 480.0 * (w * t).sin())
+        });
         assert_eq!(s.states, 10_000);
         assert_eq!((s.first_tick, s.last_tick), (Some(20_000), Some(29_999)));
         let tray = s.tray.unwrap();
@@ -211,19 +217,16 @@ mod tests {
     fn drive_amplitude_ignores_the_slow_mode_and_the_drift_that_peak_to_peak_includes() {
         // The paper plant from rest: 0.727 mm at ω on the tray plus 1.2 mm of the
         // 4.56 Hz mode; the armature 1.262 mm at ω on a 0.396 m/s drift.
-        let mut window = StateWindow::new(1.0);
         let w = 314.0;
-        for k in 0..20_000u64 {
-            let t = k as f64 * 1e-4;
+        let s = snapshot_of(20_000, |k, t| {
             let mut s = state(
                 k,
                 0.727e-3 * (w * t).sin() + 1.2e-3 * (std::f64::consts::TAU * 4.556 * t).sin(),
                 480.0 * (w * t).sin(),
             );
             s.x_m[2] = 1.262e-3 * (w * t + std::f64::consts::PI).sin() + 0.396 * t;
-            window.push(s);
-        }
-        let s = window.snapshot("p");
+            s
+        });
         let (tray, armature) = (s.tray.unwrap(), s.armature.unwrap());
         assert!(tray.half_peak_to_peak_m > 1.5e-3, "{tray:?}");
         let a = tray.drive_amplitude_m.unwrap();
