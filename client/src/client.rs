@@ -19,7 +19,7 @@ use crate::open::{
     Opened, Side, first_connection, open_node, open_pub_sub, publish, server_setters,
     server_timeout_setter,
 };
-use crate::silence::{RECONNECT_INTERVAL, SilenceWatch, drops_ports, gone_error};
+use crate::silence::{RECONNECT_INTERVAL, SilenceWatch, Watched};
 use vibroplant_ipc::Domain;
 use vibroplant_ipc::PlantServices;
 use vibroplant_ipc::{Liveness, PubSub, liveness};
@@ -537,53 +537,18 @@ impl PlantClient {
         };
         let ports = self.ports.as_mut().expect("connected");
         ports.retry_optional(&self.node, &self.service_names, true);
-        let liveness = liveness(&ports.state_service);
-        let Some(reason) = self
-            .silence
-            .verdict(liveness, silent_for, &mut ports.seen_server)
-        else {
-            return Ok(());
-        };
-        if let Some(clean_dead_nodes) = drops_ports(reason) {
-            self.disconnect(clean_dead_nodes);
-        }
-        Err(gone_error(&self.prefix, reason))
+        self.judge_silence(silent_for)
     }
+}
 
-    /// Drops every port; first removes the stale resources of a dead server
-    /// so that the services vanish with our ports and a restarted server
-    /// finds a clean prefix.
-    fn disconnect(&mut self, clean_dead_nodes: bool) {
-        if let Some(ports) = self.ports.take() {
-            if clean_dead_nodes {
-                ports.clean_dead_nodes();
-            }
-            drop(ports);
-        }
-        self.status = None;
-        self.silence.connecting(Instant::now());
-    }
-
-    fn ensure_connected(&mut self) -> Result<(), ClientError> {
-        if self.ports.is_some() {
-            return Ok(());
-        }
-        if self.silence.reconnect_due(Instant::now()) {
-            match self.connect() {
-                Ok(()) => return Ok(()),
-                Err(ClientError::ServerNotRunning { .. }) if self.silence.gone.is_some() => {}
-                Err(e) => return Err(e),
-            }
-        }
-        Err(self
-            .silence
-            .unreachable(&self.prefix, &self.service_names.state))
+impl Watched for PlantClient {
+    fn watch(&mut self) -> (&mut SilenceWatch, Option<(&PubSub<PlantState>, &mut bool)>) {
+        (&mut self.silence, self.ports.as_mut().map(Ports::watched))
     }
 
     /// Opens every service and port; on success the client is connected.
     fn connect(&mut self) -> Result<(), ClientError> {
-        let now = Instant::now();
-        self.silence.connecting(now);
+        let now = self.silence.connecting();
         let ports = Ports::open(
             &self.node,
             &self.service_names,
@@ -605,9 +570,36 @@ impl PlantClient {
         self.silence.connected(now);
         Ok(())
     }
+
+    /// Drops every port; first removes the stale resources of a dead server
+    /// so that the services vanish with our ports and a restarted server
+    /// finds a clean prefix.
+    fn disconnect(&mut self, clean_dead_nodes: bool) {
+        if let Some(ports) = self.ports.take() {
+            if clean_dead_nodes {
+                ports.clean_dead_nodes();
+            }
+            drop(ports);
+        }
+        self.status = None;
+        self.silence.connecting();
+    }
+
+    fn prefix_name(&self) -> &Arc<str> {
+        &self.prefix
+    }
+
+    fn state_name(&self) -> &Arc<str> {
+        &self.service_names.state
+    }
 }
 
 impl Ports {
+    /// The state service and whether a server was seen on it, for the [`Watched`] judgement.
+    fn watched(&mut self) -> (&PubSub<PlantState>, &mut bool) {
+        (&self.state_service, &mut self.seen_server)
+    }
+
     fn open(
         node: &Node<ipc::Service>,
         names: &Names,

@@ -12,7 +12,7 @@ use crate::error::ClientError;
 use crate::open::{
     Side, first_connection, open_node, open_pub_sub, server_setters, server_timeout_setter,
 };
-use crate::silence::{SilenceWatch, drops_ports, gone_error};
+use crate::silence::{SilenceWatch, Watched};
 use vibroplant_ipc::Domain;
 use vibroplant_ipc::PlantServices;
 use vibroplant_ipc::{Liveness, PubSub, liveness};
@@ -97,6 +97,13 @@ struct Ports {
     state_service: PubSub<PlantState>,
     status_service: Option<PubSub<ServerStatus>>,
     seen_server: bool,
+}
+
+impl Ports {
+    /// The state service and whether a server was seen on it, for the [`Watched`] judgement.
+    fn watched(&mut self) -> (&PubSub<PlantState>, &mut bool) {
+        (&self.state_service, &mut self.seen_server)
+    }
 }
 
 /// A listen-only view of one vibroplant server: receives every
@@ -227,49 +234,24 @@ impl PlantMonitor {
         let Some(silent_for) = self.silence.check_due(Instant::now()) else {
             return Ok(());
         };
-        let ports = self.ports.as_mut().expect("connected");
-        let liveness = liveness(&ports.state_service);
-        let Some(reason) = self
-            .silence
-            .verdict(liveness, silent_for, &mut ports.seen_server)
-        else {
-            return Ok(());
-        };
-        if let Some(clean_dead_nodes) = drops_ports(reason) {
-            self.disconnect(clean_dead_nodes);
-        }
-        Err(gone_error(&self.prefix, reason))
+        self.judge_silence(silent_for)
     }
 
-    fn disconnect(&mut self, clean_dead_nodes: bool) {
-        if let Some(ports) = self.ports.take()
-            && clean_dead_nodes
-        {
-            ports.state_service.try_cleanup_dead_nodes();
-            if let Some(status) = &ports.status_service {
-                status.try_cleanup_dead_nodes();
-            }
+    fn not_running(&self) -> ClientError {
+        ClientError::ServerNotRunning {
+            prefix: self.prefix.clone(),
+            service: self.state_name.clone(),
         }
-        self.silence.connecting(Instant::now());
     }
+}
 
-    fn ensure_connected(&mut self) -> Result<(), ClientError> {
-        if self.ports.is_some() {
-            return Ok(());
-        }
-        if self.silence.reconnect_due(Instant::now()) {
-            match self.connect() {
-                Ok(()) => return Ok(()),
-                Err(ClientError::ServerNotRunning { .. }) if self.silence.gone.is_some() => {}
-                Err(e) => return Err(e),
-            }
-        }
-        Err(self.silence.unreachable(&self.prefix, &self.state_name))
+impl Watched for PlantMonitor {
+    fn watch(&mut self) -> (&mut SilenceWatch, Option<(&PubSub<PlantState>, &mut bool)>) {
+        (&mut self.silence, self.ports.as_mut().map(Ports::watched))
     }
 
     fn connect(&mut self) -> Result<(), ClientError> {
-        let now = Instant::now();
-        self.silence.connecting(now);
+        let now = self.silence.connecting();
         let state_service = open_pub_sub(
             self.services.state(&self.node),
             &self.state_name,
@@ -300,11 +282,24 @@ impl PlantMonitor {
         Ok(())
     }
 
-    fn not_running(&self) -> ClientError {
-        ClientError::ServerNotRunning {
-            prefix: self.prefix.clone(),
-            service: self.state_name.clone(),
+    fn disconnect(&mut self, clean_dead_nodes: bool) {
+        if let Some(ports) = self.ports.take()
+            && clean_dead_nodes
+        {
+            ports.state_service.try_cleanup_dead_nodes();
+            if let Some(status) = &ports.status_service {
+                status.try_cleanup_dead_nodes();
+            }
         }
+        self.silence.connecting();
+    }
+
+    fn prefix_name(&self) -> &Arc<str> {
+        &self.prefix
+    }
+
+    fn state_name(&self) -> &Arc<str> {
+        &self.state_name
     }
 }
 

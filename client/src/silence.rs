@@ -6,7 +6,8 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use vibroplant_ipc::Liveness;
+use vibroplant_ipc::{Liveness, PubSub, liveness};
+use vibroplant_schemas::PlantState;
 
 use crate::error::{ClientError, GoneReason};
 
@@ -52,9 +53,10 @@ impl SilenceWatch {
         self.check_interval
     }
 
-    /// The services are being (re)opened at `now`.
-    pub fn connecting(&mut self, now: Instant) {
-        self.last_connect_at = now;
+    /// The services are being (re)opened, now: the instant.
+    pub fn connecting(&mut self) -> Instant {
+        self.last_connect_at = Instant::now();
+        self.last_connect_at
     }
 
     /// Whether the services of a gone server may be tried again at `now`.
@@ -107,18 +109,6 @@ impl SilenceWatch {
         self.gone = Some(reason);
         Some(reason)
     }
-
-    /// The error of a call that finds no connection: the server is gone (and why), or
-    /// none ever served `state` on `prefix`.
-    pub fn unreachable(&self, prefix: &Arc<str>, state: &Arc<str>) -> ClientError {
-        match self.gone {
-            Some(reason) => gone_error(prefix, reason),
-            None => ClientError::ServerNotRunning {
-                prefix: prefix.clone(),
-                service: state.clone(),
-            },
-        }
-    }
 }
 
 /// Whether a client side drops its ports when the server is gone for `reason`:
@@ -133,5 +123,67 @@ pub(crate) fn gone_error(prefix: &Arc<str>, reason: GoneReason) -> ClientError {
     ClientError::ServerGone {
         prefix: prefix.clone(),
         reason,
+    }
+}
+
+/// A side of the connection that watches its server's silence ([`PlantClient`] and
+/// [`PlantMonitor`]): the judgement of a silent server and the reconnect, written once
+/// for both.
+///
+/// [`PlantClient`]: crate::PlantClient
+/// [`PlantMonitor`]: crate::PlantMonitor
+pub(crate) trait Watched {
+    /// The watch and, while connected, the state service with whether a server was
+    /// seen on it.
+    fn watch(&mut self) -> (&mut SilenceWatch, Option<(&PubSub<PlantState>, &mut bool)>);
+
+    /// Opens the services and ports.
+    fn connect(&mut self) -> Result<(), ClientError>;
+
+    /// Drops the ports, first removing a dead server's nodes if `clean_dead_nodes`.
+    fn disconnect(&mut self, clean_dead_nodes: bool);
+
+    /// The prefix, as errors carry it.
+    fn prefix_name(&self) -> &Arc<str>;
+
+    /// The state service's name, as errors carry it.
+    fn state_name(&self) -> &Arc<str>;
+
+    /// After `silent_for` without a state (a liveness check being due): `Ok` while the
+    /// server may still answer, else it is gone; a dead or stopped one takes the ports.
+    fn judge_silence(&mut self, silent_for: Duration) -> Result<(), ClientError> {
+        let (silence, ports) = self.watch();
+        let (state_service, seen_server) = ports.expect("connected");
+        let Some(reason) = silence.verdict(liveness(state_service), silent_for, seen_server) else {
+            return Ok(());
+        };
+        if let Some(clean_dead_nodes) = drops_ports(reason) {
+            self.disconnect(clean_dead_nodes);
+        }
+        Err(gone_error(self.prefix_name(), reason))
+    }
+
+    /// Connected, or reconnected once a reconnect is due; else why not (the server is
+    /// gone, or none ever served the prefix).
+    fn ensure_connected(&mut self) -> Result<(), ClientError> {
+        let (silence, ports) = self.watch();
+        if ports.is_some() {
+            return Ok(());
+        }
+        if silence.reconnect_due(Instant::now()) {
+            match self.connect() {
+                Ok(()) => return Ok(()),
+                Err(ClientError::ServerNotRunning { .. }) if self.watch().0.gone.is_some() => {}
+                Err(e) => return Err(e),
+            }
+        }
+        let gone = self.watch().0.gone;
+        Err(match gone {
+            Some(reason) => gone_error(self.prefix_name(), reason),
+            None => ClientError::ServerNotRunning {
+                prefix: self.prefix_name().clone(),
+                service: self.state_name().clone(),
+            },
+        })
     }
 }
