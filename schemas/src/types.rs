@@ -103,6 +103,37 @@ pub struct ForceCommand {
     pub target_tick: u64,
 }
 
+/// `new`, `for_tick` and `is_lockstep` of a command to the server: its header, its
+/// own field (`$payload`) and the tick it is for, the same in every command.
+macro_rules! command_methods {
+    ($(#[$new_doc:meta])* $payload:ident: $ty:ty) => {
+        $(#[$new_doc])*
+        pub const fn new(seq: u64, sent_at_ns: u64, $payload: $ty) -> Self {
+            Self {
+                schema_version: SCHEMA_VERSION,
+                _pad0: 0,
+                seq,
+                sent_at_ns,
+                $payload,
+                target_tick: ForceCommand::NOT_LOCKSTEP,
+            }
+        }
+
+        /// The same command, bound to `target_tick`: for lockstep operation (or, in
+        /// real time, sent ahead for that tick).
+        pub const fn for_tick(mut self, target_tick: u64) -> Self {
+            self.target_tick = target_tick;
+            self
+        }
+
+        /// Whether the command is bound to a tick (lockstep, or sent ahead in real
+        /// time).
+        pub const fn is_lockstep(&self) -> bool {
+            self.target_tick != ForceCommand::NOT_LOCKSTEP
+        }
+    };
+}
+
 const _: () = assert!(size_of::<ForceCommand>() == 40);
 const _: () = assert!(align_of::<ForceCommand>() == 8);
 
@@ -110,27 +141,9 @@ impl ForceCommand {
     /// The `target_tick` sentinel meaning "not lockstep": apply on arrival.
     pub const NOT_LOCKSTEP: u64 = u64::MAX;
 
-    /// A free-running (not lockstep) command of `force_n` newtons.
-    pub const fn new(seq: u64, sent_at_ns: u64, force_n: f64) -> Self {
-        Self {
-            schema_version: SCHEMA_VERSION,
-            _pad0: 0,
-            seq,
-            sent_at_ns,
-            force_n,
-            target_tick: Self::NOT_LOCKSTEP,
-        }
-    }
-
-    /// The same command, bound to `target_tick` for lockstep operation.
-    pub const fn for_tick(mut self, target_tick: u64) -> Self {
-        self.target_tick = target_tick;
-        self
-    }
-
-    /// Whether the command is bound to a tick (lockstep).
-    pub const fn is_lockstep(&self) -> bool {
-        self.target_tick != Self::NOT_LOCKSTEP
+    command_methods! {
+        /// A free-running (not lockstep) command of `force_n` newtons.
+        force_n: f64
     }
 }
 
@@ -168,27 +181,9 @@ const _: () = assert!(size_of::<VoltageCommand>() == 48);
 const _: () = assert!(align_of::<VoltageCommand>() == 8);
 
 impl VoltageCommand {
-    /// A free-running (not lockstep) command of `voltage_v` volts.
-    pub const fn new(seq: u64, sent_at_ns: u64, voltage_v: [f64; 2]) -> Self {
-        Self {
-            schema_version: SCHEMA_VERSION,
-            _pad0: 0,
-            seq,
-            sent_at_ns,
-            voltage_v,
-            target_tick: ForceCommand::NOT_LOCKSTEP,
-        }
-    }
-
-    /// The same command, bound to `target_tick` for lockstep operation.
-    pub const fn for_tick(mut self, target_tick: u64) -> Self {
-        self.target_tick = target_tick;
-        self
-    }
-
-    /// Whether the command is bound to a tick (lockstep, or sent ahead in real time).
-    pub const fn is_lockstep(&self) -> bool {
-        self.target_tick != ForceCommand::NOT_LOCKSTEP
+    command_methods! {
+        /// A free-running (not lockstep) command of `voltage_v` volts.
+        voltage_v: [f64; 2]
     }
 }
 
