@@ -505,12 +505,7 @@ mod tests {
             ..DoctorOptions::default()
         });
         let json = serde_json::to_value(&report).unwrap();
-        let top: Vec<&str> = json
-            .as_object()
-            .unwrap()
-            .keys()
-            .map(String::as_str)
-            .collect();
+        let top: Vec<&str> = crate::object_keys(&json);
         assert_eq!(top, ["checks", "cpu", "measurement"]);
         let checks = json["checks"].as_object().unwrap();
         assert_eq!(checks.len(), CHECK_KEYS.len());

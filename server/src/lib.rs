@@ -8,3 +8,13 @@ pub mod histogram;
 pub mod plot;
 pub mod rt;
 pub mod serve;
+
+/// The keys of a JSON object, in its order: what the pinned-keys tests compare.
+#[cfg(test)]
+fn object_keys(json: &serde_json::Value) -> Vec<&str> {
+    json.as_object()
+        .expect("a JSON object")
+        .keys()
+        .map(String::as_str)
+        .collect()
+}

@@ -700,12 +700,7 @@ mod tests {
             compute_without_notify_ns: LatencySummary::default(),
         };
         let json: serde_json::Value = serde_json::to_value(stats).unwrap();
-        let keys: Vec<&str> = json
-            .as_object()
-            .unwrap()
-            .keys()
-            .map(String::as_str)
-            .collect();
+        let keys: Vec<&str> = crate::object_keys(&json);
         let mut pinned = [
             "ticks",
             "overruns",

@@ -16,7 +16,7 @@ use super::input::Input;
 use super::tick_loop::{LoopEnd, LoopSetup, run_loop};
 use super::transport::{Departure, LoopPorts, SupervisorPorts};
 use super::{ServeError, Server, ServerBuilder};
-use crate::config::{Config, Mode, Source};
+use crate::config::{Config, Mode, OverloadPolicy, Source};
 use crate::rt::now_ns;
 
 /// Counts the allocations of each thread.
@@ -107,20 +107,14 @@ impl Peer {
     }
 
     fn try_open(prefix: &str) -> Result<Self, Box<dyn std::error::Error>> {
-        let names = ServiceNames::new(prefix);
+        let services = vibroplant_ipc::PlantServices::new(prefix)?;
         let node = peer_node();
-        let states = node
-            .service_builder(&names.state.as_str().try_into()?)
-            .publish_subscribe::<PlantState>()
+        let states = services
+            .state(&node)
             .open()?
             .subscriber_builder()
             .create()?;
-        let forces = node
-            .service_builder(&names.force.as_str().try_into()?)
-            .publish_subscribe::<ForceCommand>()
-            .open()?
-            .publisher_builder()
-            .create()?;
+        let forces = services.force(&node).open()?.publisher_builder().create()?;
         Ok(Self {
             states,
             forces,
@@ -335,7 +329,7 @@ fn a_lockstep_server_from_the_builder_runs_every_tick_it_is_sent_and_reports_the
 
 /// A 1 kHz real-time server with an external force, no grace, and the overload check
 /// at more than 3 overruns within 1 s; `policy` applies.
-fn overloaded(prefix: &str, policy: crate::config::OverloadPolicy) -> LoopParts {
+fn overloaded(prefix: &str, policy: OverloadPolicy) -> LoopParts {
     let mut config = Config::default();
     config.excitation.source = Source::External;
     config.server.mode = Mode::Realtime;
@@ -355,7 +349,7 @@ fn overloaded(prefix: &str, policy: crate::config::OverloadPolicy) -> LoopParts 
 /// on a prefix of `name`; the thread returns how the loop ended and its links.
 fn start_overloaded(
     name: &str,
-    policy: crate::config::OverloadPolicy,
+    policy: OverloadPolicy,
     max_slots: u64,
 ) -> (std::thread::JoinHandle<(LoopEnd, LoopLinks)>, PeerLinks) {
     let prefix = unique_prefix(name);
@@ -391,11 +385,7 @@ fn overload_events(peers: &PeerLinks) -> Vec<super::overload::Overload> {
 
 #[test]
 fn on_overload_continue_logs_the_overload_and_runs_to_the_end() {
-    let (thread, peers) = start_overloaded(
-        "overload-continue",
-        crate::config::OverloadPolicy::Continue,
-        100,
-    );
+    let (thread, peers) = start_overloaded("overload-continue", OverloadPolicy::Continue, 100);
     let (end, links) = thread.join().unwrap();
     let overruns = links.counters.overruns.load(Ordering::Relaxed);
     assert_eq!(end, LoopEnd::DurationReached);
@@ -414,8 +404,7 @@ fn on_overload_continue_logs_the_overload_and_runs_to_the_end() {
 
 #[test]
 fn on_overload_stop_ends_the_loop_at_the_overload() {
-    let (thread, peers) =
-        start_overloaded("overload-stop", crate::config::OverloadPolicy::Stop, 1_000);
+    let (thread, peers) = start_overloaded("overload-stop", OverloadPolicy::Stop, 1_000);
     let (end, links) = thread.join().unwrap();
     let ticks = links.counters.ticks.load(Ordering::Relaxed);
     let LoopEnd::Overload(overload) = end else {
@@ -445,11 +434,7 @@ fn on_overload_stop_ends_the_loop_at_the_overload() {
 #[test]
 fn on_overload_freeze_holds_the_state_flagged_until_resume() {
     use super::channels::{Action, Command};
-    let (thread, peers) = start_overloaded(
-        "overload-freeze",
-        crate::config::OverloadPolicy::Freeze,
-        400,
-    );
+    let (thread, peers) = start_overloaded("overload-freeze", OverloadPolicy::Freeze, 400);
     // Wait for the frozen samples, then resume from the "control plane".
     let mut seen = Vec::new();
     while !seen
