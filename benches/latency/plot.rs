@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use plotters::prelude::*;
-use vibroplant_server::plot::{draw_legend, legend_line};
+use vibroplant::server::plot::{draw_legend, legend_line};
 
 /// The rows drawn: every latency row but the 64 B twins (on top of their 128 B rows) and the
 /// tick periods (≈ 100 µs by construction).

@@ -52,29 +52,22 @@ pub fn rows(plan: &Plan) -> Result<Vec<Row>, String> {
     let mut rows = Vec::new();
     for (bytes, suffix) in [(STATE_WORDS * 8, ""), (64, "_64b")] {
         // Each against raw iceoryx2 of the same waiting: blocking ~ event, poll ~ poll.
-        for (wait, round_trips, vs, vs_64b) in [
-            (
-                Wait::Blocking,
-                plan.sleep_round_trips,
-                key::IOX_RAW_EVENT,
-                key::IOX_RAW_EVENT_64B,
-            ),
-            (
-                Wait::Poll,
-                plan.poll_round_trips,
-                key::IOX_RAW,
-                key::IOX_RAW_64B,
-            ),
-        ] {
+        let (vs_event, vs_poll) = if suffix.is_empty() {
+            (key::IOX_RAW_EVENT, key::IOX_RAW)
+        } else {
+            (key::IOX_RAW_EVENT_64B, key::IOX_RAW_64B)
+        };
+        let rtt_row = |wait: Wait, round_trips: u64, vs: &str| -> Result<Row, String> {
             let name = wait.name();
-            let rtt = measure(bytes, wait, round_trips, plan.warmup_round_trips)?;
-            rows.push(Row::latency(
+            Ok(Row::latency(
                 &format!("udp_{name}{suffix}_rtt_ns"),
                 &format!("UDP 127.0.0.1 RTT, {name}, {bytes} B"),
-                &rtt,
-                Some(if suffix.is_empty() { vs } else { vs_64b }),
-            ));
-        }
+                &measure(bytes, wait, round_trips, plan.warmup_round_trips)?,
+                Some(vs),
+            ))
+        };
+        rows.push(rtt_row(Wait::Blocking, plan.sleep_round_trips, vs_event)?);
+        rows.push(rtt_row(Wait::Poll, plan.poll_round_trips, vs_poll)?);
     }
     Ok(rows)
 }

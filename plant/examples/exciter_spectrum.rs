@@ -169,16 +169,7 @@ fn svg(fixed: &Period, moving: &Period) -> String {
     let px = |k: usize| x0 + pw * k as f64 / PER_PERIOD as f64;
     let py = |f: f64| y0 + ph * (fmax - f) / (fmax - fmin);
     axes(&mut s, x0, y0, pw, ph);
-    for f in [-600.0, -300.0, 0.0, 300.0, 600.0] {
-        let _ = writeln!(
-            s,
-            r##"<line x1="{x0}" y1="{y}" x2="{x1}" y2="{y}" stroke="#ddd"/><text x="{tx}" y="{ty}" text-anchor="end">{f}</text>"##,
-            y = py(f),
-            x1 = x0 + pw,
-            tx = x0 - 6.0,
-            ty = py(f) + 4.0
-        );
-    }
+    horizontal_grid(&mut s, &[-600.0, -300.0, 0.0, 300.0, 600.0], py, x0, pw);
     for (k, label) in [
         (0, "0"),
         (50, "T/4"),
@@ -225,16 +216,13 @@ fn svg(fixed: &Period, moving: &Period) -> String {
     let amax = 700.0;
     let by = |a: f64| y0 + ph * (1.0 - a / amax);
     axes(&mut s, x0, y0, pw, ph);
-    for a in [0.0, 100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0] {
-        let _ = writeln!(
-            s,
-            r##"<line x1="{x0}" y1="{y}" x2="{x1}" y2="{y}" stroke="#ddd"/><text x="{tx}" y="{ty}" text-anchor="end">{a}</text>"##,
-            y = by(a),
-            x1 = x0 + pw,
-            tx = x0 - 6.0,
-            ty = by(a) + 4.0
-        );
-    }
+    horizontal_grid(
+        &mut s,
+        &[0.0, 100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0],
+        by,
+        x0,
+        pw,
+    );
     let slot = pw / HARMONICS as f64;
     let bars = [
         (fixed, 2, "#9ecae1"),
@@ -290,6 +278,21 @@ fn svg(fixed: &Period, moving: &Period) -> String {
     }
     s.push_str("</svg>\n");
     s
+}
+
+/// Horizontal grid lines at `values` (at height `y_of(value)`) across the plot from
+/// `x0`, `pw` wide, each labelled at its left end.
+fn horizontal_grid(s: &mut String, values: &[f64], y_of: impl Fn(f64) -> f64, x0: f64, pw: f64) {
+    for &v in values {
+        let _ = writeln!(
+            s,
+            r##"<line x1="{x0}" y1="{y}" x2="{x1}" y2="{y}" stroke="#ddd"/><text x="{tx}" y="{ty}" text-anchor="end">{v}</text>"##,
+            y = y_of(v),
+            x1 = x0 + pw,
+            tx = x0 - 6.0,
+            ty = y_of(v) + 4.0
+        );
+    }
 }
 
 fn axes(s: &mut String, x0: f64, y0: f64, w: f64, h: f64) {

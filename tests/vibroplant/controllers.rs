@@ -78,6 +78,19 @@ struct DriveRun {
     stderr: String,
 }
 
+impl DriveRun {
+    /// The summary's `what` ended within `tolerance` (relative) of `want`.
+    #[track_caller]
+    fn assert_ended_near(&self, what: &str, value: f64, want: f64, tolerance: f64) {
+        assert!(
+            (value / want - 1.0).abs() < tolerance,
+            "{what} {value} at the end, want {want}: {:#}\n{}",
+            self.summary,
+            self.stderr
+        );
+    }
+}
+
 /// Runs the damped external plant in `mode` with the load change scheduled, and
 /// `vibroplant-drive <args> --prefix … --duration DRIVE_S --json` against it; checks
 /// that the server made the change while the controller drove, that a lockstep
@@ -151,13 +164,8 @@ fn drive_through_load_change(
         status.success(),
         "vibroplant-drive {args:?} failed ({status}):\n{stderr}"
     );
-    let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
-    assert!(
-        exit.stderr.contains("plant.m_a=70"),
-        "the server did not log the load change:\n{}",
-        exit.stderr
-    );
+    // The server logged the load change.
+    support::assert_exit_logs(&server.terminate()?, "plant.m_a=70");
     assert_no_residue(&resources, &[server_pid, pid]);
 
     let summary: serde_json::Value = serde_json::from_str(&stdout)
@@ -216,12 +224,7 @@ fn amplitude_holds_the_tray_within_2_percent_through_the_load_change() -> TestRe
             .as_f64()
             .unwrap_or(f64::NAN)
     );
-    assert!(
-        (amplitude / target_m - 1.0).abs() < 0.02,
-        "tray {amplitude} m at the end, target {target_m} m: {:#}\n{}",
-        run.summary,
-        run.stderr
-    );
+    run.assert_ended_near("tray amplitude, m,", amplitude, target_m, 0.02);
     Ok(())
 }
 
@@ -255,12 +258,7 @@ fn resonance_follows_the_load_change_to_within_1_percent_of_z_times_the_new_work
         working_hz * 2.0 * std::f64::consts::PI,
         run.summary["natural_omega_rad_s"]
     );
-    assert!(
-        (omega / want - 1.0).abs() < 0.01,
-        "omega {omega} rad/s at the end vs {want}: {:#}\n{}",
-        run.summary,
-        run.stderr
-    );
+    run.assert_ended_near("omega, rad/s,", omega, want, 0.01);
     Ok(())
 }
 

@@ -128,9 +128,7 @@ fn ctl_set_of_a_subnormal_mass_is_refused_and_the_server_keeps_answering() -> Te
     let mut server = Served::start(server().set("server.mode", "realtime"))?;
     let prefix = server.prefix().to_owned();
     {
-        let mut client = server.client()?;
-        client.wait_state(PATIENCE)?;
-        server.resources.add_now();
+        let _client = server.connected_client()?;
         for set in ["plant.m_a=1e-310", "plant.m_p=4e-324", "plant.c1=1e308"] {
             let out = ctl(&prefix, &["set", set]);
             let err = String::from_utf8_lossy(&out.stderr);
@@ -229,9 +227,7 @@ fn ctl_has_room_while_other_clients_hold_connections_and_says_busy_when_full() -
     let mut server = Served::start(server().set("server.mode", "realtime"))?;
     let prefix = server.prefix().to_owned();
     {
-        let mut client = server.client()?;
-        client.wait_state(PATIENCE)?;
-        server.resources.add_now();
+        let _client = server.connected_client()?;
         // One process holding 8 control clients (iceoryx2's default limit) locked
         // `vibroplant ctl` out before.
         let mut held = Vec::new();

@@ -132,6 +132,19 @@ fn is_root() -> bool {
     true
 }
 
+/// `path` is readable and writable by its owner only (0600); `context` leads a
+/// failure's message.
+#[track_caller]
+fn assert_owner_only(path: &std::path::Path, context: &str) {
+    let mode = fs::metadata(path).unwrap().mode();
+    assert_eq!(
+        mode & 0o777,
+        0o600,
+        "{context}{} mode {mode:o}",
+        path.display()
+    );
+}
+
 #[test]
 fn a_fresh_domain_is_created_private_and_its_node_registry_is_tightened() {
     let scratch = Scratch::new("fresh");
@@ -154,13 +167,7 @@ fn a_fresh_domain_is_created_private_and_its_node_registry_is_tightened() {
         .filter(|p| p.to_string_lossy().ends_with(".global_mgmt"))
         .collect();
     assert_eq!(registry.len(), 1, "{registry:?}");
-    let mode = fs::metadata(&registry[0]).unwrap().mode();
-    assert_eq!(
-        mode & 0o777,
-        0o600,
-        "{} mode {mode:o}",
-        registry[0].display()
-    );
+    assert_owner_only(&registry[0], "");
 }
 
 #[test]
@@ -308,13 +315,7 @@ fn a_client_that_creates_the_node_registry_leaves_it_0600() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
         let registry = scratch.node_registry();
         assert_eq!(registry.len(), 1, "{args:?}: {registry:?}");
-        let mode = fs::metadata(&registry[0]).unwrap().mode();
-        assert_eq!(
-            mode & 0o777,
-            0o600,
-            "{args:?}: {} mode {mode:o}",
-            registry[0].display()
-        );
+        assert_owner_only(&registry[0], &format!("{args:?}: "));
     }
 }
 

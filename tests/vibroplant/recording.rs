@@ -29,6 +29,16 @@ impl Scratch {
         Self(dir)
     }
 
+    /// `schedule.toml` here: one change, the tray mass to 70 kg at 0.05 s.
+    fn load_change_at_50_ms(&self) -> std::io::Result<PathBuf> {
+        let schedule = self.path("schedule.toml");
+        std::fs::write(
+            &schedule,
+            "[[change]]\nat_s = 0.05\nset = [\"plant.m_a=70\"]\n",
+        )?;
+        Ok(schedule)
+    }
+
     fn path(&self, name: &str) -> PathBuf {
         self.0.join(name)
     }
@@ -285,11 +295,7 @@ fn a_replay_on_the_wrong_plant_is_refused_at_the_tick_it_diverges() {
 fn a_run_with_a_schedule_and_two_ctl_sets_replays_bit_identically() -> TestResult {
     let _serial = serial();
     let dir = Scratch::new("changes");
-    let schedule = dir.path("schedule.toml");
-    std::fs::write(
-        &schedule,
-        "[[change]]\nat_s = 0.05\nset = [\"plant.m_a=70\"]\n",
-    )?;
+    let schedule = dir.load_change_at_50_ms()?;
     let n = 2_000;
     let sent = forces(n, 400.0);
     let server = server()
@@ -323,12 +329,7 @@ fn a_run_with_a_schedule_and_two_ctl_sets_replays_bit_identically() -> TestResul
         }
     }
     let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
-    assert!(
-        exit.stderr.contains("replay: vibroplant simulate"),
-        "{}",
-        exit.stderr
-    );
+    support::assert_exit_logs(&exit, "replay: vibroplant simulate");
     let record = exit.record_path.clone().expect("recorded");
     let meta = std::fs::read_to_string(format!("{}.meta.toml", record.display()))?;
     assert_eq!(meta.matches("[[replay.change]]").count(), 3, "{meta}");
@@ -496,11 +497,7 @@ fn events_jsonl_has_one_line_per_control_action_and_schedule_change_with_tick_an
 -> TestResult {
     let _serial = serial();
     let dir = Scratch::new("events");
-    let schedule = dir.path("schedule.toml");
-    std::fs::write(
-        &schedule,
-        "[[change]]\nat_s = 0.05\nset = [\"plant.m_a=70\"]\n",
-    )?;
+    let schedule = dir.load_change_at_50_ms()?;
     let events = dir.path("events.jsonl");
     let server = server()
         .set("excitation.source", "external")

@@ -59,9 +59,7 @@ fn samples_flow_in_real_time_in_tick_order_with_their_time() -> TestResult {
     // Protocol, not speed: the rate is measured by `cargo bench --bench latency`.
     let mut server = Served::start(server().set("server.mode", "realtime"))?;
     {
-        let mut client = server.client()?;
-        client.wait_state(PATIENCE)?;
-        server.resources.add_now();
+        let mut client = server.connected_client()?;
         let mut ticks = Vec::with_capacity(5000);
         while ticks.len() < 5000 {
             let state = client.next_state(PATIENCE)?;

@@ -103,6 +103,14 @@ impl Served {
         })
     }
 
+    /// A client that has received a state, its ports counted in `resources`.
+    pub fn connected_client(&mut self) -> Result<PlantClient, ClientError> {
+        let mut client = self.server.client()?;
+        client.wait_state(PATIENCE)?;
+        self.resources.add_now();
+        Ok(client)
+    }
+
     /// SIGTERM: fails unless the server exits 0 and no residue is left of it or of
     /// `helpers` (processes of the test that used its services); its exit.
     pub fn stop(self, helpers: &[u32]) -> Result<ServerExit, TestServerError> {
@@ -121,6 +129,17 @@ impl Deref for Served {
     fn deref(&self) -> &TestServer {
         &self.server
     }
+}
+
+/// The server exited 0 and its log has `text`.
+#[track_caller]
+pub fn assert_exit_logs(exit: &ServerExit, text: &str) {
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert!(
+        exit.stderr.contains(text),
+        "the server did not log `{text}`:\n{}",
+        exit.stderr
+    );
 }
 
 /// `simulate --force-from` of a recording (with its `.meta.toml`) equals the
