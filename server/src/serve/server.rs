@@ -336,14 +336,15 @@ impl Server {
         if let Some(e) = failure {
             return Err(e);
         }
+        let totals = super::telemetry::Totals::of(&counters);
         Ok(Report {
             end: how,
-            ticks: Counters::get(&counters.ticks),
-            overruns: Counters::get(&counters.overruns),
-            rejected_inputs: Counters::get(&counters.rejected_inputs),
-            saturated_inputs: Counters::get(&counters.saturated_inputs),
-            input_loss_events: Counters::get(&counters.input_loss_events),
-            telemetry_drops: Counters::get(&counters.telemetry_drops),
+            ticks: totals.ticks,
+            overruns: totals.overruns,
+            rejected_inputs: totals.rejected_inputs,
+            saturated_inputs: totals.saturated_inputs,
+            input_loss_events: totals.input_loss_events,
+            telemetry_drops: totals.telemetry_drops,
             recorded_rows,
             record_drops,
             summary,

@@ -188,9 +188,10 @@ pub(crate) struct TelemetrySetup {
     pub events: Option<PathBuf>,
 }
 
-/// The pinned `--stats-json` document (keys are only ever added).
-#[derive(Debug, Clone, Copy, Serialize)]
-pub(crate) struct StatsJson {
+/// The loop's event counts at one moment: the head of the `--stats-json` document,
+/// and what the status and the exit report carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub(crate) struct Totals {
     pub ticks: u64,
     pub overruns: u64,
     pub missed_ticks: u64,
@@ -198,6 +199,29 @@ pub(crate) struct StatsJson {
     pub saturated_inputs: u64,
     pub input_loss_events: u64,
     pub telemetry_drops: u64,
+}
+
+impl Totals {
+    /// The counts in `c` now.
+    pub(crate) fn of(c: &Counters) -> Self {
+        Self {
+            ticks: Counters::get(&c.ticks),
+            overruns: Counters::get(&c.overruns),
+            missed_ticks: Counters::get(&c.missed_ticks),
+            rejected_inputs: Counters::get(&c.rejected_inputs),
+            saturated_inputs: Counters::get(&c.saturated_inputs),
+            input_loss_events: Counters::get(&c.input_loss_events),
+            telemetry_drops: Counters::get(&c.telemetry_drops),
+        }
+    }
+}
+
+/// The pinned `--stats-json` document (keys are only ever added): the [`Totals`]
+/// first, then the latency summaries.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub(crate) struct StatsJson {
+    #[serde(flatten)]
+    pub totals: Totals,
     pub lateness_ns: LatencySummary,
     pub period_ns: LatencySummary,
     pub step_ns: LatencySummary,
@@ -431,6 +455,7 @@ impl Telemetry {
 
     fn publish_status(&self, state: u32) {
         let c = &self.counters;
+        let t = Totals::of(c);
         let lateness = LatencySummary::from(&self.window.lateness);
         let step = LatencySummary::from(&self.window.step);
         let period = LatencySummary::from(&self.window.period);
@@ -441,13 +466,13 @@ impl Telemetry {
         let status = ServerStatus {
             schema_version: SCHEMA_VERSION,
             run_state: state,
-            ticks: Counters::get(&c.ticks),
-            overruns: Counters::get(&c.overruns),
-            missed_ticks: Counters::get(&c.missed_ticks),
-            rejected_inputs: Counters::get(&c.rejected_inputs),
-            saturated_inputs: Counters::get(&c.saturated_inputs),
-            input_loss_events: Counters::get(&c.input_loss_events),
-            telemetry_drops: Counters::get(&c.telemetry_drops),
+            ticks: t.ticks,
+            overruns: t.overruns,
+            missed_ticks: t.missed_ticks,
+            rejected_inputs: t.rejected_inputs,
+            saturated_inputs: t.saturated_inputs,
+            input_loss_events: t.input_loss_events,
+            telemetry_drops: t.telemetry_drops,
             connected_controllers: self.ports.connected_controllers(),
             _pad0: 0,
             lateness_p50_ns: lateness.p50_ns,
@@ -576,13 +601,7 @@ impl Telemetry {
     fn report(&self) -> TelemetryReport {
         let c = &self.counters;
         let stats = StatsJson {
-            ticks: Counters::get(&c.ticks),
-            overruns: Counters::get(&c.overruns),
-            missed_ticks: Counters::get(&c.missed_ticks),
-            rejected_inputs: Counters::get(&c.rejected_inputs),
-            saturated_inputs: Counters::get(&c.saturated_inputs),
-            input_loss_events: Counters::get(&c.input_loss_events),
-            telemetry_drops: Counters::get(&c.telemetry_drops),
+            totals: Totals::of(c),
             lateness_ns: LatencySummary::from(&self.total.lateness),
             period_ns: LatencySummary::from(&self.total.period),
             step_ns: LatencySummary::from(&self.total.step),
@@ -599,15 +618,15 @@ impl Telemetry {
         let wall_s = (now_ns() - self.started_ns) as f64 / 1e9;
         let mut summary = vec![format!(
             "{} ticks ({:.3} s simulated, {wall_s:.1} s wall); overruns {} ({:.1} per 100k measured ticks), missed ticks {}, rejected {}, saturated {}, input losses {}, telemetry drops {}",
-            stats.ticks,
+            stats.totals.ticks,
             Counters::get(&c.sim_tick) as f64 * self.setup.dt_s,
-            stats.overruns,
-            per_100k(stats.overruns, self.measured_ticks),
-            stats.missed_ticks,
-            stats.rejected_inputs,
-            stats.saturated_inputs,
-            stats.input_loss_events,
-            stats.telemetry_drops,
+            stats.totals.overruns,
+            per_100k(stats.totals.overruns, self.measured_ticks),
+            stats.totals.missed_ticks,
+            stats.totals.rejected_inputs,
+            stats.totals.saturated_inputs,
+            stats.totals.input_loss_events,
+            stats.totals.telemetry_drops,
         )];
         summary.push(format!(
             "timing statistics exclude the first {} ticks ({:.3} s, server.grace_ticks: start-up grace)",
@@ -679,13 +698,15 @@ mod tests {
     #[test]
     fn stats_json_has_exactly_the_pinned_keys() {
         let stats = StatsJson {
-            ticks: 1,
-            overruns: 2,
-            missed_ticks: 3,
-            rejected_inputs: 4,
-            saturated_inputs: 5,
-            input_loss_events: 6,
-            telemetry_drops: 7,
+            totals: Totals {
+                ticks: 1,
+                overruns: 2,
+                missed_ticks: 3,
+                rejected_inputs: 4,
+                saturated_inputs: 5,
+                input_loss_events: 6,
+                telemetry_drops: 7,
+            },
             lateness_ns: LatencySummary::default(),
             period_ns: LatencySummary::default(),
             step_ns: LatencySummary::default(),
