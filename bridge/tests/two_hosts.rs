@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use support::link::DelayLink;
 use support::{
     Bridged, Csv, PATIENCE, Proc, RemoteDomain, STATE_COLUMNS, assert_no_residue, attach, bridge,
-    drive_bin, exposed, read_json, serial, server_bin, zenoh_session,
+    drive_bin, expose, exposed, read_json, serial, server_bin, zenoh_session,
 };
 use vibroplant_bridge::zenoh_plant::ZenohPlant;
 use vibroplant_client::testing::{
@@ -294,9 +294,7 @@ fn a_lockstep_drive_behind_attach_resumes_at_the_servers_tick_after_expose_resta
         .set("excitation.source", "external")
         .spawn()?;
     let mut resources = Resources::capture(&prefix);
-    let port = free_port();
-    let mut exposer = expose(&prefix, port, &remote.dir.join("expose1.json"), &[]);
-    resources.add_now();
+    let (port, mut exposer) = exposed(&remote, &prefix, &mut resources);
     let mut attacher = attach(&remote, &prefix, port, &remote.dir.join("attach.json"), &[]);
     let mut controller = drive(&remote, &prefix, &["sine", "--lockstep", "--reconnect"]);
     let mut monitor = PlantMonitor::builder()
@@ -313,7 +311,13 @@ fn a_lockstep_drive_behind_attach_resumes_at_the_servers_tick_after_expose_resta
     };
     let before = reach(500)?;
     assert!(exposer.terminate().success(), "{}", exposer.stderr());
-    let mut exposer = expose(&prefix, port, &remote.dir.join("expose2.json"), &[]);
+    let mut exposer = expose(
+        &remote,
+        &prefix,
+        port,
+        &remote.dir.join("expose2.json"),
+        &[],
+    );
     let after = reach(before + 500).map_err(|e| {
         format!(
             "the server stays at tick {before}+ after expose restarted ({e}); drive:\n{}",
@@ -363,13 +367,10 @@ fn a_remote_flood_of_far_future_commands_is_dropped_by_expose_and_counted() -> T
         .set("excitation.source", "external")
         .spawn()?;
     let mut resources = Resources::capture(&prefix);
-    let port = free_port();
+    let (port, mut exposer) = exposed(&remote, &prefix, &mut resources);
     let stats = remote.dir.join("expose.json");
-    let mut exposer = expose(&prefix, port, &stats, &[]);
-    resources.add_now();
-    let endpoint = [format!("tcp/127.0.0.1:{port}")];
-    let mut controller = ZenohPlant::connect(&prefix, &endpoint)?;
-    let mut flood = ZenohPlant::connect(&prefix, &endpoint)?;
+    let mut controller = ZenohPlant::with_session(&prefix, zenoh_session(&remote, port))?;
+    let mut flood = ZenohPlant::with_session(&prefix, zenoh_session(&remote, port))?;
     let run = |controller: &mut ZenohPlant, ticks: std::ops::Range<u64>| -> TestResult {
         for tick in ticks {
             let state = loop {

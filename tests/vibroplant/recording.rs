@@ -12,7 +12,9 @@ use std::process::{Command, Output, Stdio};
 use crate::support::{
     Csv, PATIENCE, assert_bit_identical, assert_no_residue, bin, forces, run, serial, server,
 };
-use vibroplant_client::testing::{Resources, unique_prefix};
+use vibroplant_client::testing::{
+    Resources, ServerExit, TestServer, TestServerBuilder, TestServerError, unique_prefix,
+};
 
 type TestResult = Result<(), Box<dyn core::error::Error>>;
 
@@ -25,6 +27,16 @@ impl Scratch {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         Self(dir)
+    }
+
+    /// `schedule.toml` here: one change, the tray mass to 70 kg at 0.05 s.
+    fn load_change_at_50_ms(&self) -> std::io::Result<PathBuf> {
+        let schedule = self.path("schedule.toml");
+        std::fs::write(
+            &schedule,
+            "[[change]]\nat_s = 0.05\nset = [\"plant.m_a=70\"]\n",
+        )?;
+        Ok(schedule)
     }
 
     fn path(&self, name: &str) -> PathBuf {
@@ -57,20 +69,41 @@ fn replay(recording: &Path, out: &Path, extra: &[&str]) -> Output {
     run(&args)
 }
 
+/// Spawns `builder`'s server, recording: the server, its pid, the resources of its
+/// prefix (captured now) and the path of its recording.
+fn spawn_recording(
+    builder: TestServerBuilder,
+) -> Result<(TestServer, u32, Resources, PathBuf), TestServerError> {
+    let server = builder.record().spawn()?;
+    let resources = Resources::capture(server.prefix());
+    let record_path = server.record_path().expect("recording").to_owned();
+    let pid = server.pid();
+    Ok((server, pid, resources, record_path))
+}
+
+/// The replay of `record_path` (the recording of the server that ended in `exit`)
+/// succeeds and equals it bit for bit; `context` leads a failure's message.
+fn assert_replays_bit_for_bit(record_path: &Path, exit: &ServerExit, context: &str) {
+    let out = exit.work_dir().join("replay.csv");
+    let replayed = replay(record_path, &out, &[]);
+    assert!(
+        replayed.status.success(),
+        "{context}{}",
+        text(&replayed.stderr)
+    );
+    assert_bit_identical(record_path, &out);
+}
+
 #[test]
 fn kill_9_during_record_leaves_a_file_that_replays_up_to_its_last_complete_row() -> TestResult {
     let _serial = serial();
     // Three kills at different moments (fixed, so a failure reproduces).
     for (round, kill_after) in [2_345u64, 4_101, 6_007].into_iter().enumerate() {
-        let server = server()
-            .set("server.mode", "realtime")
-            .set("excitation.source", "external")
-            .record()
-            .spawn()?;
-        let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-        let mut resources = Resources::capture(&prefix);
-        let record_path = server.record_path().expect("recording").to_owned();
-        let mut server = server;
+        let (mut server, pid, mut resources, record_path) = spawn_recording(
+            server()
+                .set("server.mode", "realtime")
+                .set("excitation.source", "external"),
+        )?;
         let last_seen = {
             let mut client = server.client()?;
             let sent = forces(64, 300.0);
@@ -108,14 +141,7 @@ fn kill_9_during_record_leaves_a_file_that_replays_up_to_its_last_complete_row()
         // How many rows a kill loses depends on when the recorder last ran (every
         // 50 ms, if the machine lets it): printed, not asserted. That rows reach the
         // file as the server runs is the lockstep test below.
-        let out = exit.work_dir().join("replay.csv");
-        let replayed = replay(&record_path, &out, &[]);
-        assert!(
-            replayed.status.success(),
-            "round {round}: {}",
-            text(&replayed.stderr)
-        );
-        assert_bit_identical(&record_path, &out);
+        assert_replays_bit_for_bit(&record_path, &exit, &format!("round {round}: "));
         assert_no_residue(&resources, &[pid]);
     }
     Ok(())
@@ -142,14 +168,8 @@ fn simulate_briefly(dir: &Scratch, extra: &[&str]) -> (PathBuf, PathBuf) {
 fn a_waiting_lockstep_server_has_written_every_row_when_killed() -> TestResult {
     const TICKS: u64 = 3000;
     let _serial = serial();
-    let server = server()
-        .set("excitation.source", "external")
-        .record()
-        .spawn()?;
-    let (prefix, pid) = (server.prefix().to_owned(), server.pid());
-    let mut resources = Resources::capture(&prefix);
-    let record_path = server.record_path().expect("recording").to_owned();
-    let mut server = server;
+    let (mut server, pid, mut resources, record_path) =
+        spawn_recording(server().set("excitation.source", "external"))?;
     {
         let mut client = server.client()?;
         resources.add_now();
@@ -181,10 +201,7 @@ fn a_waiting_lockstep_server_has_written_every_row_when_killed() -> TestResult {
         TICKS,
         "a kill lost rows already written"
     );
-    let out = exit.work_dir().join("replay.csv");
-    let replayed = replay(&record_path, &out, &[]);
-    assert!(replayed.status.success(), "{}", text(&replayed.stderr));
-    assert_bit_identical(&record_path, &out);
+    assert_replays_bit_for_bit(&record_path, &exit, "");
     assert_no_residue(&resources, &[pid]);
     Ok(())
 }
@@ -278,11 +295,7 @@ fn a_replay_on_the_wrong_plant_is_refused_at_the_tick_it_diverges() {
 fn a_run_with_a_schedule_and_two_ctl_sets_replays_bit_identically() -> TestResult {
     let _serial = serial();
     let dir = Scratch::new("changes");
-    let schedule = dir.path("schedule.toml");
-    std::fs::write(
-        &schedule,
-        "[[change]]\nat_s = 0.05\nset = [\"plant.m_a=70\"]\n",
-    )?;
+    let schedule = dir.load_change_at_50_ms()?;
     let n = 2_000;
     let sent = forces(n, 400.0);
     let server = server()
@@ -316,12 +329,7 @@ fn a_run_with_a_schedule_and_two_ctl_sets_replays_bit_identically() -> TestResul
         }
     }
     let exit = server.terminate()?;
-    assert!(exit.status.success(), "{}", exit.stderr);
-    assert!(
-        exit.stderr.contains("replay: vibroplant simulate"),
-        "{}",
-        exit.stderr
-    );
+    support::assert_exit_logs(&exit, "replay: vibroplant simulate");
     let record = exit.record_path.clone().expect("recorded");
     let meta = std::fs::read_to_string(format!("{}.meta.toml", record.display()))?;
     assert_eq!(meta.matches("[[replay.change]]").count(), 3, "{meta}");
@@ -354,19 +362,24 @@ fn a_run_with_a_schedule_and_two_ctl_sets_replays_bit_identically() -> TestResul
     Ok(())
 }
 
-#[test]
-fn stats_json_to_a_missing_directory_is_refused_at_start() {
-    let out = run(&[
-        "serve",
-        "--prefix",
-        &unique_prefix("statsdir"),
-        "--duration",
-        "5",
-        "--stats-json",
-        "/nonexistent-vibroplant-dir/stats.json",
-    ]);
+/// `serve --duration 5 ARGS` on a fresh prefix of `tag`, which must be refused at
+/// start (exit 2); its stderr.
+fn refused_at_start(tag: &str, args: &[&str]) -> String {
+    let prefix = unique_prefix(tag);
+    let mut all = vec!["serve", "--prefix", &prefix, "--duration", "5"];
+    all.extend_from_slice(args);
+    let out = run(&all);
     let err = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
+    err
+}
+
+#[test]
+fn stats_json_to_a_missing_directory_is_refused_at_start() {
+    let err = refused_at_start(
+        "statsdir",
+        &["--stats-json", "/nonexistent-vibroplant-dir/stats.json"],
+    );
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(
         err.contains("--stats-json /nonexistent-vibroplant-dir/stats.json"),
@@ -484,11 +497,7 @@ fn events_jsonl_has_one_line_per_control_action_and_schedule_change_with_tick_an
 -> TestResult {
     let _serial = serial();
     let dir = Scratch::new("events");
-    let schedule = dir.path("schedule.toml");
-    std::fs::write(
-        &schedule,
-        "[[change]]\nat_s = 0.05\nset = [\"plant.m_a=70\"]\n",
-    )?;
+    let schedule = dir.load_change_at_50_ms()?;
     let events = dir.path("events.jsonl");
     let server = server()
         .set("excitation.source", "external")
@@ -566,17 +575,10 @@ fn events_jsonl_has_one_line_per_control_action_and_schedule_change_with_tick_an
 
 #[test]
 fn events_to_a_missing_directory_is_refused_at_start() {
-    let out = run(&[
-        "serve",
-        "--prefix",
-        &unique_prefix("events-missing"),
-        "--duration",
-        "5",
-        "--events",
-        "/nonexistent-vibroplant-dir/events.jsonl",
-    ]);
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
-    let err = text(&out.stderr);
+    let err = refused_at_start(
+        "events-missing",
+        &["--events", "/nonexistent-vibroplant-dir/events.jsonl"],
+    );
     assert!(
         err.contains("--events") && err.contains("/nonexistent-vibroplant-dir"),
         "{err}"

@@ -13,10 +13,11 @@ use std::time::{Duration, Instant};
 use vibroplant_client::testing::{
     Resources, ServerExit, TestServer, TestServerBuilder, TestServerError,
 };
-use vibroplant_client::{ClientError, PlantClient, PlantState};
+use vibroplant_client::{ClientError, ForceCommand, PlantClient, PlantState};
+use vibroplant_schemas::ServiceNames;
 pub use vibroplant_testkit::{
-    ChildGuard, Csv, STATE_COLUMNS, assert_bit_identical, assert_no_residue, assert_no_residue_in,
-    cli_bin, forces, serial,
+    ChildGuard, Csv, STATE_COLUMNS, assert_bit_identical, assert_gone, assert_no_residue,
+    assert_no_residue_in, cli_bin, forces, serial,
 };
 
 /// The `vibroplant` binary of this build profile (built once per test process).
@@ -55,6 +56,25 @@ pub fn state_where(
     }
 }
 
+/// Sends `command` on `prefix`'s force service from a second publisher of a peer
+/// named `peer`, opened with iceoryx2's defaults as a peer of another build would.
+/// The sample lives as long as its publisher: keep the returned value until the
+/// server has taken it.
+pub fn send_from_raw_peer(
+    prefix: &str,
+    peer: &str,
+    command: ForceCommand,
+) -> Result<impl Sized, Box<dyn core::error::Error>> {
+    let node = vibroplant_client::testing::peer_node(peer)?;
+    let service = node
+        .service_builder(&ServiceNames::new(prefix).force.as_str().try_into()?)
+        .publish_subscribe::<ForceCommand>()
+        .open()?;
+    let publisher = service.publisher_builder().create()?;
+    publisher.send_copy(command)?;
+    Ok((node, service, publisher))
+}
+
 /// A [`TestServerBuilder`] for the binary of [`bin`].
 pub fn server() -> TestServerBuilder {
     vibroplant_client::testing::TestServer::builder().binary(bin())
@@ -83,6 +103,14 @@ impl Served {
         })
     }
 
+    /// A client that has received a state, its ports counted in `resources`.
+    pub fn connected_client(&mut self) -> Result<PlantClient, ClientError> {
+        let mut client = self.server.client()?;
+        client.wait_state(PATIENCE)?;
+        self.resources.add_now();
+        Ok(client)
+    }
+
     /// SIGTERM: fails unless the server exits 0 and no residue is left of it or of
     /// `helpers` (processes of the test that used its services); its exit.
     pub fn stop(self, helpers: &[u32]) -> Result<ServerExit, TestServerError> {
@@ -101,6 +129,17 @@ impl Deref for Served {
     fn deref(&self) -> &TestServer {
         &self.server
     }
+}
+
+/// The server exited 0 and its log has `text`.
+#[track_caller]
+pub fn assert_exit_logs(exit: &ServerExit, text: &str) {
+    assert!(exit.status.success(), "{}", exit.stderr);
+    assert!(
+        exit.stderr.contains(text),
+        "the server did not log `{text}`:\n{}",
+        exit.stderr
+    );
 }
 
 /// `simulate --force-from` of a recording (with its `.meta.toml`) equals the
@@ -122,6 +161,22 @@ pub fn assert_replays_bit_identically(exit: &ServerExit) -> usize {
     }
     assert_bit_identical(record_path, &replay_path);
     record.rows.len()
+}
+
+/// `simulate` of an external-force plant of the default config from the forces
+/// in `forces` (a `tick,force_n` CSV, or a recording), its states to `csv`; it must
+/// succeed.
+pub fn simulate_force_from(forces: &std::path::Path, csv: &std::path::Path) {
+    run_ok(&[
+        "simulate",
+        "--set",
+        "excitation.source=external",
+        "--assume-defaults",
+        "--force-from",
+        forces.to_str().expect("path"),
+        "--csv",
+        csv.to_str().expect("path"),
+    ]);
 }
 
 /// Runs the binary to completion.
