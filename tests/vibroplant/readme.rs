@@ -44,7 +44,7 @@
 //! |---|---|---|
 //! | `<!-- readme-test: skip="REASON" -->` | sh | not run: printed and counted with its reason (the reason names who runs it instead) |
 //! | `<!-- readme-test: skip-cmd="PREFIX" reason="REASON" -->` | sh | the commands starting with `PREFIX` are not run (printed and counted) |
-//! | `<!-- readme-test: skip-test-command reason="REASON" -->` | sh | the block's [`TEST_COMMAND`] is not run (this test is one of its tests); the block must contain it and `.ci/run` must run it, as a line of its own |
+//! | `<!-- readme-test: skip-test-command reason="REASON" -->` | sh | the block's [`TEST_COMMAND`] is not run (this test is one of its tests); the block must contain it and `.ci/run` must run it, as a line of its own (alone or after `.ci/with-cpu-hog`) |
 //! | `<!-- readme-test: python -->` | sh | needs the Python venv: runs when `VIBROPLANT_README_VENV` names one (`bash python/ci.sh` does that), the line creating `.venv` becoming a link to it; otherwise skipped, printed and counted |
 //! | `<!-- readme-test: id=NAME interrupt-after=S -->` | sh | a name for the block's output, and its Ctrl-C time |
 //! | `<!-- readme-test: exact -->` | text | lines `$ CMD` are commands, the lines up to the next `$` their output (stdout and stderr), compared exactly |
@@ -672,8 +672,13 @@ struct Tally {
 /// The quick start's test command: what README tells users to run, and `.ci/run` runs.
 const TEST_COMMAND: &str = "cargo test --workspace --no-fail-fast";
 
+/// What `.ci/run` may run [`TEST_COMMAND`] under: the CPU hog (a loaded machine)
+/// changes the load, not the command.
+const CI_WRAPPER: &str = ".ci/with-cpu-hog";
+
 /// For a block marked `skip-test-command`: the block shows [`TEST_COMMAND`] and
-/// `.ci/run` runs exactly it (a line of its own), so CI runs what README tells users to.
+/// `.ci/run` runs exactly it (a line of its own, alone or under [`CI_WRAPPER`]), so CI
+/// runs what README tells users to.
 fn check_test_command(h: &Harness, block: &Block) -> Result<(), String> {
     if !commands(&block.body).iter().any(|c| c.text == TEST_COMMAND) {
         return Err(format!(
@@ -681,9 +686,14 @@ fn check_test_command(h: &Harness, block: &Block) -> Result<(), String> {
         ));
     }
     let ci = fs::read_to_string(h.repo.join(".ci/run")).map_err(|e| format!(".ci/run: {e}"))?;
-    if !ci.lines().any(|l| l.trim() == TEST_COMMAND) {
+    let runs_it = |line: &str| {
+        let line = line.trim();
+        line == TEST_COMMAND
+            || line.strip_prefix(CI_WRAPPER).map(str::trim_start) == Some(TEST_COMMAND)
+    };
+    if !ci.lines().any(runs_it) {
         return Err(format!(
-            ".ci/run does not run `{TEST_COMMAND}` (a line of its own)"
+            ".ci/run does not run `{TEST_COMMAND}` (a line of its own, alone or after `{CI_WRAPPER}`)"
         ));
     }
     Ok(())
