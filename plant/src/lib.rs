@@ -42,6 +42,7 @@
 
 pub mod analysis;
 pub mod config;
+pub mod conveying;
 pub mod coupled;
 pub mod design;
 pub mod exciter;
