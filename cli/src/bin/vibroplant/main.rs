@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 mod commands;
 
-use commands::{ctl, design, doctor, modes, plot, response, schema, serve, simulate};
+use commands::{conveying, ctl, design, doctor, modes, plot, response, schema, serve, simulate};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -27,6 +27,8 @@ enum Command {
     Design(design::DesignArgs),
     /// Steady-state amplitudes and phases, eq. (9)–(11), and the AFC (Fig. 6).
     Response(response::ResponseArgs),
+    /// The product on a sine-moving tray: mean conveying speed, throw number, regime.
+    Conveying(conveying::ConveyingArgs),
     /// Natural frequencies and mode shapes of K v = ω² M v.
     Modes(modes::ModesArgs),
     /// Offline fixed-step simulation from rest (Figs. 8, 9).
@@ -61,6 +63,7 @@ fn main() -> ExitCode {
         Some(Command::Design(a)) => design::run(a),
         Some(Command::Response(a)) => response::run(a),
         Some(Command::Modes(a)) => modes::run(a),
+        Some(Command::Conveying(a)) => conveying::run(a),
         Some(Command::Simulate(a)) => simulate::run(a),
         Some(Command::Plot(a)) => plot::run(a),
         Some(Command::Doctor(a)) => doctor::run(a),

@@ -1,5 +1,6 @@
 //! One module per `vibroplant` command: its arguments (clap) and what it does.
 
+pub mod conveying;
 pub mod ctl;
 pub mod design;
 pub mod doctor;
