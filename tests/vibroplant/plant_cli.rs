@@ -1034,3 +1034,67 @@ fn a_zero_drive_frequency_warns_of_no_drift_not_infinite_drift() {
     assert!(err.contains("(here 0.0000 m/s)"), "{err}");
     assert!(!err.contains("inf"), "{err}");
 }
+
+#[test]
+fn conveying_json_has_the_pinned_shape_and_refuses_bad_values_naming_the_key() {
+    let v = json(&[
+        "conveying",
+        "--amplitude-mm",
+        "0.5",
+        "--hz",
+        "50",
+        "--settle-periods",
+        "5",
+        "--periods",
+        "10",
+        "--json",
+    ]);
+    let points = v["points"].as_array().unwrap();
+    assert_eq!(points.len(), 1);
+    assert_eq!(
+        keys(&points[0]),
+        [
+            "flight_fraction",
+            "frequency_hz",
+            "mean_speed_m_s",
+            "regime",
+            "slide_fraction",
+            "throw_number",
+            "tray_amplitude_m"
+        ]
+    );
+    assert_eq!(points[0]["regime"], "throw");
+    assert!(f(&points[0]["mean_speed_m_s"]) > 0.1);
+    let base = ["conveying", "--amplitude-mm", "0.5", "--hz", "50", "--set"];
+    for (set, needles) in [
+        (
+            "conveying.throw_angle_deg=90",
+            ["conveying.throw_angle_deg", "> 0 and < 90"],
+        ),
+        (
+            "conveying.incline_deg=-45",
+            ["conveying.incline_deg", "> -45 and < 45"],
+        ),
+        (
+            "conveying.friction=-1",
+            ["conveying.friction", ">= 0 and <= 1e9"],
+        ),
+        (
+            "conveying.landing=bounce",
+            ["conveying.landing", "`coulomb` or `stick`"],
+        ),
+    ] {
+        let mut args = base.to_vec();
+        args.push(set);
+        refused(&args, &needles);
+        assert_eq!(run(&args).status.code(), Some(2), "{set}");
+    }
+    refused(
+        &["conveying", "--amplitude-mm", "0.5", "--hz", "0"],
+        &["--hz 0 is invalid"],
+    );
+    refused(
+        &["conveying", "--amplitude-mm", "-1", "--hz", "50"],
+        &["--amplitude-mm -1 is invalid"],
+    );
+}

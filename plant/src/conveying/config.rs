@@ -22,6 +22,16 @@ pub enum Landing {
     Stick,
 }
 
+impl Landing {
+    /// The name in the configuration: `coulomb`, `stick`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Coulomb => "coulomb",
+            Self::Stick => "stick",
+        }
+    }
+}
+
 /// `[conveying]`: the geometry of the tray surface and the product on it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
