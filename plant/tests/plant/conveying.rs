@@ -233,3 +233,43 @@ fn bad_conveying_values_name_the_key_and_range() {
     assert_eq!(conveying.landing, Landing::Stick);
     assert_eq!(conveying.friction, 0.8);
 }
+
+#[test]
+fn regimes_follow_the_flight_against_the_drive_period() {
+    let ideal = ConveyingConfig {
+        friction: MAX_FRICTION,
+        landing: Landing::Stick,
+        ..Default::default()
+    };
+    // Γ ≈ 0.85: never lifts off.
+    assert_eq!(run(&ideal, 0.2e-3, 50.0, 1e-4).1, Regime::Sliding);
+    // Γ ≈ 4.25 (> √(1+π²)): the ideal throw's flight lasts longer than a period, it
+    // lands before the next-but-one lift-off and sticks: one flight every two periods.
+    let (speed, regime) = run(&ideal, 1.0e-3, 50.0, 1e-4);
+    assert_eq!(regime, Regime::PeriodDoubled, "v {speed}");
+    // Γ ≈ 85: flights of many periods — irregular, and the run ends.
+    let point = KinematicRun {
+        amplitude_m: 20e-3,
+        frequency_hz: 50.0,
+        dt_s: 1e-4,
+        settle_periods: 4,
+        periods: 20,
+    }
+    .run(&ConveyingConfig::default());
+    assert_eq!(point.regime, Regime::Irregular);
+    assert!(point.flight_fraction > 0.9);
+}
+
+#[test]
+fn frictionless_flat_tray_keeps_the_start_speed() {
+    // μ = 0, α = 0, Γ < 1: nothing acts along the surface, so the particle keeps the
+    // tray's speed at t = 0, A ω cos β.
+    let config = ConveyingConfig {
+        friction: 0.0,
+        ..Default::default()
+    };
+    let (speed, regime) = run(&config, 0.2e-3, 50.0, 1e-4);
+    let exact = 0.2e-3 * TAU * 50.0 * 25f64.to_radians().cos();
+    assert_eq!(regime, Regime::Sliding);
+    assert!((speed / exact - 1.0).abs() < 1e-9, "{speed} vs {exact}");
+}
