@@ -1,5 +1,6 @@
-//! `Stepper::step` and `Rig::step` allocate nothing: counted by a global
-//! allocator, for both integrators, with and without the built-in source.
+//! `Stepper::step`, `Rig::step` and the conveying particle's `Particle::step` allocate
+//! nothing: counted by a global allocator, for both integrators, with and without the
+//! built-in source, and for the particle through stick, slide and flight.
 //!
 //! The count is the test thread's own: the test harness's main thread allocates
 //! while the test runs (it once added 4 to a process-wide counter on CI).
@@ -74,4 +75,34 @@ fn step_allocates_nothing() {
     let v: Vec<u8> = Vec::with_capacity(std::hint::black_box(16));
     assert!(allocations() > before);
     drop(v);
+}
+
+#[test]
+fn particle_step_allocates_nothing() {
+    use vibroplant::plant::conveying::{ConveyingConfig, Particle, Surface, TrayPoint, TrayTick};
+    let surface = Surface::new(&ConveyingConfig::default());
+    let (a, omega, n) = (0.5e-3, std::f64::consts::TAU * 50.0, 200u32);
+    let tray = |k: u32| {
+        TrayPoint::sine(
+            a,
+            omega,
+            std::f64::consts::TAU * f64::from(k % n) / f64::from(n),
+        )
+    };
+    let mut particle = Particle::on_tray(&surface, tray(0));
+    let (mut events, mut flight_s) = (0, 0.0);
+    let before = allocations();
+    for k in 0..20_000u32 {
+        let tick = TrayTick::between(tray(k), tray(k + 1), 1e-4);
+        let phases = particle.step(&surface, &tick);
+        events += phases.events;
+        flight_s += phases.flight_s;
+    }
+    let after = allocations();
+    assert_eq!(after - before, 0, "Particle::step allocated");
+    // It went through its phases (Γ ≈ 2.1: thrown once a period, sliding after landing).
+    assert!(
+        events >= 200 && flight_s > 1.0,
+        "{events} events, {flight_s} s in flight"
+    );
 }
