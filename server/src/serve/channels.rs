@@ -5,7 +5,7 @@
 //!  supervisor ──Departure──▶ loop ──TickSample, LoopEvent──▶ telemetry
 //!  supervisor ──Command────▶ loop ──Ack──▶ supervisor
 //!                            loop ──RecordRow──▶ recorder
-//!  every thread reads the Counters the loop stores
+//!  every thread reads the LoopCounters the loop stores
 //! ```
 //!
 //! The loop writes with `try_send` and reads with `try_recv`: it never waits, and what
@@ -38,9 +38,9 @@ pub(crate) const COMMAND_CAPACITY: usize = 8;
 /// futex syscall per tick).
 pub(crate) const DRAIN_PERIOD: std::time::Duration = std::time::Duration::from_millis(2);
 
-/// Counters since start, written by the loop, read by everyone.
+/// The loop's counters since start: written by the tick loop, read by everyone.
 #[derive(Debug, Default)]
-pub(crate) struct Counters {
+pub(crate) struct LoopCounters {
     /// Ticks stepped.
     pub ticks: AtomicU64,
     /// Ticks (after the grace period) that started ≥ one period late.
@@ -68,7 +68,7 @@ pub(crate) struct Counters {
     pub run_state: AtomicU32,
 }
 
-impl Counters {
+impl LoopCounters {
     pub(crate) fn new() -> Self {
         let c = Self::default();
         c.run_state.store(run_state::RUNNING, Ordering::Relaxed);
@@ -222,14 +222,14 @@ pub(crate) struct Ack {
 #[derive(Debug, Clone)]
 pub(crate) struct EventSink {
     tx: Sender<LoopEvent>,
-    counters: Arc<Counters>,
+    counters: Arc<LoopCounters>,
 }
 
 impl EventSink {
     #[inline]
     pub(crate) fn emit(&self, event: LoopEvent) {
         if self.tx.try_send(event).is_err() {
-            Counters::bump(&self.counters.telemetry_drops);
+            LoopCounters::bump(&self.counters.telemetry_drops);
         }
     }
 }
@@ -237,7 +237,7 @@ impl EventSink {
 /// The loop's ends of the channels.
 #[derive(Debug)]
 pub(crate) struct LoopLinks {
-    pub counters: Arc<Counters>,
+    pub counters: Arc<LoopCounters>,
     pub events: EventSink,
     pub ticks: Sender<TickSample>,
     /// `None` without `--record`.
@@ -262,7 +262,7 @@ pub(crate) struct PeerLinks {
 
 /// Every channel of one server, with the shared counters.
 pub(crate) fn channels(recording: bool) -> (LoopLinks, PeerLinks) {
-    let counters = Arc::new(Counters::new());
+    let counters = Arc::new(LoopCounters::new());
     let (ticks_tx, ticks_rx) = bounded(TICK_CAPACITY);
     let (events_tx, events_rx) = bounded(EVENT_CAPACITY);
     let (rows_tx, rows_rx) = if recording {

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use vibroplant_schemas::{ControlRequest, ControlResponse, SCHEMA_VERSION, op, run_state};
 
-use super::channels::{Ack, Action, Command, Counters, Retune};
+use super::channels::{Ack, Action, Command, LoopCounters, Retune};
 use super::recorder::append_change;
 use super::schedule::with_set;
 use crate::config::Config;
@@ -55,7 +55,7 @@ impl ControlPlane {
     pub(crate) fn handle(
         &mut self,
         request: &ControlRequest,
-        counters: &Counters,
+        counters: &LoopCounters,
         controllers: u32,
     ) -> ControlResponse {
         if request.schema_version != SCHEMA_VERSION {
@@ -170,7 +170,7 @@ impl ControlPlane {
 }
 
 /// `running, tick 12345 (t = 1.2345 s), 1 controller, overruns 0, rejected 0, saturated 0, input losses 0, overflowed 0, orphaned 0`
-pub(crate) fn status_line(counters: &Counters, controllers: u32, dt_s: f64) -> String {
+pub(crate) fn status_line(counters: &LoopCounters, controllers: u32, dt_s: f64) -> String {
     use std::sync::atomic::Ordering::Relaxed;
     let state = match counters.run_state.load(Relaxed) {
         run_state::PAUSED => "paused",
@@ -209,7 +209,7 @@ mod tests {
     #[test]
     fn an_invalid_set_is_refused_with_the_config_message_and_nothing_is_sent() {
         let (mut plane, commands, _acks) = plane();
-        let counters = Counters::new();
+        let counters = LoopCounters::new();
         for (key, value, expected) in [
             ("plant.m_a", "-3", "plant.m_a"),
             ("plant.nope", "1", "unknown key `plant.nope`"),
@@ -239,7 +239,7 @@ mod tests {
             .unwrap();
         });
         let request = ControlRequest::set_config("plant.m_a", "70").unwrap();
-        let response = plane.handle(&request, &Counters::new(), 0);
+        let response = plane.handle(&request, &LoopCounters::new(), 0);
         loop_thread.join().unwrap();
         assert!(response.is_ok(), "{:?}", response.message());
         assert_eq!(response.message().unwrap(), "plant.m_a = 70 from tick 42");
@@ -251,7 +251,7 @@ mod tests {
         let (mut plane, _commands, _acks) = plane();
         let mut request = ControlRequest::new(op::STATUS);
         request.schema_version = SCHEMA_VERSION + 1;
-        let response = plane.handle(&request, &Counters::new(), 0);
+        let response = plane.handle(&request, &LoopCounters::new(), 0);
         let message = response.message().unwrap().to_owned();
         assert!(!response.is_ok());
         assert!(

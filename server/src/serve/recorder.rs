@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, TryRecvError};
 
-use super::channels::{Counters, DRAIN_PERIOD, RecordRow};
+use super::channels::{LoopCounters, DRAIN_PERIOD, RecordRow};
 use super::schedule::Scheduled;
 use super::signals;
 use crate::config::Config;
@@ -152,7 +152,7 @@ impl Recording {
     pub(crate) fn run(
         mut self,
         rows: Receiver<RecordRow>,
-        counters: Arc<Counters>,
+        counters: Arc<LoopCounters>,
         required: bool,
     ) -> Result<RecordReport, String> {
         let mut written = 0u64;
@@ -176,7 +176,7 @@ impl Recording {
                     }
                     // After a write error keep draining, so the loop sees no
                     // back-pressure, and count the rows as lost.
-                    Ok(_) => Counters::bump(&counters.record_drops),
+                    Ok(_) => LoopCounters::bump(&counters.record_drops),
                     Err(TryRecvError::Empty) => break false,
                     Err(TryRecvError::Disconnected) => break true,
                 }
@@ -217,7 +217,7 @@ impl Recording {
             }
         }
         if let Some(e) = failed {
-            let lost = Counters::get(&counters.record_drops);
+            let lost = LoopCounters::get(&counters.record_drops);
             return Err(format!(
                 "--record {}: write failed: {e}; {written} rows kept, {lost} lost",
                 self.path.display()

@@ -28,7 +28,7 @@ use vibroplant_ipc::Domain;
 use vibroplant_plant::{RangeError, Rig};
 use vibroplant_schemas::{ServiceNames, run_state};
 
-use super::channels::{self, Counters, LoopLinks, PeerLinks};
+use super::channels::{self, LoopCounters, LoopLinks, PeerLinks};
 use super::control_plane::ControlPlane;
 use super::events::{EventLog, LogContext};
 use super::input::{Input, InputLimits};
@@ -309,7 +309,7 @@ impl Server {
             Ok(Err(e)) => failure = Some(e),
             Err(_) => failure = Some(ServeError::Thread("telemetry", "panicked".into())),
         }
-        let record_drops = Counters::get(&counters.record_drops);
+        let record_drops = LoopCounters::get(&counters.record_drops);
         let mut recorded_rows = None;
         match recorded {
             Some(Ok(Ok(r))) => {
@@ -495,7 +495,7 @@ fn spawn_telemetry(
     prefix: &str,
     voltage: bool,
     setup: TelemetrySetup,
-    counters: Arc<Counters>,
+    counters: Arc<LoopCounters>,
     log: EventLog,
     (ticks, events): TelemetryInputs,
 ) -> JoinHandle<Result<TelemetryReport, ServeError>> {

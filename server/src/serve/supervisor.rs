@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::Sender;
 
-use super::channels::Counters;
+use super::channels::LoopCounters;
 use super::control_plane::ControlPlane;
 use super::input::Origin;
 use super::tick_loop::LoopEnd;
@@ -34,7 +34,7 @@ pub(crate) fn supervise(
     mut watch: Result<SupervisorPorts, TransportError>,
     control: &mut ControlPlane,
     departures: &Sender<(Origin, Departure)>,
-    counters: &Counters,
+    counters: &LoopCounters,
 ) -> Result<SupervisorPorts, TransportError> {
     if let Err(e) = &watch {
         say!("vibroplant serve: warning: no control plane and no dead-controller detection: {e}");
@@ -56,7 +56,7 @@ pub(crate) fn supervise(
             let full = Instant::now() >= next_full_scan;
             let scanned = watch.watch(full, |origin, departure| {
                 if departures.try_send((origin, departure)).is_err() {
-                    Counters::bump(&counters.departure_drops);
+                    LoopCounters::bump(&counters.departure_drops);
                 }
             });
             if scanned {

@@ -3,7 +3,7 @@
 //!
 //! The loop hands one [`TickSample`] per tick to this thread through a bounded channel
 //! and never waits on it: when the channel is full the sample is dropped and counted
-//! (`telemetry_drops`). Counters are atomics the loop stores every tick, so they stay
+//! (`telemetry_drops`). The `LoopCounters` are atomics the loop stores every tick, so they stay
 //! exact even when samples are dropped.
 
 use std::path::{Path, PathBuf};
@@ -17,7 +17,7 @@ use serde::Serialize;
 use vibroplant_plant::lockin::DriveLockIn;
 use vibroplant_schemas::{SCHEMA_VERSION, ServerStatus, flags, run_state};
 
-use super::channels::{Counters, DRAIN_PERIOD, TickSample};
+use super::channels::{LoopCounters, DRAIN_PERIOD, TickSample};
 use super::events::{ControlAction, EventLog, LogContext, LoopEvent, json_line};
 use super::transport::StatusPorts;
 use crate::config::Mode;
@@ -208,17 +208,17 @@ pub(crate) struct Totals {
 
 impl Totals {
     /// The counts in `c` now.
-    pub(crate) fn of(c: &Counters) -> Self {
+    pub(crate) fn of(c: &LoopCounters) -> Self {
         Self {
-            ticks: Counters::get(&c.ticks),
-            overruns: Counters::get(&c.overruns),
-            missed_ticks: Counters::get(&c.missed_ticks),
-            rejected_inputs: Counters::get(&c.rejected_inputs),
-            saturated_inputs: Counters::get(&c.saturated_inputs),
-            input_loss_events: Counters::get(&c.input_loss_events),
-            telemetry_drops: Counters::get(&c.telemetry_drops),
-            overflowed_commands: Counters::get(&c.overflowed_commands),
-            orphaned_commands: Counters::get(&c.orphaned_commands),
+            ticks: LoopCounters::get(&c.ticks),
+            overruns: LoopCounters::get(&c.overruns),
+            missed_ticks: LoopCounters::get(&c.missed_ticks),
+            rejected_inputs: LoopCounters::get(&c.rejected_inputs),
+            saturated_inputs: LoopCounters::get(&c.saturated_inputs),
+            input_loss_events: LoopCounters::get(&c.input_loss_events),
+            telemetry_drops: LoopCounters::get(&c.telemetry_drops),
+            overflowed_commands: LoopCounters::get(&c.overflowed_commands),
+            orphaned_commands: LoopCounters::get(&c.orphaned_commands),
         }
     }
 }
@@ -260,7 +260,7 @@ pub(crate) struct TelemetryReport {
 /// The telemetry thread's state.
 struct Telemetry {
     setup: TelemetrySetup,
-    counters: Arc<Counters>,
+    counters: Arc<LoopCounters>,
     ports: StatusPorts,
     log: EventLog,
     total: Histograms,
@@ -358,7 +358,7 @@ impl EventsFile {
 /// then publishes the final status and writes the exit report.
 pub(crate) fn run_telemetry(
     setup: TelemetrySetup,
-    counters: Arc<Counters>,
+    counters: Arc<LoopCounters>,
     ports: StatusPorts,
     log: EventLog,
     ticks: Receiver<TickSample>,
@@ -395,7 +395,7 @@ pub(crate) fn run_telemetry(
     t.report()
 }
 
-fn run_state_of(counters: &Counters) -> u32 {
+fn run_state_of(counters: &LoopCounters) -> u32 {
     counters.run_state.load(Ordering::Relaxed)
 }
 
@@ -494,7 +494,7 @@ impl Telemetry {
             input_age_p50_ns: age.p50_ns,
             input_age_p99_ns: age.p99_ns,
             published_at_ns: now_ns(),
-            sim_time_s: Counters::get(&c.sim_tick) as f64 * self.setup.dt_s,
+            sim_time_s: LoopCounters::get(&c.sim_tick) as f64 * self.setup.dt_s,
             compute_p50_ns: compute.p50_ns,
             compute_p99_ns: compute.p99_ns,
             compute_max_ns: compute.max_ns,
@@ -512,7 +512,7 @@ impl Telemetry {
     /// | overruns 0 | inputs: 1 controller, 100 % fresh, 0 rejected, 0 saturated, 0 lost`
     fn status_line(&self, state: u32) -> String {
         let c = &self.counters;
-        let t_s = Counters::get(&c.sim_tick) as f64 * self.setup.dt_s;
+        let t_s = LoopCounters::get(&c.sim_tick) as f64 * self.setup.dt_s;
         let amplitudes = match self.amplitudes.amplitude_m() {
             Some([tray, frame, armature]) => format!(
                 "tray {:.3} mm  frame {:.3} mm  armature {:.3} mm",
@@ -561,11 +561,11 @@ impl Telemetry {
         let controllers = self.ports.connected_controllers();
         format!(
             "t={t_s:.3} s  {amplitudes}{at_omega} | {timing}{monitor} | overruns {} | inputs: {controllers} controller{}{fresh}, {} rejected, {} saturated, {} lost{state}",
-            Counters::get(&c.overruns),
+            LoopCounters::get(&c.overruns),
             if controllers == 1 { "" } else { "s" },
-            Counters::get(&c.rejected_inputs),
-            Counters::get(&c.saturated_inputs),
-            Counters::get(&c.input_loss_events),
+            LoopCounters::get(&c.rejected_inputs),
+            LoopCounters::get(&c.saturated_inputs),
+            LoopCounters::get(&c.input_loss_events),
         )
     }
 
@@ -626,7 +626,7 @@ impl Telemetry {
         let mut summary = vec![format!(
             "{} ticks ({:.3} s simulated, {wall_s:.1} s wall); overruns {} ({:.1} per 100k measured ticks), missed ticks {}, rejected {}, saturated {}, input losses {}, telemetry drops {}",
             stats.totals.ticks,
-            Counters::get(&c.sim_tick) as f64 * self.setup.dt_s,
+            LoopCounters::get(&c.sim_tick) as f64 * self.setup.dt_s,
             stats.totals.overruns,
             per_100k(stats.totals.overruns, self.measured_ticks),
             stats.totals.missed_ticks,

@@ -15,7 +15,7 @@ use std::time::Duration;
 use crossbeam_channel::{Receiver, Sender};
 use vibroplant_schemas::{PlantState, SCHEMA_VERSION, flags, run_state};
 
-use super::channels::{Ack, Action, Counters, EventSink, LoopLinks, Phases, RecordRow, TickSample};
+use super::channels::{Ack, Action, LoopCounters, EventSink, LoopLinks, Phases, RecordRow, TickSample};
 use super::events::{ControlAction, LoopEvent};
 use super::input::{Applied, Input, InputEvent, LossReason, Origin};
 use super::overload::{Overload, OverloadSetup, OverloadWatch};
@@ -240,12 +240,12 @@ impl Control {
     }
 
     /// `on_overload = "freeze"`: hold the state, flagged `PAUSED`, until `resume`.
-    fn freeze(&mut self, plant: &Rig, counters: &Counters) {
+    fn freeze(&mut self, plant: &Rig, counters: &LoopCounters) {
         self.paused = true;
         self.publish_run_state(plant, counters);
     }
 
-    fn publish_run_state(&self, plant: &Rig, counters: &Counters) {
+    fn publish_run_state(&self, plant: &Rig, counters: &LoopCounters) {
         let state = if plant.is_faulted() {
             run_state::FAULTED
         } else if self.paused {
@@ -468,7 +468,7 @@ impl Inbox<'_> {
 fn publish(
     ports: &LoopPorts,
     events: &EventSink,
-    counters: &Counters,
+    counters: &LoopCounters,
     sample: PlantState,
     notify: bool,
 ) -> u64 {
@@ -479,7 +479,7 @@ fn publish(
         other => other,
     };
     if let Err(fault) = notified {
-        Counters::bump(&counters.publish_faults);
+        LoopCounters::bump(&counters.publish_faults);
         let tick = sample.tick;
         events.emit(LoopEvent::Publish { tick, fault });
     }
@@ -488,7 +488,7 @@ fn publish(
 
 /// Hands the row to the recorder; a full channel is a counted loss.
 #[inline]
-fn record(rows: &Sender<RecordRow>, counters: &Counters, state: &Tick, flags: u32) {
+fn record(rows: &Sender<RecordRow>, counters: &LoopCounters, state: &Tick, flags: u32) {
     if rows
         .try_send(RecordRow {
             tick: *state,
@@ -496,7 +496,7 @@ fn record(rows: &Sender<RecordRow>, counters: &Counters, state: &Tick, flags: u3
         })
         .is_err()
     {
-        Counters::bump(&counters.record_drops);
+        LoopCounters::bump(&counters.record_drops);
     }
 }
 
@@ -639,7 +639,7 @@ impl Book {
             phases,
         };
         if links.ticks.try_send(sample).is_err() {
-            Counters::bump(&c.telemetry_drops);
+            LoopCounters::bump(&c.telemetry_drops);
         }
         self.last_done_ns = Some(done_ns);
         overload

@@ -37,6 +37,7 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use vibroplant_client::Domain;
+use vibroplant_ipc::signals::{self, Repeat};
 use vibroplant_schemas::DEFAULT_PREFIX;
 
 use error::{Failure, failure};
@@ -114,6 +115,11 @@ fn monitor(cli: &Cli) -> Result<(), Failure> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    // SIGINT and SIGTERM end the live view at its next poll, exit 0.
+    if let Err(e) = signals::install(Repeat::Ignore) {
+        eprintln!("vibroplant-monitor: cannot install the SIGINT/SIGTERM handlers: {e}");
+        return ExitCode::from(1);
+    }
     match monitor(&cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err((code, message)) => {

@@ -3,8 +3,8 @@
 
 use std::time::{Duration, Instant};
 
-use iceoryx2::prelude::SignalHandlingMode;
 use vibroplant_client::{Domain, PlantMonitor};
+use vibroplant_ipc::signals;
 
 use crate::error::MonitorError;
 use crate::snapshot::Snapshot;
@@ -70,8 +70,6 @@ impl Monitor {
             .prefix(prefix)
             .domain(domain.clone())
             .server_timeout(timeout)
-            // Ctrl-C ends the live view (see `sleep`).
-            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create()
             .map_err(|e| {
                 MonitorError::from_client(prefix, e).unwrap_or(MonitorError::Silent {
@@ -109,9 +107,14 @@ impl Monitor {
         self.window.snapshot(&self.prefix)
     }
 
-    /// Sleeps `d`; `false` on SIGINT/SIGTERM.
+    /// Sleeps `d`; `false` on SIGINT/SIGTERM (the [`signals`] flag `main` installs:
+    /// Ctrl-C ends the live view at its next poll).
     pub fn sleep(&self, d: Duration) -> bool {
-        self.plant.node().wait(d).is_ok()
+        if signals::stop_requested() {
+            return false;
+        }
+        std::thread::sleep(d);
+        !signals::stop_requested()
     }
 }
 
