@@ -43,6 +43,7 @@ use std::time::{Duration, Instant};
 use vibroplant_bridge::credentials::Credentials;
 use vibroplant_bridge::session::{self, SessionOptions};
 use vibroplant_bridge::zenoh_plant::ZenohPlant;
+use vibroplant_client::testing::run_to_success;
 use vibroplant_testkit::{cli_bin, free_port};
 use zenoh::Wait;
 
@@ -688,16 +689,12 @@ impl Bins {
 /// Runs `vibroplant-drive` (`command`, its arguments up to `--prefix`) on `prefix` for
 /// `duration_s`; its `--json` summary.
 fn drive_summary(command: &mut Command, prefix: &str, duration_s: f64) -> serde_json::Value {
-    let out = command
-        .arg(prefix)
-        .arg("--duration")
-        .arg(duration_s.to_string())
-        .output()
-        .expect("run vibroplant-drive");
-    assert!(
-        out.status.success(),
-        "drive: {}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = run_to_success(
+        command
+            .arg(prefix)
+            .arg("--duration")
+            .arg(duration_s.to_string()),
+        "vibroplant-drive",
     );
     serde_json::from_slice(&out.stdout).expect("drive --json summary")
 }

@@ -46,7 +46,7 @@ use vibroplant_schemas::{
 use zenoh::Wait;
 use zenoh::sample::SampleKind;
 
-use crate::expose::push;
+use crate::expose::{push, queue_samples};
 use crate::keys::BridgeKeys;
 use crate::pump::{
     ANSWER_WAIT, CONTROL_QUEUE, CONTROL_TIMEOUT, IDLE_SLICE, Notice, PollPacer, PumpOptions,
@@ -426,19 +426,8 @@ pub fn run(options: &AttachOptions) -> Result<(), BridgeError> {
             .wait()
             .map_err(runtime)?
     };
-    let _status_sub = {
-        let counters = counters.clone();
-        session
-            .declare_subscriber(keys.status.clone())
-            .callback(move |sample| {
-                match from_bytes::<ServerStatus>(&sample.payload().to_bytes()) {
-                    Ok(status) => push(&status_tx, status, &counters),
-                    Err(e) => counters.rejected(e),
-                }
-            })
-            .wait()
-            .map_err(runtime)?
-    };
+    let _status_sub =
+        queue_samples(&session, &keys.status, status_tx, &counters).map_err(runtime)?;
     let _expose_watch = {
         let wake = waker.clone();
         session

@@ -54,7 +54,7 @@ use crate::pump::{
 use crate::session::{SessionOptions, sample_publisher};
 use crate::stats::{BridgeCounters, TickGaps};
 use crate::wake::{Waker, wait_readable};
-use crate::wire::{Command, encoding, from_bytes, to_bytes};
+use crate::wire::{Command, WireSample, encoding, from_bytes, to_bytes};
 use crate::{BridgeError, Ipc, create_node};
 
 /// `vibroplant-bridge expose` options.
@@ -779,6 +779,26 @@ pub(crate) fn push<T>(tx: &Sender<T>, item: T, counters: &BridgeCounters) {
             BridgeCounters::bump(&counters.queue_drops)
         }
     }
+}
+
+/// Subscribes to `key`: each sample, decoded as a `T`, is [`push`]ed to `tx`; one that
+/// does not decode is counted as rejected.
+pub(crate) fn queue_samples<T: WireSample + Send>(
+    session: &zenoh::Session,
+    key: &str,
+    tx: Sender<T>,
+    counters: &Arc<BridgeCounters>,
+) -> zenoh::Result<zenoh::pubsub::Subscriber<()>> {
+    let counters = counters.clone();
+    session
+        .declare_subscriber(key.to_owned())
+        .callback(
+            move |sample| match from_bytes::<T>(&sample.payload().to_bytes()) {
+                Ok(item) => push(&tx, item, &counters),
+                Err(e) => counters.rejected(e),
+            },
+        )
+        .wait()
 }
 
 fn reply(query: &Query, key: &str, response: &ControlResponse) {

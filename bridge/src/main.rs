@@ -13,12 +13,9 @@ use vibroplant_bridge::pump::PumpOptions;
 use vibroplant_bridge::session::SessionOptions;
 use vibroplant_ipc::signals::{self, Repeat};
 
+/// A zenoh bridge: controllers on other hosts couple to a vibroplant server
 #[derive(Parser, Debug)]
-#[command(
-    name = "vibroplant-bridge",
-    version,
-    about = "A zenoh bridge: controllers on other hosts couple to a vibroplant server"
-)]
+#[command(name = "vibroplant-bridge", version)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -25,32 +25,26 @@ pub unsafe trait WireSample: Copy + 'static {
     const TYPE_NAME: &'static str;
 }
 
-// SAFETY: the schema crate's types are `#[repr(C)]` of integers, floats and
-// byte arrays with explicit `_pad` fields, `schema_version: u32` first
-// (checked by its layout tests).
-unsafe impl WireSample for ForceCommand {
-    const TYPE_NAME: &'static str = "vibroplant::ForceCommand";
+/// Implements [`WireSample`] for schema types, named `vibroplant::<Type>`.
+macro_rules! wire_samples {
+    ($($ty:ident),+) => {$(
+        // SAFETY: the schema crate's types are `#[repr(C)]` of integers, floats and
+        // byte arrays with explicit `_pad` fields, `schema_version: u32` first
+        // (checked by its layout tests).
+        unsafe impl WireSample for $ty {
+            const TYPE_NAME: &'static str = concat!("vibroplant::", stringify!($ty));
+        }
+    )+};
 }
-// SAFETY: as above.
-unsafe impl WireSample for VoltageCommand {
-    const TYPE_NAME: &'static str = "vibroplant::VoltageCommand";
-}
-// SAFETY: as above.
-unsafe impl WireSample for PlantState {
-    const TYPE_NAME: &'static str = "vibroplant::PlantState";
-}
-// SAFETY: as above.
-unsafe impl WireSample for ServerStatus {
-    const TYPE_NAME: &'static str = "vibroplant::ServerStatus";
-}
-// SAFETY: as above.
-unsafe impl WireSample for ControlRequest {
-    const TYPE_NAME: &'static str = "vibroplant::ControlRequest";
-}
-// SAFETY: as above.
-unsafe impl WireSample for ControlResponse {
-    const TYPE_NAME: &'static str = "vibroplant::ControlResponse";
-}
+
+wire_samples!(
+    ForceCommand,
+    VoltageCommand,
+    PlantState,
+    ServerStatus,
+    ControlRequest,
+    ControlResponse
+);
 
 /// A controller's command, force or coil voltages: what the bridges forward
 /// towards the server, each for one tick (lockstep) or for now.

@@ -27,6 +27,7 @@ use zenoh::Wait;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::{Publisher, Subscriber};
 
+use crate::expose::queue_samples;
 use crate::keys::BridgeKeys;
 use crate::pump::STATE_QUEUE;
 use crate::session::{self, SessionOptions};
@@ -85,19 +86,7 @@ impl ZenohPlant {
         let keys = BridgeKeys::new(prefix);
         let counters = Arc::new(BridgeCounters::default());
         let (tx, states) = bounded(STATE_QUEUE);
-        let state_sub = {
-            let counters = counters.clone();
-            session
-                .declare_subscriber(keys.state.clone())
-                .callback(move |sample| {
-                    match from_bytes::<PlantState>(&sample.payload().to_bytes()) {
-                        Ok(state) => crate::expose::push(&tx, state, &counters),
-                        Err(e) => counters.rejected(e),
-                    }
-                })
-                .wait()
-                .map_err(z)?
-        };
+        let state_sub = queue_samples(&session, &keys.state, tx, &counters).map_err(z)?;
         let force =
             session::sample_publisher(&session, keys.force.clone(), encoding::<ForceCommand>())
                 .map_err(z)?;

@@ -19,7 +19,7 @@ use support::{
 };
 use vibroplant_bridge::zenoh_plant::ZenohPlant;
 use vibroplant_client::testing::{
-    Resources, ServerExit, TestServer, TestServerBuilder, unique_prefix,
+    Resources, ServerExit, TestServer, TestServerBuilder, run_to_success, unique_prefix,
 };
 use vibroplant_client::{ForceCommand, PlantMonitor, flags};
 use zenoh::Wait;
@@ -455,17 +455,13 @@ fn assert_run_replays_bit_identically(
 /// `simulate --force-from` of the recording equals it bit for bit (the state
 /// columns and `extra`).
 fn assert_replays_bit_identically(record_path: &Path, replay_path: &Path, extra: &[&str]) -> usize {
-    let out = Command::new(server_bin())
-        .args(["simulate", "--force-from"])
-        .arg(record_path)
-        .arg("--csv")
-        .arg(replay_path)
-        .output()
-        .expect("run simulate");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    run_to_success(
+        Command::new(server_bin())
+            .args(["simulate", "--force-from"])
+            .arg(record_path)
+            .arg("--csv")
+            .arg(replay_path),
+        "simulate",
     );
     let (record, replay) = (Csv::read(record_path), Csv::read(replay_path));
     assert_eq!(record.rows.len(), replay.rows.len());

@@ -54,6 +54,21 @@ pub type PubSub<T, S = ipc::Service> = port_factory::publish_subscribe::PortFact
 pub type ControlBuilder<S = ipc::Service> =
     request_response::Builder<ControlRequest, (), ControlResponse, (), S>;
 
+/// A command service (`force`, `voltage`), controllers → server: the properties
+/// [`PlantServices::force`] tells.
+fn command_service<T: core::fmt::Debug + IceoryxSend, S: Service>(
+    node: &Node<S>,
+    name: &ServiceName,
+) -> PubSubBuilder<T, S> {
+    node.service_builder(name)
+        .publish_subscribe::<T>()
+        .max_publishers(FORCE_MAX_PUBLISHERS)
+        .max_subscribers(FORCE_MAX_SUBSCRIBERS)
+        .subscriber_max_buffer_size(FORCE_BUFFER)
+        .history_size(0)
+        .enable_safe_overflow(true)
+}
+
 /// A prefix whose service names iceoryx2 refuses.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("`{name}` is not a valid iceoryx2 service name ({detail:?})")]
@@ -122,26 +137,14 @@ impl PlantServices {
     /// `<prefix>/voltage`: [`VoltageCommand`]s of an electromagnet plant,
     /// controllers → server; the same properties as [`PlantServices::force`].
     pub fn voltage<S: Service>(&self, node: &Node<S>) -> PubSubBuilder<VoltageCommand, S> {
-        node.service_builder(&self.voltage)
-            .publish_subscribe::<VoltageCommand>()
-            .max_publishers(FORCE_MAX_PUBLISHERS)
-            .max_subscribers(FORCE_MAX_SUBSCRIBERS)
-            .subscriber_max_buffer_size(FORCE_BUFFER)
-            .history_size(0)
-            .enable_safe_overflow(true)
+        command_service(node, &self.voltage)
     }
 
     /// `<prefix>/force`: [`ForceCommand`]s, controllers → server. No history
     /// (a command is for now or for one tick), safe overflow (a lockstep
     /// controller running ahead overwrites its oldest commands).
     pub fn force<S: Service>(&self, node: &Node<S>) -> PubSubBuilder<ForceCommand, S> {
-        node.service_builder(&self.force)
-            .publish_subscribe::<ForceCommand>()
-            .max_publishers(FORCE_MAX_PUBLISHERS)
-            .max_subscribers(FORCE_MAX_SUBSCRIBERS)
-            .subscriber_max_buffer_size(FORCE_BUFFER)
-            .history_size(0)
-            .enable_safe_overflow(true)
+        command_service(node, &self.force)
     }
 
     /// `<prefix>/state`: one [`PlantState`] per tick, server → everyone. One

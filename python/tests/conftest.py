@@ -34,16 +34,23 @@ def _binary(env: str, name: str) -> Optional[Path]:
     return candidate if candidate.is_file() else None
 
 
+def required_binary(env: str, name: str, build: str) -> Path:
+    """$`env`, else target/debug/`name`; fails the test, naming the `build` command
+    and the variable, when there is none."""
+    path = _binary(env, name)
+    if path is None or not path.is_file():
+        pytest.fail(
+            f"no {name} binary: build it with `{build}` or set {env} (python/ci.sh does both)"
+        )
+    return path
+
+
 @pytest.fixture(scope="session")
 def vibroplant_bin() -> Path:
     """The server binary: $VIBROPLANT_BIN, else target/debug/vibroplant."""
-    path = _binary("VIBROPLANT_BIN", "vibroplant")
-    if path is None or not path.is_file():
-        pytest.fail(
-            "no vibroplant binary: build it with `cargo build -p vibroplant-cli --bin "
-            "vibroplant` or set VIBROPLANT_BIN (python/ci.sh does both)"
-        )
-    return path
+    return required_binary(
+        "VIBROPLANT_BIN", "vibroplant", "cargo build -p vibroplant-cli --bin vibroplant"
+    )
 
 
 def drive_has_sine_lockstep(path: Path) -> bool:

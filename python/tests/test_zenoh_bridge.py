@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import _binary, assert_no_residue, run_example
+from conftest import assert_no_residue, required_binary, run_example
 
 pytestmark = pytest.mark.skipif(
     importlib.util.find_spec("zenoh") is None,
@@ -32,13 +32,9 @@ TICKS = 1000
 
 @pytest.fixture(scope="session")
 def bridge_bin() -> Path:
-    path = _binary("VIBROPLANT_BRIDGE_BIN", "vibroplant-bridge")
-    if path is None or not path.is_file():
-        pytest.fail(
-            "no vibroplant-bridge binary: build it with `cargo build -p vibroplant-bridge` "
-            "or set VIBROPLANT_BRIDGE_BIN (python/ci.sh does both)"
-        )
-    return path
+    return required_binary(
+        "VIBROPLANT_BRIDGE_BIN", "vibroplant-bridge", "cargo build -p vibroplant-bridge"
+    )
 
 
 def free_port() -> int:

@@ -324,40 +324,10 @@ fn a_client_that_creates_the_node_registry_leaves_it_0600() {
 /// exit 2, naming the file and the fix.
 #[test]
 fn an_empty_node_registry_is_refused_by_every_process_instead_of_hanging() {
-    let scratch = Scratch::new("empty");
-    let prefix = unique_prefix("empty");
-    let out = scratch.run_bounded(&bin(), &["ctl", "--prefix", &prefix, "status"], HANG_LIMIT);
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    let registry = scratch.node_registry();
-    assert_eq!(registry.len(), 1, "{registry:?}");
-    fs::File::create(&registry[0]).unwrap(); // truncates it, as the intruder did
-    let path = registry[0].display().to_string();
-    for (program, args) in [
-        (bin(), vec!["ctl", "--prefix", &prefix, "status"]),
-        (
-            bin(),
-            vec![
-                "serve",
-                "--prefix",
-                &prefix,
-                "--set",
-                "server.mode=fast",
-                "--duration",
-                "0.01",
-            ],
-        ),
-        (
-            drive_bin(),
-            vec!["sine", "--prefix", &prefix, "--duration", "0.1"],
-        ),
-        (monitor_bin(), vec!["--once", "--prefix", &prefix]),
-    ] {
-        let out = scratch.run_bounded(&program, &args, HANG_LIMIT);
-        let err = stderr(&out);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains("node registry"), "{args:?}: {err}");
-        assert!(err.contains(&format!("rm {path}")), "{args:?}: {err}");
-    }
+    let (scratch, prefix, path) = spoilt_node_registry("empty", |registry| {
+        fs::File::create(registry).unwrap(); // truncates it, as the intruder did
+    });
+    assert_every_process_refuses(&scratch, &prefix, &["node registry", &format!("rm {path}")]);
 }
 
 /// A node registry planted at the registry's path (a squatted domain: here a page of
@@ -365,22 +335,41 @@ fn an_empty_node_registry_is_refused_by_every_process_instead_of_hanging() {
 /// (exit 1). Every process now says which file cannot be used and the fix, exit 2.
 #[test]
 fn a_planted_node_registry_is_named_with_the_fix_not_a_bare_iceoryx2_error() {
-    let scratch = Scratch::new("squatted");
-    let prefix = unique_prefix("squatted");
+    let (scratch, prefix, path) = spoilt_node_registry("squatted", |registry| {
+        fs::write(registry, [0u8; 4096]).unwrap();
+    });
+    assert_every_process_refuses(
+        &scratch,
+        &prefix,
+        &["cannot be used", &format!("rm -rf {path}")],
+    );
+}
+
+/// A scratch domain whose one node registry (made by a `ctl status` that finds no
+/// server) `spoil` has changed; the prefix, and the registry's path.
+fn spoilt_node_registry(name: &str, spoil: impl FnOnce(&Path)) -> (Scratch, String, String) {
+    let scratch = Scratch::new(name);
+    let prefix = unique_prefix(name);
     let out = scratch.run_bounded(&bin(), &["ctl", "--prefix", &prefix, "status"], HANG_LIMIT);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     let registry = scratch.node_registry();
     assert_eq!(registry.len(), 1, "{registry:?}");
-    fs::write(&registry[0], [0u8; 4096]).unwrap();
+    spoil(&registry[0]);
     let path = registry[0].display().to_string();
+    (scratch, prefix, path)
+}
+
+/// `ctl`, `serve`, `vibroplant-drive` and `vibroplant-monitor` on `prefix` each exit 2
+/// with every one of `says` in their stderr.
+fn assert_every_process_refuses(scratch: &Scratch, prefix: &str, says: &[&str]) {
     for (program, args) in [
-        (bin(), vec!["ctl", "--prefix", &prefix, "status"]),
+        (bin(), vec!["ctl", "--prefix", prefix, "status"]),
         (
             bin(),
             vec![
                 "serve",
                 "--prefix",
-                &prefix,
+                prefix,
                 "--set",
                 "server.mode=fast",
                 "--duration",
@@ -389,14 +378,15 @@ fn a_planted_node_registry_is_named_with_the_fix_not_a_bare_iceoryx2_error() {
         ),
         (
             drive_bin(),
-            vec!["sine", "--prefix", &prefix, "--duration", "0.1"],
+            vec!["sine", "--prefix", prefix, "--duration", "0.1"],
         ),
-        (monitor_bin(), vec!["--once", "--prefix", &prefix]),
+        (monitor_bin(), vec!["--once", "--prefix", prefix]),
     ] {
         let out = scratch.run_bounded(&program, &args, HANG_LIMIT);
         let err = stderr(&out);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains("cannot be used"), "{args:?}: {err}");
-        assert!(err.contains(&format!("rm -rf {path}")), "{args:?}: {err}");
+        for said in says {
+            assert!(err.contains(said), "{args:?}: {err}");
+        }
     }
 }

@@ -14,6 +14,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+use vibroplant_client::testing::run_to_success;
 use vibroplant_testkit::cli_bin;
 /// Bridge tests run one at a time (real servers, two cores): [`serial`].
 pub use vibroplant_testkit::{Csv, STATE_COLUMNS, assert_no_residue, free_port, serial};
@@ -64,15 +65,11 @@ impl RemoteDomain {
         )
         .expect("remote domain");
         let credentials = dir.join("bridge/credentials");
-        let made = Command::new(bridge_bin())
-            .args(["credentials", "--file"])
-            .arg(&credentials)
-            .output()
-            .expect("run vibroplant-bridge credentials");
-        assert!(
-            made.status.success(),
-            "vibroplant-bridge credentials: {}",
-            String::from_utf8_lossy(&made.stderr)
+        run_to_success(
+            Command::new(bridge_bin())
+                .args(["credentials", "--file"])
+                .arg(&credentials),
+            "vibroplant-bridge credentials",
         );
         Self {
             dir,

@@ -83,6 +83,20 @@ pub fn peer_node(
         .create::<ipc::Service>()?)
 }
 
+/// Runs `command` to its end and returns its output; panics, with its stderr, unless
+/// it ran and exited 0 (`what` names it in the message).
+pub fn run_to_success(command: &mut std::process::Command, what: &str) -> std::process::Output {
+    let out = command
+        .output()
+        .unwrap_or_else(|e| panic!("run {what}: {e}"));
+    assert!(
+        out.status.success(),
+        "{what}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// Env variable naming the `vibroplant` binary for [`TestServer`].
 pub const BINARY_ENV: &str = "VIBROPLANT_BIN";
 

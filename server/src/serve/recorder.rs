@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, TryRecvError};
 
-use super::channels::{LoopCounters, DRAIN_PERIOD, RecordRow};
+use super::channels::{DRAIN_PERIOD, LoopCounters, RecordRow};
 use super::schedule::Scheduled;
 use super::signals;
 use crate::config::Config;

@@ -17,7 +17,7 @@ use serde::Serialize;
 use vibroplant_plant::lockin::DriveLockIn;
 use vibroplant_schemas::{SCHEMA_VERSION, ServerStatus, flags, run_state};
 
-use super::channels::{LoopCounters, DRAIN_PERIOD, TickSample};
+use super::channels::{DRAIN_PERIOD, LoopCounters, TickSample};
 use super::events::{ControlAction, EventLog, LogContext, LoopEvent, json_line};
 use super::transport::StatusPorts;
 use crate::config::Mode;

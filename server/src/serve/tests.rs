@@ -127,6 +127,21 @@ impl Peer {
             into.push(*s);
         }
     }
+
+    /// Lockstep over ticks `0..ticks`: the force `tick` N (seq `tick + 1`) for each,
+    /// sent once the state before it arrived; the states seen.
+    fn drive_lockstep(&self, ticks: u64) -> Vec<PlantState> {
+        let mut seen = Vec::new();
+        for tick in 0..ticks {
+            let force = ForceCommand::new(tick + 1, now_ns(), tick as f64).for_tick(tick);
+            self.forces.send_copy(force).unwrap();
+            while seen.len() as u64 <= tick {
+                self.drain(&mut seen);
+                std::hint::spin_loop();
+            }
+        }
+        seen
+    }
 }
 
 /// A node of the test's own peer in the domain of `$VIBROPLANT_DOMAIN`, leaving its
@@ -309,15 +324,7 @@ fn a_lockstep_server_from_the_builder_runs_every_tick_it_is_sent_and_reports_the
             Err(_) => std::thread::sleep(Duration::from_millis(5)),
         }
     };
-    let mut seen = Vec::new();
-    for tick in 0..100u64 {
-        let force = ForceCommand::new(tick + 1, now_ns(), tick as f64).for_tick(tick);
-        peer.forces.send_copy(force).unwrap();
-        while seen.len() as u64 <= tick {
-            peer.drain(&mut seen);
-            std::hint::spin_loop();
-        }
-    }
+    let seen = peer.drive_lockstep(100);
     let report = runner.join().unwrap().unwrap();
     assert_eq!(report.ticks, 100);
     assert_eq!(report.rejected_inputs, 0);
@@ -859,15 +866,7 @@ fn a_flood_while_a_lockstep_server_waits_is_counted_at_once_and_a_controller_sti
         get(&counters.rejected_inputs),
         get(&counters.overflowed_commands)
     );
-    let mut seen = Vec::new();
-    for tick in 0..TICKS {
-        let force = ForceCommand::new(tick + 1, now_ns(), tick as f64).for_tick(tick);
-        controller.forces.send_copy(force).unwrap();
-        while seen.len() as u64 <= tick {
-            controller.drain(&mut seen);
-            std::hint::spin_loop();
-        }
-    }
+    let seen = controller.drive_lockstep(TICKS);
     let (end, counts) = thread.join().unwrap();
     assert_eq!(end, LoopEnd::DurationReached);
     assert_eq!(counts.rejected + counts.overflowed, FLOOD);

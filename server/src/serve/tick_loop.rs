@@ -15,7 +15,9 @@ use std::time::Duration;
 use crossbeam_channel::{Receiver, Sender};
 use vibroplant_schemas::{PlantState, SCHEMA_VERSION, flags, run_state};
 
-use super::channels::{Ack, Action, LoopCounters, EventSink, LoopLinks, Phases, RecordRow, TickSample};
+use super::channels::{
+    Ack, Action, EventSink, LoopCounters, LoopLinks, Phases, RecordRow, TickSample,
+};
 use super::events::{ControlAction, LoopEvent};
 use super::input::{Applied, Input, InputEvent, LossReason, Origin};
 use super::overload::{Overload, OverloadSetup, OverloadWatch};

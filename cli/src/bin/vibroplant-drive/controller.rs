@@ -46,8 +46,8 @@ pub trait Controller {
     }
 }
 
-/// A controller's view for status lines and the summary.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// A controller's view for status lines and the summary (inline in its `--json`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct Report {
     /// Tray amplitude at the drive frequency, newest per-cycle estimate;
     /// `None` before the first three drive cycles. Unit: m.

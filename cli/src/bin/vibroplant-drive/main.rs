@@ -41,12 +41,9 @@ use resonance::{ResonanceConfig, ResonanceTracker};
 use run::{RunOptions, Summary};
 use sine::SineDrive;
 
+/// Example drive controllers for a vibroplant server
 #[derive(Parser, Debug)]
-#[command(
-    name = "vibroplant-drive",
-    version,
-    about = "Example drive controllers for a vibroplant server"
-)]
+#[command(name = "vibroplant-drive", version)]
 struct Cli {
     #[command(subcommand)]
     controller: ControllerCommand,
@@ -527,7 +524,7 @@ fn print_summary(s: &Summary) {
     if s.states == 0 {
         return;
     }
-    if let Some(c) = &s.coil {
+    if let Some(c) = &s.report.coil {
         eprintln!(
             "  coil: {:?} at {:.3} Hz, U {:.1} V{}, accel {} (target {:.3} g), tray {} mm, I_rms {}, searches {}{}",
             c.phase,
@@ -538,7 +535,8 @@ fn print_summary(s: &Summary) {
                 .map(|a| format!("{:.4} g", a / coil::G))
                 .unwrap_or_else(|| "-".into()),
             c.accel_target_m_s2 / coil::G,
-            s.tray_amplitude_m
+            s.report
+                .tray_amplitude_m
                 .map(|a| format!("{:.4}", a * 1e3))
                 .unwrap_or_else(|| "-".into()),
             c.current_rms_a
@@ -555,16 +553,23 @@ fn print_summary(s: &Summary) {
     } else {
         eprintln!(
             "  tray {}  phase {}  P {:.1} N{}  omega {:.3} rad/s{}",
-            s.tray_amplitude_m
+            s.report
+                .tray_amplitude_m
                 .map(|a| format!("{:.4} mm", a * 1e3))
                 .unwrap_or_else(|| "-".into()),
-            s.tray_phase_rad
+            s.report
+                .tray_phase_rad
                 .map(|p| format!("{:.2} deg", p.to_degrees()))
                 .unwrap_or_else(|| "-".into()),
-            s.drive_amplitude_n,
-            if s.saturated { " (saturated)" } else { "" },
-            s.omega_rad_s,
-            s.natural_omega_rad_s
+            s.report.drive_amplitude_n,
+            if s.report.saturated {
+                " (saturated)"
+            } else {
+                ""
+            },
+            s.report.omega_rad_s,
+            s.report
+                .natural_omega_rad_s
                 .map(|w| format!(
                     "  omega_n {w:.3} rad/s ({:.3} Hz)",
                     w / std::f64::consts::TAU

@@ -6,7 +6,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use vibroplant_client::WaitMode;
-use vibroplant_client::testing::TestServer;
+use vibroplant_client::testing::{TestServer, run_to_success};
 
 use crate::amplitude::{AmplitudeConfig, AmplitudeController};
 use crate::coil::{CoilConfig, CoilDrive, CoilPhase};
@@ -47,18 +47,14 @@ fn replays_bit_identically(
 ) -> Vec<Vec<String>> {
     let recording = exit.record_path.clone().expect("recording");
     let replay = exit.work_dir().join("replay.csv");
-    let out = Command::new(binary)
-        .arg("simulate")
-        .arg("--input-from")
-        .arg(&recording)
-        .arg("--csv")
-        .arg(&replay)
-        .output()
-        .expect("vibroplant simulate");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    run_to_success(
+        Command::new(binary)
+            .arg("simulate")
+            .arg("--input-from")
+            .arg(&recording)
+            .arg("--csv")
+            .arg(&replay),
+        "vibroplant simulate",
     );
     let (served, simulated) = (read_csv(&recording), read_csv(&replay));
     assert_eq!(served.len(), simulated.len());
@@ -122,7 +118,7 @@ fn amplitude_in_lockstep_settles_within_2_percent() {
     })
     .map_err(|(_, e)| e)
     .expect("amplitude run");
-    let amplitude = summary.tray_amplitude_m.expect("an estimate");
+    let amplitude = summary.report.tray_amplitude_m.expect("an estimate");
     assert!(
         (amplitude / 0.7e-3 - 1.0).abs() < 0.02,
         "tray {amplitude} m after 2.5 s: {summary:?}"
@@ -144,9 +140,9 @@ fn resonance_in_lockstep_ends_within_1_percent_of_z_times_the_working_mode() {
     .expect("resonance run");
     let want = 0.97 * sim::working_mode_rad_s(&sim::damped(56.742));
     assert!(
-        (summary.omega_rad_s / want - 1.0).abs() < 0.01,
+        (summary.report.omega_rad_s / want - 1.0).abs() < 0.01,
         "omega {} vs {want}: {summary:?}",
-        summary.omega_rad_s
+        summary.report.omega_rad_s
     );
 }
 
@@ -354,7 +350,7 @@ fn coil_holds_the_tray_amplitude(lockstep: bool) {
     let rows = replays_bit_identically(&binary, &exit);
     let ran = ended_by_duration_or_a_reported_strike(&summary, &exit, Some(&rows), lockstep);
     assert_eq!(summary.flags.input_rejected, 0, "{summary:?}");
-    let coil = summary.coil.expect("a coil report");
+    let coil = summary.report.coil.expect("a coil report");
     // The recording names the voltages the drive sent, tick by tick.
     let u_max = rows
         .iter()
@@ -366,7 +362,7 @@ fn coil_holds_the_tray_amplitude(lockstep: bool) {
     }
     let (first, last) = (summary.first_tick.unwrap(), summary.last_tick.unwrap());
     let served = recorded_tray_amplitude_m(&rows, last, 50.0, 25);
-    let sensed = summary.tray_amplitude_m.unwrap_or(f64::NAN);
+    let sensed = summary.report.tray_amplitude_m.unwrap_or(f64::NAN);
     let missed = (last - first + 1).saturating_sub(summary.states);
     eprintln!(
         "coil {} 50 Hz, target {:.4} mm: recorded x1 amplitude {:.5} mm ({:+.3} %), \
@@ -485,7 +481,7 @@ fn coil_finds_the_new_resonance_after_a_load_change(lockstep: bool) {
     let ran = ended_by_duration_or_a_reported_strike(&summary, &exit, None, lockstep);
     assert_eq!(summary.flags.input_rejected, 0, "{summary:?}");
     assert!(summary.commands > 0, "{summary:?}");
-    let coil = summary.coil.expect("a coil report");
+    let coil = summary.report.coil.expect("a coil report");
     // The reference: the offline plant at 70 kg (no drive code), swept at the
     // voltage the drive held during its second search.
     let u = coil.search_voltage_v.unwrap_or(f64::NAN);
@@ -506,7 +502,7 @@ fn coil_finds_the_new_resonance_after_a_load_change(lockstep: bool) {
         coil.searches,
         coil.searched_at_s,
         coil.voltage_amplitude_v,
-        summary.tray_amplitude_m.unwrap_or(0.0) * 1e3,
+        summary.report.tray_amplitude_m.unwrap_or(0.0) * 1e3,
         summary.states,
         summary.first_tick,
         summary.last_tick,

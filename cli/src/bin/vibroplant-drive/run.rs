@@ -134,14 +134,11 @@ pub struct Summary {
     pub wall_s: f64,
     /// The step the controller used. Unit: s.
     pub dt_s: f64,
-    pub tray_amplitude_m: Option<f64>,
-    pub tray_phase_rad: Option<f64>,
-    pub drive_amplitude_n: f64,
-    pub omega_rad_s: f64,
-    pub natural_omega_rad_s: Option<f64>,
-    pub saturated: bool,
-    /// `coil` only: frequency, voltage, accelerometer amplitude, searches.
-    pub coil: Option<crate::controller::CoilReport>,
+    /// The controller's last view (its keys inline, `tray_amplitude_m` … `coil`;
+    /// `coil` only for the coil drive: frequency, voltage, accelerometer amplitude,
+    /// searches).
+    #[serde(flatten)]
+    pub report: Report,
     /// The force of the last command. Unit: N.
     pub last_force_n: f64,
     /// `coil` only: the coil voltages of the last command (groups A, B). Unit: V.
@@ -357,15 +354,6 @@ impl<'a> Book<'a> {
     }
 
     fn summary(&self, stop_reason: StopReason, error: Option<String>) -> Summary {
-        let Report {
-            tray_amplitude_m,
-            tray_phase_rad,
-            drive_amplitude_n,
-            omega_rad_s,
-            natural_omega_rad_s,
-            saturated,
-            coil,
-        } = self.controller.report();
         let sim_ticks = self.driven_ticks();
         Summary {
             controller: self.name,
@@ -386,13 +374,7 @@ impl<'a> Book<'a> {
             sim_time_s: sim_ticks as f64 * self.dt_s,
             wall_s: self.started.elapsed().as_secs_f64(),
             dt_s: self.dt_s,
-            tray_amplitude_m,
-            tray_phase_rad,
-            drive_amplitude_n,
-            omega_rad_s,
-            natural_omega_rad_s,
-            saturated,
-            coil,
+            report: self.controller.report(),
             last_force_n: self.last_force_n,
             last_voltage_v: self.last_voltage_v,
             worst_impulse_error_n_s: self.worst_impulse_error_n_s,

@@ -44,12 +44,9 @@ use error::{Failure, failure};
 use render::print_snapshot;
 use watch::{Monitor, POLL, snapshot_once};
 
+/// Live view of one vibroplant server: amplitudes, status, latency, flags
 #[derive(Parser, Debug)]
-#[command(
-    name = "vibroplant-monitor",
-    version,
-    about = "Live view of one vibroplant server: amplitudes, status, latency, flags"
-)]
+#[command(name = "vibroplant-monitor", version)]
 struct Cli {
     /// The server's service prefix (`vibroplant serve --prefix`).
     #[arg(long, default_value = DEFAULT_PREFIX)]

@@ -8,12 +8,9 @@ mod commands;
 
 use commands::{ctl, design, doctor, modes, plot, response, schema, serve, simulate};
 
+/// Real-time plant server for the three-mass vibratory conveyer
 #[derive(Parser, Debug)]
-#[command(
-    name = "vibroplant",
-    version,
-    about = "Real-time plant server for the three-mass vibratory conveyer"
-)]
+#[command(name = "vibroplant", version)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
