@@ -69,6 +69,23 @@ fn command_service<T: core::fmt::Debug + IceoryxSend, S: Service>(
         .enable_safe_overflow(true)
 }
 
+/// A service the server alone publishes (`state`, `status`): one publisher, history 1
+/// (a late subscriber gets the newest sample at once), safe overflow.
+fn newest_service<T: core::fmt::Debug + IceoryxSend, S: Service>(
+    node: &Node<S>,
+    name: &ServiceName,
+    max_subscribers: usize,
+    max_buffer: usize,
+) -> PubSubBuilder<T, S> {
+    node.service_builder(name)
+        .publish_subscribe::<T>()
+        .max_publishers(1)
+        .max_subscribers(max_subscribers)
+        .subscriber_max_buffer_size(max_buffer)
+        .history_size(1)
+        .enable_safe_overflow(true)
+}
+
 /// A prefix whose service names iceoryx2 refuses.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("`{name}` is not a valid iceoryx2 service name ({detail:?})")]
@@ -151,25 +168,18 @@ impl PlantServices {
     /// publisher (the server: a second one marks a duplicate server), history
     /// 1 so a late subscriber gets the newest state at once.
     pub fn state<S: Service>(&self, node: &Node<S>) -> PubSubBuilder<PlantState, S> {
-        node.service_builder(&self.state)
-            .publish_subscribe::<PlantState>()
-            .max_publishers(1)
-            .max_subscribers(STATE_MAX_SUBSCRIBERS)
-            .subscriber_max_buffer_size(STATE_MAX_BUFFER)
-            .history_size(1)
-            .enable_safe_overflow(true)
+        newest_service(node, &self.state, STATE_MAX_SUBSCRIBERS, STATE_MAX_BUFFER)
     }
 
     /// `<prefix>/status`: one [`ServerStatus`] per status period, server →
     /// monitors; history 1 like `state`.
     pub fn status<S: Service>(&self, node: &Node<S>) -> PubSubBuilder<ServerStatus, S> {
-        node.service_builder(&self.status)
-            .publish_subscribe::<ServerStatus>()
-            .max_publishers(1)
-            .max_subscribers(STATUS_MAX_SUBSCRIBERS)
-            .subscriber_max_buffer_size(STATUS_MAX_BUFFER)
-            .history_size(1)
-            .enable_safe_overflow(true)
+        newest_service(
+            node,
+            &self.status,
+            STATUS_MAX_SUBSCRIBERS,
+            STATUS_MAX_BUFFER,
+        )
     }
 
     /// `<prefix>/control`: [`ControlRequest`] → [`ControlResponse`], served
